@@ -1,0 +1,143 @@
+"""Loading networks: checkpoints with ``weights_only`` + strict keys, and users' own models.
+
+Every loader returns a *runner*: a callable mapping a (N, 3, h, w) float32 tensor of
+normalised RGB on the runner's device to (N, C, h', w') float32 logits (any h', w').
+``static_shape`` is (N or None, H or None, W or None) for models exported with fixed sizes.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from ..errors import ModelError
+
+log = logging.getLogger(__name__)
+
+_WRAPPER_KEYS = ("state_dict", "model")
+_PREFIXES = ("module.", "model.")
+
+
+def load_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
+    """A state dict from ``path`` with ``torch.load(weights_only=True)`` (never a full unpickle).
+
+    Unwraps ``{"state_dict": ...}``/``{"model": ...}`` and strips ``module.`` prefixes.
+    """
+    try:
+        sd = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises several unrelated types for a bad file
+        raise ModelError(f"{path}: not a loadable weights file ({type(e).__name__}: {_first_line(e)})") from e
+    for key in _WRAPPER_KEYS:
+        if isinstance(sd, dict) and isinstance(sd.get(key), dict):
+            sd = sd[key]
+    if not isinstance(sd, dict) or not all(isinstance(v, torch.Tensor) for v in sd.values()):
+        raise ModelError(f"{path}: expected a dict of tensors (a state dict)")
+    for prefix in _PREFIXES:
+        if sd and all(k.startswith(prefix) for k in sd):
+            sd = {k[len(prefix):]: v for k, v in sd.items()}
+    return sd
+
+
+def load_strict(model: nn.Module, path: str | Path) -> nn.Module:
+    """Load ``path`` into ``model`` with ``strict=True``; ModelError (one line) on any mismatch."""
+    sd = load_checkpoint(path)
+    try:
+        model.load_state_dict(sd, strict=True)
+    except RuntimeError as e:
+        missing = sorted(set(model.state_dict()) - set(sd))
+        extra = sorted(set(sd) - set(model.state_dict()))
+        detail = f"missing {missing[:3]}, unexpected {extra[:3]}" if missing or extra else _first_line(e)
+        raise ModelError(f"{path} does not fit {type(model).__name__}: {detail}") from e
+    return model.eval()
+
+
+class TorchRunner:
+    """Runs an ``nn.Module``/ScriptModule/exported module; optional float16 (CUDA only)."""
+
+    def __init__(self, module: Callable, device: torch.device, half: bool = False,
+                 static_shape: tuple[int | None, int | None, int | None] = (None, None, None)) -> None:
+        self.module = module
+        self.device = device
+        self.half = half
+        self.static_shape = static_shape
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if self.half:
+            x = x.half()
+        y = self.module(x)
+        if isinstance(y, (tuple, list)):
+            y = y[0]
+        elif isinstance(y, dict):
+            y = y.get("out", next(iter(y.values())))
+        return y.float()
+
+
+def module_runner(model: nn.Module, device: torch.device, half: bool) -> TorchRunner:
+    """A runner for an eager model, moved to ``device`` (float16 when ``half``)."""
+    model = model.eval().to(device)
+    if half:
+        model = model.half()
+    return TorchRunner(model, device, half)
+
+
+def load_torchscript(path: str | Path, device: torch.device) -> TorchRunner:
+    """A TorchScript archive (``torch.jit.save``) as a float32 runner."""
+    try:
+        module = torch.jit.load(str(path), map_location=device)
+    except Exception as e:
+        raise ModelError(f"{path}: cannot load as TorchScript ({_first_line(e)})") from e
+    module.eval()
+    return TorchRunner(module, device)
+
+
+def load_exported(path: str | Path, device: torch.device) -> TorchRunner:
+    """A ``torch.export`` program (``.pt2``) as a float32 runner; fixed input dims are reported."""
+    try:
+        program = torch.export.load(str(path))
+    except Exception as e:
+        raise ModelError(f"{path}: cannot load as a torch.export .pt2 ({_first_line(e)})") from e
+    shape: tuple[int | None, ...] = (None, None, None)
+    inputs = [n for n in program.graph.nodes if n.op == "placeholder"
+              and n.name in program.graph_signature.user_inputs]
+    if inputs and "val" in inputs[0].meta:
+        dims = tuple(inputs[0].meta["val"].shape)
+        shape = tuple(d if isinstance(d, int) else None for d in (dims[0], dims[2], dims[3]))
+    module = program.module().to(device)
+    return TorchRunner(module, device, static_shape=shape)  # type: ignore[arg-type]
+
+
+class OnnxRunner:
+    """An ONNX model through onnxruntime (the optional extra ``cornermine[onnx]``)."""
+
+    def __init__(self, path: str | Path, device: torch.device) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError as e:
+            raise ModelError("--segmenter onnx:PATH needs onnxruntime: pip install 'cornermine[onnx]'") from e
+        providers = ["CPUExecutionProvider"]
+        if device.type == "cuda" and "CUDAExecutionProvider" in ort.get_available_providers():
+            providers.insert(0, "CUDAExecutionProvider")
+        try:
+            self.session = ort.InferenceSession(str(path), providers=providers)
+        except Exception as e:
+            raise ModelError(f"{path}: cannot load as ONNX ({_first_line(e)})") from e
+        inp = self.session.get_inputs()[0]
+        self.input_name = inp.name
+        dims = list(inp.shape) + [None] * 4
+        self.static_shape = tuple(d if isinstance(d, int) else None for d in (dims[0], dims[2], dims[3]))
+        self.device = device
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        feed = {self.input_name: x.detach().cpu().numpy().astype(np.float32, copy=False)}
+        y = self.session.run(None, feed)[0]
+        return torch.from_numpy(np.ascontiguousarray(y)).float().to(self.device)
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return text[0] if text else type(e).__name__

@@ -1,0 +1,270 @@
+"""Known pretrained models as data, and finding, downloading and importing their weights.
+
+Weights are looked up in this order (:func:`resolve_weights`):
+
+1. an explicit path (``--seg-weights PATH``);
+2. ``models_dir`` (the CLI passes ``$CORNERMINE_MODELS``), file ``card.filename``;
+3. ``cache_dir`` (``$XDG_CACHE_HOME/cornermine`` or ``~/.cache/cornermine``);
+4. a download from ``card.url`` into ``cache_dir``, verified against ``card.sha256`` and
+   moved into place atomically.
+
+Files found in 2 or 3 must match the card's full sha256. An explicit path may hold other
+weights of the same architecture (fine-tuned); its sha256 is reported, not enforced.
+Only :func:`default_locations` looks at the environment, and only when asked.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import tempfile
+import urllib.error
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Mapping
+
+from torch import nn
+
+from ..config import CITYSCAPES_CLASSES, VOID_ID
+from ..errors import ModelError
+from . import espnetv2
+
+log = logging.getLogger(__name__)
+
+IMPORT_HINT = "cornermine models import FILE"
+_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class ModelCard:
+    """Everything known about one set of pretrained weights.
+
+    ``input_size`` is (width, height) in pixels; ``mean``/``std`` apply to RGB / 255.
+    ``class_map[i]`` is the Cityscapes trainId of output channel i (255 = void).
+    """
+
+    name: str
+    architecture: str
+    build: Callable[[], nn.Module]
+    url: str
+    sha256: str
+    filename: str
+    licence: str
+    origin: str
+    paper: str
+    input_size: tuple[int, int]
+    mean: tuple[float, float, float]
+    std: tuple[float, float, float]
+    classes: tuple[str, ...]
+    class_map: tuple[int, ...]
+
+
+MODELS: dict[str, ModelCard] = {
+    "espnetv2_s2.city": ModelCard(
+        name="espnetv2_s2.city",
+        architecture="espnetv2",
+        build=espnetv2.espnetv2_s2_city,
+        url="https://raw.githubusercontent.com/sacmehta/EdgeNets/master/model/segmentation/"
+        "model_zoo/espnetv2/espnetv2_s_2.0_city_1024x512.pth",
+        sha256="a72d59699801c7ce8e8b89a53af9097eaaa60dc12180ecde86fd700ba1222fe8",
+        filename="espnetv2_s_2.0_city_1024x512.pth",
+        licence="MIT (sacmehta/EdgeNets); trained on Cityscapes, whose terms are non-commercial",
+        origin="github.com/sacmehta/EdgeNets",
+        paper="Mehta et al., ESPNetv2, CVPR 2019, arXiv:1811.11431",
+        input_size=(1024, 512),
+        mean=(0.485, 0.456, 0.406),
+        std=(0.229, 0.224, 0.225),
+        classes=CITYSCAPES_CLASSES + ("background",),
+        class_map=tuple(range(19)) + (VOID_ID,),
+    ),
+}
+
+# ``--segmenter`` names -> card names.
+ALIASES: dict[str, str] = {"espnetv2": "espnetv2_s2.city"}
+
+
+@dataclass(frozen=True)
+class ModelLocations:
+    """Where to look for weights, and whether a download is allowed."""
+
+    models_dir: Path | None
+    cache_dir: Path
+    allow_download: bool = True
+
+
+def default_locations(environ: Mapping[str, str] | None = None) -> ModelLocations:
+    """Locations from an environment mapping (``os.environ`` when None).
+
+    ``CORNERMINE_MODELS``: a folder of weight files; ``XDG_CACHE_HOME``: the cache root
+    (default ``~/.cache``); ``CORNERMINE_OFFLINE=1``: never download.
+    """
+    env = os.environ if environ is None else environ
+    models = env.get("CORNERMINE_MODELS") or None
+    xdg = env.get("XDG_CACHE_HOME") or None
+    cache_root = Path(xdg) if xdg else Path(env.get("HOME") or Path.home()) / ".cache"
+    offline = env.get("CORNERMINE_OFFLINE", "").strip().lower() in ("1", "true", "yes")
+    return ModelLocations(
+        models_dir=Path(models).expanduser() if models else None,
+        cache_dir=cache_root.expanduser() / "cornermine",
+        allow_download=not offline,
+    )
+
+
+def get_card(name: str) -> ModelCard:
+    """The card for a card name or alias; ModelError naming the known ones otherwise."""
+    card = MODELS.get(ALIASES.get(name, name))
+    if card is None:
+        raise ModelError(f"unknown model {name!r}; known: {', '.join(sorted(MODELS))}")
+    return card
+
+
+def sha256_file(path: str | Path) -> str:
+    """Full lowercase hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(_CHUNK), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def find_weights(card: ModelCard, locations: ModelLocations) -> tuple[Path, str] | None:
+    """(path, where) of a verified local copy, where = "CORNERMINE_MODELS" or "cache"; else None.
+
+    A local copy with the wrong sha256 raises ModelError rather than being skipped.
+    """
+    for folder, where in ((locations.models_dir, "CORNERMINE_MODELS"), (locations.cache_dir, "cache")):
+        if folder is None:
+            continue
+        path = Path(folder) / card.filename
+        if path.is_file():
+            _check_sha(path, card)
+            return path, where
+    return None
+
+
+def resolve_weights(
+    card: ModelCard,
+    explicit: str | Path | None = None,
+    models_dir: str | Path | None = None,
+    cache_dir: str | Path | None = None,
+    allow_download: bool = True,
+) -> Path:
+    """Path of the weights for ``card``, downloading into ``cache_dir`` if needed.
+
+    ``cache_dir`` None means :func:`default_locations` ``().cache_dir``. Raises ModelError
+    with one line naming ``cornermine models import`` when no copy can be had.
+    """
+    if explicit is not None:
+        path = Path(explicit).expanduser()
+        if not path.is_file():
+            raise ModelError(f"--seg-weights {path}: no such file")
+        return path
+    cache = Path(cache_dir) if cache_dir is not None else default_locations().cache_dir
+    locations = ModelLocations(Path(models_dir) if models_dir else None, cache, allow_download)
+    found = find_weights(card, locations)
+    if found is not None:
+        log.debug("weights for %s: %s (%s)", card.name, found[0], found[1])
+        return found[0]
+    if not allow_download:
+        raise ModelError(_missing_message(card, cache, "downloads are off"))
+    try:
+        return download(card, cache)
+    except (urllib.error.URLError, OSError, TimeoutError) as e:
+        reason = getattr(e, "reason", None) or e
+        raise ModelError(_missing_message(card, cache, f"download failed: {reason}")) from e
+
+
+def download(card: ModelCard, cache_dir: str | Path, url: str | None = None,
+             timeout_s: float = 60.0) -> Path:
+    """Fetch ``url`` (default ``card.url``) into ``cache_dir/card.filename``.
+
+    The bytes go to a temporary file in the same folder, are checked against the card's
+    sha256, then ``os.replace``d into place; on a mismatch nothing is left behind.
+    """
+    cache = Path(cache_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    target = cache / card.filename
+    url = url or card.url
+    log.info("downloading %s from %s", card.name, url)
+    fd, tmp = tempfile.mkstemp(dir=cache, prefix=f".{card.filename}.", suffix=".part")
+    try:
+        h = hashlib.sha256()
+        with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=timeout_s) as resp:
+            for block in iter(lambda: resp.read(_CHUNK), b""):
+                h.update(block)
+                out.write(block)
+        if h.hexdigest() != card.sha256:
+            raise ModelError(
+                f"download of {card.name} from {url} has sha256 {h.hexdigest()}, "
+                f"expected {card.sha256}; nothing was saved"
+            )
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    log.info("saved %s to %s", card.name, target)
+    return target
+
+
+def import_weights(src: str | Path, cache_dir: str | Path, name: str | None = None) -> tuple[ModelCard, Path]:
+    """Verify ``src`` against a known card (``name``, or whichever matches its sha256) and
+    copy it atomically into ``cache_dir``. Returns (card, destination)."""
+    src = Path(src).expanduser()
+    if not src.is_file():
+        raise ModelError(f"{src}: no such file")
+    digest = sha256_file(src)
+    if name is not None:
+        card = get_card(name)
+        if digest != card.sha256:
+            raise ModelError(f"{src} has sha256 {digest}, but {card.name} needs {card.sha256}")
+    else:
+        matches = [c for c in MODELS.values() if c.sha256 == digest]
+        if not matches:
+            raise ModelError(f"{src} (sha256 {digest}) matches no known model; see cornermine models list")
+        card = matches[0]
+    cache = Path(cache_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    target = cache / card.filename
+    fd, tmp = tempfile.mkstemp(dir=cache, prefix=f".{card.filename}.", suffix=".part")
+    os.close(fd)
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return card, target
+
+
+def list_models(locations: ModelLocations) -> list[dict[str, str]]:
+    """One row per known model: name, location (path or "missing"), where, sha256, licence, url."""
+    rows = []
+    for card in MODELS.values():
+        try:
+            found = find_weights(card, locations)
+            location, where = (str(found[0]), found[1]) if found else ("missing", "")
+        except ModelError as e:
+            location, where = "corrupt", str(e)
+        rows.append({"name": card.name, "location": location, "where": where,
+                     "sha256": card.sha256, "licence": card.licence, "url": card.url})
+    return rows
+
+
+def _check_sha(path: Path, card: ModelCard) -> None:
+    digest = sha256_file(path)
+    if digest != card.sha256:
+        raise ModelError(
+            f"{path} has sha256 {digest}, expected {card.sha256} for {card.name}; "
+            f"delete it or replace it with {IMPORT_HINT}"
+        )
+
+
+def _missing_message(card: ModelCard, cache: Path, why: str) -> str:
+    return (
+        f"weights for {card.name} not found and {why}; on a machine with internet, get "
+        f"{card.url} and run '{IMPORT_HINT}' (copies it to {cache}), or set CORNERMINE_MODELS "
+        f"to a folder holding {card.filename}, or pass --seg-weights PATH"
+    )

@@ -1,0 +1,70 @@
+"""ESPNetv2 against the reference vectors of ``../shared/models/espnetv2_reference.npz``.
+
+Tolerances from ``espnetv2_reference.md``: float32 logits and stage outputs max|d| <= 1e-4,
+float16-stored 1024x512 logits <= 1e-2, argmax identical wherever our top-2 gap >= 1e-3
+and on at least 99.99 % of pixels.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from cornermine.segment import IMAGENET_MEAN, IMAGENET_STD, preprocess
+
+CASES = ["swr_f100_512x256", "vd_f20_512x256", "swr_f100_1024x512", "vd_f20_1024x512"]
+STAGES = ["enc_l1", "enc_l2", "enc_l3_0", "enc_l3", "enc_l4_0", "enc_l4", "dec_l1", "merge_l2",
+          "dec_l2", "merge_l3", "dec_l3", "merge_l4", "dec_l4"]
+
+
+def _check_argmax(logits: np.ndarray, ref_argmax: np.ndarray) -> None:
+    ours = logits.argmax(0)
+    top2 = np.sort(logits, axis=0)[-2:]
+    clear = (top2[1] - top2[0]) >= 1e-3
+    assert np.array_equal(ours[clear], ref_argmax[clear])
+    assert (ours == ref_argmax).mean() >= 0.9999
+
+
+def test_synthetic_stages_and_logits(espnetv2_model, reference):
+    x = torch.from_numpy(reference["synthetic_64x128_input"])
+    with torch.inference_mode():
+        stages = espnetv2_model.forward_stages(x)
+    for name in STAGES:
+        ref = reference[f"synthetic_64x128_stage_{name}"]
+        assert stages[name].shape == ref.shape, name
+        assert np.abs(stages[name].numpy() - ref).max() <= 1e-4, name
+    logits = stages["logits"].numpy()
+    assert np.abs(logits - reference["synthetic_64x128_logits"]).max() <= 1e-4
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_real_frames(espnetv2_model, reference, case):
+    x = torch.from_numpy(reference[f"{case}_input"])
+    with torch.inference_mode():
+        y = espnetv2_model(x).numpy()
+    assert y.shape == (1, 20, *x.shape[-2:])
+    rows, cols = reference[f"{case}_rows"], reference[f"{case}_cols"]
+    ref = reference[f"{case}_logits"]
+    tol = 1e-2 if ref.dtype == np.float16 else 1e-4
+    assert np.abs(y[0][:, rows][:, :, cols] - ref[0].astype(np.float32)).max() <= tol
+    _check_argmax(y[0], reference[f"{case}_argmax"])
+    assert not (y[0].argmax(0) == 19).any()  # background never wins on these frames
+
+
+@pytest.mark.parametrize("video,frame,case,sha", [
+    ("vd_test_video.mp4", 20, "vd_f20_512x256", "516517e0d6583bf6f70cf9ddaffed828f94b04564232335f3e6c8df396eb5a53"),
+])
+def test_preprocess_matches_reference_input(reference, videos_dir, video, frame, case, sha):
+    cap = cv2.VideoCapture(str(videos_dir / video))
+    for _ in range(frame + 1):
+        ok, bgr = cap.read()
+        assert ok
+    cap.release()
+    if hashlib.sha256(bgr.tobytes()).hexdigest() != sha:
+        pytest.skip(f"this OpenCV/FFmpeg decodes frame {frame} of {video} differently from the reference")
+    x = preprocess(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)[None], (512, 256), IMAGENET_MEAN, IMAGENET_STD)
+    assert np.array_equal(x.numpy(), reference[f"{case}_input"])
