@@ -1,0 +1,1 @@
+"""The Typer command-line layer: one thin file per command over the Python API."""

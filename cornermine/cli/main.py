@@ -1,0 +1,55 @@
+"""The ``cornermine`` Typer app: global options, and one line per command.
+
+Each command lives in its own file as a thin layer over ``cornermine.api``.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import typer
+
+from .. import __version__
+from . import normalize as normalize_cmd
+from . import scan as scan_cmd
+from .common import setup_logging
+
+app = typer.Typer(
+    name="cornermine",
+    help="Mine corner cases out of driving-video archives (Bolte et al., IV 2019).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+class LogFormat(str, Enum):
+    text = "text"
+    json = "json"
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"cornermine {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug messages."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks instead of one-line errors."),
+    log_format: LogFormat = typer.Option(LogFormat.text, "--log-format",
+                                         help="Log lines as text or json (for log shippers)."),
+) -> None:
+    setup_logging(verbose, quiet=False, fmt=log_format.value)
+
+
+# One line per command; keep them in pipeline order.
+app.command("scan")(scan_cmd.scan_cli)
+app.command("normalize")(normalize_cmd.normalize_cli)
+
+
+def run() -> None:
+    app()

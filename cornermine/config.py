@@ -1,0 +1,148 @@
+"""Scan configuration: one frozen dataclass, validated on construction.
+
+A flag, its field and its Parquet metadata key share one name. ``config_hash``
+covers only the fields that change the scores, so that e.g. ``--batch`` or
+``--device`` can differ between runs whose tables are still combined.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+from .errors import UsageError
+
+# Cityscapes trainIds (0-based). The paper's Table I numbers them from 1.
+CITYSCAPES_CLASSES: tuple[str, ...] = (
+    "road", "sidewalk", "building", "wall", "fence", "pole", "traffic light",
+    "traffic sign", "vegetation", "terrain", "sky", "person", "rider", "car",
+    "truck", "bus", "train", "motorcycle", "bicycle",
+)
+RELEVANT_DEFAULT: tuple[str, ...] = CITYSCAPES_CLASSES[11:19]
+VOID_ID = 255
+
+# Fields that do not change any score; everything else goes into the hash.
+_NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet"})
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"512x256"`` -> ``(512, 256)`` as (width, height) in pixels."""
+    parts = text.lower().replace(" ", "").split("x")
+    if len(parts) != 2 or not all(p.isdigit() for p in parts):
+        raise UsageError(f"size must look like WIDTHxHEIGHT, e.g. 512x256, got {text!r}")
+    w, h = int(parts[0]), int(parts[1])
+    if w < 8 or h < 8 or w > 8192 or h > 8192:
+        raise UsageError(f"size {text!r} is out of range: each side must be 8..8192 pixels")
+    return w, h
+
+
+def parse_relevant(text: str) -> tuple[str, ...]:
+    """Comma-separated Cityscapes class names -> a tuple in trainId order."""
+    names = [n.strip().lower().replace("_", " ") for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CITYSCAPES_CLASSES]
+    if unknown:
+        raise UsageError(
+            f"unknown class name(s) {', '.join(unknown)} in --relevant; "
+            f"known: {', '.join(CITYSCAPES_CLASSES)}"
+        )
+    if not names:
+        raise UsageError("--relevant needs at least one class name")
+    return tuple(c for c in CITYSCAPES_CLASSES if c in names)
+
+
+def parse_scales(text: str) -> tuple[float, ...]:
+    """``"0.75,1,1.25"`` -> ``(0.75, 1.0, 1.25)``."""
+    try:
+        scales = tuple(float(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise UsageError(f"--seg-scales must be comma-separated numbers, got {text!r}") from None
+    if not scales or any(not (0.1 <= s <= 4.0) for s in scales):
+        raise UsageError(f"--seg-scales values must lie in [0.1, 4], got {text!r}")
+    return scales
+
+
+@dataclass(frozen=True)
+class ScanConfig:
+    """Everything that decides how videos are decoded and scored.
+
+    Sizes are (width, height) in pixels; ``fps`` and ``image_fps`` in frames/s;
+    ``smooth`` in seconds.
+    """
+
+    size: tuple[int, int] = (512, 256)
+    fps: float | None = None
+    image_fps: float = 10.0
+    batch: int = 16
+    history: int = 8
+    predictor: str = "flow"
+    segmenter: str = "espnetv2"
+    relevant: tuple[str, ...] = RELEVANT_DEFAULT
+    blur: int = 10
+    patch: int = 32
+    smooth: float = 0.0
+    seg_size: tuple[int, int] = (1024, 512)
+    seg_scales: tuple[float, ...] = (1.0,)
+    seg_weights: str | None = None
+    class_map: str | None = None
+    device: str = "auto"
+    # Fingerprints of the models actually used, filled in by the pipeline.
+    model_fingerprints: tuple[tuple[str, str], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        w, h = self.size
+        if w < 8 or h < 8:
+            raise UsageError(f"--size must be at least 8x8, got {w}x{h}")
+        if not (1 <= self.batch <= 4096):
+            raise UsageError(f"--batch must lie in 1..4096, got {self.batch}")
+        if not (1 <= self.history <= 256):
+            raise UsageError(f"--history must lie in 1..256, got {self.history}")
+        if self.fps is not None and not (0 < self.fps <= 1000):
+            raise UsageError(f"--fps must lie in (0, 1000], got {self.fps}")
+        if not (0 < self.image_fps <= 1000):
+            raise UsageError(f"--image-fps must lie in (0, 1000], got {self.image_fps}")
+        if not (0 <= self.blur <= 255):
+            raise UsageError(f"--blur must lie in 0..255 pixels (0 turns it off), got {self.blur}")
+        if not (1 <= self.patch <= min(w, h)):
+            raise UsageError(f"--patch must lie in 1..{min(w, h)} for size {w}x{h}, got {self.patch}")
+        if self.smooth < 0:
+            raise UsageError(f"--smooth must be >= 0 seconds, got {self.smooth}")
+        if not self.relevant:
+            raise UsageError("--relevant needs at least one class")
+        if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
+            raise UsageError(f"--device must be auto, cpu or cuda, got {self.device!r}")
+
+    @property
+    def relevant_ids(self) -> tuple[int, ...]:
+        """trainIds of the relevant classes."""
+        return tuple(CITYSCAPES_CLASSES.index(n) for n in self.relevant)
+
+    def replace(self, **changes) -> "ScanConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["model_fingerprints"] = dict(self.model_fingerprints)
+        return d
+
+    def scoring_dict(self) -> dict:
+        """The fields that change scores; the input of :func:`config_hash`."""
+        return {k: v for k, v in self.to_dict().items() if k not in _NON_SCORING_FIELDS}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ScanConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known}
+        for key in ("size", "seg_size", "relevant", "seg_scales"):
+            if key in kw and kw[key] is not None:
+                kw[key] = tuple(kw[key])
+        if "model_fingerprints" in kw:
+            kw["model_fingerprints"] = tuple(sorted(dict(kw["model_fingerprints"]).items()))
+        return cls(**kw)
+
+
+def config_hash(cfg: ScanConfig) -> str:
+    """A short stable hash of the score-relevant configuration (16 hex chars)."""
+    blob = json.dumps(cfg.scoring_dict(), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -1,0 +1,55 @@
+"""Named exceptions. Library code raises these; only ``cli/main.py`` turns them
+into one stderr line and the exit code carried by the class."""
+
+from __future__ import annotations
+
+# Exit codes, documented in the README's operations section.
+EXIT_OK = 0
+EXIT_FATAL = 1  # unexpected or unrecoverable error
+EXIT_USAGE = 2  # bad flag or value (Typer/click use 2 as well)
+EXIT_PARTIAL = 3  # finished, but some videos failed (see OUT/errors.parquet)
+EXIT_LOCKED = 4  # another cornermine process holds the lock on OUT
+EXIT_MODEL = 5  # a model could not be found, downloaded or verified
+EXIT_DISK_FULL = 6  # no space left on the output device
+
+
+class CornermineError(Exception):
+    """Base class: a message meant for a person, and an exit code."""
+
+    exit_code = EXIT_FATAL
+
+
+class UsageError(CornermineError):
+    """A flag or configuration value is invalid."""
+
+    exit_code = EXIT_USAGE
+
+
+class InputError(CornermineError):
+    """An input video or file cannot be read or is not what it claims to be."""
+
+    exit_code = EXIT_FATAL
+
+
+class ModelError(CornermineError):
+    """A model is missing, corrupt, or does not match the scan configuration."""
+
+    exit_code = EXIT_MODEL
+
+
+class StoreError(CornermineError):
+    """The output folder holds tables that cannot be combined or read."""
+
+    exit_code = EXIT_FATAL
+
+
+class LockError(CornermineError):
+    """Another process is writing to the same output folder."""
+
+    exit_code = EXIT_LOCKED
+
+
+class DiskFullError(CornermineError):
+    """The output device ran out of space; nothing already written was touched."""
+
+    exit_code = EXIT_DISK_FULL

@@ -1,0 +1,121 @@
+"""Predictors: the n previous frames -> a prediction x_hat_t of the current one.
+
+A predictor is anything with ``name``, ``fingerprint`` and ``predict``; see
+:class:`Predictor`. ``build_predictor`` turns a ``--predictor`` spec into one:
+``last``, ``flow`` or ``ae:PATH`` (the paper's predictive autoencoder).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from .config import ScanConfig
+from .errors import UsageError
+
+
+class Predictor(Protocol):
+    """``name`` and ``fingerprint`` are recorded in every score table."""
+
+    name: str
+    fingerprint: str
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        """windows: (B, n, H, W) uint8 grey, oldest first -> (B, H, W) float32, 0-255."""
+        ...
+
+
+class LastFramePredictor:
+    """``--predictor last``: x_hat_t = x_{t-1}."""
+
+    name = "last"
+    fingerprint = "last"
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        return windows[:, -1].astype(np.float32)
+
+
+class FlowPredictor:
+    """``--predictor flow``: constant-velocity extrapolation by dense optical flow.
+
+    DIS flow from x_{t-1} back to x_{t-2} tells, for each pixel q of x_{t-1},
+    where it came from: q + f(q). Assuming each pixel keeps its velocity, the
+    pixel at q in x_t comes from q + f(q) in x_{t-1}, so x_hat_t is x_{t-1}
+    backward-warped by f (bilinear, borders replicated).
+    """
+
+    name = "flow"
+    fingerprint = "flow-dis-medium-v1"
+
+    def __init__(self) -> None:
+        self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        self._grid: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _base_grid(self, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+        if self._grid is None or self._grid[0].shape != (h, w):
+            ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+            self._grid = (xs, ys)
+        return self._grid
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        if windows.shape[1] < 2:
+            raise UsageError("--predictor flow needs --history of at least 2")
+        b, _, h, w = windows.shape
+        xs, ys = self._base_grid(h, w)
+        out = np.empty((b, h, w), dtype=np.float32)
+        for k in range(b):
+            prev2 = np.ascontiguousarray(windows[k, -2], dtype=np.uint8)
+            prev1 = np.ascontiguousarray(windows[k, -1], dtype=np.uint8)
+            back = self._dis.calc(prev1, prev2, None)  # flow t-1 -> t-2
+            warped = cv2.remap(prev1, xs + back[..., 0], ys + back[..., 1],
+                               interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            out[k] = warped
+        return out
+
+
+def build_predictor(cfg: ScanConfig) -> Predictor:
+    """Turn ``cfg.predictor`` into a predictor; a model file is checked against cfg."""
+    spec = cfg.predictor
+    if spec == "last":
+        return LastFramePredictor()
+    if spec == "flow":
+        if cfg.history < 2:
+            raise UsageError("--predictor flow needs --history of at least 2")
+        return FlowPredictor()
+    if spec.startswith("ae:"):
+        from .models.predae import load_predictor  # torch loads only when asked for
+
+        return load_predictor(spec[3:], cfg)
+    raise UsageError(f"unknown --predictor {spec!r}; choose last, flow or ae:PATH")
+
+
+class HistoryWindows:
+    """The sliding history of n frames, carried across chunks of one video.
+
+    ``push`` takes the next chunk of grey frames and returns, for every frame
+    of that chunk that already has n predecessors, its window of those n
+    previous frames. The first n frames of a video get none.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._tail: np.ndarray | None = None
+
+    def push(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """grey: (N, H, W) uint8 -> (windows (M, n, H, W) uint8, positions (M,) int64).
+
+        ``positions`` index the frames of this chunk that the windows predict.
+        """
+        seq = grey if self._tail is None else np.concatenate([self._tail, grey])
+        offset = len(seq) - len(grey)  # frames carried over from earlier chunks
+        targets = np.arange(max(self.n, offset), len(seq))
+        if len(targets):
+            view = np.lib.stride_tricks.sliding_window_view(seq, self.n, axis=0)
+            # view[s] holds seq[s:s+n] with the frame axis last; move it to axis 1.
+            windows = np.ascontiguousarray(np.moveaxis(view[targets - self.n], -1, 1))
+        else:
+            windows = np.empty((0, self.n) + grey.shape[1:], dtype=grey.dtype)
+        self._tail = seq[-self.n:].copy()
+        return windows, targets - offset

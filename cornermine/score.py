@@ -1,0 +1,174 @@
+"""The paper's scoring maths (Bolte et al. 2019, eqs. 2-7) as pure functions.
+
+All images are greyscale on a 0-255 scale, shaped (N, H, W) for a batch of N
+frames. Rows are indexed top-down in memory; the paper's h_i counts from the
+bottom, so the row weight 1 - h_i/(H-1) equals r/(H-1) for the top-down row r:
+the bottom row weighs 1, the top row 0. No I/O, logging or global state here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+PIXEL_MAX = 255.0
+
+
+def gaussian_kernel(k: int) -> np.ndarray:
+    """(k,) float64 Gaussian taps summing to 1, sigma by OpenCV's rule for size k.
+
+    sigma = 0.3 * ((k - 1) / 2 - 1) + 0.8, the value ``cv2.GaussianBlur``
+    uses when sigma is not given, extended to even k.
+    """
+    sigma = 0.3 * ((k - 1) * 0.5 - 1) + 0.8
+    x = np.arange(k, dtype=np.float64) - (k - 1) / 2.0
+    g = np.exp(-(x * x) / (2 * sigma * sigma))
+    return g / g.sum()
+
+
+def blur(frames: np.ndarray, k: int) -> np.ndarray:
+    """Separable k x k Gaussian blur of (N, H, W) frames -> float32 (N, H, W).
+
+    k <= 1 returns the frames unchanged. For an even k (the paper uses 10) the
+    kernel has no centre pixel: its taps are symmetric about a point half a
+    pixel up and left of the output pixel (anchor k//2). Both the prediction
+    and the frame are blurred the same way, so the half-pixel shift cancels in
+    their difference up to that same shift of the error map. Borders reflect
+    (OpenCV's BORDER_REFLECT_101).
+    """
+    frames = np.asarray(frames, dtype=np.float32)
+    if k <= 1:
+        return frames
+    g = gaussian_kernel(k).astype(np.float32)
+    out = np.empty_like(frames)
+    for i, f in enumerate(frames):
+        out[i] = cv2.sepFilter2D(f, cv2.CV_32F, g, g, borderType=cv2.BORDER_REFLECT_101)
+    return out
+
+
+def row_weights(height: int) -> np.ndarray:
+    """(H,) float64 weights 1 - h/(H-1) with h counted from the bottom.
+
+    Top row 0, bottom row 1, linear in between; a single-row image weighs 1.
+    """
+    if height == 1:
+        return np.ones(1)
+    return np.arange(height, dtype=np.float64) / (height - 1)
+
+
+def patch_grid(height: int, width: int, patch: int) -> tuple[int, int]:
+    """(rows, cols) of the patch grid: ceil(H/P) x ceil(W/P).
+
+    When P does not divide a side, the last row/column of patches is smaller
+    and covers only the pixels that remain; no pixel is dropped, so the patch
+    sums add up to the frame sum.
+    """
+    return -(-height // patch), -(-width // patch)
+
+
+def patch_sums(values: np.ndarray, patch: int) -> np.ndarray:
+    """Sum (N, H, W) values over P x P tiles -> (N, ceil(H/P), ceil(W/P)) float64."""
+    n, h, w = values.shape
+    gh, gw = patch_grid(h, w, patch)
+    padded = np.zeros((n, gh * patch, gw * patch), dtype=np.float64)
+    padded[:, :h, :w] = values
+    return padded.reshape(n, gh, patch, gw, patch).sum(axis=(2, 4))
+
+
+def psnr(mse: np.ndarray) -> np.ndarray:
+    """PSNR in dB from MSE on the 0-255 scale (paper eq. 4); inf where MSE is 0."""
+    mse = np.asarray(mse, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        return 10.0 * np.log10(PIXEL_MAX**2 / mse)
+
+
+@dataclass(frozen=True)
+class FrameScores:
+    """Per-frame scores for a batch of N frames (all float64 unless noted).
+
+    eps_prime: (N,) eq. 6 on blurred frames: sum of e_rel^2 * row weight.
+    patch_eps_prime: (N, gh, gw) the same sum per P x P patch.
+    mse, mse_blur: (N,) D_MSE (eq. 3) without and with blur.
+    psnr: (N,) dB, from the unblurred MSE.
+    rel_frac: (N,) fraction of relevant pixels.
+    sse_rel: (N,) sum of unblurred e^2 over relevant pixels (mask only).
+    sse_rel_blur: (N,) the same on blurred frames (mask and blur, no row weight).
+    eps_prime_noblur: (N,) eq. 6 without blur (mask and row weight).
+    The last three exist so that ablations can be recomputed without a model.
+    """
+
+    eps_prime: np.ndarray
+    patch_eps_prime: np.ndarray
+    mse: np.ndarray
+    mse_blur: np.ndarray
+    psnr: np.ndarray
+    rel_frac: np.ndarray
+    sse_rel: np.ndarray
+    sse_rel_blur: np.ndarray
+    eps_prime_noblur: np.ndarray
+
+
+def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray,
+                 blur_kernel: int, patch: int) -> FrameScores:
+    """Score predictions x_hat_t against frames x_t.
+
+    predicted, actual: (N, H, W) grey values, 0-255 (any real dtype).
+    relevant: (N, H, W) bool, True where the class is relevant.
+    blur_kernel: Gaussian size in pixels (0 or 1 = no blur). patch: P in pixels.
+    """
+    pred = np.asarray(predicted, dtype=np.float32)
+    act = np.asarray(actual, dtype=np.float32)
+    if pred.shape != act.shape or relevant.shape != act.shape:
+        raise ValueError(f"shape mismatch: {pred.shape}, {act.shape}, {relevant.shape}")
+    n, h, w = act.shape
+    weights = row_weights(h)[None, :, None]
+    err = (pred - act).astype(np.float64)  # eq. 2
+    err_blur = (blur(pred, blur_kernel) - blur(act, blur_kernel)).astype(np.float64)
+    sq, sq_blur = err * err, err_blur * err_blur
+    rel_sq, rel_sq_blur = sq * relevant, sq_blur * relevant  # eq. 5, squared
+    weighted = rel_sq_blur * weights
+    mse = sq.mean(axis=(1, 2))
+    return FrameScores(
+        eps_prime=weighted.sum(axis=(1, 2)),
+        patch_eps_prime=patch_sums(weighted, patch),
+        mse=mse,
+        mse_blur=sq_blur.mean(axis=(1, 2)),
+        psnr=psnr(mse),
+        rel_frac=relevant.mean(axis=(1, 2), dtype=np.float64),
+        sse_rel=rel_sq.sum(axis=(1, 2)),
+        sse_rel_blur=rel_sq_blur.sum(axis=(1, 2)),
+        eps_prime_noblur=(rel_sq * weights).sum(axis=(1, 2)),
+    )
+
+
+def minmax_normalize(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """(v - lo) / (hi - lo) (paper eq. 7); NaN stays NaN.
+
+    When hi == lo every finite value maps to 0.0: nothing stands out.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if not np.isfinite(hi - lo) or hi <= lo:
+        return np.where(np.isnan(values), np.nan, 0.0)
+    return (values - lo) / (hi - lo)
+
+
+def causal_moving_average(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last ``window`` values (inclusive), ignoring NaN.
+
+    values: (T,) float; window: frames (>= 1). Positions with no finite value
+    in their window are NaN. Only looks back, as an online detector must.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if window <= 1:
+        return values.copy()
+    finite = np.isfinite(values)
+    csum = np.concatenate([[0.0], np.cumsum(np.where(finite, values, 0.0))])
+    ccnt = np.concatenate([[0], np.cumsum(finite)])
+    idx = np.arange(1, len(values) + 1)
+    lo = np.maximum(idx - window, 0)
+    total, count = csum[idx] - csum[lo], ccnt[idx] - ccnt[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = total / count
+    return np.where(count > 0, out, np.nan)
