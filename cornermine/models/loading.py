@@ -8,6 +8,7 @@ normalised RGB on the runner's device to (N, C, h', w') float32 logits (any h', 
 from __future__ import annotations
 
 import logging
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -88,7 +89,9 @@ def module_runner(model: nn.Module, device: torch.device, half: bool) -> TorchRu
 def load_torchscript(path: str | Path, device: torch.device) -> TorchRunner:
     """A TorchScript archive (``torch.jit.save``) as a float32 runner."""
     try:
-        module = torch.jit.load(str(path), map_location=device)
+        with warnings.catch_warnings():  # torch >= 2.10 deprecates TorchScript; it still loads
+            warnings.simplefilter("ignore", DeprecationWarning)
+            module = torch.jit.load(str(path), map_location=device)
     except Exception as e:
         raise ModelError(f"{path}: cannot load as TorchScript ({_first_line(e)})") from e
     module.eval()

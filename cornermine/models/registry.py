@@ -173,7 +173,7 @@ def resolve_weights(
     try:
         return download(card, cache)
     except (urllib.error.URLError, OSError, TimeoutError) as e:
-        reason = getattr(e, "reason", None) or e
+        reason = " ".join(str(getattr(e, "reason", None) or e).split())
         raise ModelError(_missing_message(card, cache, f"download failed: {reason}")) from e
 
 
