@@ -19,8 +19,8 @@ PIXEL_MAX = 255.0
 def gaussian_kernel(k: int) -> np.ndarray:
     """(k,) float64 Gaussian taps summing to 1, sigma by OpenCV's rule for size k.
 
-    sigma = 0.3 * ((k - 1) / 2 - 1) + 0.8, the value ``cv2.GaussianBlur``
-    uses when sigma is not given, extended to even k.
+    sigma = 0.3 * ((k - 1) / 2 - 1) + 0.8, OpenCV's default for a kernel of
+    size k when no sigma is given (k = 10: sigma = 1.85), extended to even k.
     """
     sigma = 0.3 * ((k - 1) * 0.5 - 1) + 0.8
     x = np.arange(k, dtype=np.float64) - (k - 1) / 2.0
@@ -32,11 +32,11 @@ def blur(frames: np.ndarray, k: int) -> np.ndarray:
     """Separable k x k Gaussian blur of (N, H, W) frames -> float32 (N, H, W).
 
     k <= 1 returns the frames unchanged. For an even k (the paper uses 10) the
-    kernel has no centre pixel: its taps are symmetric about a point half a
-    pixel up and left of the output pixel (anchor k//2). Both the prediction
-    and the frame are blurred the same way, so the half-pixel shift cancels in
-    their difference up to that same shift of the error map. Borders reflect
-    (OpenCV's BORDER_REFLECT_101).
+    kernel has no centre pixel: output pixel x averages source pixels
+    x-k/2 .. x+k/2-1 (OpenCV's anchor k//2), i.e. around x-0.5, so the blurred
+    image moves half a pixel down and right. Prediction and frame are blurred
+    identically, so their difference is the same half-pixel-shifted error map.
+    Borders reflect (OpenCV's BORDER_REFLECT_101).
     """
     frames = np.asarray(frames, dtype=np.float32)
     if k <= 1:

@@ -1,0 +1,68 @@
+"""Shared test helpers: paths to ../shared and small generated videos."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+SHARED_VIDEOS = SHARED / "data" / "videos"
+
+
+def write_video(path: Path, frames: list[np.ndarray] | np.ndarray, fps: float = 25.0) -> Path:
+    """Write (N, H, W, 3) uint8 BGR frames as an mp4v MP4; returns the path."""
+    frames = list(frames)
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    assert writer.isOpened(), "OpenCV cannot write mp4v here"
+    for f in frames:
+        writer.write(np.ascontiguousarray(f))
+    writer.release()
+    return path
+
+
+def textured_background(h: int, w: int, seed: int = 0) -> np.ndarray:
+    """A smooth random BGR texture (road-like grey noise), deterministic."""
+    rng = np.random.default_rng(seed)
+    small = rng.integers(60, 160, size=(h // 8 + 1, w // 8 + 1, 1), dtype=np.uint8)
+    img = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    return np.repeat(img[:, :, None] if img.ndim == 2 else img, 3, axis=2)
+
+
+def sudden_object_frames(n: int = 24, h: int = 128, w: int = 256, appear_at: int = 16,
+                         row: float = 0.8, seed: int = 0) -> list[np.ndarray]:
+    """A static scene in which a bright box appears at frame ``appear_at``.
+
+    ``row`` is the box centre as a fraction of the height (1 = bottom).
+    """
+    base = textured_background(h, w, seed)
+    frames = []
+    for t in range(n):
+        f = base.copy()
+        if t >= appear_at:
+            cy, cx, s = int(row * h), w // 2, h // 6
+            cv2.rectangle(f, (cx - s, cy - s // 2), (cx + s, cy + s // 2), (250, 250, 250), -1)
+        frames.append(f)
+    return frames
+
+
+@pytest.fixture
+def make_video(tmp_path: Path) -> Callable[..., Path]:
+    """``make_video(name, frames, fps)`` writes a video under tmp_path."""
+
+    def _make(name: str, frames, fps: float = 25.0) -> Path:
+        path = tmp_path / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return write_video(path, frames, fps)
+
+    return _make
+
+
+needs_shared_videos = pytest.mark.skipif(
+    not SHARED_VIDEOS.is_dir(), reason="../shared/data/videos is absent (real clips not available)"
+)

@@ -1,0 +1,191 @@
+"""The real ``cornermine scan`` / ``normalize`` CLI on real and generated videos."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from cornermine import __version__
+from cornermine.cli.main import app
+from cornermine.score import row_weights
+from tests.conftest import SHARED_VIDEOS, needs_shared_videos, sudden_object_frames, textured_background
+
+runner = CliRunner()
+
+
+def scan(*args):
+    result = runner.invoke(app, ["scan", *map(str, args), "--quiet"])
+    return result
+
+
+@pytest.fixture(scope="module")
+def shared_scan(tmp_path_factory):
+    if not SHARED_VIDEOS.is_dir():
+        pytest.skip("../shared/data/videos is absent")
+    out = tmp_path_factory.mktemp("shared_scan")
+    res = scan(SHARED_VIDEOS, "--out", out, "--segmenter", "none")
+    assert res.exit_code == 0, res.output
+    return out, res.output
+
+
+def test_version():
+    assert runner.invoke(app, ["--version"]).output.strip() == f"cornermine {__version__}"
+    proc = subprocess.run([sys.executable, "-m", "cornermine", "--version"],
+                          capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == f"cornermine {__version__}"
+
+
+@needs_shared_videos
+def test_scan_shared_clips_writes_tables_and_corpus(shared_scan):
+    out, output = shared_scan
+    tables = sorted((out / "scores").glob("*.parquet"))
+    assert len(tables) == 2
+    corpus = pd.read_parquet(out / "corpus.parquet")
+    assert corpus["eps"].min() == 0.0 and corpus["eps"].max() == 1.0
+    for vid, g in corpus.groupby("video_id"):
+        assert g["frame"].tolist() == list(range(len(g)))  # complete, 0-based
+        assert g["eps_prime"].iloc[:8].isna().all() and g["eps_prime"].iloc[8:].notna().all()
+        assert g["time_s"].iloc[25] == pytest.approx(1.0)  # both clips are 25 fps
+    assert set(corpus.groupby("video_id").size()) == {221, 38}
+    meta = json.loads(pq.read_schema(tables[0]).metadata[b"cornermine"])
+    assert meta["config"]["segmenter"] == "none"
+    assert meta["source"]["fps"] == 25.0 and meta["patch_grid"] == [8, 16]
+    assert meta["config"]["model_fingerprints"] == {"predictor": "flow-dis-medium-v1",
+                                                    "segmenter": "none"}
+    assert meta["cornermine_version"] == __version__
+    grid = np.stack(corpus.dropna(subset=["eps"])["patch_eps"].to_numpy())
+    assert grid.shape[1] == 8 * 16 and grid.min() == 0.0 and grid.max() == pytest.approx(1.0)
+    assert "top frames by eps" in output and "259 frames" in output
+
+
+@needs_shared_videos
+def test_rescan_skips_and_normalize_rebuilds_identically(shared_scan):
+    out, _ = shared_scan
+    before = pd.read_parquet(out / "corpus.parquet")
+    res = scan(SHARED_VIDEOS, "--out", out, "--segmenter", "none")
+    assert res.exit_code == 0 and "skipped 2 unchanged" in res.output
+    (out / "corpus.parquet").unlink()
+    res = runner.invoke(app, ["normalize", str(out)])
+    assert res.exit_code == 0, res.output
+    after = pd.read_parquet(out / "corpus.parquet")
+    pd.testing.assert_frame_equal(before, after)
+
+
+def _independent_eps_prime(path, size=(128, 64)):
+    """eq. 6 for x_hat_t = x_{t-1}, no blur, all pixels relevant, from scratch."""
+    cap = cv2.VideoCapture(str(path))
+    grey = []
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        grey.append(cv2.cvtColor(small, cv2.COLOR_RGB2GRAY).astype(np.float64))
+    grey = np.stack(grey)
+    h = grey.shape[1]
+    w = 1 - (h - 1 - np.arange(h)) / (h - 1)  # 1 - h_i/(H-1), h_i from the bottom
+    err = grey[1:] - grey[:-1]
+    return ((err**2) * w[None, :, None]).sum(axis=(1, 2))
+
+
+@needs_shared_videos
+def test_last_predictor_without_blur_matches_formula(tmp_path):
+    clip = SHARED_VIDEOS / "vd_test_video.mp4"
+    res = scan(clip, "--out", tmp_path, "--predictor", "last", "--blur", "0",
+               "--segmenter", "none", "--size", "128x64", "--history", "1")
+    assert res.exit_code == 0, res.output
+    got = pd.read_parquet(tmp_path / "corpus.parquet")["eps_prime"].to_numpy()
+    want = _independent_eps_prime(clip)
+    assert np.isnan(got[0])
+    np.testing.assert_allclose(got[1:], want, rtol=1e-9)
+    assert row_weights(64)[-1] == 1.0
+
+
+def test_sudden_object_near_bottom_scores_higher_than_calm(make_video, tmp_path):
+    video = make_video("drive/sudden.mp4", sudden_object_frames(n=28, appear_at=18, row=0.8))
+    res = scan(video.parent, "--out", tmp_path / "out", "--segmenter", "none", "--size", "256x128")
+    assert res.exit_code == 0, res.output
+    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet").set_index("frame")
+    calm = df.loc[8:17, "eps"]
+    assert df.loc[18, "eps"] == 1.0
+    assert df.loc[18, "eps"] > 10 * calm.max()
+
+
+def _flat_scene_with_box(row):
+    frames = []
+    for t in range(14):
+        f = np.full((128, 256, 3), 100, np.uint8)
+        if t >= 10:  # the same box, differing only in its height in the frame
+            cy = int(row * 128)
+            f[cy - 8:cy + 8, 112:144] = 250
+        frames.append(f)
+    return frames
+
+
+def test_same_change_scores_higher_near_bottom_than_top(make_video, tmp_path):
+    make_video("drive/bottom.mp4", _flat_scene_with_box(0.85))
+    make_video("drive/top.mp4", _flat_scene_with_box(0.15))
+    res = scan(tmp_path / "drive", "--out", tmp_path / "out", "--segmenter", "none",
+               "--predictor", "last", "--size", "256x128")
+    assert res.exit_code == 0, res.output
+    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet")
+    at = df[df["frame"] == 10].copy()
+    at.index = at["path"].str.extract(r"(\w+)\.mp4$")[0]
+    assert at.loc["bottom", "eps_prime"] > 3 * at.loc["top", "eps_prime"]
+    assert at.loc["bottom", "mse"] == pytest.approx(at.loc["top", "mse"], rel=0.05)
+
+
+def test_image_sequence_folder(tmp_path):
+    seq = tmp_path / "cityscapes_demo" / "stuttgart_00"
+    seq.mkdir(parents=True)
+    for i, f in enumerate(sudden_object_frames(n=12, h=64, w=128, appear_at=9)):
+        cv2.imwrite(str(seq / f"stuttgart_00_{i:06d}_leftImg8bit.png"), f)
+    res = scan(tmp_path / "cityscapes_demo", "--out", tmp_path / "out", "--segmenter", "none",
+               "--image-fps", "17", "--size", "128x64", "--history", "2")
+    assert res.exit_code == 0, res.output
+    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet")
+    assert len(df) == 12 and df["time_s"].iloc[-1] == pytest.approx(11 / 17)
+    assert df["eps"].idxmax() == 9
+
+
+def test_new_video_is_scanned_alone_and_corpus_renormalised(make_video, tmp_path):
+    make_video("a/calm.mp4", [textured_background(64, 128, 1)] * 12)
+    out = tmp_path / "out"
+    assert scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64").exit_code == 0
+    make_video("a/sudden.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=10))
+    res = scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64")
+    assert res.exit_code == 0 and "scanned 1 video(s), skipped 1 unchanged" in res.output
+    df = pd.read_parquet(out / "corpus.parquet")
+    assert df["video_id"].nunique() == 2 and df["eps"].max() == 1.0
+
+
+def test_mixed_configurations_are_refused(make_video, tmp_path):
+    make_video("a/one.mp4", [textured_background(64, 128, s) for s in range(10)])
+    make_video("b/two.mp4", [textured_background(64, 128, s) for s in range(10)])
+    out = tmp_path / "out"
+    assert scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64").exit_code == 0
+    res = scan(tmp_path / "b", "--out", out, "--segmenter", "none", "--size", "128x64", "--blur", "0")
+    assert res.exit_code != 0
+    assert "different configurations" in res.output
+
+
+@pytest.mark.parametrize("flag,value,needle", [
+    ("--size", "big", "WIDTHxHEIGHT"),
+    ("--batch", "0", "--batch"),
+    ("--history", "0", "--history"),
+    ("--patch", "999", "--patch"),
+    ("--predictor", "magic", "--predictor"),
+    ("--relevant", "dragon", "dragon"),
+])
+def test_bad_flags_give_one_line_errors(tmp_path, flag, value, needle):
+    res = scan(tmp_path, "--out", tmp_path / "out", "--segmenter", "none", flag, value)
+    assert res.exit_code == 2
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0]
