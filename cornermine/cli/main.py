@@ -10,8 +10,10 @@ from enum import Enum
 import typer
 
 from .. import __version__
+from . import models as models_cmd
 from . import normalize as normalize_cmd
 from . import scan as scan_cmd
+from . import segment as segment_cmd
 from .common import setup_logging
 
 app = typer.Typer(
@@ -49,6 +51,8 @@ def main(
 # One line per command; keep them in pipeline order.
 app.command("scan")(scan_cmd.scan_cli)
 app.command("normalize")(normalize_cmd.normalize_cli)
+app.command("segment")(segment_cmd.segment_cli)
+app.add_typer(models_cmd.app, name="models")
 
 
 def run() -> None:

@@ -1,0 +1,80 @@
+"""``cornermine models list|import|download``: which pretrained weights exist, where they
+are, and how to bring them onto an air-gapped machine."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..models import registry
+from .common import handle_errors
+
+app = typer.Typer(name="models", help="Pretrained segmentation weights: list, import, download.",
+                  no_args_is_help=True, add_completion=False)
+
+
+def locations() -> registry.ModelLocations:
+    """Model folders from this process's environment (the CLI is the one place that reads it)."""
+    return registry.default_locations(os.environ)
+
+
+def format_rows(rows: list[dict[str, str]]) -> str:
+    """One block per model: name, location, sha256, licence."""
+    lines = []
+    for r in rows:
+        where = f" ({r['where']})" if r["location"] not in ("missing", "corrupt") else ""
+        if r["location"] == "missing":
+            where = " (downloaded on first use, or 'cornermine models import FILE')"
+        if r["location"] == "corrupt":
+            where = f": {r['where']}"
+        lines += [r["name"], f"  location: {r['location']}{where}", f"  sha256:   {r['sha256']}",
+                  f"  licence:  {r['licence']}", f"  url:      {r['url']}"]
+    return "\n".join(lines)
+
+
+@app.command("list")
+@handle_errors
+def list_cli(as_json: bool = typer.Option(False, "--json", help="One JSON object per line.")) -> None:
+    """Show every known model, where its weights were found, its sha256 and licence.
+
+    Example: CORNERMINE_MODELS=/opt/models cornermine models list
+    """
+    rows = registry.list_models(locations())
+    if as_json:
+        for r in rows:
+            typer.echo(json.dumps(r))
+    else:
+        typer.echo(format_rows(rows))
+
+
+@app.command("import")
+@handle_errors
+def import_cli(
+    file: Path = typer.Argument(..., help="A weights file copied from a machine with internet."),
+    name: Optional[str] = typer.Option(None, help="Model name; default: the one whose sha256 matches."),
+) -> None:
+    """Verify FILE's sha256 against the known models and copy it into the user cache.
+
+    Example: cornermine models import ./espnetv2_s_2.0_city_1024x512.pth
+    """
+    card, dest = registry.import_weights(file, locations().cache_dir, name=name)
+    typer.echo(f"imported {card.name} (sha256 {card.sha256[:12]}) -> {dest}")
+
+
+@app.command("download")
+@handle_errors
+def download_cli(
+    name: str = typer.Argument("espnetv2", help="Model name or alias."),
+) -> None:
+    """Fetch a model's weights into the user cache now (verified), instead of on first use.
+
+    Example: cornermine models download espnetv2
+    """
+    card = registry.get_card(name)
+    loc = locations()
+    path = registry.resolve_weights(card, models_dir=loc.models_dir, cache_dir=loc.cache_dir)
+    typer.echo(f"{card.name}: {path}")

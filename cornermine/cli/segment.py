@@ -1,0 +1,114 @@
+"""``cornermine segment``: colour-coded Cityscapes overlays of an image or video, to see
+what the segmentation model sees."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+import typer
+
+from ..config import ScanConfig, parse_scales, parse_size
+from ..errors import InputError, UsageError
+from ..models.registry import ModelLocations, default_locations
+from ..segment import build_segmenter, overlay
+from ..video import IMAGE_EXTS, discover, iter_chunks
+from .common import handle_errors
+
+
+def _write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
+    img = rgb_or_labels if rgb_or_labels.ndim == 2 else cv2.cvtColor(rgb_or_labels, cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise InputError(f"cannot encode {path.name} as PNG")
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, path)
+
+
+def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int):
+    """(frame index, (H, W, 3) uint8 RGB) pairs of the selected frames."""
+    if source.suffix.lower() in IMAGE_EXTS:
+        bgr = cv2.imread(str(source), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError(f"{source} is not a readable image")
+        yield 0, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return
+    refs = discover([source])
+    if len(refs) != 1 or refs[0].kind != "file":
+        raise UsageError(f"{source}: give one image or one video file")
+    wanted = set(frames) if frames else None
+    done = 0
+    for chunk in iter_chunks(refs[0], batch=8):
+        for idx, rgb in zip(chunk.frame.tolist(), chunk.rgb):
+            if (idx in wanted) if wanted is not None else idx % every == 0:
+                yield idx, rgb
+                done += 1
+                if done >= max_frames or (wanted is not None and done == len(wanted)):
+                    return
+
+
+def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
+                  frames: list[int] | None = None, every: int = 25, max_frames: int = 20,
+                  alpha: float = 0.5, locations: ModelLocations | None = None) -> list[Path]:
+    """Segment selected frames of ``source`` and write, per frame, ``<stem>_f<frame>.png``
+    (overlay at source resolution) and ``<stem>_f<frame>_labels.png`` (uint8 trainIds,
+    255 = void). Returns the written paths.
+
+    frames: explicit 0-based frame indices; else every ``every``-th frame, at most
+    ``max_frames``. alpha: weight of the class colours in the overlay, 0..1.
+    """
+    source, out = Path(source), Path(out)
+    if not source.is_file():
+        raise UsageError(f"no such image or video file: {source}")
+    if not (0.0 <= alpha <= 1.0) or every < 1 or max_frames < 1:
+        raise UsageError("--alpha must lie in 0..1, --every and --max-frames must be >= 1")
+    segmenter = build_segmenter(cfg, locations=locations)  # fails before decoding anything
+    if segmenter.name == "none":
+        raise UsageError("cornermine segment needs a segmentation model, not --segmenter none")
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for idx, rgb in _frames(source, frames, every, max_frames):
+        labels = segmenter.segment(rgb[None], rgb.shape[:2])[0]
+        base = out / f"{source.stem}_f{idx:06d}"
+        _write_png(base.with_name(base.name + ".png"), overlay(rgb, labels, alpha))
+        _write_png(base.with_name(base.name + "_labels.png"), labels)
+        written += [base.with_name(base.name + ".png"), base.with_name(base.name + "_labels.png")]
+    if not written:
+        raise InputError(f"{source}: none of the requested frames exist")
+    return written
+
+
+@handle_errors
+def segment_cli(
+    source: Path = typer.Argument(..., help="An image (.png/.jpg) or a video file."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for the overlay and label PNGs."),
+    segmenter: str = typer.Option("espnetv2", help="espnetv2 | torchscript:PATH | export:PATH.pt2 | onnx:PATH"),
+    seg_size: str = typer.Option("1024x512", help="Segmentation input size WxH."),
+    seg_scales: str = typer.Option("1", help="Multi-scale inference, e.g. 0.75,1,1.25."),
+    seg_weights: Optional[Path] = typer.Option(None, help="Segmentation weights file (skips model lookup)."),
+    class_map: Optional[Path] = typer.Option(None, help="JSON file mapping model outputs to Cityscapes trainIds."),
+    device: str = typer.Option("auto", help="auto | cpu | cuda"),
+    frames: Optional[str] = typer.Option(None, help="Comma-separated 0-based frame indices, e.g. 0,20."),
+    every: int = typer.Option(25, help="Without --frames: every N-th frame."),
+    max_frames: int = typer.Option(20, help="At most this many frames."),
+    alpha: float = typer.Option(0.5, help="Colour weight in the overlay, 0..1."),
+) -> None:
+    """Write colour-coded Cityscapes overlays (and trainId label PNGs) of SOURCE into OUT.
+
+    Example: cornermine segment drive.mp4 --out /tmp/seg --frames 0,250 --seg-size 512x256
+    """
+    try:
+        picked = [int(f) for f in frames.split(",") if f.strip()] if frames else None
+    except ValueError:
+        raise UsageError(f"--frames must be comma-separated integers, got {frames!r}") from None
+    cfg = ScanConfig(segmenter=segmenter, seg_size=parse_size(seg_size), seg_scales=parse_scales(seg_scales),
+                     seg_weights=str(seg_weights) if seg_weights else None,
+                     class_map=str(class_map) if class_map else None, device=device)
+    paths = segment_media(source, out, cfg, frames=picked, every=every, max_frames=max_frames,
+                          alpha=alpha, locations=default_locations(os.environ))
+    for p in paths:
+        typer.echo(str(p))
