@@ -1,0 +1,34 @@
+"""Machine facts printed next to every benchmark figure."""
+
+from __future__ import annotations
+
+import os
+import platform
+import resource
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def machine_line() -> str:
+    """One line: CPU model, cores, memory, Python, torch and OpenCV versions."""
+    import cv2
+    import torch
+
+    mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    return (f"machine: {cpu_model()}, {os.cpu_count()} cores, {mem:.0f} GiB RAM; "
+            f"Python {platform.python_version()}, torch {torch.__version__} "
+            f"({torch.get_num_threads()} threads), OpenCV {cv2.__version__}")
+
+
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process so far, in MiB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
