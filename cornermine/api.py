@@ -3,38 +3,53 @@
 >>> from cornermine import ScanConfig, scan, read_corpus
 >>> summary = scan(["/data/drives"], "/data/cm_out", ScanConfig(segmenter="none"))
 >>> df = read_corpus("/data/cm_out")          # one row per frame, with eps
+
+A scan holds the lock on OUT (:mod:`cornermine.lock`) for its whole run,
+skips videos whose table matches their content and configuration, records
+failed videos in ``OUT/errors.parquet`` and goes on, and appends its start
+and end to ``OUT/runs.jsonl`` (read by :func:`status`).
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import math
+import os
 import sys
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
 import pandas as pd
 import pyarrow.parquet as pq
-from tqdm import tqdm
 
 from .config import ScanConfig, config_hash
-from .errors import CornermineError, DiskFullError, InputError, StoreError
+from .errors import DiskFullError, StoreError, UsageError
+from .lock import OutLock, holder_alive, read_holder
 from .normalize import build_corpus
-from .pipeline import VideoResult, process_video
+from .pipeline import FLUSH_FRAMES, INPUT_STAGES, Job, Outcome, Task
 from .predict import build_predictor
 from .segment import build_segmenter
 from .store import (
-    CORPUS_FILE, read_errors, read_meta, video_table_path, video_tables, write_errors,
+    CORPUS_FILE, append_run, drop_parts, index_entry, read_errors, read_index, read_meta,
+    read_runs, stat_key, sweep_temporaries, video_table_path, video_tables, videos_in_progress,
+    write_errors, write_index,
 )
-from .video import VideoRef, discover, file_fingerprint
+from .video import VideoRef, discover, file_fingerprint, same_content
 
 log = logging.getLogger(__name__)
 
 
 @dataclass
 class ScanSummary:
-    """What a scan did. ``fps`` is scored-and-decoded frames per wall second."""
+    """What a scan did. ``fps`` is scored-and-decoded frames per wall second.
+
+    ``videos_failed`` counts every discovered video in the failed state, also
+    those that failed before and were not retried because they are unchanged.
+    """
 
     out: Path
     videos_found: int = 0
@@ -42,11 +57,13 @@ class ScanSummary:
     videos_skipped: int = 0
     videos_failed: int = 0
     videos_pruned: int = 0
+    videos_pending: int = 0
     frames_scanned: int = 0
     seconds: float = 0.0
     failures: list[dict] = field(default_factory=list)
     corpus: dict = field(default_factory=dict)
     top: list[dict] = field(default_factory=list)
+    run_id: str = ""
 
     @property
     def fps(self) -> float:
@@ -68,7 +85,7 @@ def is_done(out: Path, ref: VideoRef, chash: str, fingerprint: dict) -> bool:
         meta = read_meta(path)
     except StoreError:
         return False
-    return meta.get("config_hash") == chash and meta.get("fingerprint") == fingerprint
+    return meta.get("config_hash") == chash and same_content(meta.get("fingerprint"), fingerprint)
 
 
 def resolve_models(cfg: ScanConfig):
@@ -80,88 +97,275 @@ def resolve_models(cfg: ScanConfig):
     return cfg.replace(model_fingerprints=fps), predictor, segmenter
 
 
+def check_out(out: str | Path) -> Path:
+    """OUT as an absolute path, created if needed; UsageError if it cannot be a folder."""
+    out = Path(out).expanduser().absolute()
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out} is not writable")
+    return out
+
+
+def _error_row(ref: VideoRef, stage: str, reason: str, fingerprint: dict | None, chash: str) -> dict:
+    return {"video_id": ref.video_id, "path": str(ref.path), "stage": stage, "reason": reason,
+            "fingerprint": json.dumps(fingerprint or {}, sort_keys=True), "config_hash": chash}
+
+
+def _row_fingerprint(row: dict | None) -> dict:
+    try:
+        return json.loads(row["fingerprint"]) if row else {}
+    except (ValueError, TypeError):
+        return {}
+
+
+class _Planner:
+    """Sorts discovered videos into done (skip), known failures and work to do.
+
+    An unchanged video is recognised from ``index.parquet`` by two stats (the
+    source's and its table's) without hashing it or opening its table; only a
+    video whose stats moved is hashed and checked against its table's footer.
+    """
+
+    def __init__(self, out: Path, chash: str, retry_failed: bool, min_age: float) -> None:
+        self.out, self.chash = out, chash
+        self.retry_failed, self.min_age = retry_failed, min_age
+        self.old_index = read_index(out)
+        self.old_errors = {r["video_id"]: r for r in read_errors(out).to_pylist()}
+        self.index: dict[str, dict] = {}
+        self.errors: dict[str, dict] = {}
+        self.tasks: list[Task] = []
+        self.skipped = self.pending = 0
+        self.now = time.time()
+
+    def add(self, ref: VideoRef) -> None:
+        key = stat_key(ref.path) if ref.kind == "file" else None
+        if ref.kind == "file" and key is None:
+            self.errors[ref.video_id] = _error_row(ref, "discover", "file disappeared", None,
+                                                   self.chash)
+            return
+        if key and self.min_age and self.now - key[1] / 1e9 < self.min_age:
+            self.pending += 1  # probably still being recorded; next run takes it
+            return
+        entry = self.old_index.get(ref.video_id)
+        if key and entry and self._fresh(entry, key, ref):
+            self.index[ref.video_id] = entry
+            self.skipped += 1
+            return
+        try:
+            fp = self._fingerprint(ref, key)
+        except OSError as exc:
+            reason = f"cannot read: {exc.strerror or exc}"
+            self.errors[ref.video_id] = _error_row(ref, "open", reason, None, self.chash)
+            return
+        self._decide(ref, fp)
+
+    def _fresh(self, entry: dict, key: tuple[int, int], ref: VideoRef) -> bool:
+        table = stat_key(video_table_path(self.out, ref.video_id))
+        return (entry["config_hash"] == self.chash and (entry["size"], entry["mtime_ns"]) == key
+                and table == (entry["table_size"], entry["table_mtime_ns"]))
+
+    def _fingerprint(self, ref: VideoRef, key: tuple[int, int] | None) -> dict:
+        prev = _row_fingerprint(self.old_errors.get(ref.video_id))
+        if key and prev and (prev.get("size"), prev.get("mtime_ns")) == key:
+            return prev  # a known failure with unchanged stats: no need to hash it again
+        return file_fingerprint(ref.path)
+
+    def _decide(self, ref: VideoRef, fp: dict) -> None:
+        vid = ref.video_id
+        table = video_table_path(self.out, vid)
+        if is_done(self.out, ref, self.chash, fp):
+            entry = index_entry(vid, ref.rel_path, str(ref.path), fp, self.chash, table)
+            if entry:
+                self.index[vid] = entry
+            self.skipped += 1
+            return
+        prev = self.old_errors.get(vid)
+        if (prev and not self.retry_failed and prev["stage"] in INPUT_STAGES
+                and prev["config_hash"] == self.chash and same_content(_row_fingerprint(prev), fp)):
+            self.errors[vid] = {**prev, "fingerprint": json.dumps(fp, sort_keys=True)}
+            return
+        self.tasks.append(Task(ref, fp))
+
+
+def plan(out: Path, refs: list[VideoRef], rejects: list, chash: str, *,
+         retry_failed: bool = False, min_age: float = 0.0) -> _Planner:
+    """Classify every discovered (and rejected) video; see :class:`_Planner`."""
+    planner = _Planner(out, chash, retry_failed, min_age)
+    for r in rejects:
+        planner.errors[r.ref.video_id] = _error_row(r.ref, "discover", r.reason, None, chash)
+    for ref in refs:
+        planner.add(ref)
+    leftover = videos_in_progress(out) & set(planner.index)
+    for vid in leftover:  # killed after its table was committed, before clean-up
+        drop_parts(out, vid)
+    return planner
+
+
 def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = None, *,
-         progress: bool | None = None, prune: bool = False) -> ScanSummary:
+         progress: bool | None = None, prune: bool = False, wait: float = 0.0,
+         executor: str = "local", address: str | None = None, workers: int = 0,
+         checkpoint_frames: int = FLUSH_FRAMES, retry_failed: bool = False,
+         min_age: float = 0.0) -> ScanSummary:
     """Scan every video below ``roots`` into ``out`` and rebuild the corpus.
 
     Videos whose table already matches their content and the configuration
-    are skipped. A video that fails is recorded in ``out/errors.parquet``
-    and the scan goes on. Returns a :class:`ScanSummary`.
+    are skipped; a failed, unchanged video is not retried unless
+    ``retry_failed``; videos modified less than ``min_age`` seconds ago are
+    left for the next run. A video that fails is recorded in
+    ``out/errors.parquet`` and the scan goes on. ``wait``: seconds to wait for
+    the lock on ``out`` (LockError, exit 4, when it stays busy). ``executor``
+    is ``local`` or ``ray`` (``address``, ``workers``: see
+    :mod:`cornermine.executors.ray`). Raises DiskFullError when OUT fills up.
     """
+    from .executors import EXECUTORS
+
+    if executor not in EXECUTORS:
+        raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     cfg = cfg or ScanConfig()
-    out = Path(out)
-    t0 = time.perf_counter()
-    refs = discover(roots)
-    cfg, predictor, segmenter = resolve_models(cfg)
-    chash = config_hash(cfg)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = ScanSummary(out=out, videos_found=len(refs))
-    show = _show_progress(progress)
-    errors = [r for r in read_errors(out).to_pylist()
-              if r["video_id"] not in {ref.video_id for ref in refs}]
-    with tqdm(total=len(refs), desc="videos", unit="video", disable=not show, position=0) as vbar:
-        for ref in refs:
-            vbar.set_postfix_str(ref.rel_path[-40:])
-            try:
-                fingerprint = file_fingerprint(ref.path)
-            except OSError as exc:
-                errors.append(_failure(ref, "discover", f"cannot read: {exc.strerror}", {}, chash))
-                summary.videos_failed += 1
-                vbar.update()
-                continue
-            if is_done(out, ref, chash, fingerprint):
-                summary.videos_skipped += 1
-                vbar.update()
-                continue
-            try:
-                result = _run_one(ref, out, cfg, chash, fingerprint, predictor, segmenter, show)
-            except DiskFullError:
-                raise
-            except InputError as exc:
-                errors.append(_failure(ref, "decode", str(exc), fingerprint, chash))
-                summary.videos_failed += 1
-            except CornermineError as exc:
-                errors.append(_failure(ref, "score", str(exc), fingerprint, chash))
-                summary.videos_failed += 1
-            else:
-                summary.videos_scanned += 1
-                summary.frames_scanned += result.frames
-            vbar.update()
-    if prune:
-        summary.videos_pruned = prune_missing(out, refs)
-    write_errors(out, errors)
-    summary.failures = [e for e in errors if e["video_id"] in {r.video_id for r in refs}]
-    summary.corpus = build_corpus(out)
-    summary.top = top_frames(out, 5)
-    summary.seconds = time.perf_counter() - t0
+    out = check_out(out)
+    with OutLock(out, wait, command="cornermine scan"):
+        t0 = time.perf_counter()
+        rejects: list = []
+        refs = discover(roots, rejects=rejects)
+        cfg, predictor, segmenter = resolve_models(cfg)
+        chash = config_hash(cfg)
+        summary = ScanSummary(out=out, videos_found=len(refs) + len(rejects),
+                              run_id=uuid.uuid4().hex[:12])
+        append_run(out, {"event": "start", "run_id": summary.run_id, "config_hash": chash,
+                         "roots": [str(Path(r).absolute()) for r in roots],
+                         "executor": executor, "videos_found": summary.videos_found})
+        status = "error"
+        try:
+            _scan_locked(summary, out, refs, rejects, cfg, chash, (predictor, segmenter), prune,
+                         dict(executor=executor, address=address, workers=workers,
+                              checkpoint_frames=checkpoint_frames, retry_failed=retry_failed,
+                              min_age=min_age, progress=_show_progress(progress)))
+            status = "partial" if summary.failures else "ok"
+        except DiskFullError:
+            status = "disk_full"
+            raise
+        finally:
+            summary.seconds = time.perf_counter() - t0
+            _log_end(out, summary, status)
     return summary
 
 
-def _run_one(ref, out, cfg, chash, fingerprint, predictor, segmenter, show) -> VideoResult:
-    with tqdm(desc=ref.rel_path[-30:], unit="frame", disable=not show, position=1,
-              leave=False) as fbar:
-        return process_video(ref, out, cfg, chash, fingerprint, predictor, segmenter,
-                             on_frames=fbar.update)
+def _scan_locked(summary: ScanSummary, out: Path, refs, rejects, cfg, chash, models, prune,
+                 opts: dict) -> None:
+    from .executors import EXECUTORS
+
+    sweep_temporaries(out)
+    planner = plan(out, refs, rejects, chash, retry_failed=opts["retry_failed"],
+                   min_age=opts["min_age"])
+    summary.videos_skipped, summary.videos_pending = planner.skipped, planner.pending
+    by_id = {t.ref.video_id: t for t in planner.tasks}
+    log.info("scan plan: %d to scan, %d unchanged, %d known failures, %d pending",
+             len(planner.tasks), planner.skipped, len(planner.errors), planner.pending)
+
+    def on_result(o: Outcome) -> None:
+        _record(out, summary, planner, by_id[o.video_id], o, chash)
+
+    job = Job(str(out), cfg, chash, opts["checkpoint_frames"])
+    try:
+        EXECUTORS[opts["executor"]](job, planner.tasks, on_result, models=models,
+                                    progress=opts["progress"], address=opts["address"],
+                                    workers=opts["workers"])
+    finally:
+        _save_state(out, planner, {r.video_id for r in refs} | {r.ref.video_id for r in rejects},
+                    prune, summary)
+    summary.videos_failed = len(summary.failures)
+    summary.corpus = build_corpus(out)
+    summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
 
 
-def _failure(ref: VideoRef, stage: str, reason: str, fingerprint: dict, chash: str) -> dict:
-    log.warning("%s failed at %s: %s", ref.path, stage, reason)
-    return {"video_id": ref.video_id, "path": str(ref.path), "stage": stage, "reason": reason,
-            "fingerprint": str(fingerprint), "config_hash": chash}
+def _record(out: Path, summary: ScanSummary, planner: _Planner, task: Task, o: Outcome,
+            chash: str) -> None:
+    """Book one outcome: index entry on success, error row (and no stale table) on failure."""
+    ref, vid = task.ref, task.ref.video_id
+    if o.disk_full:
+        raise DiskFullError(o.reason)
+    if o.ok:
+        planner.errors.pop(vid, None)
+        entry = index_entry(vid, ref.rel_path, str(ref.path), task.fingerprint, chash,
+                            video_table_path(out, vid))
+        if entry:
+            planner.index[vid] = entry
+        summary.videos_scanned += 1
+        summary.frames_scanned += o.frames
+        log.info("video finished: %s (%d frames in %.1f s, %.1f frames/s)", ref.path, o.frames,
+                 o.seconds, o.frames / o.seconds if o.seconds else 0.0,
+                 extra={"event": "video_finished", "video_id": vid, "frames": o.frames})
+        return
+    planner.errors[vid] = _error_row(ref, o.stage, o.reason, task.fingerprint, chash)
+    # Whatever table the video had describes bytes or a config that are gone.
+    video_table_path(out, vid).unlink(missing_ok=True)
+    log.warning("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
+                extra={"event": "video_failed", "video_id": vid, "stage": o.stage})
 
 
-def prune_missing(out: Path, refs: list[VideoRef]) -> int:
-    """Delete tables of videos that were not discovered; returns how many."""
-    keep = {r.video_id for r in refs}
-    gone = [p for p in video_tables(out) if p.stem not in keep]
+def _save_state(out: Path, planner: _Planner, discovered: set[str], prune: bool,
+                summary: ScanSummary) -> None:
+    """Write errors.parquet and index.parquet; drop vanished videos with ``prune``."""
+    if prune:
+        summary.videos_pruned = prune_missing(out, discovered)
+    tables = {p.stem for p in video_tables(out)}
+    errors = {k: v for k, v in planner.old_errors.items()
+              if k not in discovered and (not prune)}
+    errors.update(planner.errors)
+    summary.failures = sorted((e for k, e in errors.items() if k in discovered),
+                              key=lambda e: e["path"])
+    index = {k: v for k, v in planner.old_index.items() if k not in discovered and k in tables}
+    index.update({k: v for k, v in planner.index.items() if k in tables})
+    if errors != planner.old_errors or set(errors) != set(planner.old_errors):
+        write_errors(out, list(errors.values()))
+    if index != planner.old_index:
+        write_index(out, index)
+
+
+def _log_end(out: Path, s: ScanSummary, status: str) -> None:
+    record = {"event": "end", "run_id": s.run_id, "status": status, "seconds": round(s.seconds, 3),
+              "videos_found": s.videos_found, "videos_scanned": s.videos_scanned,
+              "videos_skipped": s.videos_skipped, "videos_failed": s.videos_failed,
+              "videos_pending": s.videos_pending, "videos_pruned": s.videos_pruned,
+              "frames_scanned": s.frames_scanned, "fps": round(s.fps, 3)}
+    log.info("scan %s: %d scanned, %d unchanged, %d failed, %d frames in %.1f s", status,
+             s.videos_scanned, s.videos_skipped, s.videos_failed, s.frames_scanned, s.seconds,
+             extra={"event": "scan_finished", **record})
+    try:
+        append_run(out, record)
+    except DiskFullError:
+        if status != "disk_full":
+            raise
+
+
+def prune_missing(out: Path, keep: set[str] | list[VideoRef]) -> int:
+    """Delete tables (and progress) of videos not in ``keep``; returns how many tables."""
+    keep_ids = {k.video_id if isinstance(k, VideoRef) else k for k in keep}
+    gone = [p for p in video_tables(out) if p.stem not in keep_ids]
     for p in gone:
         p.unlink()
+    for vid in videos_in_progress(out) - keep_ids:
+        drop_parts(out, vid)
+    if gone:
+        log.info("pruned %d table(s) of videos that no longer exist", len(gone))
     return len(gone)
 
 
-def normalize(out: str | Path) -> dict:
-    """Rebuild ``out/corpus.parquet`` from stored eps' without running any model."""
-    return build_corpus(Path(out))
+def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False) -> dict:
+    """Rebuild ``out/corpus.parquet`` from stored eps' without running any model.
+
+    Holds the lock on ``out``; ``force`` rebuilds even when no table changed.
+    """
+    out = Path(out)
+    if not out.is_dir():
+        raise UsageError(f"{out} is not an output folder of a scan")
+    with OutLock(out, wait, command="cornermine normalize"):
+        return build_corpus(out, force=force)
 
 
 def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
@@ -176,3 +380,90 @@ def top_frames(out: str | Path, k: int = 5) -> list[dict]:
     """The k frames with the highest eps in the corpus."""
     df = read_corpus(out, columns=["path", "frame", "time_s", "eps", "eps_prime"])
     return df.dropna(subset=["eps"]).nlargest(k, "eps").to_dict("records")
+
+
+def wait_seconds(wait: bool, timeout: float) -> float:
+    """The CLI's ``--wait``/``--wait-timeout`` as seconds for :class:`OutLock`."""
+    return (timeout if math.isfinite(timeout) else math.inf) if wait else 0.0
+
+
+def status(out: str | Path, *, list_limit: int = 20) -> dict:
+    """What OUT holds and what the last run did, without taking the lock.
+
+    Keys: ``scanned`` (videos with a table), ``failed``, ``pending`` (found
+    below the last run's roots but neither done for its configuration nor
+    failed; None if no run is recorded), ``frames``/``scored_frames`` of the
+    corpus, ``last_run`` (start/end times, seconds, fps, counts, status:
+    ok, partial, disk_full, error, running or interrupted), ``last_busy_run``
+    (time, seconds and fps of the last run that scanned frames), ``running`` (the
+    lock holder while a run is in progress), ``roots``, and up to
+    ``list_limit`` ``failed_videos`` and ``pending_videos``.
+    """
+    out = Path(out)
+    if not out.is_dir():
+        raise UsageError(f"{out} is not an output folder of a scan")
+    errors = read_errors(out).to_pylist()
+    runs = read_runs(out)
+    start = next((r for r in reversed(runs) if r.get("event") == "start"), None)
+    end = next((r for r in reversed(runs) if r.get("event") == "end"
+                and start and r.get("run_id") == start.get("run_id")), None)
+    holder = read_holder(out)
+    running = holder if holder and holder_alive(holder) is not False else None
+    pending = _pending(out, start, {e["video_id"] for e in errors}) if start else None
+    try:
+        corpus = read_meta(out / CORPUS_FILE) if (out / CORPUS_FILE).exists() else {}
+    except StoreError:
+        corpus = {}
+    last = None
+    if start:
+        state = end["status"] if end else ("running" if running else "interrupted")
+        last = {"run_id": start.get("run_id"), "started": _iso(start.get("time")),
+                "finished": _iso(end.get("time")) if end else None, "status": state}
+        for k in ("seconds", "fps", "frames_scanned", "videos_scanned", "videos_skipped",
+                  "videos_failed"):
+            last[k] = end.get(k) if end else None
+    busy = next((r for r in reversed(runs) if r.get("event") == "end"
+                 and r.get("frames_scanned")), None)
+    return {
+        "out": str(out), "scanned": len(video_tables(out)), "failed": len(errors),
+        "pending": None if pending is None else len(pending),
+        "frames": corpus.get("n_frames", 0), "scored_frames": corpus.get("n_scored_frames", 0),
+        "roots": start.get("roots") if start else None, "last_run": last, "running": running,
+        "last_busy_run": None if busy is None else {
+            "finished": _iso(busy.get("time")), "seconds": busy.get("seconds"),
+            "fps": busy.get("fps"), "frames_scanned": busy.get("frames_scanned")},
+        "failed_videos": [{k: e[k] for k in ("path", "stage", "reason")} for e in errors][:list_limit],
+        "pending_videos": (pending or [])[:list_limit],
+    }
+
+
+def _pending(out: Path, start: dict, failed: set[str]) -> list[str]:
+    """Paths below the recorded roots that the next run would scan (by stats, no hashing)."""
+    roots = [r for r in start.get("roots", []) if Path(r).exists()]
+    index = read_index(out)
+    chash = start.get("config_hash")
+    todo = []
+    for ref in discover(roots) if roots else []:
+        if ref.video_id in failed:
+            continue
+        entry, key = index.get(ref.video_id), stat_key(ref.path)
+        table = video_table_path(out, ref.video_id)
+        if entry and entry["config_hash"] == chash and key == (entry["size"], entry["mtime_ns"]) \
+                and stat_key(table) == (entry["table_size"], entry["table_mtime_ns"]):
+            continue
+        if table.exists() and ref.kind == "file":
+            try:
+                meta = read_meta(table)
+            except StoreError:
+                meta = {}
+            fp = meta.get("fingerprint") or {}
+            if meta.get("config_hash") == chash and key == (fp.get("size"), fp.get("mtime_ns")):
+                continue
+        todo.append(str(ref.path))
+    return todo
+
+
+def _iso(t: float | None) -> str | None:
+    if t is None:
+        return None
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t))

@@ -20,7 +20,10 @@ import pyarrow.parquet as pq
 from . import __version__
 from .errors import StoreError
 from .score import minmax_normalize
-from .store import CORPUS_FILE, VIDEO_SCHEMA, read_meta, video_tables, with_meta, write_batches_atomic
+from .store import (
+    CORPUS_FILE, VIDEO_SCHEMA, read_meta, tables_digest, video_tables, with_meta,
+    write_batches_atomic,
+)
 
 log = logging.getLogger(__name__)
 
@@ -97,14 +100,25 @@ def normalize_table(table: pa.Table, ext: Extremes) -> pa.Table:
     return table.append_column("eps", eps_arr).append_column("patch_eps", patch_eps)
 
 
-def build_corpus(out: Path) -> dict:
+def build_corpus(out: Path, force: bool = False) -> dict:
     """Rebuild ``OUT/corpus.parquet`` from the stored per-video tables.
 
     Returns the corpus metadata (also stored in the file): the extremes,
     counts, configuration and the list of videos with their source facts.
+    When no table was added, removed or rewritten since the last build (the
+    ``inputs_digest`` in the corpus metadata), the corpus is left as it is
+    unless ``force``.
     """
     out = Path(out)
     tables = video_tables(out)
+    digest = tables_digest(tables, f"{__version__}:{CORPUS_SCHEMA}")
+    if not force and (out / CORPUS_FILE).exists():
+        try:
+            current = read_meta(out / CORPUS_FILE)
+        except StoreError:
+            current = {}
+        if current.get("inputs_digest") == digest:
+            return current
     metas = [read_meta(p) for p in tables]
     chash = check_compatible(metas, tables)
     ext = corpus_extremes(tables)
@@ -118,6 +132,7 @@ def build_corpus(out: Path) -> dict:
         "eps_prime_min": ext.lo, "eps_prime_max": ext.hi,
         "patch_eps_prime_min": ext.patch_lo, "patch_eps_prime_max": ext.patch_hi,
         "n_videos": len(tables), "n_frames": ext.n_frames, "n_scored_frames": ext.n_scored,
+        "inputs_digest": digest,
         "videos": [{k: metas[i][k] for k in ("video_id", "path", "rel_path", "kind", "source")}
                    for i in order],
     }

@@ -2,18 +2,31 @@
 
 ``process_video`` streams the video in chunks, scores every frame that has
 n predecessors, and commits its rows in parts of about ``flush_frames``
-frames. A killed scan resumes a video from its last committed part: the
-video is decoded again from the start (cheap), but segmentation and
-prediction run only for frames that are not yet committed.
+frames (``--checkpoint-frames``, default 512: the resume granularity, so a
+kill loses at most that many frames of model work per video in progress).
+A killed scan resumes a video from its last committed part: the video is
+decoded again from the start (cheap), but segmentation and prediction run
+only for frames that are not yet committed. Part boundaries fall on chunk
+boundaries, so a resumed video sees exactly the batches of an uninterrupted one.
+
+A video fails as a whole: any error is raised as :class:`VideoFailure` with
+the stage it happened in, and its parts are removed, so no partial rows of
+it ever reach the corpus. A video whose decoding stops short of the frame
+count its container declares (a truncated or corrupt file) is such a failure.
+
+:class:`VideoWorker` holds the models once and turns one :class:`Task` into
+an :class:`Outcome`; the executors run workers locally or on Ray.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -21,19 +34,56 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .config import ScanConfig
-from .errors import InputError
+from .errors import CornermineError, DiskFullError, ModelError
 from .predict import HistoryWindows, Predictor
 from .score import patch_grid, score_frames
 from .segment import Segmenter, relevant_mask
 from .store import (
-    FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, drop_parts, finalize_video, part_files, read_meta,
-    write_part,
+    FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, _disk_full, disk_full_error, drop_parts, finalize_video,
+    part_files, read_meta, write_part,
 )
 from .video import VideoInfo, VideoRef, iter_chunks, probe, to_analysis_grey
 
 log = logging.getLogger(__name__)
 
 FLUSH_FRAMES = 512  # frames per committed part: the resume granularity
+
+# Stages whose failures depend only on the file's bytes and the config: an
+# unchanged file that failed there is not retried (unless --retry-failed).
+INPUT_STAGES = frozenset({"open", "decode"})
+
+
+class VideoFailure(CornermineError):
+    """One video could not be processed; ``stage`` says where (open, decode,
+    segment, predict, score, store). The scan records it and goes on."""
+
+    exit_code = 3
+
+    def __init__(self, stage: str, reason: str) -> None:
+        super().__init__(reason)
+        self.stage = stage
+        self.reason = reason
+
+
+@contextmanager
+def stage(name: str) -> Iterator[None]:
+    """Re-raise any error inside as a VideoFailure of stage ``name``.
+
+    A full disk is not a property of the video: DiskFullError passes through.
+    """
+    try:
+        yield
+    except (VideoFailure, DiskFullError):
+        raise
+    except OSError as exc:
+        if _disk_full(exc):
+            raise disk_full_error(Path(getattr(exc, "filename", None) or "OUT")) from None
+        raise VideoFailure(name, f"{type(exc).__name__}: {exc}") from exc
+    except CornermineError as exc:
+        raise VideoFailure(name, str(exc)) from exc
+    except Exception as exc:  # noqa: BLE001 - one bad video must not stop the archive
+        log.debug("%s failed", name, exc_info=True)
+        raise VideoFailure(name, f"{type(exc).__name__}: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -114,11 +164,24 @@ def process_video(ref: VideoRef, out: Path, cfg: ScanConfig, chash: str, fingerp
                   flush_frames: int = FLUSH_FRAMES) -> VideoResult:
     """Score every frame of ``ref`` and commit ``scores/<video_id>.parquet``.
 
-    Raises InputError when the video cannot be decoded or is no longer than
-    the history; its partial rows are then removed.
+    Raises VideoFailure (with its stage) when the video cannot be opened or
+    fully decoded, is no longer than the history, or a model fails on it; its
+    partial rows are then removed. DiskFullError passes through and keeps the
+    committed parts, so that a later run resumes.
     """
+    try:
+        return _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
+                        flush_frames)
+    except VideoFailure:
+        drop_parts(out, ref.video_id)
+        raise
+
+
+def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
+             flush_frames) -> VideoResult:
     t0 = time.perf_counter()
-    info = probe(ref, cfg.image_fps)
+    with stage("open"):
+        info = probe(ref, cfg.image_fps)
     meta = video_meta(ref, info, cfg, chash, fingerprint)
     w, h = cfg.size
     grid = patch_grid(h, w, cfg.patch)
@@ -126,42 +189,153 @@ def process_video(ref: VideoRef, out: Path, cfg: ScanConfig, chash: str, fingerp
     history = HistoryWindows(cfg.history)
     pending: list[pa.Table] = []
     pending_rows = frames_seen = scored_total = 0
-    try:
-        for chunk in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps):
+    last_src = -1
+    chunks = iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)
+    while True:
+        with stage("decode"):
+            chunk = next(chunks, None)
+            if chunk is None:
+                break
             grey = to_analysis_grey(chunk.rgb, cfg.size)
-            windows, pos = history.push(grey)
-            frames_seen += len(chunk.frame)
-            new = chunk.frame > last_done  # frames not yet committed
-            if on_frames:
-                on_frames(len(chunk.frame))
-            if not new.any():
-                continue
-            keep = new[pos]
-            windows, pos = windows[keep], pos[keep]
-            scores = None
-            if len(pos):
-                maps = segmenter.segment(chunk.rgb[pos], (h, w))
-                mask = relevant_mask(maps, cfg.relevant_ids, (len(pos), h, w))
-                pred = predictor.predict(windows)
-                scores = score_frames(pred, grey[pos], mask, cfg.blur, cfg.patch)
-            sel = np.flatnonzero(new)
-            # positions of scored frames within the selected (new) frames
-            scored = np.searchsorted(sel, pos)
-            pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid))
-            pending_rows += len(sel)
-            scored_total += len(pos)
-            if pending_rows >= flush_frames:
+        windows, pos = history.push(grey)
+        frames_seen += len(chunk.frame)
+        last_src = int(chunk.frame[-1])
+        new = chunk.frame > last_done  # frames not yet committed
+        if on_frames:
+            on_frames(len(chunk.frame))
+        if not new.any():
+            continue
+        keep = new[pos]
+        windows, pos = windows[keep], pos[keep]
+        scores = _score_chunk(chunk.rgb, grey, windows, pos, cfg, predictor, segmenter)
+        sel = np.flatnonzero(new)
+        scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
+        pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid))
+        pending_rows += len(sel)
+        scored_total += len(pos)
+        if pending_rows >= flush_frames:
+            with stage("store"):
                 write_part(out, ref.video_id, n_parts, pa.concat_tables(pending), meta)
-                n_parts += 1
-                pending, pending_rows = [], 0
-        if frames_seen <= cfg.history:
-            raise InputError(f"{ref.path} has {frames_seen} frame(s) after decoding, "
-                             f"not more than --history {cfg.history}: nothing to score")
+            n_parts += 1
+            pending, pending_rows = [], 0
+    check_complete(ref, info, cfg, frames_seen, last_src)
+    with stage("store"):
         if pending:
             write_part(out, ref.video_id, n_parts, pa.concat_tables(pending), meta)
         meta["frames"] = frames_seen  # kept frames, after --fps resampling
         path = finalize_video(out, ref.video_id, meta)
-    except InputError:
-        drop_parts(out, ref.video_id)
-        raise
     return VideoResult(ref, path, frames_seen, scored_total, time.perf_counter() - t0)
+
+
+def _score_chunk(rgb, grey, windows, pos, cfg: ScanConfig, predictor, segmenter):
+    """Scores of the frames at ``pos`` of one chunk, or None if there are none."""
+    if not len(pos):
+        return None
+    w, h = cfg.size
+    with stage("segment"):
+        maps = segmenter.segment(rgb[pos], (h, w))
+        mask = relevant_mask(maps, cfg.relevant_ids, (len(pos), h, w))
+    with stage("predict"):
+        pred = predictor.predict(windows)
+    with stage("score"):
+        return score_frames(pred, grey[pos], mask, cfg.blur, cfg.patch)
+
+
+def check_complete(ref: VideoRef, info: VideoInfo, cfg: ScanConfig, frames_seen: int,
+                   last_src: int) -> None:
+    """Fail a video that is too short to score or decodes fewer frames than declared.
+
+    Decoding counts as complete when it reached the container's declared
+    frame count minus a tolerance of 1 % (at least 2 frames, plus the frames
+    that ``--fps`` drops at the end); a count of 0 means "unknown" and is
+    not checked.
+    """
+    if frames_seen <= cfg.history:
+        raise VideoFailure("decode", f"{ref.path} has {frames_seen} frame(s) after decoding, "
+                                     f"not more than --history {cfg.history}: nothing to score")
+    declared = info.frame_count
+    if ref.kind != "file" or declared <= 0:
+        return
+    step = math.ceil(info.fps / cfg.fps) if cfg.fps and cfg.fps < info.fps else 1
+    tolerance = max(2, declared // 100) + step
+    if last_src + 1 < declared - tolerance:
+        raise VideoFailure("decode", f"{ref.path} is truncated or corrupt: decoding stopped "
+                                     f"after frame {last_src + 1} of the {declared} its "
+                                     "container declares")
+
+
+@dataclass(frozen=True)
+class Job:
+    """What every worker of one scan shares. ``cfg`` carries the model
+    fingerprints the driver resolved; a worker whose models differ refuses."""
+
+    out: str
+    cfg: ScanConfig
+    chash: str
+    flush_frames: int = FLUSH_FRAMES
+
+
+@dataclass(frozen=True)
+class Task:
+    """One video to process: only its reference and fingerprint cross processes."""
+
+    ref: VideoRef
+    fingerprint: dict
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The result of one task. ``ok`` False: ``stage``/``reason`` say why.
+    ``disk_full`` True: the output device is full and the scan must stop."""
+
+    video_id: str
+    ok: bool
+    frames: int = 0
+    scored_frames: int = 0
+    seconds: float = 0.0
+    stage: str = ""
+    reason: str = ""
+    disk_full: bool = False
+    worker: str = ""
+
+
+class VideoWorker:
+    """Holds the predictor and segmenter once and processes tasks one by one.
+
+    models: an already built ``(predictor, segmenter)`` pair to reuse (the
+    local executor passes the driver's); None builds them from ``job.cfg``.
+    """
+
+    def __init__(self, job: Job, models: tuple | None = None, threads: int | None = None,
+                 name: str = "local") -> None:
+        from .predict import build_predictor
+        from .segment import build_segmenter
+
+        self.job = job
+        self.name = name
+        if models is None:
+            segmenter = build_segmenter(job.cfg, threads=threads)
+            predictor = build_predictor(job.cfg)
+            got = (("predictor", predictor.fingerprint), ("segmenter", segmenter.fingerprint))
+            if got != tuple(job.cfg.model_fingerprints):
+                raise ModelError(f"worker {name} loaded different models than the driver: "
+                                 f"{dict(got)} != {dict(job.cfg.model_fingerprints)}")
+            models = (predictor, segmenter)
+        self.predictor, self.segmenter = models
+
+    def run(self, task: Task, on_frames: Callable[[int], None] | None = None) -> Outcome:
+        """Process one video; never raises for a per-video problem."""
+        ref = task.ref
+        log.info("video started: %s", ref.path, extra={"event": "video_started",
+                                                        "video_id": ref.video_id})
+        try:
+            r = process_video(ref, Path(self.job.out), self.job.cfg, self.job.chash,
+                              task.fingerprint, self.predictor, self.segmenter,
+                              on_frames=on_frames, flush_frames=self.job.flush_frames)
+        except VideoFailure as exc:
+            return Outcome(ref.video_id, False, stage=exc.stage, reason=exc.reason,
+                           worker=self.name)
+        except DiskFullError as exc:
+            return Outcome(ref.video_id, False, stage="store", reason=str(exc), disk_full=True,
+                           worker=self.name)
+        return Outcome(ref.video_id, True, r.frames, r.scored_frames, r.seconds, worker=self.name)

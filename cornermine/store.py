@@ -6,17 +6,28 @@ Layout of OUT::
     scores/.parts/<video_id>/part-*.parquet   progress of a video being scanned
     corpus.parquet                     every frame with normalised eps
     errors.parquet                     videos that failed, with stage and reason
+    index.parquet                      cache: source and table stats of done videos
+    runs.jsonl                         one line when a run starts, one when it ends
+    .lock                              see cornermine.lock
 
 Every file is written to a temporary name and renamed into place, so a
 killed process never leaves a half-written table under a final name. A video
 table is the commit marker of that video: it exists only once complete.
+``index.parquet`` only caches what the tables' footers say, keyed by file
+stats, so that an unchanged archive is recognised without opening 10,000
+footers or hashing 10,000 videos; a missing or stale entry falls back to the
+footer, so losing the index costs time, never results.
 """
 
 from __future__ import annotations
 
+import errno
+import hashlib
 import json
+import logging
 import os
 import shutil
+import socket
 import time
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -26,11 +37,15 @@ import pyarrow.parquet as pq
 
 from .errors import DiskFullError, StoreError
 
+log = logging.getLogger(__name__)
+
 META_KEY = b"cornermine"
 SCORES_DIR = "scores"
 PARTS_DIR = ".parts"
 CORPUS_FILE = "corpus.parquet"
 ERRORS_FILE = "errors.parquet"
+INDEX_FILE = "index.parquet"
+RUNS_FILE = "runs.jsonl"
 
 FLOAT_SCORE_COLUMNS = (
     "eps_prime", "mse", "mse_blur", "psnr", "rel_frac",
@@ -104,9 +119,13 @@ def _tmp_name(path: Path) -> Path:
 
 
 def _disk_full(exc: OSError) -> bool:
-    import errno
+    return exc.errno in (errno.ENOSPC, errno.EDQUOT) or "No space left on device" in str(exc)
 
-    return exc.errno in (errno.ENOSPC, errno.EDQUOT)
+
+def disk_full_error(path: Path) -> DiskFullError:
+    return DiskFullError(f"no space left on device while writing {path}; "
+                         "everything written before is intact, the run can be repeated "
+                         "once space is freed")
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> None:
@@ -117,10 +136,10 @@ def write_table_atomic(table: pa.Table, path: Path) -> None:
 def write_batches_atomic(schema: pa.Schema, batches: Iterable[pa.RecordBatch | pa.Table],
                          path: Path) -> int:
     """Stream batches into ``path`` atomically; returns the number of rows."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _tmp_name(path)
     rows = 0
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
             for b in batches:
                 t = b if isinstance(b, pa.Table) else pa.Table.from_batches([b], schema=schema)
@@ -133,8 +152,7 @@ def write_batches_atomic(schema: pa.Schema, batches: Iterable[pa.RecordBatch | p
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         if _disk_full(exc):
-            raise DiskFullError(f"no space left on device while writing {path}; "
-                                "earlier results are intact") from None
+            raise disk_full_error(path) from None
         raise
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -193,10 +211,15 @@ def video_tables(out: Path) -> list[Path]:
 # --- errors -----------------------------------------------------------------
 
 def read_errors(out: Path) -> pa.Table:
+    """The errors table; an unreadable one is reported and treated as empty."""
     path = Path(out) / ERRORS_FILE
     if not path.exists():
         return ERRORS_SCHEMA.empty_table()
-    return pq.read_table(path, schema=ERRORS_SCHEMA)
+    try:
+        return pq.read_table(path, schema=ERRORS_SCHEMA)
+    except (OSError, pa.ArrowInvalid) as exc:
+        log.warning("ignoring unreadable %s (%s); failed videos will be retried", path, exc)
+        return ERRORS_SCHEMA.empty_table()
 
 
 def write_errors(out: Path, rows: list[dict]) -> None:
@@ -206,3 +229,132 @@ def write_errors(out: Path, rows: list[dict]) -> None:
         r.setdefault("time", now)
     table = pa.Table.from_pylist(rows, schema=ERRORS_SCHEMA)
     write_table_atomic(table, Path(out) / ERRORS_FILE)
+
+
+# --- crash leftovers ----------------------------------------------------------
+
+def sweep_temporaries(out: Path) -> int:
+    """Delete ``.*.tmp-*`` files left by killed writers; call only under the lock."""
+    out = Path(out)
+    n = 0
+    dirs = [out, scores_dir(out)]
+    pdir = scores_dir(out) / PARTS_DIR
+    if pdir.is_dir():
+        dirs += [d for d in pdir.iterdir() if d.is_dir()]
+    for d in dirs:
+        if not d.is_dir():
+            continue
+        for p in d.glob(".*.tmp-*"):
+            p.unlink(missing_ok=True)
+            n += 1
+    if n:
+        log.info("removed %d temporary file(s) left by an interrupted run", n)
+    return n
+
+
+def videos_in_progress(out: Path) -> set[str]:
+    """video_ids with a parts folder (one listdir, however large the archive)."""
+    pdir = scores_dir(out) / PARTS_DIR
+    return {d.name for d in pdir.iterdir() if d.is_dir()} if pdir.is_dir() else set()
+
+
+# --- index: a cache of the done videos' stats --------------------------------
+
+INDEX_SCHEMA = pa.schema(
+    [
+        ("video_id", pa.string()),
+        ("rel_path", pa.string()),
+        ("path", pa.string()),
+        ("size", pa.int64()),         # source bytes, as last seen
+        ("mtime_ns", pa.int64()),     # source mtime, as last seen
+        ("content", pa.string()),     # head+tail hash of the source (video.file_fingerprint)
+        ("config_hash", pa.string()),
+        ("table_size", pa.int64()),   # stats of scores/<video_id>.parquet when verified
+        ("table_mtime_ns", pa.int64()),
+    ]
+)
+
+
+def stat_key(path: Path) -> tuple[int, int] | None:
+    """(size, mtime_ns) of a file, or None if it cannot be stat'ed."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns
+
+
+def read_index(out: Path) -> dict[str, dict]:
+    """video_id -> index row; empty when missing or unreadable (it is only a cache)."""
+    path = Path(out) / INDEX_FILE
+    if not path.exists():
+        return {}
+    try:
+        rows = pq.read_table(path, schema=INDEX_SCHEMA).to_pylist()
+    except (OSError, pa.ArrowInvalid) as exc:
+        log.warning("ignoring unreadable %s (%s); it is rebuilt from the tables", path, exc)
+        return {}
+    return {r["video_id"]: r for r in rows}
+
+
+def write_index(out: Path, entries: dict[str, dict]) -> None:
+    rows = [entries[k] for k in sorted(entries)]
+    write_table_atomic(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA), Path(out) / INDEX_FILE)
+
+
+def index_entry(video_id: str, rel_path: str, path: str, fingerprint: dict, chash: str,
+                table: Path) -> dict | None:
+    """The index row of a done video whose (just verified) table is ``table``."""
+    key = stat_key(table)
+    if key is None:
+        return None
+    return {"video_id": video_id, "rel_path": rel_path, "path": path,
+            "size": fingerprint["size"], "mtime_ns": fingerprint["mtime_ns"],
+            "content": fingerprint["content"], "config_hash": chash,
+            "table_size": key[0], "table_mtime_ns": key[1]}
+
+
+def tables_digest(tables: list[Path], extra: str = "") -> str:
+    """A digest of the names and stats of ``tables``: it changes whenever one is
+    added, removed or rewritten, so an unchanged corpus need not be rebuilt."""
+    h = hashlib.sha256(extra.encode())
+    for p in tables:
+        h.update(f"{p.name}:{stat_key(p)}\n".encode())
+    return h.hexdigest()[:32]
+
+
+# --- runs.jsonl: one line per run start and end ------------------------------
+
+RUNS_KEEP = 1000  # lines kept when the log is compacted
+
+
+def append_run(out: Path, record: dict) -> None:
+    """Append one JSON line; a line torn by a kill is skipped by :func:`read_runs`."""
+    path = Path(out) / RUNS_FILE
+    record = {"time": time.time(), "host": socket.gethostname(), "pid": os.getpid(), **record}
+    line = json.dumps(record, sort_keys=True, default=str) + "\n"
+    try:
+        if path.exists() and path.stat().st_size > 4 << 20:
+            lines = path.read_text().splitlines(keepends=True)[-RUNS_KEEP:]
+            tmp = _tmp_name(path)
+            tmp.write_text("".join(lines))
+            os.replace(tmp, path)
+        with open(path, "a") as fh:
+            fh.write(line)
+    except OSError as exc:
+        if _disk_full(exc):
+            raise disk_full_error(path) from None
+        raise
+
+
+def read_runs(out: Path) -> list[dict]:
+    path = Path(out) / RUNS_FILE
+    if not path.exists():
+        return []
+    runs = []
+    for line in path.read_text(errors="replace").splitlines():
+        try:
+            runs.append(json.loads(line))
+        except ValueError:
+            continue
+    return runs

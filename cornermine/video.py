@@ -8,10 +8,12 @@ Decoding uses OpenCV's FFmpeg backend; timestamps assume a constant frame rate
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import logging
 import os
 import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -90,21 +92,59 @@ def _ref(path: Path, kind: str, rel: str) -> VideoRef:
     return VideoRef(path=path, kind=kind, rel_path=rel, video_id=make_video_id(rel))
 
 
-def discover(roots: Iterable[str | os.PathLike]) -> list[VideoRef]:
+def not_regular_reason(path: Path) -> str | None:
+    """Why ``path`` cannot be read as a video file, or None if it is a regular file.
+
+    Never opens the file, so a FIFO named ``x.mp4`` cannot hang the scan.
+    """
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        if os.path.islink(path):
+            return f"broken symbolic link (points to {os.readlink(path)}, which does not exist)"
+        return "file disappeared during the scan"
+    except OSError as exc:
+        return f"cannot stat: {exc.strerror}"
+    if stat.S_ISREG(st.st_mode):
+        return None
+    kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode)
+            else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+            else "a folder" if stat.S_ISDIR(st.st_mode) else "not a file")
+    return f"not a regular file ({kind})"
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A path that looks like a video but is not a readable regular file."""
+
+    ref: VideoRef
+    reason: str
+
+
+def discover(roots: Iterable[str | os.PathLike],
+             rejects: list[Rejected] | None = None) -> list[VideoRef]:
     """Every video below ``roots``, in a stable sorted order, without duplicates.
 
     Video files are matched by extension, case-insensitively. A folder holding
     two or more ``.png/.jpg/.jpeg`` frames is one video of kind ``images``.
     Symlinked folders are followed once; loops are cut by (device, inode).
+    Names with a video extension that are not regular files (broken symlinks,
+    FIFOs, sockets) are not returned; if ``rejects`` is a list they are
+    appended to it, so that the caller can record them.
     """
     refs: dict[str, VideoRef] = {}
+    bad: dict[str, Rejected] = {}
     for root_arg in roots:
         root = Path(root_arg)
         if not root.exists():
             raise UsageError(f"no such file or folder: {root}")
         root = root.resolve()
-        if root.is_file():
-            refs.setdefault(str(root), _ref(root, "file", root.name))
+        if not root.is_dir():
+            why = not_regular_reason(root)
+            if why:
+                bad.setdefault(str(root), Rejected(_ref(root, "file", root.name), why))
+            else:
+                refs.setdefault(str(root), _ref(root, "file", root.name))
             continue
         seen: set[tuple[int, int]] = set()
         for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
@@ -120,17 +160,32 @@ def discover(roots: Iterable[str | os.PathLike]) -> list[VideoRef]:
             if len(_image_files(folder, filenames)) >= 2:
                 refs.setdefault(str(folder), _ref(folder, "images", prefix))
             for name in sorted(filenames, key=natural_key):
-                if _is_video(name) and (folder / name).is_file():
-                    p = folder / name
+                if not _is_video(name):
+                    continue
+                p = folder / name
+                why = not_regular_reason(p)
+                if why:
+                    bad.setdefault(str(p), Rejected(_ref(p, "file", f"{prefix}/{name}"), why))
+                else:
                     refs.setdefault(str(p), _ref(p, "file", f"{prefix}/{name}"))
+    if rejects is not None:
+        rejects.extend(sorted(bad.values(), key=lambda r: natural_key(r.ref.rel_path)))
     return sorted(refs.values(), key=lambda r: natural_key(r.rel_path))
 
 
 def _open_capture(path: Path) -> cv2.VideoCapture:
+    why = not_regular_reason(path)
+    if why:
+        raise InputError(f"{path}: {why}")
     if not os.access(path, os.R_OK):
         raise InputError(f"cannot read {path}: permission denied")
     if path.stat().st_size == 0:
         raise InputError(f"{path} is empty (0 bytes)")
+    try:
+        with open(path, "rb") as fh:
+            fh.read(1)
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror}") from None
     cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
     if not cap.isOpened():
         raise InputError(f"{path} is not a readable video (the decoder could not open it)")
@@ -268,6 +323,9 @@ def file_fingerprint(path: Path, block: int = 1 << 20) -> dict:
             mtime = max(mtime, st.st_mtime_ns)
             h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns}\n".encode())
         return {"size": size, "mtime_ns": mtime, "content": h.hexdigest()[:32]}
+    why = not_regular_reason(path)
+    if why:  # never open a FIFO: it would block
+        raise OSError(errno.EINVAL, why)
     st = path.stat()
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -276,3 +334,14 @@ def file_fingerprint(path: Path, block: int = 1 << 20) -> dict:
             fh.seek(max(st.st_size - block, block))
             h.update(fh.read(block))
     return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "content": h.hexdigest()[:32]}
+
+
+def same_content(a: dict | None, b: dict | None) -> bool:
+    """Whether two :func:`file_fingerprint` results describe the same bytes.
+
+    Size and content hash decide; the mtime is only a cache key (a copy or a
+    ``touch`` changes it without changing the video).
+    """
+    if not a or not b:
+        return False
+    return a.get("size") == b.get("size") and a.get("content") == b.get("content")

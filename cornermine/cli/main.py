@@ -11,8 +11,10 @@ import typer
 
 from .. import __version__
 from . import models as models_cmd
+from . import config as config_cmd
 from . import normalize as normalize_cmd
 from . import scan as scan_cmd
+from . import status as status_cmd
 from . import segment as segment_cmd
 from .common import setup_logging
 
@@ -51,6 +53,8 @@ def main(
 # One line per command; keep them in pipeline order.
 app.command("scan")(scan_cmd.scan_cli)
 app.command("normalize")(normalize_cmd.normalize_cli)
+app.command("status")(status_cmd.status_cli)
+app.add_typer(config_cmd.app, name="config")
 app.command("segment")(segment_cmd.segment_cli)
 app.add_typer(models_cmd.app, name="models")
 

@@ -1,0 +1,43 @@
+"""``cornermine config show``: the effective scan settings and where each came from."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .. import settings as settings_mod
+from .common import handle_errors
+
+app = typer.Typer(help="Inspect the layered configuration (flags > env > file > defaults).",
+                  no_args_is_help=True)
+
+
+@app.command("show")
+@handle_errors
+def show_cli(
+    config: Optional[Path] = typer.Option(
+        None, "--config", help="cornermine.toml to read  [default: $CORNERMINE_CONFIG, else "
+                               "OUT/cornermine.toml if present]", show_default=False),
+    out: Optional[str] = typer.Option(None, "--out", "-o", metavar="DIR", show_default=False,
+                                      help="Output folder whose cornermine.toml applies."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
+) -> None:
+    """Print every scan setting with its value and its source (default, file, env).
+
+    Example: CORNERMINE_BATCH=32 cornermine config show --out /data/cm
+    """
+    st = settings_mod.resolve({"out": out}, env=os.environ, config=config)
+    if as_json:
+        doc = {"config_file": str(st.config_file) if st.config_file else None,
+               "settings": {k: {"value": settings_mod.to_jsonable(v), "source": src}
+                            for k, v, src in st.as_rows()}}
+        typer.echo(json.dumps(doc, indent=2))
+        return
+    typer.echo(f"# config file: {st.config_file or 'none'}")
+    width = max(len(k) for k in settings_mod.KEYS)
+    for k, v, src in st.as_rows():
+        typer.echo(f"{k:<{width}}  {settings_mod.format_value(v):<24}  {src}")
