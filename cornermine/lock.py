@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import LockError
+from .errors import LockError, UsageError
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +88,8 @@ class OutLock:
         self.took_over: dict | None = None  # the dead holder whose lock was taken over
 
     def acquire(self) -> "OutLock":
-        self.out.mkdir(parents=True, exist_ok=True)
+        if not self.out.is_dir():
+            raise UsageError(f"{self.out} is not a folder (no output of a scan to lock)")
         fd = os.open(lock_path(self.out), os.O_RDWR | os.O_CREAT, 0o644)
         deadline = time.monotonic() + self.wait
         announced = False

@@ -186,6 +186,8 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     w, h = cfg.size
     grid = patch_grid(h, w, cfg.patch)
     n_parts, last_done = _resume_point(out, ref, chash, fingerprint)
+    if n_parts:
+        log.info("resuming %s after frame %d (%d part(s) committed)", ref.path, last_done, n_parts)
     history = HistoryWindows(cfg.history)
     pending: list[pa.Table] = []
     pending_rows = frames_seen = scored_total = 0

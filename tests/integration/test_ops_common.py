@@ -1,0 +1,106 @@
+"""Helpers shared by the operations tests (test_ops_*.py): generated videos,
+running the real CLI, and comparing whole output folders."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+from typer.testing import CliRunner
+
+from cornermine.cli.main import app
+
+REPO = Path(__file__).resolve().parents[2]
+FAST = ["--segmenter", "none", "--predictor", "flow", "--size", "128x64", "--patch", "32",
+        "--history", "2"]
+
+
+def make_video(path: Path, frames: int = 30, seed: int = 0, size=(160, 96), fps: int = 25,
+               fourcc: str = "mp4v") -> Path:
+    """A panning random texture (so flow has something to predict), written with OpenCV."""
+    rng = np.random.default_rng(seed)
+    w, h = size
+    base = rng.integers(0, 255, (h, w + 3 * frames, 3), dtype=np.uint8)
+    base = cv2.GaussianBlur(base, (5, 5), 0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (w, h))
+    assert vw.isOpened(), f"cannot write {path}"
+    for i in range(frames):
+        frame = np.ascontiguousarray(base[:, 3 * i:3 * i + w])
+        if i == frames // 2:  # one surprising frame, so that eps' varies
+            frame = 255 - frame
+        vw.write(frame)
+    vw.release()
+    return path
+
+
+def invoke(args, env=None):
+    """Run the CLI in-process; returns click's Result (exit_code, stdout, stderr)."""
+    return CliRunner().invoke(app, [str(a) for a in args], env=env or {})
+
+
+def cli_env(**extra) -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CORNERMINE_")}
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def popen_scan(args, env=None, **kw) -> subprocess.Popen:
+    """A real ``python -m cornermine scan`` process."""
+    return subprocess.Popen([sys.executable, "-m", "cornermine", "scan", *map(str, args)],
+                            cwd=REPO, env=env or cli_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+def run_scan(args, env=None, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cornermine", "scan", *map(str, args)],
+                          cwd=REPO, env=env or cli_env(), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def tables(out: Path) -> dict:
+    """Every result table of OUT as DataFrames, keyed by relative path (errors without time)."""
+    found = {}
+    for p in sorted((out / "scores").glob("*.parquet")):
+        found[f"scores/{p.name}"] = pq.read_table(p).to_pandas()
+    if (out / "corpus.parquet").exists():
+        found["corpus.parquet"] = pq.read_table(out / "corpus.parquet").to_pandas()
+    if (out / "errors.parquet").exists():
+        err = pq.read_table(out / "errors.parquet").to_pandas().drop(columns=["time"])
+        found["errors.parquet"] = err.sort_values("path").reset_index(drop=True)
+    return found
+
+
+def assert_same_tables(a: Path, b: Path) -> None:
+    ta, tb = tables(a), tables(b)
+    assert sorted(ta) == sorted(tb)
+    for name in ta:
+        x, y = ta[name], tb[name]
+        assert list(x.columns) == list(y.columns), name
+        assert len(x) == len(y), name
+        for col in x.columns:
+            xs, ys = x[col].tolist(), y[col].tolist()
+            assert _canon(xs) == _canon(ys), f"{name}: column {col} differs"
+
+
+def _canon(values):
+    out = []
+    for v in values:
+        if isinstance(v, float) and np.isnan(v):
+            out.append("nan")
+        elif isinstance(v, np.ndarray):
+            out.append(v.tolist())
+        else:
+            out.append(v)
+    return out
+
+
+def stray_files(out: Path) -> list[str]:
+    """Temporaries and progress folders that a finished run must not leave behind."""
+    return sorted(str(p.relative_to(out)) for p in out.rglob("*")
+                  if ".tmp-" in p.name or p.name == ".parts")
