@@ -197,7 +197,9 @@ def _parse(key: str, raw: Any, origin: str) -> Any:
         raise UsageError(f"{subject} must lie in {lo_hi[0]:g}..{lo_hi[1]:g}, got {raw!r}")
     if key == "executor" and value not in EXECUTOR_NAMES:
         raise UsageError(f"{subject} must be one of {', '.join(EXECUTOR_NAMES)}, got {raw!r}")
-    if KEYS[key].scan_field:
+    if key == "patch" and value < 1:  # its upper bound depends on --size: checked later
+        raise UsageError(f"{subject} must be at least 1 pixel, got {raw!r}")
+    if KEYS[key].scan_field and key != "patch":
         try:  # the field's own range check, alone, so that the message names this layer
             ScanConfig(**{key: value})
         except UsageError as exc:
