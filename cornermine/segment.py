@@ -259,12 +259,13 @@ def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
     sha = registry.sha256_file(weights)
     if cfg.seg_weights and sha != card.sha256:
         log.warning("--seg-weights %s is not the published %s (sha256 %s)", weights, card.name, sha[:12])
-    model = loading.load_strict(card.build(), weights)
+    # BN folding and NHWC layout are exact up to float rounding (<= 2e-5 on the logits).
+    model = loading.fuse_conv_bn(loading.load_strict(card.build(), weights))
     half = device.type == "cuda"
     class_ids = card.class_map
     if cfg.class_map:
         class_ids = load_class_map(cfg.class_map, len(card.class_map))
-    run = loading.module_runner(model, device, half)
+    run = loading.module_runner(model, device, half, channels_last=True)
     fp = _fingerprint(f"{card.name}@{sha[:16]}", cfg, half)
     log.info("segmenter %s from %s on %s%s", card.name, weights, device, " (float16)" if half else "")
     return NetSegmenter(run, name=card.name, fingerprint=fp, class_ids=class_ids,

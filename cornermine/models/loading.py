@@ -61,15 +61,19 @@ class TorchRunner:
     """Runs an ``nn.Module``/ScriptModule/exported module; optional float16 (CUDA only)."""
 
     def __init__(self, module: Callable, device: torch.device, half: bool = False,
-                 static_shape: tuple[int | None, int | None, int | None] = (None, None, None)) -> None:
+                 static_shape: tuple[int | None, int | None, int | None] = (None, None, None),
+                 channels_last: bool = False) -> None:
         self.module = module
         self.device = device
         self.half = half
         self.static_shape = static_shape
+        self.channels_last = channels_last
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         if self.half:
             x = x.half()
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         y = self.module(x)
         if isinstance(y, (tuple, list)):
             y = y[0]
@@ -78,12 +82,36 @@ class TorchRunner:
         return y.float()
 
 
-def module_runner(model: nn.Module, device: torch.device, half: bool) -> TorchRunner:
-    """A runner for an eager model, moved to ``device`` (float16 when ``half``)."""
+def fuse_conv_bn(model: nn.Module) -> nn.Module:
+    """Fold every eval-mode BatchNorm that directly follows a conv into that conv, in place.
+
+    Finds conv/BN pairs as attributes ``conv``/``bn`` of one module or as consecutive
+    ``nn.Sequential`` entries; the BN becomes ``nn.Identity``. Outputs change by float
+    rounding only (about 1e-5 on ESPNetv2 logits); use it after strict loading.
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    for module in model.modules():
+        conv, bn = getattr(module, "conv", None), getattr(module, "bn", None)
+        if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+            module.conv, module.bn = fuse_conv_bn_eval(conv, bn), nn.Identity()
+        if isinstance(module, nn.Sequential):
+            for i in range(len(module) - 1):
+                if isinstance(module[i], nn.Conv2d) and isinstance(module[i + 1], nn.BatchNorm2d):
+                    module[i], module[i + 1] = fuse_conv_bn_eval(module[i], module[i + 1]), nn.Identity()
+    return model
+
+
+def module_runner(model: nn.Module, device: torch.device, half: bool,
+                  channels_last: bool = False) -> TorchRunner:
+    """A runner for an eager model, moved to ``device`` (float16 when ``half``; NHWC memory
+    layout when ``channels_last``, which is faster for ESPNetv2's depthwise convs)."""
     model = model.eval().to(device)
     if half:
         model = model.half()
-    return TorchRunner(model, device, half)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    return TorchRunner(model, device, half, channels_last=channels_last)
 
 
 def load_torchscript(path: str | Path, device: torch.device) -> TorchRunner:

@@ -68,3 +68,26 @@ def test_preprocess_matches_reference_input(reference, videos_dir, video, frame,
         pytest.skip(f"this OpenCV/FFmpeg decodes frame {frame} of {video} differently from the reference")
     x = preprocess(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)[None], (512, 256), IMAGENET_MEAN, IMAGENET_STD)
     assert np.array_equal(x.numpy(), reference[f"{case}_input"])
+
+
+@pytest.mark.parametrize("case", ["vd_f20_512x256", "swr_f100_512x256"])
+def test_segmenter_pipeline_matches_reference(reference, checkpoint, case):
+    """build_segmenter (BN folded, channels_last) on the uint8 image inside ``*_input``."""
+    from cornermine.config import ScanConfig
+    from cornermine.models.registry import ModelLocations
+    from cornermine.segment import build_segmenter
+
+    x = reference[f"{case}_input"][0]
+    mean, std = np.array(IMAGENET_MEAN)[:, None, None], np.array(IMAGENET_STD)[:, None, None]
+    rgb = np.rint((x * std + mean) * 255).astype(np.uint8).transpose(1, 2, 0)
+    h, w = rgb.shape[:2]
+    locations = ModelLocations(checkpoint.parent, checkpoint.parent / "no-cache", allow_download=False)
+    seg = build_segmenter(ScanConfig(seg_size=(w, h), device="cpu"), locations=locations)
+    assert seg.fingerprint.startswith("espnetv2_s2.city@a72d59699801c7ce:")
+    with torch.inference_mode():
+        logits = seg.scores(rgb[None], (h, w))[0].numpy()
+    rows, cols = reference[f"{case}_rows"], reference[f"{case}_cols"]
+    assert np.abs(logits[:, rows][:, :, cols] - reference[f"{case}_logits"][0]).max() <= 1e-4
+    _check_argmax(logits, reference[f"{case}_argmax"])
+    labels = seg.segment(rgb[None], (h, w))[0]
+    assert np.array_equal(labels, np.where(logits.argmax(0) == 19, 255, logits.argmax(0)))
