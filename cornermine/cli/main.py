@@ -10,6 +10,7 @@ from enum import Enum
 import typer
 
 from .. import __version__
+from . import export as export_cmd
 from . import models as models_cmd
 from . import config as config_cmd
 from . import normalize as normalize_cmd
@@ -53,6 +54,7 @@ def main(
 # One line per command; keep them in pipeline order.
 app.command("scan")(scan_cmd.scan_cli)
 app.command("normalize")(normalize_cmd.normalize_cli)
+app.command("export")(export_cmd.export_cli)
 app.command("status")(status_cmd.status_cli)
 app.add_typer(config_cmd.app, name="config")
 app.command("segment")(segment_cmd.segment_cli)

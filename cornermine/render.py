@@ -1,0 +1,169 @@
+"""Render the files of an export for one source video, in one streaming decode.
+
+A :class:`Job` is one event's outputs: the clip, the overlay clip, the peak
+overlay still, PNG frames. :func:`render_video` decodes the video once from the
+start (with the same decoder and frame numbering as the scan, so frame indices
+match the corpus exactly), feeds each decoded frame to the jobs whose clip range
+holds it, and stops after the last needed frame. Memory holds one decoded chunk
+plus one open encoder per overlapping clip, however long the video is.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .clips import ClipWriter, draw_overlay, heat_image, write_image
+from .errors import DiskFullError
+from .segment import relevant_mask
+from .video import VideoRef, iter_chunks
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Job:
+    """The outputs of one event. Frames are source indices, inclusive.
+
+    patches: source frame -> (rows*cols,) float32 patch eps (only scored frames).
+    vmax: the heat value shown fully opaque (the largest patch eps of the peak frame).
+    """
+
+    name: str
+    clip_start: int
+    clip_end: int
+    peak_frame: int
+    box: tuple[int, int, int, int] | None
+    clip: Path | None = None
+    overlay: Path | None = None
+    peak_still: Path | None = None
+    frames_dir: Path | None = None
+    frames_mode: str | None = None  # None | "peak" | "all"
+    patches: dict[int, np.ndarray] = field(default_factory=dict)
+    vmax: float = 0.0
+    eps: dict[int, float] = field(default_factory=dict)
+    # filled while rendering
+    written_frames: list[Path] = field(default_factory=list)
+    clip_frames: int = 0
+    last_frame: int = -1
+    error: str | None = None
+    _writers: list[ClipWriter] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Analysis size (w, h), patch size P, patch grid (rows, cols), source size (w, h)."""
+
+    analysis_wh: tuple[int, int]
+    patch: int
+    grid: tuple[int, int]
+    source_wh: tuple[int, int]
+
+
+def frame_path(job: Job, frame: int) -> Path:
+    return job.frames_dir / f"f{frame:06d}.png"
+
+
+def _needs_overlay(job: Job) -> bool:
+    return job.overlay is not None or job.peak_still is not None
+
+
+def _overlay_frame(job: Job, rgb: np.ndarray, f: int, mask, geo: Geometry) -> np.ndarray:
+    p = job.patches.get(f)
+    heat = None if p is None else heat_image(p, geo.grid, geo.patch, geo.analysis_wh,
+                                             geo.source_wh)
+    e = job.eps.get(f)
+    label = f"frame {f}" + ("" if e is None or np.isnan(e) else f"  eps {e:.3f}")
+    if f == job.peak_frame:
+        label += "  PEAK"
+    return draw_overlay(rgb, heat, job.vmax, mask, job.box, label)
+
+
+def _feed(job: Job, rgb: np.ndarray, f: int, mask, geo: Geometry, fps: float, encoder: str) -> None:
+    if job.clip_frames == 0:
+        if job.clip is not None:
+            job._writers.append(ClipWriter(job.clip, fps, encoder))
+        if job.overlay is not None:
+            job._writers.append(ClipWriter(job.overlay, fps, encoder))
+    over = _overlay_frame(job, rgb, f, mask, geo) if _needs_overlay(job) else None
+    for w in job._writers:
+        w.write(over if w.path == job.overlay else rgb)
+    if f == job.peak_frame and job.peak_still is not None:
+        write_image(job.peak_still, over, quality=88)
+    if job.frames_mode == "all" or (job.frames_mode == "peak" and f == job.peak_frame):
+        path = frame_path(job, f)
+        write_image(path, rgb)
+        job.written_frames.append(path)
+    job.clip_frames += 1
+    job.last_frame = f
+
+
+def _finish(job: Job) -> None:
+    if job.error is None and job.clip_frames == 0:
+        job.error = "no frame of the clip range could be decoded"
+    for w in job._writers:
+        if job.error is None:
+            try:
+                w.close()
+            except OSError as exc:
+                job.error = str(exc)
+        else:
+            w.abort()
+    job._writers.clear()
+
+
+def _abort_all(jobs: list[Job]) -> None:
+    for j in jobs:
+        for w in j._writers:
+            w.abort()
+        j._writers.clear()
+
+
+def render_video(ref: VideoRef, jobs: list[Job], *, fps: float, image_fps: float, encoder: str,
+                 geo: Geometry, segmenter=None, relevant_ids: tuple[int, ...] = (),
+                 batch: int = 16) -> None:
+    """Write every job's files for video ``ref``. Errors are left in ``job.error``.
+
+    fps: source frame rate (frames/s) for the clips. segmenter: rebuilt scan
+    segmenter for the relevant-class outline of overlays (None: no outline).
+    """
+    end = max(j.clip_end for j in jobs)
+    start = min(j.clip_start for j in jobs)
+    aw, ah = geo.analysis_wh
+    pending = sorted(jobs, key=lambda j: j.clip_start)
+    try:
+        for chunk in iter_chunks(ref, batch, None, image_fps):
+            if chunk.frame[-1] < start:
+                continue
+            active = [j for j in pending if j.error is None and j.clip_start <= chunk.frame[-1]
+                      and j.clip_end >= chunk.frame[0]]
+            masks = None
+            if segmenter is not None and any(_needs_overlay(j) for j in active):
+                maps = segmenter.segment(chunk.rgb, (ah, aw))
+                masks = None if maps is None else relevant_mask(maps, relevant_ids, maps.shape)
+            for k, f in enumerate(chunk.frame.tolist()):
+                for j in active:
+                    if j.clip_start <= f <= j.clip_end:
+                        _feed(j, chunk.rgb[k], f, None if masks is None else masks[k], geo, fps,
+                              encoder)
+            for j in [j for j in pending if j.last_frame >= j.clip_end]:
+                _finish(j)
+                pending.remove(j)
+            if chunk.frame[-1] >= end:
+                break
+    except Exception as exc:  # noqa: BLE001 - one bad video must not end the export
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            _abort_all(pending)
+            raise DiskFullError("no space left on device while writing clips; "
+                                "files already in place are intact") from None
+        for j in pending:
+            j.error = j.error or f"{type(exc).__name__}: {exc}"
+    except BaseException:  # interrupted: remove temporary files, keep finished clips
+        _abort_all(pending)
+        raise
+    for j in pending:  # the video ended before these clip ranges did
+        _finish(j)
