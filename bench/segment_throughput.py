@@ -46,8 +46,10 @@ def machine() -> str:
     except OSError:
         pass
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     return (f"{cpu}; {os.cpu_count()} logical cores, torch threads {torch.get_num_threads()}; "
-            f"torch {torch.__version__}; {gpu}; Python {platform.python_version()}")
+            f"torch {torch.__version__}; {gpu}; Python {platform.python_version()}; "
+            f"load average {load} (numbers are only comparable on an idle machine)")
 
 
 def decode(video: Path, batch: int = 16, fps: float | None = None) -> list:

@@ -165,8 +165,7 @@ class NetSegmenter:
         self.mean, self.std = tuple(mean), tuple(std)
         self.device = torch.device(device)
         self.max_batch = max(1, int(max_batch))
-        self.lut = np.full(256, VOID_ID, dtype=np.uint8)
-        self.lut[: len(class_ids)] = class_ids
+        self.lut = np.asarray(class_ids, dtype=np.uint8)  # output index -> trainId / 255
         self.num_outputs = len(class_ids)
 
     def input_sizes(self) -> list[tuple[int, int]]:
@@ -181,6 +180,7 @@ class NetSegmenter:
                             max(SIZE_MULTIPLE, round(h * s / SIZE_MULTIPLE) * SIZE_MULTIPLE)))
         return out
 
+    @torch.inference_mode()
     def scores(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]) -> torch.Tensor:
         """(n, C, out_h, out_w) float32 scores: logits for one scale, summed softmax for several."""
         total = None
@@ -202,10 +202,9 @@ class NetSegmenter:
         """(N, H, W, 3) uint8 RGB -> (N, out_h, out_w) uint8 trainIds, 255 = void."""
         n = len(frames_rgb)
         out = np.empty((n, *out_hw), dtype=np.uint8)
-        with torch.inference_mode():
-            for i in range(0, n, self.max_batch):
-                idx = self.scores(frames_rgb[i:i + self.max_batch], out_hw).argmax(dim=1)
-                out[i:i + len(idx)] = self.lut[idx.to(torch.uint8).cpu().numpy()]
+        for i in range(0, n, self.max_batch):
+            idx = self.scores(frames_rgb[i:i + self.max_batch], out_hw).argmax(dim=1)
+            out[i:i + len(idx)] = self.lut[idx.cpu().numpy()]
         return out
 
 
