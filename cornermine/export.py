@@ -257,7 +257,7 @@ def _files(r: dict, dest: Path) -> list[Path]:
     return [dest / p for p in paths if p]
 
 
-def _segmenter(meta: dict, cfg: ExportConfig):
+def overlay_segmenter(meta: dict, cfg: ExportConfig):
     """The scan's segmenter for overlay masks; None for ``--segmenter none`` or no overlay."""
     if not cfg.overlay or meta["config"].get("segmenter", "none") == "none":
         return None, "none"
@@ -310,7 +310,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0)
     old_rows, old_pending = read_manifest(dest, missing_ok=True, with_pending=True)
     encoder = resolve_codec(cfg.codec)
-    segmenter, seg_fp = _segmenter(meta, cfg)
+    segmenter, seg_fp = overlay_segmenter(meta, cfg)
     summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder)
     old = {r["name"]: r for r in old_rows}
     finished: dict[str, dict] = {}

@@ -1,0 +1,145 @@
+"""The HTML of ``cornermine report``: one page, inline CSS, no scripts, no network.
+
+Every string that comes from the data (paths, names, ids) goes through
+:func:`esc`, and every link through :func:`href` (percent-encoded, then escaped).
+"""
+
+from __future__ import annotations
+
+import html
+import os
+import time
+import urllib.parse
+from pathlib import Path
+
+CSS = """
+:root { --ink:#1d2330; --mute:#667085; --line:#e4e7ec; --bg:#f6f7f9; --card:#fff;
+        --accent:#d62728; --amber:#f59e0b; }
+* { box-sizing:border-box; }
+body { margin:0; font:15px/1.5 system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;
+       color:var(--ink); background:var(--bg); }
+header { background:linear-gradient(120deg,#111827,#312e81); color:#fff; padding:28px 40px 22px; }
+header h1 { margin:0; font-size:26px; letter-spacing:.2px; }
+header p { margin:6px 0 0; color:#c7d2fe; font-size:13px; word-break:break-all; }
+main { max-width:1200px; margin:0 auto; padding:24px 32px 48px; }
+h2 { font-size:18px; margin:34px 0 12px; }
+h2 small { color:var(--mute); font-weight:400; font-size:13px; margin-left:8px; }
+.stats { display:grid; grid-template-columns:repeat(auto-fill,minmax(170px,1fr)); gap:12px; }
+.stat { background:var(--card); border:1px solid var(--line); border-radius:10px; padding:12px 14px; }
+.stat b { display:block; font-size:22px; }
+.stat span { color:var(--mute); font-size:12px; text-transform:uppercase; letter-spacing:.5px; }
+.panel { background:var(--card); border:1px solid var(--line); border-radius:10px; padding:14px; }
+.panel img { width:100%; height:auto; display:block; }
+.config { color:var(--mute); font-size:13px; margin-top:10px; }
+.config code { background:#eef0f4; padding:1px 5px; border-radius:4px; color:var(--ink); }
+.grid { display:grid; grid-template-columns:repeat(auto-fill,minmax(270px,1fr)); gap:16px; }
+.event { background:var(--card); border:1px solid var(--line); border-radius:10px; overflow:hidden; }
+.event a.thumb { display:block; position:relative; background:#000; }
+.event img { width:100%; display:block; aspect-ratio:16/9; object-fit:cover; }
+.rank { position:absolute; top:8px; right:8px; background:var(--accent); color:#fff;
+        font-weight:700; border-radius:999px; padding:1px 10px; font-size:13px; }
+.meta { padding:10px 12px 12px; font-size:13px; }
+.meta .name { font-weight:600; word-break:break-all; }
+.meta .row { color:var(--mute); }
+.bar { height:6px; background:#eef0f4; border-radius:3px; margin:8px 0; }
+.bar i { display:block; height:6px; border-radius:3px; background:linear-gradient(90deg,#fbbf24,#d62728); }
+.links a { color:#3730a3; text-decoration:none; margin-right:12px; font-weight:600; }
+.timeline { margin-bottom:18px; }
+.timeline h3 { margin:0 0 6px; font-size:14px; word-break:break-all; }
+.legend { color:var(--mute); font-size:13px; }
+footer { color:var(--mute); font-size:12px; text-align:center; padding:20px; }
+"""
+
+
+def esc(value) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def href(target: Path, page_dir: Path) -> str:
+    """A relative, percent-encoded, HTML-escaped link from the page to ``target``."""
+    rel = Path(os.path.relpath(target, page_dir)).as_posix()
+    return esc(urllib.parse.quote(rel))
+
+
+def _stat(value, label: str) -> str:
+    return f'<div class="stat"><b>{esc(value)}</b><span>{esc(label)}</span></div>'
+
+
+def _duration(seconds: float) -> str:
+    if seconds >= 3600:
+        return f"{seconds / 3600:.1f} h"
+    if seconds >= 60:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds:.1f} s"
+
+
+def _stats_block(meta: dict, stats: dict, rows: list, errors: int) -> str:
+    cfg = meta.get("config") or {}
+    cards = [
+        _stat(meta.get("n_videos", 0), "videos"), _stat(f"{stats['frames']:,}", "frames"),
+        _stat(f"{stats['scored']:,}", "scored frames"), _stat(_duration(stats["seconds"]), "of video"),
+        _stat(len(rows), "events shown"), _stat(errors, "failed videos"),
+    ]
+    conf = ", ".join(f"<code>{esc(k)}={esc(cfg.get(k))}</code>" for k in
+                     ("predictor", "segmenter", "size", "history", "blur", "patch", "smooth"))
+    rng = (f"eps' range [{meta.get('eps_prime_min', float('nan')):.4g}, "
+           f"{meta.get('eps_prime_max', float('nan')):.4g}]")
+    return (f'<div class="stats">{"".join(cards)}</div>'
+            f'<div class="config">Scan: {conf}; {esc(rng)}; config hash '
+            f'<code>{esc(meta.get("config_hash"))}</code></div>')
+
+
+def _event_card(r: dict, base: Path, dest: Path) -> str:
+    clip = href(base / r["clip_path"], dest)
+    links = [f'<a href="{clip}">clip</a>']
+    if r.get("overlay_path"):
+        links.append(f'<a href="{href(base / r["overlay_path"], dest)}">overlay</a>')
+    patch = f"patch ({r['patch_row']}, {r['patch_col']})" if r["patch_row"] >= 0 else "no patch"
+    img = (f'<img src="{r["thumb"]}" alt="event {esc(r["rank"])}">' if r.get("thumb")
+           else '<div style="aspect-ratio:16/9"></div>')
+    return (
+        f'<div class="event"><a class="thumb" href="{clip}">{img}'
+        f'<span class="rank">#{esc(r["rank"])}</span></a><div class="meta">'
+        f'<div class="name">{esc(r["rel_path"])}</div>'
+        f'<div class="bar"><i style="width:{max(2.0, 100 * float(r["eps_peak"])):.1f}%"></i></div>'
+        f'<div class="row">{esc(r["score"])} peak <b>{r["eps_peak"]:.3f}</b>, mean {r["eps_mean"]:.3f}</div>'
+        f'<div class="row">{r["start_s"]:.2f}-{r["end_s"]:.2f} s, peak frame {esc(r["peak_frame"])}, '
+        f'{esc(patch)}</div>'
+        f'<div class="links">{"".join(links)}</div></div></div>'
+    )
+
+
+def render_page(*, out: Path, dest: Path, base: Path, meta: dict, stats: dict, rows: list,
+                timelines: list, errors: int, score: str, version: str, distribution: str) -> str:
+    """The whole page as a string."""
+    cards = "".join(_event_card(r, base, dest) for r in rows) or "<p>No events were selected.</p>"
+    tl = "".join(
+        f'<div class="panel timeline"><h3>{esc(t["rel_path"])}</h3>'
+        f'<img src="{t["plot"]}" alt="timeline of {esc(t["rel_path"])}"></div>' for t in timelines)
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    seg = (meta.get("config") or {}).get("segmenter", "none")
+    mask_note = "" if seg == "none" else ", cyan outline: relevant classes"
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>cornermine report: {esc(Path(out).name)}</title>
+<style>{CSS}</style></head>
+<body>
+<header><h1>Corner cases in {esc(Path(out).name)}</h1>
+<p>{esc(Path(out).resolve())} &middot; generated {esc(when)} by cornermine {esc(version)}</p></header>
+<main>
+<h2>Corpus</h2>
+{_stats_block(meta, stats, rows, errors)}
+<h2>Score distribution<small>{esc(score)} over every scored frame (log scale)</small></h2>
+<div class="panel"><img src="{distribution}" alt="distribution of {esc(score)}"></div>
+<h2>Top events<small>heat-map of patch eps{mask_note}, green box: peak patch;
+click a picture for its clip</small></h2>
+<div class="grid">{cards}</div>
+<h2>Timelines<small>upper: {esc(score)} with exported events (amber, #rank);
+lower: D_MSE unblurred (dashed) and blurred (solid), as in Bolte et al. 2019, Fig. 6</small></h2>
+{tl or "<p>No timelines.</p>"}
+</main>
+<footer>cornermine {esc(version)} &middot; self-contained page: pictures are embedded,
+clips are files next to it</footer>
+</body></html>
+"""
