@@ -4,11 +4,17 @@ T is every scored frame of every video table in OUT. ``build_corpus`` reads
 the stored eps' (no model runs), checks that all tables were made with one
 configuration, and writes ``corpus.parquet`` in two streaming passes: one for
 the extremes, one to write. The arithmetic is :func:`score.minmax_normalize`.
+
+With ``normalize="video"`` the extremes are taken within each video instead.
+With ``smooth`` > 0 seconds the corpus gets one more column, ``eps_smooth``:
+the causal moving average of eps' within each video (:func:`smooth_eps_prime`),
+normalised the same way as ``eps``.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,14 +24,16 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from . import __version__
-from .errors import StoreError
-from .score import minmax_normalize
+from .errors import StoreError, UsageError
+from .score import causal_moving_average, minmax_normalize
 from .store import (
     CORPUS_FILE, VIDEO_SCHEMA, read_meta, tables_digest, video_tables, with_meta,
     write_batches_atomic,
 )
 
 log = logging.getLogger(__name__)
+
+NORMALIZE_MODES = ("corpus", "video")
 
 CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
     pa.field("patch_eps", pa.list_(pa.float32()))
@@ -34,7 +42,8 @@ CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
 
 @dataclass(frozen=True)
 class Extremes:
-    """min/max of eps' over frames, and of patch eps' over all patches; NaN if none."""
+    """min/max of eps' over frames, of patch eps' over all patches, and of the
+    smoothed eps' (NaN when not smoothed); NaN if there is no scored frame."""
 
     lo: float
     hi: float
@@ -42,6 +51,8 @@ class Extremes:
     patch_hi: float
     n_scored: int
     n_frames: int
+    smooth_lo: float = np.nan
+    smooth_hi: float = np.nan
 
 
 def _minmax(arr: pa.Array | pa.ChunkedArray) -> tuple[float, float]:
@@ -74,67 +85,166 @@ def check_compatible(metas: list[dict], paths: list[Path]) -> str | None:
     return hashes.pop() if hashes else None
 
 
-def corpus_extremes(tables: list[Path]) -> Extremes:
-    frame_pairs, patch_pairs, n, total = [], [], 0, 0
-    for p in tables:
-        t = pq.read_table(p, columns=["eps_prime", "patch_eps_prime"])
-        frame_pairs.append(_minmax(t["eps_prime"]))
-        patch_pairs.append(_minmax(pc.list_flatten(t["patch_eps_prime"])))
-        n += t.num_rows - t["eps_prime"].null_count
-        total += t.num_rows
-    lo, hi = combine_extremes(frame_pairs)
-    plo, phi = combine_extremes(patch_pairs)
-    return Extremes(lo, hi, plo, phi, n, total)
+def smooth_window(time_s: np.ndarray, seconds: float) -> int:
+    """Frames in a window of ``seconds``: round(seconds * fps), at least 1.
+
+    time_s: (N,) frame timestamps of one video in seconds, ascending. fps is
+    taken from them, (N - 1) / (t_last - t_first), so ``--fps`` resampling is
+    accounted for. Rounds half up (0.5 s at 25 fps is 13 frames).
+    """
+    t = np.asarray(time_s, dtype=np.float64)
+    if seconds <= 0 or len(t) < 2 or not t[-1] > t[0]:
+        return 1
+    fps = (len(t) - 1) / (t[-1] - t[0])
+    return max(1, int(math.floor(seconds * fps + 0.5)))
 
 
-def normalize_table(table: pa.Table, ext: Extremes) -> pa.Table:
-    """Append ``eps`` and ``patch_eps`` to one video table."""
-    eps_prime = table["eps_prime"].to_numpy(zero_copy_only=False)
-    eps = minmax_normalize(np.asarray(eps_prime, dtype=np.float64), ext.lo, ext.hi)
+def smooth_eps_prime(eps_prime: np.ndarray, time_s: np.ndarray, seconds: float) -> np.ndarray:
+    """Causal moving average of one video's eps' over ``seconds`` -> (N,) float64.
+
+    eps_prime, time_s: (N,) in frame order. Frames whose eps' is NaN (no
+    prediction yet) stay NaN; the others average the scored frames of their
+    window, so the first scored frames average fewer values.
+    """
+    v = np.asarray(eps_prime, dtype=np.float64)
+    out = causal_moving_average(v, smooth_window(time_s, seconds))
+    return np.where(np.isnan(v), np.nan, out)
+
+
+def _np(col: pa.ChunkedArray) -> np.ndarray:
+    return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+
+
+def table_extremes(path: Path, smooth: float = 0.0) -> Extremes:
+    """Extremes of one video table; with ``smooth`` > 0 s also of its smoothed eps'."""
+    cols = ["eps_prime", "patch_eps_prime"] + (["time_s"] if smooth > 0 else [])
+    t = pq.read_table(path, columns=cols)
+    lo, hi = _minmax(t["eps_prime"])
+    plo, phi = _minmax(pc.list_flatten(t["patch_eps_prime"]))
+    slo = shi = np.nan
+    if smooth > 0:
+        s = smooth_eps_prime(_np(t["eps_prime"]), _np(t["time_s"]), smooth)
+        if np.isfinite(s).any():
+            slo, shi = float(np.nanmin(s)), float(np.nanmax(s))
+    n = t.num_rows - t["eps_prime"].null_count
+    return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
+
+
+def fold_extremes(parts: list[Extremes]) -> Extremes:
+    """The extremes of the union of tables."""
+    lo, hi = combine_extremes([(e.lo, e.hi) for e in parts])
+    plo, phi = combine_extremes([(e.patch_lo, e.patch_hi) for e in parts])
+    slo, shi = combine_extremes([(e.smooth_lo, e.smooth_hi) for e in parts])
+    return Extremes(lo, hi, plo, phi, sum(e.n_scored for e in parts),
+                    sum(e.n_frames for e in parts), slo, shi)
+
+
+def corpus_extremes(tables: list[Path], smooth: float = 0.0) -> Extremes:
+    return fold_extremes([table_extremes(p, smooth) for p in tables])
+
+
+def corpus_schema(smooth: float = 0.0) -> pa.Schema:
+    """The corpus columns: the video columns, eps, patch_eps, and eps_smooth when smoothing."""
+    return CORPUS_SCHEMA.append(pa.field("eps_smooth", pa.float64())) if smooth > 0 else CORPUS_SCHEMA
+
+
+def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0) -> pa.Table:
+    """Append ``eps`` and ``patch_eps`` (and ``eps_smooth`` when ``smooth`` > 0 s) to one
+    video table, min-max normalised by ``ext``."""
+    eps_prime = _np(table["eps_prime"])
+    eps = minmax_normalize(eps_prime, ext.lo, ext.hi)
     patches = table["patch_eps_prime"].combine_chunks()
     flat = np.asarray(patches.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
     flat_eps = minmax_normalize(flat, ext.patch_lo, ext.patch_hi).astype(np.float32)
     patch_eps = pa.ListArray.from_arrays(patches.offsets, pa.array(flat_eps, pa.float32()),
                                          mask=patches.is_null())
     eps_arr = pa.array(eps, pa.float64(), from_pandas=True)
-    return table.append_column("eps", eps_arr).append_column("patch_eps", patch_eps)
+    table = table.append_column("eps", eps_arr).append_column("patch_eps", patch_eps)
+    if smooth > 0:
+        s = smooth_eps_prime(eps_prime, _np(table["time_s"]), smooth)
+        s = minmax_normalize(s, ext.smooth_lo, ext.smooth_hi)
+        table = table.append_column("eps_smooth", pa.array(s, pa.float64(), from_pandas=True))
+    return table
 
 
-def build_corpus(out: Path, force: bool = False) -> dict:
+def resolve_settings(tables: list[Path], current: dict, smooth: float | None,
+                     normalize: str | None) -> tuple[float, str]:
+    """(smooth seconds, normalisation mode) for a corpus build.
+
+    An explicit argument wins; else a scan's ``--smooth`` (from the tables'
+    configuration); else what the existing corpus used; else no smoothing and
+    the paper's corpus-wide normalisation.
+    """
+    if normalize is None:
+        normalize = current.get("normalize") or "corpus"
+    if normalize not in NORMALIZE_MODES:
+        raise UsageError(f"--normalize must be corpus or video, got {normalize!r}")
+    if smooth is None:
+        scanned = float((read_meta(tables[0]).get("config") or {}).get("smooth") or 0.0) if tables else 0.0
+        smooth = scanned if scanned > 0 else float(current.get("smooth") or 0.0)
+    if not (math.isfinite(smooth) and smooth >= 0):
+        raise UsageError(f"--smooth must be >= 0 seconds, got {smooth}")
+    return float(smooth), normalize
+
+
+def _current_meta(out: Path) -> dict:
+    if not (out / CORPUS_FILE).exists():
+        return {}
+    try:
+        return read_meta(out / CORPUS_FILE)
+    except StoreError:
+        return {}
+
+
+def _extremes_meta(e: Extremes, smooth: float) -> dict:
+    d = {"eps_prime_min": e.lo, "eps_prime_max": e.hi,
+         "patch_eps_prime_min": e.patch_lo, "patch_eps_prime_max": e.patch_hi}
+    if smooth > 0:
+        d.update(eps_smooth_min=e.smooth_lo, eps_smooth_max=e.smooth_hi)
+    return d
+
+
+def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
+                 normalize: str | None = None) -> dict:
     """Rebuild ``OUT/corpus.parquet`` from the stored per-video tables.
 
+    ``normalize``: ``"corpus"`` (min-max over every scored frame, the paper's
+    offline mode) or ``"video"`` (min-max within each video); ``smooth``: seconds
+    of causal moving average of eps' for the ``eps_smooth`` column (0 = none).
+    None keeps the setting described in :func:`resolve_settings`.
+
     Returns the corpus metadata (also stored in the file): the extremes,
-    counts, configuration and the list of videos with their source facts.
+    counts, configuration and the list of videos with their source facts
+    (and, per video, their own extremes when normalised per video).
     When no table was added, removed or rewritten since the last build (the
-    ``inputs_digest`` in the corpus metadata), the corpus is left as it is
-    unless ``force``.
+    ``inputs_digest`` in the corpus metadata) and the settings are the same,
+    the corpus is left as it is unless ``force``.
     """
     out = Path(out)
     tables = video_tables(out)
-    digest = tables_digest(tables, f"{__version__}:{CORPUS_SCHEMA}")
-    if not force and (out / CORPUS_FILE).exists():
-        try:
-            current = read_meta(out / CORPUS_FILE)
-        except StoreError:
-            current = {}
-        if current.get("inputs_digest") == digest:
-            return current
+    current = _current_meta(out)
+    smooth, mode = resolve_settings(tables, current, smooth, normalize)
+    schema = corpus_schema(smooth)
+    digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}")
+    if not force and current.get("inputs_digest") == digest:
+        return current
     metas = [read_meta(p) for p in tables]
     chash = check_compatible(metas, tables)
-    ext = corpus_extremes(tables)
+    per = [table_extremes(p, smooth) for p in tables]
+    ext = fold_extremes(per)
     order = sorted(range(len(tables)), key=lambda i: metas[i]["rel_path"])
+    videos = []
+    for i in order:
+        v = {k: metas[i][k] for k in ("video_id", "path", "rel_path", "kind", "source")}
+        videos.append({**v, **_extremes_meta(per[i], smooth)} if mode == "video" else v)
     meta = {
-        "cornermine_version": __version__,
-        "normalize": "corpus",
+        "cornermine_version": __version__, "normalize": mode, "smooth": smooth,
         "config_hash": chash,
         "config": metas[0]["config"] if metas else None,
         "patch_grid": metas[0]["patch_grid"] if metas else None,
-        "eps_prime_min": ext.lo, "eps_prime_max": ext.hi,
-        "patch_eps_prime_min": ext.patch_lo, "patch_eps_prime_max": ext.patch_hi,
+        **_extremes_meta(ext, smooth),
         "n_videos": len(tables), "n_frames": ext.n_frames, "n_scored_frames": ext.n_scored,
-        "inputs_digest": digest,
-        "videos": [{k: metas[i][k] for k in ("video_id", "path", "rel_path", "kind", "source")}
-                   for i in order],
+        "inputs_digest": digest, "videos": videos,
     }
     if ext.n_scored and ext.hi == ext.lo:
         log.warning("every scored frame has the same eps' (%g); eps is 0 everywhere", ext.lo)
@@ -142,7 +252,7 @@ def build_corpus(out: Path, force: bool = False) -> dict:
     def batches():
         for i in order:
             t = pq.read_table(tables[i], schema=VIDEO_SCHEMA)
-            yield normalize_table(t, ext)
+            yield normalize_table(t, per[i] if mode == "video" else ext, smooth)
 
-    write_batches_atomic(with_meta(CORPUS_SCHEMA, meta), batches(), out / CORPUS_FILE)
+    write_batches_atomic(with_meta(schema, meta), batches(), out / CORPUS_FILE)
     return meta
