@@ -1,0 +1,179 @@
+"""How well do predictors predict? MSE, PSNR and SSIM per video (paper Table II).
+
+``evaluate_predictors`` streams each video through the scan's preprocessing
+and scores every predictor on the same (n previous frames, frame) pairs; the
+training-free baselines ``last`` and ``flow`` are always included. With a
+``leave_one_out`` training configuration it reproduces the paper's protocol:
+for each video, train a model on all the others, test on it, and average.
+
+Per video, each metric is the mean over its predicted frames (PSNR per frame,
+capped at ``metrics.PSNR_CAP_DB`` for exact predictions); the summary is the
+unweighted mean over videos, as the paper averages its three test videos.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import tempfile
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from . import metrics
+from .config import ScanConfig
+from .errors import UsageError
+from .predict import HistoryWindows, Predictor, build_predictor
+from .video import VideoRef, discover, iter_chunks, to_analysis_grey
+
+log = logging.getLogger(__name__)
+
+BASELINES = ("last", "flow")
+METRICS = ("mse", "psnr", "ssim")
+
+
+def evaluate_video(ref: VideoRef, predictors: dict[str, Predictor], cfg: ScanConfig) -> dict:
+    """{name: {"mse", "psnr", "ssim", "frames"}} for one video; None where no frame was predicted.
+
+    mse on the 0-255 scale, psnr in dB (max 255), ssim in [-1, 1].
+    """
+    sums = {name: dict.fromkeys(METRICS, 0.0) for name in predictors}
+    frames = 0
+    hist = HistoryWindows(cfg.history)
+    for chunk in iter_chunks(ref, batch=cfg.batch, fps=cfg.fps, image_fps=cfg.image_fps):
+        grey = to_analysis_grey(chunk.rgb, cfg.size)
+        windows, pos = hist.push(grey)
+        if not len(pos):
+            continue
+        actual = grey[pos]
+        for name, pred in predictors.items():
+            x_hat = pred.predict(windows)
+            m = metrics.mse(x_hat, actual)
+            sums[name]["mse"] += float(m.sum())
+            sums[name]["psnr"] += float(metrics.psnr_capped(m).sum())
+            sums[name]["ssim"] += float(metrics.ssim(x_hat, actual).sum())
+        frames += len(pos)
+    out = {}
+    for name, s in sums.items():
+        out[name] = {k: (v / frames if frames else None) for k, v in s.items()}
+        out[name]["frames"] = frames
+    return out
+
+
+def _mean(values: list) -> float | None:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.mean(finite)) if finite else None
+
+
+def summarize(per_video: dict[str, dict[str, dict]], fingerprints: dict[str, str]) -> dict:
+    """{video: {name: metrics}} -> {name: {mse, psnr, ssim, fingerprint, videos: {...}}}."""
+    names: list[str] = []
+    for res in per_video.values():
+        names += [n for n in res if n not in names]
+    report = {}
+    for name in names:
+        vids = {v: res[name] for v, res in per_video.items() if name in res}
+        report[name] = {k: _mean([m[k] for m in vids.values()]) for k in METRICS}
+        report[name]["fingerprint"] = fingerprints.get(name, name)
+        report[name]["videos"] = vids
+    return report
+
+
+def _predictor_names(specs: Sequence[str], reserve_ae: bool) -> dict[str, str]:
+    """spec -> display name: baselines by name, a single model as ``ae``, others by spec."""
+    models = [s for s in specs if s not in BASELINES]
+    short = len(models) == 1 and not reserve_ae
+    return {s: ("ae" if s in models and short else s) for s in specs}
+
+
+def _build(specs: Sequence[str], cfg: ScanConfig, reserve_ae: bool = False) -> dict[str, Predictor]:
+    names = _predictor_names(specs, reserve_ae)
+    return {names[s]: build_predictor(cfg.replace(predictor=s)) for s in specs}
+
+
+def evaluate_predictors(videos: Sequence[str | Path], specs: Sequence[str] = (),
+                        cfg: ScanConfig | None = None, *, leave_one_out=None,
+                        work_dir: str | Path | None = None, progress: bool = False) -> dict:
+    """Score ``specs`` plus the baselines on ``videos``; see the module docstring.
+
+    leave_one_out: a ``train.TrainConfig`` (its size, history, fps, image_fps and
+    device are taken from ``cfg``) to train one ``ae`` per held-out video, saved
+    as ``loo_<k>.pt`` in ``work_dir`` (a temporary folder when None).
+    Returns {"videos": [...], "leave_one_out": bool, "config": {...},
+    "predictors": {name: {"mse", "psnr", "ssim", "fingerprint", "videos": {rel: ...}}}}.
+    """
+    cfg = cfg or ScanConfig()
+    specs = list(dict.fromkeys([*BASELINES, *specs]))
+    if cfg.history < 2:
+        log.warning("--history %d < 2: the flow baseline is left out", cfg.history)
+        specs.remove("flow")
+    refs = discover(videos)
+    if not refs:
+        raise UsageError("no videos found in the given paths")
+    per_video: dict[str, dict] = {}
+    fingerprints: dict[str, str] = {}
+    if leave_one_out is None:
+        predictors = _build(specs, cfg)
+        fingerprints = {n: p.fingerprint for n, p in predictors.items()}
+        for ref in refs:
+            per_video[ref.rel_path] = evaluate_video(ref, predictors, cfg)
+    else:
+        if len(refs) < 2:
+            raise UsageError("--leave-one-out needs at least two videos")
+        with tempfile.TemporaryDirectory(prefix="cornermine-loo-") as tmp:
+            folder = Path(work_dir or tmp)
+            folder.mkdir(parents=True, exist_ok=True)
+            for k, ref in enumerate(refs):
+                model = _train_fold(refs, k, leave_one_out, cfg, folder, progress)
+                predictors = _build(specs, cfg, reserve_ae=True)
+                predictors["ae"] = build_predictor(cfg.replace(predictor=f"ae:{model}"))
+                fingerprints[f"ae/{ref.rel_path}"] = predictors["ae"].fingerprint
+                per_video[ref.rel_path] = evaluate_video(ref, predictors, cfg)
+        fingerprints.update({n: n for n in specs if n in BASELINES})
+    report = summarize(per_video, fingerprints)
+    if leave_one_out is not None:
+        report["ae"]["fingerprint"] = {v: fingerprints[f"ae/{v}"] for v in per_video}
+    return {"videos": [r.rel_path for r in refs], "leave_one_out": leave_one_out is not None,
+            "config": {"size": list(cfg.size), "history": cfg.history, "fps": cfg.fps,
+                       "image_fps": cfg.image_fps,
+                       "train": None if leave_one_out is None else leave_one_out.to_dict()},
+            "predictors": report}
+
+
+def _train_fold(refs: list[VideoRef], k: int, tcfg, cfg: ScanConfig, folder: Path,
+                progress: bool) -> Path:
+    """Train on every video but ``refs[k]``; returns the checkpoint path."""
+    from .train import train  # torch loads only when a model is trained
+
+    tcfg = dataclasses.replace(tcfg, size=cfg.size, history=cfg.history, fps=cfg.fps,
+                               image_fps=cfg.image_fps, device=cfg.device)
+    out = folder / f"loo_{k}.pt"
+    others = [r.path for i, r in enumerate(refs) if i != k]
+    log.info("leave-one-out %d/%d: training on %d video(s), testing on %s",
+             k + 1, len(refs), len(others), refs[k].rel_path)
+    train(others, out, tcfg, progress=progress)
+    return out
+
+
+def format_table(report: dict) -> str:
+    """A fixed-width text table: one block per video, then the mean over videos."""
+    preds = report["predictors"]
+    rows = [f"{'video':<32} {'predictor':<12} {'frames':>6} {'MSE':>9} {'PSNR':>7} {'SSIM':>6}"]
+
+    def fmt(v, spec):
+        return format(v, spec) if v is not None else "-"
+
+    for video in report["videos"]:
+        for name, p in preds.items():
+            m = p["videos"].get(video)
+            if m is not None:
+                rows.append(f"{video[-32:]:<32} {name[:12]:<12} {m['frames']:>6} "
+                            f"{fmt(m['mse'], '9.2f'):>9} {fmt(m['psnr'], '7.2f'):>7} "
+                            f"{fmt(m['ssim'], '6.3f'):>6}")
+    label = "mean (leave-one-out)" if report["leave_one_out"] else "mean over videos"
+    for name, p in preds.items():
+        rows.append(f"{label:<32} {name[:12]:<12} {'':>6} {fmt(p['mse'], '9.2f'):>9} "
+                    f"{fmt(p['psnr'], '7.2f'):>7} {fmt(p['ssim'], '6.3f'):>6}")
+    return "\n".join(rows)
