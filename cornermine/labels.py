@@ -1,0 +1,389 @@
+"""Ground-truth labels for ``cornermine evaluate``: read, match to scanned videos, check.
+
+A labels file is CSV or Parquet, in one of two forms:
+
+* **intervals**: ``path`` or ``video_id``, ``start``, ``end``, and the unit as a
+  ``unit`` column (``frames`` or ``seconds``) or the ``unit`` argument. In frames,
+  ``start``..``end`` are 0-based source frame indices, both included; in seconds,
+  a frame is inside when ``start <= time_s <= end``. Every interval is one
+  labelled event; frames of a scanned video outside every interval are negative.
+* **frames**: ``video_id`` (or ``path``), ``frame``, ``label`` (0/1 or
+  true/false). Frames not listed are negative; each run of consecutive positive
+  frames is one labelled event.
+
+Videos are matched to the scan by ``video_id``, by their absolute path, by a
+path relative to the labels file's folder or the working directory, or by a
+path suffix such as ``2019/drive.mp4`` or an image-sequence folder's name. A
+label naming no video, or several, is an error; so are an end before a start,
+and two intervals of one video that overlap.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputError, UsageError
+
+log = logging.getLogger(__name__)
+
+UNITS = {"frames": "frames", "frame": "frames", "f": "frames",
+         "seconds": "seconds", "second": "seconds", "s": "seconds", "sec": "seconds"}
+_VIDEO_ID = re.compile(r"^[0-9a-f]{16}$")
+_MAX_LISTED = 5  # problems quoted in one error message
+
+
+class LabelError(InputError):
+    """A labels file is unreadable, malformed, or names videos that were not scanned."""
+
+
+@dataclass(frozen=True)
+class Video:
+    """One scanned video, as the corpus metadata describes it (fps in frames/s)."""
+
+    video_id: str
+    path: str
+    rel_path: str
+    kind: str
+    fps: float
+
+
+@dataclass(frozen=True)
+class Labels:
+    """Parsed, matched and checked labels.
+
+    ``table`` has, for the intervals form, columns ``video_id, start, end, unit,
+    row``; for the frames form ``video_id, frame, label, row``. ``row`` is the
+    1-based data row of the source file, for messages.
+    """
+
+    form: str
+    source: str
+    table: pd.DataFrame
+
+    @property
+    def video_ids(self) -> set[str]:
+        return set(self.table["video_id"])
+
+
+def videos_from_meta(meta: dict) -> list[Video]:
+    """The ``videos`` list of the corpus metadata as :class:`Video` records."""
+    return [Video(v["video_id"], v["path"], v["rel_path"], v["kind"], float(v["source"]["fps"]))
+            for v in meta.get("videos", [])]
+
+
+def read_table(path: str | Path) -> pd.DataFrame:
+    """A labels file (``.csv``, ``.parquet`` or ``.pq``) as a DataFrame, all columns as read."""
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"no such labels file: {path}")
+    suffix = path.suffix.lower()
+    try:
+        if suffix in (".parquet", ".pq"):
+            df = pd.read_parquet(path)
+        elif suffix in (".csv", ".txt", ".tsv"):
+            df = pd.read_csv(path, sep=None, engine="python", skipinitialspace=True)
+        else:
+            raise LabelError(f"{path.name}: labels must be a .csv or .parquet file")
+    except LabelError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - pandas raises many kinds; one line for the user
+        raise LabelError(f"{path}: cannot read labels: {exc}") from None
+    df.columns = [str(c).strip().lower() for c in df.columns]
+    return df
+
+
+def detect_form(columns: list[str], name: str) -> str:
+    """``"intervals"`` or ``"frames"`` from the column names; LabelError if neither fits."""
+    has_video = "video_id" in columns or "path" in columns
+    if has_video and {"start", "end"} <= set(columns):
+        return "intervals"
+    if has_video and {"frame", "label"} <= set(columns):
+        return "frames"
+    raise LabelError(
+        f"{name}: columns {', '.join(columns) or '(none)'} fit neither label form; give "
+        "path (or video_id), start, end [, unit] for intervals, or video_id (or path), "
+        "frame, label for per-frame labels")
+
+
+# --- matching label paths to scanned videos ----------------------------------
+
+def _parts(text: str) -> tuple[str, ...]:
+    return tuple(p for p in PurePosixPath(text.replace("\\", "/")).parts if p not in ("/", "."))
+
+
+class VideoMatcher:
+    """Resolve a label's ``video_id`` or ``path`` to one scanned video.
+
+    Order: an exact video_id; an exact absolute path (also after resolving a
+    relative path against ``bases``); then a path suffix: the label's path
+    components end the video's path or rel_path, or the video's rel_path ends
+    the label's path (an archive that moved to another mount point).
+    """
+
+    def __init__(self, videos: list[Video], bases: list[Path]) -> None:
+        self.videos = videos
+        self.by_id = {v.video_id: v for v in videos}
+        self.by_path = {str(Path(v.path)): v for v in videos}
+        self.bases = bases
+
+    def _exact(self, key: str) -> Video | None:
+        p = Path(key)
+        candidates = [p] if p.is_absolute() else [b / p for b in self.bases]
+        for c in candidates:
+            if str(c) in self.by_path:
+                return self.by_path[str(c)]
+            try:
+                hit = self.by_path.get(str(c.resolve()))
+            except OSError:
+                hit = None
+            if hit is not None:
+                return hit
+        return None
+
+    def _suffix(self, key: str) -> list[Video]:
+        kp = _parts(key)
+        if not kp:
+            return []
+        hits = []
+        for v in self.videos:
+            vp, rp = _parts(v.path), _parts(v.rel_path)
+            if vp[-len(kp):] == kp or rp[-len(kp):] == kp or (rp and kp[-len(rp):] == rp):
+                hits.append(v)
+        return hits
+
+    def match(self, key: str) -> tuple[Video | None, list[Video]]:
+        """(the video, []) on a unique match; (None, candidates) otherwise."""
+        key = str(key).strip().rstrip("/\\")
+        if key in self.by_id:
+            return self.by_id[key], []
+        exact = self._exact(key) if key else None
+        if exact is not None:
+            return exact, []
+        hits = self._suffix(key)
+        return (hits[0], []) if len(hits) == 1 else (None, hits)
+
+
+def _match_rows(df: pd.DataFrame, matcher: VideoMatcher, name: str) -> list[str]:
+    """video_id per row; LabelError listing unknown and ambiguous references."""
+    ids, unknown, ambiguous, cache = [], [], [], {}
+    has_id, has_path = "video_id" in df.columns, "path" in df.columns
+    for i, rec in enumerate(df.itertuples(index=False), start=1):
+        vid = getattr(rec, "video_id") if has_id else None
+        key = vid if isinstance(vid, str) and vid.strip() else (getattr(rec, "path") if has_path else None)
+        if not isinstance(key, str) or not key.strip():
+            raise LabelError(f"{name}: row {i} names no video (empty path/video_id)")
+        if key not in cache:
+            cache[key] = matcher.match(key)
+        video, cands = cache[key]
+        if video is None:
+            (ambiguous if cands else unknown).append((i, key, cands))
+            ids.append("")
+        else:
+            ids.append(video.video_id)
+    if unknown or ambiguous:
+        raise LabelError(_match_message(name, unknown, ambiguous, matcher.videos))
+    return ids
+
+
+def _match_message(name, unknown, ambiguous, videos) -> str:
+    parts = []
+    if unknown:
+        keys = sorted({k for _, k, _ in unknown})
+        rows = ", ".join(f"{k!r} (row {next(i for i, kk, _ in unknown if kk == k)})"
+                         for k in keys[:_MAX_LISTED])
+        more = f" and {len(keys) - _MAX_LISTED} more" if len(keys) > _MAX_LISTED else ""
+        known = ", ".join(v.rel_path for v in videos[:3]) or "none"
+        parts.append(f"{len(keys)} labelled video(s) are not in the scan: {rows}{more} "
+                     f"(the scan has {len(videos)} video(s), e.g. {known})")
+    if ambiguous:
+        i, k, cands = ambiguous[0]
+        parts.append(f"{k!r} (row {i}) matches {len(cands)} videos "
+                     f"({', '.join(c.rel_path for c in cands[:3])}); give more of its path")
+    return f"{name}: " + "; ".join(parts)
+
+
+# --- the two forms -----------------------------------------------------------
+
+def _numbers(df: pd.DataFrame, col: str, name: str) -> np.ndarray:
+    vals = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(vals))
+    if len(bad):
+        raise LabelError(f"{name}: row {bad[0] + 1} has no number in column {col!r} "
+                         f"({df[col].iloc[bad[0]]!r})")
+    return vals
+
+
+def _units(df: pd.DataFrame, unit: str | None, name: str) -> list[str]:
+    default = None
+    if unit is not None:
+        default = UNITS.get(str(unit).strip().lower())
+        if default is None:
+            raise UsageError(f"--unit must be frames or seconds, got {unit!r}")
+    if "unit" not in df.columns:
+        if default is None:
+            raise LabelError(f"{name}: say whether start/end are frames or seconds: "
+                             "add a unit column or pass --unit frames|seconds")
+        return [default] * len(df)
+    out = []
+    for i, u in enumerate(df["unit"], start=1):
+        text = "" if u is None or (isinstance(u, float) and math.isnan(u)) else str(u).strip().lower()
+        got = UNITS.get(text) if text else default
+        if got is None:
+            raise LabelError(f"{name}: row {i} has unit {u!r}; use frames or seconds")
+        out.append(got)
+    return out
+
+
+def _parse_intervals(df: pd.DataFrame, ids: list[str], unit: str | None, name: str,
+                     fps: dict[str, float]) -> pd.DataFrame:
+    start, end = _numbers(df, "start", name), _numbers(df, "end", name)
+    units = _units(df, unit, name)
+    t = pd.DataFrame({"video_id": ids, "start": start, "end": end, "unit": units,
+                      "row": np.arange(1, len(df) + 1)})
+    for r in t.itertuples():
+        if r.start < 0:
+            raise LabelError(f"{name}: row {r.row} starts before the video ({r.start:g} {r.unit})")
+        if r.end < r.start:
+            raise LabelError(f"{name}: row {r.row} ends before it starts "
+                             f"(start {r.start:g}, end {r.end:g} {r.unit})")
+        if r.unit == "frames" and (r.start != int(r.start) or r.end != int(r.end)):
+            raise LabelError(f"{name}: row {r.row} gives fractional frames "
+                             f"({r.start:g}..{r.end:g}); use whole frames or unit seconds")
+    check_overlaps(t, fps, name)
+    return t
+
+
+def interval_span_s(start: float, end: float, unit: str, fps: float) -> tuple[float, float]:
+    """The half-open time span [a, b) in seconds that an interval claims.
+
+    Frames ``s..e`` (both included) claim [s/fps, (e+1)/fps); seconds claim
+    [start, end), so that back-to-back intervals such as 1-2 s and 2-3 s touch
+    without overlapping.
+    """
+    if unit == "frames":
+        return start / fps, (end + 1) / fps
+    return start, end
+
+
+def check_overlaps(t: pd.DataFrame, fps: dict[str, float], name: str) -> None:
+    """LabelError when two intervals of one video claim a common instant."""
+    spans = [(r.video_id, *interval_span_s(r.start, r.end, r.unit, fps[r.video_id]), r.row)
+             for r in t.itertuples()]
+    spans.sort()
+    for (v1, a1, b1, row1), (v2, a2, b2, row2) in zip(spans, spans[1:]):
+        if v1 == v2 and a2 < b1:
+            raise LabelError(f"{name}: rows {row1} and {row2} overlap in the same video; "
+                             "merge them into one interval")
+
+
+def _parse_labels(values: pd.Series, name: str) -> np.ndarray:
+    out = np.zeros(len(values), dtype=bool)
+    for i, v in enumerate(values):
+        text = str(v).strip().lower()
+        if text in ("1", "1.0", "true", "t", "yes", "y"):
+            out[i] = True
+        elif text not in ("0", "0.0", "false", "f", "no", "n"):
+            raise LabelError(f"{name}: row {i + 1} has label {v!r}; use 0/1 or true/false")
+    return out
+
+
+def _parse_frames(df: pd.DataFrame, ids: list[str], name: str) -> pd.DataFrame:
+    frame = _numbers(df, "frame", name)
+    bad = np.flatnonzero((frame < 0) | (frame != np.floor(frame)))
+    if len(bad):
+        raise LabelError(f"{name}: row {bad[0] + 1} has frame {frame[bad[0]]:g}; "
+                         "frames are 0-based whole numbers")
+    t = pd.DataFrame({"video_id": ids, "frame": frame.astype(np.int64),
+                      "label": _parse_labels(df["label"], name), "row": np.arange(1, len(df) + 1)})
+    n_labels = t.groupby(["video_id", "frame"])["label"].nunique()
+    if (n_labels > 1).any():
+        vid, fr = n_labels[n_labels > 1].index[0]
+        rows = t.loc[(t.video_id == vid) & (t.frame == fr), "row"].tolist()
+        raise LabelError(f"{name}: frame {fr} is labelled both 0 and 1 (rows {rows[0]} and {rows[1]})")
+    return t.drop_duplicates(["video_id", "frame"]).reset_index(drop=True)
+
+
+def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) -> Labels:
+    """Read, match and check a labels file against the scanned ``videos``."""
+    path = Path(path)
+    df = read_table(path)
+    name = path.name
+    form = detect_form(list(df.columns), name)
+    if len(df) == 0:
+        raise LabelError(f"{name}: the labels file has no rows")
+    matcher = VideoMatcher(videos, [path.resolve().parent, Path.cwd()])
+    ids = _match_rows(df, matcher, name)
+    if form == "intervals":
+        fps = {v.video_id: v.fps for v in videos}
+        table = _parse_intervals(df, ids, unit, name, fps)
+    else:
+        if unit is not None:
+            log.warning("--unit is ignored for per-frame labels")
+        table = _parse_frames(df, ids, name)
+    return Labels(form, str(path), table)
+
+
+# --- labels -> per-frame truth and labelled events ---------------------------
+
+@dataclass(frozen=True)
+class VideoTruth:
+    """Ground truth of one video on the frames that the scan kept.
+
+    y: (N,) bool, True for frames inside a labelled event.
+    events: (start_frame, end_frame) per labelled event, source frames, both included.
+    """
+
+    y: np.ndarray
+    events: list[tuple[int, int]]
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), (np.flatnonzero(edges == -1) - 1).tolist()))
+
+
+def video_truth(labels: Labels, video_id: str, frames: np.ndarray, times: np.ndarray) -> VideoTruth:
+    """Per-frame truth of one video from its labels.
+
+    frames: (N,) int source frame indices, ascending; times: (N,) seconds.
+    Raises LabelError for a label that lies wholly after the video's end.
+    """
+    frames, times = np.asarray(frames), np.asarray(times, dtype=np.float64)
+    rows = labels.table[labels.table["video_id"] == video_id]
+    y = np.zeros(len(frames), dtype=bool)
+    name = Path(labels.source).name
+    last_f = int(frames[-1]) if len(frames) else -1
+    last_t = float(times[-1]) if len(times) else -1.0
+    if labels.form == "frames":
+        late = rows[rows["frame"] > last_f]
+        if len(late):
+            r = late.iloc[0]
+            raise LabelError(f"{name}: row {r.row} labels frame {r.frame}, but the video ends "
+                             f"at frame {last_f}")
+        pos = rows.loc[rows["label"], "frame"].to_numpy()
+        y = np.isin(frames, pos)
+        return VideoTruth(y, [(int(frames[a]), int(frames[b])) for a, b in _runs(y)])
+    events = []
+    for r in rows.itertuples():
+        if r.unit == "frames":
+            inside, beyond = (frames >= r.start) & (frames <= r.end), r.start > last_f
+        else:
+            inside, beyond = (times >= r.start) & (times <= r.end), r.start > last_t
+        if beyond:
+            raise LabelError(f"{name}: row {r.row} starts at {r.start:g} {r.unit}, after the "
+                             f"video's last frame ({last_f}, {last_t:.3f} s)")
+        idx = np.flatnonzero(inside)
+        if not len(idx):
+            log.warning("%s: row %d covers no frame that the scan kept (--fps resampling?); "
+                        "it is left out", name, r.row)
+            continue
+        y[idx] = True
+        events.append((int(frames[idx[0]]), int(frames[idx[-1]])))
+    return VideoTruth(y, sorted(events))
