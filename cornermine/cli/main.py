@@ -11,6 +11,7 @@ import typer
 
 from .. import __version__
 from . import eval_predictor as eval_predictor_cmd
+from . import evaluate as evaluate_cmd
 from . import export as export_cmd
 from . import report as report_cmd
 from . import models as models_cmd
@@ -59,6 +60,7 @@ app.command("scan")(scan_cmd.scan_cli)
 app.command("normalize")(normalize_cmd.normalize_cli)
 app.command("export")(export_cmd.export_cli)
 app.command("report")(report_cmd.report_cli)
+app.command("evaluate")(evaluate_cmd.evaluate_cli)
 app.command("status")(status_cmd.status_cli)
 app.add_typer(config_cmd.app, name="config")
 app.command("segment")(segment_cmd.segment_cli)

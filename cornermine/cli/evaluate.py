@@ -1,0 +1,90 @@
+"""``cornermine evaluate``: detection quality of a scan against labelled corner cases."""
+
+from __future__ import annotations
+
+import json
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..evaluate import EvalConfig, EvalReport, evaluate
+from .common import handle_errors
+
+
+class Mode(str, Enum):
+    corpus = "corpus"
+    video = "video"
+
+
+class Unit(str, Enum):
+    frames = "frames"
+    seconds = "seconds"
+
+
+def _f(x, fmt: str = ".3f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
+def format_report(r: EvalReport) -> str:
+    """The terminal table."""
+    smooth = f", causal moving average over {r.smooth_s:g} s" if r.smooth_s else ""
+    at = r.at_target_far
+    lines = [
+        f"labels: {r.labels['path']} ({r.labels['form']}, {r.labels['rows']} rows)",
+        f"score: {r.score}{smooth}; normalize: {r.normalize}",
+        f"frames: {r.n_frames} evaluated in {r.n_videos} video(s): {r.n_positive} positive, "
+        f"{r.n_negative} negative; {r.n_excluded_null} without a score excluded",
+        f"  ROC AUC            {_f(r.auc)}",
+        f"  average precision  {_f(r.ap)}",
+    ]
+    if r.theta is not None:
+        lines.append(f"  at theta {r.theta:g}: FAR {_f(r.far)}, FRR {_f(r.frr)}  (flagged: score > theta)")
+    lines.append(f"  for FAR <= {r.target_far:g}: theta {_f(at['theta'], '.6g')} gives FAR {_f(at['far'])}, "
+                 f"FRR {_f(at['frr'])}")
+    if r.top is not None:
+        lines.append(f"events: {r.n_events} labelled; top {r.top} (min gap {r.min_gap_s:g} s): recall "
+                     f"{_f(r.event_recall)} ({r.events_recalled}/{r.n_events}), precision "
+                     f"{_f(r.event_precision)}")
+    if r.ablation:
+        lines.append(f"ablation (each min-max normalised per {r.normalize}):")
+        head = f"  {'score':<38} {'AUC':>6} {'AP':>6} {'FRR@FAR':>8}"
+        lines.append(head + (f" {'recall@' + str(r.top):>10}" if r.top is not None else ""))
+        for a in r.ablation:
+            name = f"{a.name} [{a.column}]"
+            row = f"  {name:<38} {_f(a.auc):>6} {_f(a.ap):>6} {_f(a.frr_at_target_far):>8}"
+            lines.append(row + (f" {_f(a.event_recall):>10}" if r.top is not None else ""))
+    lines += [f"plot: {p}" for p in r.plots]
+    return "\n".join(lines)
+
+
+@handle_errors
+def evaluate_cli(
+    out: Path = typer.Argument(..., help="Output folder of a scan."),
+    labels: Path = typer.Option(..., "--labels", "-l", help="Labels: CSV or Parquet, intervals or per frame."),
+    unit: Optional[Unit] = typer.Option(None, help="Unit of start/end when the labels have no unit column."),
+    normalize: Mode = typer.Option(Mode.corpus, "--normalize",
+                                   help="Min-max over the whole corpus (the paper's offline mode) or per video."),
+    smooth: float = typer.Option(0.0, help="Score by a causal moving average of eps' over this many seconds."),
+    theta: Optional[float] = typer.Option(None, help="Report FAR and FRR at this threshold on eps."),
+    target_far: float = typer.Option(0.05, help="Report the smallest theta whose FAR is at most this."),
+    top: Optional[int] = typer.Option(None, help="Event recall at this top-k budget (export's selection)."),
+    min_gap: float = typer.Option(2.0, help="Seconds between two selected events (as in export)."),
+    per_video_max: Optional[int] = typer.Option(None, help="At most this many events per video (as in export)."),
+    ablate: bool = typer.Option(False, "--ablate", help="Also score by each ingredient of eps."),
+    only_labelled: bool = typer.Option(False, "--only-labelled",
+                                       help="Evaluate only videos the labels name (default: all are)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
+    plot: Optional[Path] = typer.Option(None, help="Write roc.png and score timelines into this folder."),
+) -> None:
+    """Frame-level ROC AUC, AP, FAR/FRR and event recall of OUT's scores against LABELS.
+
+    Example: cornermine evaluate /data/cm --labels incidents.csv --unit seconds --top 50 --ablate
+    """
+    cfg = EvalConfig(unit=unit.value if unit else None, normalize=normalize.value, smooth=smooth,
+                     theta=theta, target_far=target_far, top=top, min_gap=min_gap,
+                     per_video_max=per_video_max, ablate=ablate, only_labelled=only_labelled)
+    report = evaluate(out, labels, cfg, plot_dir=plot)
+    typer.echo(json.dumps(report.to_dict(), indent=2) if as_json else format_report(report))

@@ -1,0 +1,383 @@
+"""Detection quality against labels: frame-level ROC AUC / AP, FAR / FRR at theta,
+theta at a target FAR, event recall at a top-k budget, and ablations.
+
+The metric functions at the top are pure (arrays in, numbers out). A frame is
+*flagged* at theta when ``score > theta`` (strictly), the same rule as
+``cornermine export --threshold``, so a theta chosen here on validation data
+selects exactly the frames it was measured on:
+
+* FAR(theta) = fraction of negative frames with score > theta;
+* FRR(theta) = fraction of positive frames with score <= theta.
+
+ROC AUC and average precision come from scikit-learn (``roc_auc_score``,
+``average_precision_score``, ``roc_curve``); both depend only on the ranking,
+so for ``normalize="corpus"`` they equal those of the raw eps'. Per-video
+normalisation changes the ranking across videos, and so do the numbers.
+:func:`evaluate` reads the corpus of OUT (no model runs) and composes them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+
+from .errors import StoreError, UsageError
+from .events import Selection, select, video_events
+from .labels import Labels, load_labels, video_truth, videos_from_meta
+from .normalize import NORMALIZE_MODES, smooth_eps_prime
+from .score import minmax_normalize
+from .store import CORPUS_FILE, read_meta
+
+log = logging.getLogger(__name__)
+
+# (name, stored column): the ingredients of the paper's eps, one at a time.
+ABLATIONS: tuple[tuple[str, str], ...] = (
+    ("D_MSE", "mse"),
+    ("D_MSE, blurred", "mse_blur"),
+    ("mask only", "sse_rel"),
+    ("mask + blur", "sse_rel_blur"),
+    ("mask + row weight", "eps_prime_noblur"),
+    ("full eps (mask + row weight + blur)", "eps_prime"),
+)
+ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is configured
+
+
+# --- pure metrics --------------------------------------------------------------
+
+def _xy(scores: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    s, t = np.asarray(scores, dtype=np.float64), np.asarray(y, dtype=bool)
+    if s.shape != t.shape or s.ndim != 1:
+        raise ValueError(f"scores and labels must be (N,) arrays, got {s.shape} and {t.shape}")
+    return s, t
+
+
+def roc_auc(scores: np.ndarray, y: np.ndarray) -> float:
+    """Frame-level ROC AUC; NaN when only one class is present."""
+    from sklearn.metrics import roc_auc_score
+
+    s, t = _xy(scores, y)
+    if t.all() or not t.any():
+        return math.nan
+    return float(roc_auc_score(t, s))
+
+
+def average_precision(scores: np.ndarray, y: np.ndarray) -> float:
+    """Frame-level average precision (area under the precision-recall steps); NaN
+    without positives."""
+    from sklearn.metrics import average_precision_score
+
+    s, t = _xy(scores, y)
+    if not t.any():
+        return math.nan
+    return float(average_precision_score(t, s))
+
+
+def far_frr(scores: np.ndarray, y: np.ndarray, theta: float) -> tuple[float, float]:
+    """(FAR, FRR) at ``theta``: negatives with score > theta, positives with score <= theta.
+
+    Each is NaN when its class is empty.
+    """
+    s, t = _xy(scores, y)
+    neg, pos = s[~t], s[t]
+    far = float(np.mean(neg > theta)) if len(neg) else math.nan
+    frr = float(np.mean(pos <= theta)) if len(pos) else math.nan
+    return far, frr
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """A threshold and the FAR and FRR it gives (fractions of frames)."""
+
+    theta: float
+    far: float
+    frr: float
+
+
+def theta_at_far(scores: np.ndarray, y: np.ndarray, target_far: float) -> OperatingPoint:
+    """The smallest theta whose FAR does not exceed ``target_far``.
+
+    With m = floor(target_far * n_negative), that is the (m+1)-th largest
+    negative score: at most m negatives lie strictly above it, and any smaller
+    theta lets m+1 through. Being the smallest such theta, it has the lowest
+    FRR. With m >= n_negative every theta works, and the lowest score is used.
+    """
+    s, t = _xy(scores, y)
+    if not (0.0 <= target_far < 1.0):
+        raise UsageError(f"--target-far must lie in [0, 1), got {target_far}")
+    neg = np.sort(s[~t])[::-1]
+    if not len(neg):
+        return OperatingPoint(math.nan, math.nan, math.nan)
+    m = int(math.floor(target_far * len(neg) + 1e-9))
+    theta = float(neg[m]) if m < len(neg) else float(s.min())
+    return OperatingPoint(theta, *far_frr(s, t, theta))
+
+
+def event_hits(labelled: list[tuple[str, int, int]], peaks: list[tuple[str, int]]) -> tuple[int, int]:
+    """(labelled events with a detected peak inside, detected peaks inside a labelled event).
+
+    labelled: (video_id, start_frame, end_frame), both frames included.
+    peaks: (video_id, peak_frame) of the detected events.
+    """
+    hit_events = sum(any(v == pv and a <= pf <= b for pv, pf in peaks) for v, a, b in labelled)
+    hit_peaks = sum(any(v == pv and a <= pf <= b for v, a, b in labelled) for pv, pf in peaks)
+    return hit_events, hit_peaks
+
+
+def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str) -> np.ndarray:
+    """Min-max normalise (N,) values over all of them (``corpus``) or within each
+    ``video`` group (``video``); NaN stays NaN. video: (N,) group keys."""
+    v = np.asarray(values, dtype=np.float64)
+    if mode not in NORMALIZE_MODES:
+        raise UsageError(f"--normalize must be corpus or video, got {mode!r}")
+    if mode == "corpus":
+        return minmax_normalize(v, *_finite_range(v))
+    out = np.empty_like(v)
+    for key in pd.unique(video):
+        sel = video == key
+        out[sel] = minmax_normalize(v[sel], *_finite_range(v[sel]))
+    return out
+
+
+def _finite_range(v: np.ndarray) -> tuple[float, float]:
+    f = v[np.isfinite(v)]
+    return (float(f.min()), float(f.max())) if len(f) else (math.nan, math.nan)
+
+
+# --- the evaluate API ----------------------------------------------------------
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """How to evaluate. ``smooth`` and ``min_gap`` in seconds; ``theta`` and
+    ``target_far`` on the normalised score in [0, 1]."""
+
+    unit: str | None = None
+    normalize: str = "corpus"
+    smooth: float = 0.0
+    theta: float | None = None
+    target_far: float = 0.05
+    top: int | None = None
+    min_gap: float = 2.0
+    per_video_max: int | None = None
+    ablate: bool = False
+    only_labelled: bool = False
+
+    def __post_init__(self) -> None:
+        if self.normalize not in NORMALIZE_MODES:
+            raise UsageError(f"--normalize must be corpus or video, got {self.normalize!r}")
+        if not (math.isfinite(self.smooth) and self.smooth >= 0):
+            raise UsageError(f"--smooth must be >= 0 seconds, got {self.smooth}")
+        if self.theta is not None and not (0.0 <= self.theta <= 1.0):
+            raise UsageError(f"--theta must lie in [0, 1], got {self.theta}")
+        if not (0.0 <= self.target_far < 1.0):
+            raise UsageError(f"--target-far must lie in [0, 1), got {self.target_far}")
+        if self.top is not None:
+            Selection(top=self.top, min_gap=self.min_gap, per_video_max=self.per_video_max)
+
+
+@dataclass
+class ScoreRow:
+    """Metrics of one way of scoring the frames."""
+
+    name: str
+    column: str
+    smooth_s: float
+    auc: float
+    ap: float
+    frr_at_target_far: float
+    event_recall: float | None = None
+
+
+@dataclass
+class EvalReport:
+    """Everything ``cornermine evaluate`` reports; :meth:`to_dict` is its JSON."""
+
+    out: str
+    labels: dict
+    normalize: str
+    score: str
+    smooth_s: float
+    n_videos: int
+    n_frames: int
+    n_positive: int
+    n_negative: int
+    n_excluded_null: int
+    auc: float
+    ap: float
+    theta: float | None
+    far: float | None
+    frr: float | None
+    target_far: float
+    at_target_far: dict
+    top: int | None
+    min_gap_s: float
+    n_events: int
+    events_recalled: int | None
+    event_recall: float | None
+    event_precision: float | None
+    ablation: list[ScoreRow] = field(default_factory=list)
+    plots: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return _json_safe(asdict(self))
+
+
+def _json_safe(x):
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def load_frames(out: Path, only: set[str] | None = None) -> tuple[pd.DataFrame, dict]:
+    """The corpus' per-frame score columns, sorted by video then frame, and its metadata."""
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
+    meta = read_meta(path)
+    cols = ["video_id", "frame", "time_s", *dict.fromkeys(c for _, c in ABLATIONS)]
+    filters = [("video_id", "in", sorted(only))] if only else None
+    df = pq.read_table(path, columns=cols, filters=filters).to_pandas()
+    order = {v["video_id"]: i for i, v in enumerate(meta.get("videos", []))}
+    df["_v"] = df["video_id"].map(order)
+    df = df.sort_values(["_v", "frame"], kind="stable").drop(columns="_v").reset_index(drop=True)
+    return df, meta
+
+
+def smooth_by_video(df: pd.DataFrame, column: str, seconds: float) -> np.ndarray:
+    """Causal moving average of ``df[column]`` within each video (df sorted by video, frame)."""
+    out = np.empty(len(df))
+    for _, idx in df.groupby("video_id", sort=False).indices.items():
+        out[idx] = smooth_eps_prime(df[column].to_numpy()[idx], df["time_s"].to_numpy()[idx], seconds)
+    return out
+
+
+def truth(df: pd.DataFrame, labels: Labels) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
+    """(N,) bool frame truth aligned with df, and the labelled events (video_id, start, end)."""
+    y = np.zeros(len(df), dtype=bool)
+    events = []
+    for vid, idx in df.groupby("video_id", sort=False).indices.items():
+        vt = video_truth(labels, vid, df["frame"].to_numpy()[idx], df["time_s"].to_numpy()[idx])
+        y[idx] = vt.y
+        events += [(vid, a, b) for a, b in vt.events]
+    return y, events
+
+
+def detected_peaks(df: pd.DataFrame, score: np.ndarray, cfg: EvalConfig, name: str) -> list[tuple[str, int]]:
+    """(video_id, peak_frame) of the top-k events that ``cornermine export`` would pick."""
+    sel = Selection(top=cfg.top, min_gap=cfg.min_gap, per_video_max=cfg.per_video_max, score=name)
+    per_video = (video_events(vid, df["frame"].to_numpy()[idx], df["time_s"].to_numpy()[idx],
+                              score[idx], sel)
+                 for vid, idx in df.groupby("video_id", sort=False).indices.items())
+    return [(e.video_id, e.peak_frame) for e in select(per_video, sel)]
+
+
+@dataclass(frozen=True)
+class Scored:
+    """One way of scoring the frames of a :func:`load_frames` table."""
+
+    name: str
+    column: str
+    smooth_s: float
+    values: np.ndarray  # (N,) normalised, NaN where unscored
+
+
+def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
+    """The main score first, then (with ``ablate``) every ablation row, each min-max
+    normalised per ``cfg.normalize``. df: from :func:`load_frames`."""
+    video = df["video_id"].to_numpy()
+
+    def make(name: str, column: str, smooth: float) -> Scored:
+        raw = smooth_by_video(df, column, smooth) if smooth > 0 else df[column].to_numpy(np.float64)
+        return Scored(name, column, smooth, minmax_by_video(raw, video, cfg.normalize))
+
+    main_name = ABLATIONS[-1][0] if cfg.smooth == 0 else f"full eps, smoothed {cfg.smooth:g} s"
+    main = make(main_name, "eps_prime", cfg.smooth)
+    if not cfg.ablate:
+        return [main]
+    rows = [main if (c == "eps_prime" and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ABLATIONS]
+    s = cfg.smooth or float(meta.get("smooth") or 0.0) or ABLATE_SMOOTH_S
+    rows.append(main if s == cfg.smooth else make(f"full eps, smoothed {s:g} s", "eps_prime", s))
+    return [main] + rows
+
+
+def _row_metrics(r: Scored, y: np.ndarray, keep: np.ndarray, cfg: EvalConfig, df: pd.DataFrame,
+                 events: list) -> ScoreRow:
+    s, t = r.values[keep], y[keep]
+    recall = None
+    if cfg.top is not None and events:
+        name = "eps_smooth" if r.smooth_s > 0 else "eps"
+        hits, _ = event_hits(events, detected_peaks(df, np.where(keep, r.values, np.nan), cfg, name))
+        recall = hits / len(events)
+    return ScoreRow(r.name, r.column, r.smooth_s, roc_auc(s, t), average_precision(s, t),
+                    theta_at_far(s, t, cfg.target_far).frr, recall)
+
+
+def _scored_events(events: list, df: pd.DataFrame, keep: np.ndarray) -> list:
+    """The labelled events that contain at least one scored frame."""
+    scored = set(zip(df["video_id"].to_numpy()[keep], df["frame"].to_numpy()[keep]))
+    out = [e for e in events if any((e[0], f) in scored for f in range(e[1], e[2] + 1))]
+    if len(out) < len(events):
+        log.warning("%d labelled event(s) lie wholly in frames without a score (the first "
+                    "--history frames of a video) and are left out", len(events) - len(out))
+    return out
+
+
+def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = None, *,
+             plot_dir: str | Path | None = None) -> EvalReport:
+    """Score the frames of OUT's corpus against the labels in ``labels_path``.
+
+    Frames without a score (the first ``history`` of each video) are left out
+    and counted. Videos of the scan that no label names count as all negative,
+    unless ``cfg.only_labelled``. ``plot_dir`` gets ROC and timeline PNGs.
+    """
+    cfg = cfg or EvalConfig()
+    df, meta = load_frames(Path(out))
+    labels = load_labels(labels_path, videos_from_meta(meta), cfg.unit)
+    rows = score_rows(df, cfg, meta)
+    y, events = truth(df, labels)
+    in_scope = df["video_id"].isin(labels.video_ids).to_numpy() if cfg.only_labelled else np.ones(len(df), bool)
+    keep = in_scope & np.all([np.isfinite(r.values) for r in rows], axis=0)
+    if not keep.any():
+        raise StoreError(f"{out}: no scored frame to evaluate")
+    scope_ids = set(df["video_id"][in_scope])
+    events = _scored_events([e for e in events if e[0] in scope_ids], df, keep)
+    main = rows[0]
+    s, t = main.values[keep], y[keep]
+    at = theta_at_far(s, t, cfg.target_far)
+    far, frr = far_frr(s, t, cfg.theta) if cfg.theta is not None else (None, None)
+    score_name = "eps_smooth" if cfg.smooth > 0 else "eps"
+    recalled = precision = None
+    peaks: list[tuple[str, int]] = []
+    if cfg.top is not None:
+        peaks = detected_peaks(df, np.where(keep, main.values, np.nan), cfg, score_name)
+        recalled, hit_peaks = event_hits(events, peaks)
+        precision = hit_peaks / len(peaks) if peaks else math.nan
+    report = EvalReport(
+        out=str(out), labels={"path": str(labels_path), "form": labels.form, "rows": len(labels.table)},
+        normalize=cfg.normalize, score=score_name, smooth_s=cfg.smooth,
+        n_videos=int(df["video_id"][in_scope].nunique()), n_frames=int(keep.sum()),
+        n_positive=int(t.sum()), n_negative=int((~t).sum()), n_excluded_null=int((in_scope & ~keep).sum()),
+        auc=roc_auc(s, t), ap=average_precision(s, t), theta=cfg.theta, far=far, frr=frr,
+        target_far=cfg.target_far, at_target_far=asdict(at), top=cfg.top, min_gap_s=cfg.min_gap,
+        n_events=len(events), events_recalled=recalled,
+        event_recall=(recalled / len(events) if events else math.nan) if cfg.top is not None else None,
+        event_precision=precision,
+        ablation=[_row_metrics(r, y, keep, cfg, df, events) for r in rows[1:]],
+    )
+    if plot_dir is not None:
+        from .evalplot import write_plots
+
+        plots = write_plots(Path(plot_dir), df, y, keep, rows, events, peaks, report, meta)
+        report.plots = [str(p) for p in plots]
+    return report

@@ -1,0 +1,139 @@
+"""``cornermine evaluate`` end to end: scan generated videos, label them, evaluate."""
+
+import json
+
+import cv2
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from cornermine.cli.main import app
+
+runner = CliRunner()
+FPS = 25.0
+EVENT = (30, 37)  # frames showing the inserted square, both included
+
+
+def make_video(path, n=56, event=EVENT, seed=0):
+    """A slowly panning noise texture; a bright square appears during ``event``."""
+    rng = np.random.default_rng(seed)
+    tex = cv2.GaussianBlur(rng.integers(0, 255, (96, 400), dtype=np.uint8), (0, 0), 3)
+    tex = cv2.normalize(tex, None, 0, 255, cv2.NORM_MINMAX)
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (160, 96))
+    for f in range(n):
+        g = tex[:, 2 * f:2 * f + 160].copy()
+        if event[0] <= f <= event[1]:
+            x = 40 + 9 * ((f * 7) % 5)
+            g[55:85, x:x + 30] = 255
+        vw.write(cv2.cvtColor(g, cv2.COLOR_GRAY2BGR))
+    vw.release()
+
+
+@pytest.fixture(scope="module")
+def scanned(tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    (root / "drives" / "seq").mkdir(parents=True)
+    make_video(root / "drives" / "a.mp4", seed=1)
+    make_video(root / "drives" / "b.mp4", seed=2, event=(40, 45))
+    out = root / "out"
+    r = runner.invoke(app, ["scan", str(root / "drives"), "--out", str(out), "--segmenter", "none",
+                            "--size", "128x64", "--quiet"])
+    assert r.exit_code == 0, r.output
+    return root, out
+
+
+def labels_file(root, text, name="labels.csv"):
+    p = root / name
+    p.write_text(text)
+    return p
+
+
+def evaluate(*args):
+    return runner.invoke(app, ["evaluate", *map(str, args)])
+
+
+def test_intervals_json_report(scanned):
+    root, out = scanned
+    lab = labels_file(root, f"path,start,end,unit\ndrives/a.mp4,{EVENT[0]},{EVENT[1] + 1},frames\n"
+                            "b.mp4,1.6,1.84,seconds\n")
+    r = evaluate(out, "--labels", lab, "--json", "--theta", "0.2", "--top", "2", "--min-gap", "0.5")
+    assert r.exit_code == 0, r.output
+    rep = json.loads(r.output)
+    assert {"auc", "ap", "n_frames", "n_positive", "normalize"} <= set(rep)
+    assert rep["normalize"] == "corpus" and rep["score"] == "eps"
+    assert rep["n_frames"] == 2 * (56 - 8) and rep["n_excluded_null"] == 16
+    assert rep["n_positive"] == 9 + 7  # frames 30..38 of a; 1.60..1.84 s = frames 40..46 of b
+    assert rep["auc"] > 0.9 and 0 < rep["ap"] <= 1
+    assert rep["n_events"] == 2 and rep["event_recall"] == 1.0
+    assert 0 <= rep["far"] <= 1 and 0 <= rep["frr"] <= 1
+
+
+def test_theta_matches_the_corpus_eps(scanned):
+    """theta at the target FAR, applied to corpus eps with export's `score > theta`, gives
+    the reported FAR: evaluate scores the frames exactly as export selects them."""
+    root, out = scanned
+    lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1] + 1},frames\n")
+    rep = json.loads(evaluate(out, "--labels", lab, "--json", "--target-far", "0.1").output)
+    df = pq.read_table(out / "corpus.parquet", columns=["path", "frame", "eps"]).to_pandas().dropna()
+    pos = df["path"].str.endswith("a.mp4") & df["frame"].between(EVENT[0], EVENT[1] + 1)
+    theta = rep["at_target_far"]["theta"]
+    assert (df.loc[~pos, "eps"] > theta).mean() == pytest.approx(rep["at_target_far"]["far"])
+    assert rep["at_target_far"]["far"] <= 0.1
+    assert (df.loc[pos, "eps"] <= theta).mean() == pytest.approx(rep["at_target_far"]["frr"])
+
+
+def test_per_frame_labels_ablate_smooth_video_and_plots(scanned):
+    root, out = scanned
+    rows = [("a.mp4", f, int(EVENT[0] <= f <= EVENT[1] + 1)) for f in range(56)]
+    p = root / "frames.parquet"
+    pd.DataFrame(rows, columns=["path", "frame", "label"]).to_parquet(p)
+    r = evaluate(out, "--labels", p, "--ablate", "--normalize", "video", "--smooth", "0.2",
+                 "--plot", root / "plots", "--only-labelled")
+    assert r.exit_code == 0, r.output
+    assert "normalize: video" in r.output and "score: eps_smooth" in r.output
+    for name in ("D_MSE [mse]", "D_MSE, blurred [mse_blur]", "mask only [sse_rel]",
+                 "mask + blur [sse_rel_blur]", "mask + row weight [eps_prime_noblur]",
+                 "full eps (mask + row weight + blur) [eps_prime]", "full eps, smoothed 0.2 s"):
+        assert name in r.output
+    assert "48 evaluated in 1 video(s)" in r.output
+    pngs = sorted(x.name for x in (root / "plots").iterdir())
+    assert pngs[0] == "roc.png" and len(pngs) == 2 and pngs[1].startswith("timeline_00_")
+    assert all(cv2.imread(str(root / "plots" / n)) is not None for n in pngs)
+
+
+def test_normalize_smooth_adds_eps_smooth(scanned):
+    root, out = scanned
+    r = runner.invoke(app, ["normalize", str(out), "--smooth", "0.3"])
+    assert r.exit_code == 0, r.output and "eps_smooth over 0.3 s" in r.output
+    t = pq.read_table(out / "corpus.parquet", columns=["eps", "eps_smooth"]).to_pandas().dropna()
+    assert t["eps_smooth"].max() == pytest.approx(1.0) and t["eps_smooth"].min() == pytest.approx(0.0)
+    assert not np.allclose(t["eps"], t["eps_smooth"])
+    r = runner.invoke(app, ["normalize", str(out), "--smooth", "0"])
+    assert r.exit_code == 0 and "eps_smooth" not in pq.read_schema(out / "corpus.parquet").names
+
+
+@pytest.mark.parametrize("text, message", [
+    ("path,start,end,unit\nnope.mp4,1,2,frames\n", "not in the scan: 'nope.mp4'"),
+    ("path,start,end,unit\na.mp4,9,3,frames\n", "row 1 ends before it starts"),
+    ("path,start,end,unit\na.mp4,1,9,frames\na.mp4,5,12,frames\n", "rows 1 and 2 overlap"),
+    ("path,start,end\na.mp4,1,9\n", "add a unit column or pass --unit"),
+    ("path,start,end,unit\na.mp4,100,120,frames\n", "after the video's last frame"),
+])
+def test_malformed_labels_give_one_line_errors(scanned, text, message):
+    root, out = scanned
+    r = evaluate(out, "--labels", labels_file(root, text, "bad.csv"))
+    assert r.exit_code == 1
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cornermine: error: ") and message in lines[0]
+
+
+def test_bad_flags_and_missing_scan(scanned, tmp_path):
+    root, out = scanned
+    lab = labels_file(root, "path,start,end,unit\na.mp4,30,38,frames\n")
+    assert evaluate(out, "--labels", lab, "--target-far", "1.5").exit_code == 2
+    assert evaluate(out, "--labels", lab, "--normalize", "frame").exit_code == 2
+    assert evaluate(out, "--labels", tmp_path / "none.csv").exit_code == 2
+    r = evaluate(tmp_path, "--labels", lab)
+    assert r.exit_code == 1 and "run `cornermine scan` first" in r.output
