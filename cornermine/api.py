@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
@@ -133,6 +134,7 @@ class _Planner:
 
     def __init__(self, out: Path, chash: str, retry_failed: bool, min_age: float) -> None:
         self.out, self.chash = out, chash
+        self.scores = str(video_table_path(out, "x").parent)
         self.retry_failed, self.min_age = retry_failed, min_age
         self.old_index = read_index(out)
         self.old_errors = {r["video_id"]: r for r in read_errors(out).to_pylist()}
@@ -165,7 +167,7 @@ class _Planner:
         self._decide(ref, fp)
 
     def _fresh(self, entry: dict, key: tuple[int, int], ref: VideoRef) -> bool:
-        table = stat_key(video_table_path(self.out, ref.video_id))
+        table = stat_key(os.path.join(self.scores, ref.video_id + ".parquet"))
         return (entry["config_hash"] == self.chash and (entry["size"], entry["mtime_ns"]) == key
                 and table == (entry["table_size"], entry["table_mtime_ns"]))
 
@@ -377,9 +379,41 @@ def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFra
 
 
 def top_frames(out: str | Path, k: int = 5) -> list[dict]:
-    """The k frames with the highest eps in the corpus."""
-    df = read_corpus(out, columns=["path", "frame", "time_s", "eps", "eps_prime"])
-    return df.dropna(subset=["eps"]).nlargest(k, "eps").to_dict("records")
+    """The k frames with the highest eps in the corpus (ties: first in corpus order).
+
+    Reads only the row groups (one per video) whose eps maximum, from the
+    Parquet statistics, can still beat the k-th best so far, so that an
+    archive of 10,000 videos costs a few row groups, not the whole corpus.
+    """
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
+    cols = ["path", "frame", "time_s", "eps", "eps_prime"]
+    pf = pq.ParquetFile(path)
+    md = pf.metadata
+    names = [md.schema.column(j).path for j in range(md.num_columns)]
+    j = names.index("eps")
+    groups, start = [], 0
+    for i in range(md.num_row_groups):
+        rg = md.row_group(i)
+        st = rg.column(j).statistics
+        if st is not None and st.null_count == rg.num_rows:
+            pass  # no scored frame in this group
+        elif st is not None and st.has_min_max:
+            groups.append((float(st.max), i, start))
+        else:
+            groups.append((math.inf, i, start))
+        start += rg.num_rows
+    best: pd.DataFrame | None = None
+    for hi, i, first in sorted(groups, key=lambda g: (-g[0], g[1])):
+        if best is not None and len(best) >= k and hi < best["eps"].iloc[-1]:
+            break
+        df = pf.read_row_group(i, columns=cols).to_pandas()
+        df["_pos"] = np.arange(first, first + len(df))
+        rows = df.dropna(subset=["eps"])
+        best = rows if best is None else pd.concat([best, rows])
+        best = best.sort_values(["eps", "_pos"], ascending=[False, True]).head(k)
+    return [] if best is None else best.drop(columns="_pos").to_dict("records")
 
 
 def wait_seconds(wait: bool, timeout: float) -> float:

@@ -25,6 +25,7 @@ def archive(tmp_path):
 
 
 def _hold(out, seconds=60.0):
+    out.mkdir(parents=True, exist_ok=True)
     p = subprocess.Popen([sys.executable, "-c", HOLD, str(out), str(seconds)], cwd=REPO,
                          stdout=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "locked"
