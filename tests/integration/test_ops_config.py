@@ -91,3 +91,6 @@ def test_json_logs_carry_the_scan_events(tmp_path):
     assert any(m.startswith("video finished: ") and "frames/s" in m for m in messages)
     assert any(m.startswith("video failed: ") and "b.mp4" in m for m in messages)
     assert any(m.startswith("scan partial: 1 scanned") for m in messages)
+    events = {d.get("event") for d in docs}  # extra= fields become JSON keys
+    assert {"video_started", "video_finished", "video_failed"} <= events
+    assert any(d.get("event") == "video_failed" and d.get("stage") for d in docs)
