@@ -1,7 +1,7 @@
 """Throughput of the learned predictor: inference frames/s and training steps/s.
 
 Usage: python bench/predict_throughput.py [--size 512x256] [--history 8]
-       [--presets paper,small] [--seconds 10] [--device auto]
+       [--presets paper,small] [--seconds 10] [--device auto] [--threads N]
 
 Inference runs ``AEPredictor.predict`` (uint8 windows in, float32 frames out,
 as a scan calls it) on random windows; a training step is one discriminator
@@ -86,7 +86,10 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0, help="timing per figure, s")
     ap.add_argument("--batch", type=int, default=8, help="inference batch, frames")
     ap.add_argument("--device", default="auto")
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     size = parse_size(args.size)
     device = predae.resolve_device(args.device)
     print(machine())

@@ -283,8 +283,8 @@ def _resume_state(out: Path, cfg: TrainConfig, arch, prep: dict):
     """Networks, optimiser states, epochs done and history from an earlier run on ``out``."""
     blob = predae.read_checkpoint(out)
     if blob["arch"] != arch.to_dict() or blob["preprocess"] != prep:
-        raise UsageError(f"--resume: {out} was trained with other settings "
-                         f"({blob['arch']}, {blob['preprocess']}); use the same flags or a new --out")
+        raise UsageError(f"--resume: {out} was trained with other settings ({blob['arch']}, "
+                         f"{blob['preprocess']}); use the same flags or a new --out")
     if blob["train"]["config"]["schedule"] != cfg.schedule:
         raise UsageError(f"--resume: {out} used --schedule {blob['train']['config']['schedule']}")
     gen, disc = predae.build_networks(blob, out)

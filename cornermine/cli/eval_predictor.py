@@ -1,4 +1,4 @@
-"""``cornermine eval-predictor``: a thin layer over :func:`cornermine.evalpred.evaluate_predictors`."""
+"""``cornermine eval-predictor``: a thin layer over ``evalpred.evaluate_predictors``."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import typer
 
 from ..config import ScanConfig, parse_size
 from .common import handle_errors
+from .train import set_threads
 
 
 @handle_errors
@@ -19,10 +20,10 @@ def eval_predictor_cli(
     predictor: List[str] = typer.Option(
         [], "--predictor", "-p", help="ae:PATH (repeatable); last and flow are always added."),
     leave_one_out: bool = typer.Option(
-        False, "--leave-one-out", help="For each video, train an ae on the others and test on it."),
+        False, "--leave-one-out", help="Per video, train an ae on the others, test on it."),
     size: str = typer.Option("512x256", help="Analysis size WIDTHxHEIGHT."),
     history: int = typer.Option(8, help="n, the number of previous frames."),
-    fps: Optional[float] = typer.Option(None, help="Resample videos to this rate [default: source rate]."),
+    fps: Optional[float] = typer.Option(None, help="Resample to this rate (default: source rate)."),
     image_fps: float = typer.Option(10.0, help="Frame rate of image-folder videos."),
     batch: int = typer.Option(16, help="Frames decoded and predicted per batch."),
     preset: str = typer.Option("paper", help="--leave-one-out: model size, paper or small."),
@@ -30,9 +31,11 @@ def eval_predictor_cli(
     epochs: int = typer.Option(5, help="--leave-one-out: epochs per fold."),
     residual: bool = typer.Option(True, help="--leave-one-out: residual model (see train)."),
     seed: int = typer.Option(0, help="--leave-one-out: seed."),
-    work_dir: Optional[Path] = typer.Option(None, help="--leave-one-out: keep the fold models here."),
+    work_dir: Optional[Path] = typer.Option(None, help="--leave-one-out: keep fold models here."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
+    threads: Optional[int] = typer.Option(
+        None, help="torch CPU threads; 1 is fastest on a busy machine."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Report MSE, PSNR and SSIM of predictors on VIDEOS, per video and averaged.
@@ -41,6 +44,7 @@ def eval_predictor_cli(
     """
     from ..evalpred import evaluate_predictors, format_table
 
+    set_threads(threads)
     cfg = ScanConfig(size=parse_size(size), history=history, fps=fps, image_fps=image_fps,
                      batch=batch, device=device)
     loo = None

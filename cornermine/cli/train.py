@@ -9,32 +9,47 @@ from typing import List, Optional
 import typer
 
 from ..config import parse_size
+from ..errors import UsageError
 from .common import handle_errors
+
+
+def set_threads(threads: int | None) -> None:
+    """Set torch's intra-op thread count (a process-wide setting, so only the CLI does it)."""
+    if threads is not None:
+        if threads < 1:
+            raise UsageError(f"--threads must be >= 1, got {threads}")
+        import torch
+
+        torch.set_num_threads(threads)
+
+
+_O = typer.Option
 
 
 @handle_errors
 def train_cli(
     videos: List[Path] = typer.Argument(..., help="Video files or folders of normal driving."),
-    out: Path = typer.Option(..., "--out", "-o", help="Checkpoint to write (rewritten every epoch)."),
-    preset: str = typer.Option("paper", help="Model size: paper (~7.2 M parameters) or small (CPU)."),
-    schedule: str = typer.Option(
+    out: Path = _O(..., "--out", "-o", help="Checkpoint to write (rewritten every epoch)."),
+    preset: str = _O("paper", help="Model size: paper (~7.2 M parameters) or small (CPU)."),
+    schedule: str = _O(
         "fast", help="fast: Adam, minutes on a CPU for small data. paper: SGD batch 3, "
         "cyclic generator LR 1e-7..7e-7 over 20 epochs (peak x0.85 per epoch), D LR 1e-6."),
-    epochs: int = typer.Option(5, help="Total number of epochs (with --resume: including done ones)."),
-    batch: Optional[int] = typer.Option(None, help="Samples per step [default: 3 paper, 4 fast]."),
-    lr: Optional[float] = typer.Option(None, help="fast schedule: Adam learning rate [default: 2e-4]."),
-    size: str = typer.Option("512x256", help="Analysis size WIDTHxHEIGHT (multiples of 8); scans must match."),
-    history: int = typer.Option(8, help="n, the number of previous frames fed to the model."),
-    fps: Optional[float] = typer.Option(None, help="Resample videos to this rate [default: source rate]."),
-    image_fps: float = typer.Option(10.0, help="Frame rate of image-folder videos."),
-    residual: bool = typer.Option(True, help="Add the last frame to the output (start as copy-last)."),
-    val_fraction: float = typer.Option(0.1, help="Last fraction of each video held out for validation."),
-    shuffle_buffer: int = typer.Option(64, help="Samples held for shuffling (memory bound)."),
-    max_steps: Optional[int] = typer.Option(None, help="Cap optimiser steps per epoch."),
-    seed: int = typer.Option(0, help="Seed for initialisation and shuffling."),
-    resume: bool = typer.Option(False, "--resume", help="Continue the checkpoint already at --out."),
-    device: str = typer.Option("auto", help="auto, cpu or cuda."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    epochs: int = _O(5, help="Total epochs (with --resume: including those done)."),
+    batch: Optional[int] = _O(None, help="Samples per step (default: 3 paper, 4 fast)."),
+    lr: Optional[float] = _O(None, help="fast schedule: Adam learning rate (default: 2e-4)."),
+    size: str = _O("512x256", help="Analysis size WxH (multiples of 8); scans must match."),
+    history: int = _O(8, help="n, the number of previous frames fed to the model."),
+    fps: Optional[float] = _O(None, help="Resample to this rate (default: the source rate)."),
+    image_fps: float = _O(10.0, help="Frame rate of image-folder videos."),
+    residual: bool = _O(True, help="Add the last frame to the output (start as copy-last)."),
+    val_fraction: float = _O(0.1, help="Last fraction of each video held out for validation."),
+    shuffle_buffer: int = _O(64, help="Samples held for shuffling (the memory bound)."),
+    max_steps: Optional[int] = _O(None, help="Cap the optimiser steps per epoch."),
+    seed: int = _O(0, help="Seed for initialisation and shuffling."),
+    resume: bool = _O(False, "--resume", help="Continue the checkpoint already at --out."),
+    device: str = _O("auto", help="auto, cpu or cuda."),
+    threads: Optional[int] = _O(None, help="torch CPU threads; 1 is fastest on a busy machine."),
+    quiet: bool = _O(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
     """Train the predictive autoencoder on VIDEOS and write the checkpoint to --out.
 
@@ -43,6 +58,7 @@ def train_cli(
     from ..models import predae
     from ..train import TrainConfig, train
 
+    set_threads(threads)
     cfg = TrainConfig(size=parse_size(size), history=history, fps=fps, image_fps=image_fps,
                       preset=preset, residual=residual, schedule=schedule, epochs=epochs,
                       batch=batch, lr=lr, val_fraction=val_fraction, shuffle_buffer=shuffle_buffer,
@@ -53,5 +69,6 @@ def train_cli(
     typer.echo(f"preset {preset}: generator {n_g:,} parameters, discriminator {n_d:,}", err=True)
     result = train(videos, out, cfg, resume=resume, progress=not quiet and sys.stderr.isatty())
     last = result.history[-1] if result.history else {}
-    typer.echo(f"{result.path}\tepochs {result.epochs}\tval_mse {last.get('val_mse', float('nan')):.2f}"
-               f"\tval_mse_last {last.get('val_mse_last', float('nan')):.2f}")
+    nan = float("nan")
+    typer.echo(f"{result.path}\tepochs {result.epochs}\tval_mse {last.get('val_mse', nan):.2f}"
+               f"\tval_mse_last {last.get('val_mse_last', nan):.2f}")

@@ -249,7 +249,8 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     return blob
 
 
-def build_networks(blob: dict, path: str | os.PathLike = "<checkpoint>") -> tuple[Generator, Discriminator]:
+def build_networks(blob: dict,
+                   path: str | os.PathLike = "<checkpoint>") -> tuple[Generator, Discriminator]:
     """Rebuild both networks from a checkpoint and load their weights strictly."""
     try:
         arch = PredAEArch.from_dict(blob["arch"])
