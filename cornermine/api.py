@@ -229,12 +229,13 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     if executor not in EXECUTORS:
         raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     cfg = cfg or ScanConfig()
+    # Models first: a missing or corrupt model fails before OUT is created or touched.
+    cfg, predictor, segmenter = resolve_models(cfg)
     out = check_out(out)
     with OutLock(out, wait, command="cornermine scan"):
         t0 = time.perf_counter()
         rejects: list = []
         refs = discover(roots, rejects=rejects)
-        cfg, predictor, segmenter = resolve_models(cfg)
         chash = config_hash(cfg)
         summary = ScanSummary(out=out, videos_found=len(refs) + len(rejects),
                               run_id=uuid.uuid4().hex[:12])

@@ -113,8 +113,8 @@ def test_offline_without_weights_fails_first_with_one_line(tmp_path, env_empty, 
     assert r.exit_code == 5
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "cornermine models import" in lines[0]
-    out = tmp_path / "out"  # nothing was done: at most an empty folder with the scan's lock
-    assert not out.exists() or {p.name for p in out.iterdir()} <= {".lock"}
+    out = tmp_path / "out"  # models are resolved before OUT is created
+    assert not out.exists()
 
 
 def _make_video(path: Path, n: int = 12, size=(128, 64)) -> Path:
