@@ -282,7 +282,8 @@ def _scan_locked(summary: ScanSummary, out: Path, refs, rejects, cfg, chash, mod
         _save_state(out, planner, {r.video_id for r in refs} | {r.ref.video_id for r in rejects},
                     prune, summary)
     summary.videos_failed = len(summary.failures)
-    summary.corpus = build_corpus(out)
+    # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
+    summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None)
     summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
 
 
@@ -359,16 +360,21 @@ def prune_missing(out: Path, keep: set[str] | list[VideoRef]) -> int:
     return len(gone)
 
 
-def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False) -> dict:
+def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
+              smooth: float | None = None, mode: str | None = None) -> dict:
     """Rebuild ``out/corpus.parquet`` from stored eps' without running any model.
 
-    Holds the lock on ``out``; ``force`` rebuilds even when no table changed.
+    Holds the lock on ``out`` (``wait`` seconds at most); ``force`` rebuilds even
+    when no table changed. ``smooth`` (seconds) and ``mode`` (``"corpus"`` or
+    ``"video"``) override the corpus' settings; None keeps them.
     """
     out = Path(out)
     if not out.is_dir():
         raise UsageError(f"{out} is not an output folder of a scan")
+    if mode not in (None, "corpus", "video"):
+        raise UsageError(f"--normalize must be corpus or video, got {mode!r}")
     with OutLock(out, wait, command="cornermine normalize"):
-        return build_corpus(out, force=force)
+        return build_corpus(out, force=force, smooth=smooth, normalize=mode)
 
 
 def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFrame:

@@ -23,8 +23,10 @@ CITYSCAPES_CLASSES: tuple[str, ...] = (
 RELEVANT_DEFAULT: tuple[str, ...] = CITYSCAPES_CLASSES[11:19]
 VOID_ID = 255
 
-# Fields that do not change any score; everything else goes into the hash.
-_NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet"})
+# Fields that do not change any stored score; everything else goes into the hash.
+# ``smooth`` only changes the corpus column eps_smooth, which is recomputed from
+# stored eps' without a model, so changing it must not force a rescan.
+_NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet", "smooth"})
 
 
 def parse_size(text: str) -> tuple[int, int]:

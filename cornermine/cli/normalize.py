@@ -8,8 +8,7 @@ from typing import Optional
 
 import typer
 
-from ..lock import OutLock
-from ..normalize import build_corpus
+from ..api import normalize as api_normalize
 from .common import handle_errors
 
 
@@ -34,9 +33,8 @@ def normalize_cli(
 
     Example: cornermine normalize /data/cm --smooth 0.5
     """
-    with OutLock(out, float("inf") if wait else 0.0, command="cornermine normalize"):
-        meta = build_corpus(out, force=True, smooth=smooth,
-                            normalize=normalize.value if normalize else None)
+    meta = api_normalize(out, wait=float("inf") if wait else 0.0, force=True, smooth=smooth,
+                         mode=normalize.value if normalize else None)
     extra = f"; eps_smooth over {meta['smooth']:g} s" if meta.get("smooth") else ""
     typer.echo(
         f"normalised {meta['n_videos']} video(s), {meta['n_frames']} frames "

@@ -189,3 +189,20 @@ def test_bad_flags_give_one_line_errors(tmp_path, flag, value, needle):
     assert res.exit_code == 2
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0]
+
+
+def test_changing_smooth_needs_no_rescan(make_video, tmp_path):
+    make_video("a/sudden.mp4", sudden_object_frames(n=20, h=64, w=128, appear_at=12))
+    out = tmp_path / "out"
+    common = ("--out", out, "--segmenter", "none", "--size", "128x64")
+    assert scan(tmp_path / "a", *common).exit_code == 0
+    res = scan(tmp_path / "a", *common, "--smooth", "0.2")
+    assert res.exit_code == 0 and "skipped 1 unchanged" in res.output
+    df = pd.read_parquet(out / "corpus.parquet")
+    assert df["eps_smooth"].max() == 1.0
+    # 0.2 s at 25 fps = 5 frames, causal: the first scored frame is its own mean
+    first = df["eps_prime"].first_valid_index()
+    assert df.loc[first, "eps_smooth"] == pytest.approx(df.loc[first, "eps"])
+    res = runner.invoke(app, ["normalize", str(out), "--smooth", "0"])
+    assert res.exit_code == 0, res.output
+    assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
