@@ -6,8 +6,12 @@ import functools
 import logging
 from typing import Callable
 
-import click
 import typer
+
+try:  # recent Typer vendors its own click
+    from typer._click.globals import get_current_context
+except ImportError:  # pragma: no cover - Typer on the external click
+    from click import get_current_context
 
 from ..errors import CornermineError
 
@@ -15,7 +19,7 @@ log = logging.getLogger("cornermine")
 
 
 def _debug_enabled() -> bool:
-    ctx = click.get_current_context(silent=True)
+    ctx = get_current_context(silent=True)
     return bool(ctx and ctx.find_root().params.get("debug"))
 
 

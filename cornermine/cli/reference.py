@@ -1,0 +1,76 @@
+"""Generate the README's CLI reference from the Typer app itself.
+
+``python -m cornermine.cli.reference`` prints it; ``--write README.md`` replaces
+the block between the markers. ``tests/test_cli_docs.py`` fails when the README
+is out of date, so the reference cannot drift from ``--help``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+START = "<!-- cli-reference:start -->"
+END = "<!-- cli-reference:end -->"
+
+
+def _commands(group, prefix: str = "") -> list[tuple[str, object]]:
+    """(full name, click command) of every leaf command, depth first."""
+    out = []
+    for name in group.list_commands(None):
+        cmd = group.get_command(None, name)
+        full = f"{prefix}{name}"
+        if hasattr(cmd, "list_commands"):  # a sub-app such as ``models``
+            out.extend(_commands(cmd, full + " "))
+        else:
+            out.append((full, cmd))
+    return out
+
+
+def _option_row(p) -> str:
+    names = ", ".join(f"`{o}`" for o in p.opts)
+    if getattr(p, "secondary_opts", None):
+        names += " / " + ", ".join(f"`{o}`" for o in p.secondary_opts)
+    text = (getattr(p, "help", None) or "").replace("|", "\\|").replace("\n", " ")
+    return f"| {names} | {text} |"
+
+
+def reference(app: typer.Typer) -> str:
+    """The Markdown reference of every command: usage line, summary, options."""
+    root = typer.main.get_command(app)
+    lines = [START, ""]
+    for name, cmd in sorted(_commands(root)):
+        args = " ".join(p.name.upper() + ("..." if p.nargs == -1 else "")
+                        for p in cmd.params if p.param_type_name == "argument")
+        summary = (cmd.help or "").strip().split("\n\n")[0].replace("\n", " ")
+        lines += [f"### `cornermine {name}{' ' + args if args else ''}`", "", summary, ""]
+        opts = [p for p in cmd.params if p.param_type_name == "option" and p.name != "help"]
+        if opts:
+            lines += ["| option | meaning |", "|---|---|"] + [_option_row(p) for p in opts] + [""]
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def replace_block(text: str, block: str) -> str:
+    if START not in text or END not in text:
+        raise SystemExit(f"README has no {START} ... {END} block")
+    head, rest = text.split(START, 1)
+    _, tail = rest.split(END, 1)
+    return head + block + tail
+
+
+def main(argv: list[str]) -> None:
+    from .main import app
+
+    block = reference(app)
+    if len(argv) == 2 and argv[0] == "--write":
+        path = Path(argv[1])
+        path.write_text(replace_block(path.read_text(), block))
+    else:
+        print(block)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
