@@ -10,16 +10,16 @@ from enum import Enum
 import typer
 
 from .. import __version__
+from . import config as config_cmd
 from . import eval_predictor as eval_predictor_cmd
 from . import evaluate as evaluate_cmd
 from . import export as export_cmd
-from . import report as report_cmd
 from . import models as models_cmd
-from . import config as config_cmd
 from . import normalize as normalize_cmd
+from . import report as report_cmd
 from . import scan as scan_cmd
-from . import status as status_cmd
 from . import segment as segment_cmd
+from . import status as status_cmd
 from . import train as train_cmd
 from .common import setup_logging
 
@@ -57,16 +57,16 @@ def main(
 
 # One line per command; keep them in pipeline order.
 app.command("scan")(scan_cmd.scan_cli)
+app.command("status")(status_cmd.status_cli)
 app.command("normalize")(normalize_cmd.normalize_cli)
 app.command("export")(export_cmd.export_cli)
 app.command("report")(report_cmd.report_cli)
 app.command("evaluate")(evaluate_cmd.evaluate_cli)
-app.command("status")(status_cmd.status_cli)
-app.add_typer(config_cmd.app, name="config")
 app.command("segment")(segment_cmd.segment_cli)
 app.command("train")(train_cmd.train_cli)
 app.command("eval-predictor")(eval_predictor_cmd.eval_predictor_cli)
 app.add_typer(models_cmd.app, name="models")
+app.add_typer(config_cmd.app, name="config")
 
 
 def run() -> None:

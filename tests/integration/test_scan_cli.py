@@ -206,3 +206,25 @@ def test_changing_smooth_needs_no_rescan(make_video, tmp_path):
     res = runner.invoke(app, ["normalize", str(out), "--smooth", "0"])
     assert res.exit_code == 0, res.output
     assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
+
+
+def test_no_relevant_pixel_means_eps_prime_zero(make_video, tmp_path):
+    """A user model that calls every pixel road: the error is real, eps' is 0."""
+    import torch
+
+    class AllRoad(torch.nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            logits = torch.zeros(x.shape[0], 19, x.shape[2], x.shape[3])
+            logits[:, 0] = 1.0
+            return logits
+
+    model = tmp_path / "all_road.pt"
+    torch.jit.script(AllRoad()).save(str(model))
+    video = make_video("a/sudden.mp4", sudden_object_frames(n=14, h=64, w=128, appear_at=10))
+    res = scan(video, "--out", tmp_path / "out", "--segmenter", f"torchscript:{model}",
+               "--seg-size", "128x64", "--size", "128x64")
+    assert res.exit_code == 0, res.output
+    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet").dropna(subset=["eps_prime"])
+    assert (df["rel_frac"] == 0).all() and (df["eps_prime"] == 0).all()
+    assert df["mse"].max() > 100  # the box's appearance is still a prediction error
+    assert (df["eps"] == 0).all()  # max == min: nothing stands out
