@@ -19,13 +19,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import machine_line  # noqa: E402
 
 import numpy as np
 import pyarrow as pa
@@ -42,18 +44,10 @@ FLAGS = ["--segmenter", "none", "--predictor", "last", "--size", "128x64", "--hi
 
 
 def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    """bench/machine.py's line plus the versions this benchmark depends on."""
     import pyarrow
 
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"pyarrow {pyarrow.__version__}, cornermine {cornermine.__version__}")
+    return machine_line() + f"; pyarrow {pyarrow.__version__}, cornermine {cornermine.__version__}"
 
 
 def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int],

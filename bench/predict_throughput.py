@@ -91,7 +91,7 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     size = parse_size(args.size)
-    device = predae.resolve_device(args.device)
+    device = predae.pick_device(args.device)
     print(machine())
     print(f"size {size[0]}x{size[1]}, n = {args.history}, device {device}, "
           f"inference batch {args.batch}, training batch {DEFAULT_BATCH['fast']} (fast schedule)")

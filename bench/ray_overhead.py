@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import machine_line  # noqa: E402
 
 import cv2
 import numpy as np
@@ -32,20 +35,10 @@ from cornermine.config import ScanConfig, parse_size
 
 
 def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    """bench/machine.py's line plus the versions this benchmark depends on."""
     import ray
-    import torch
 
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"ray {ray.__version__}, torch {torch.__version__}, OpenCV {cv2.__version__}, "
-            f"cornermine {cornermine.__version__}")
+    return machine_line() + f"; ray {ray.__version__}, cornermine {cornermine.__version__}"
 
 
 def make_videos(root: Path, n: int, frames: int, size: tuple[int, int]) -> None:

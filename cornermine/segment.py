@@ -38,6 +38,7 @@ import torch.nn.functional as F
 
 from .config import CITYSCAPES_CLASSES, VOID_ID, ScanConfig
 from .errors import ModelError, UsageError
+from .models.loading import pick_device
 
 log = logging.getLogger(__name__)
 
@@ -207,14 +208,6 @@ class NetSegmenter:
             out[i:i + len(idx)] = self.lut[idx.cpu().numpy()]
         return out
 
-
-def pick_device(device: str) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; ``cuda`` without CUDA is a UsageError."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise UsageError(f"--device {device}: CUDA is not available (torch {torch.__version__})")
-    return torch.device(device)
 
 
 def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = None,

@@ -301,7 +301,7 @@ def train(videos: Sequence[str | Path], out: str | Path, cfg: TrainConfig, *,
     """
     out = Path(out)
     refs, counts = _readable(discover(videos), cfg)
-    device = predae.resolve_device(cfg.device)
+    device = predae.pick_device(cfg.device)
     arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
     prep = predae.preprocess_dict(cfg.size, cfg.history, cfg.fps, cfg.image_fps)
     torch.manual_seed(cfg.seed)

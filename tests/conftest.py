@@ -63,6 +63,17 @@ def make_video(tmp_path: Path) -> Callable[..., Path]:
     return _make
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """torch on one thread for a module; small tensors stall on two busy cores."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 needs_shared_videos = pytest.mark.skipif(
     not SHARED_VIDEOS.is_dir(), reason="../shared/data/videos is absent (real clips not available)"
 )

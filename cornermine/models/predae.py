@@ -23,7 +23,6 @@ discriminator, presets, checkpoint I/O, the scan-time predictor.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 import os
 from dataclasses import dataclass
@@ -31,10 +30,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from ..errors import ModelError, UsageError
+from .loading import pick_device
+from .registry import sha256_file as file_sha256
 
 log = logging.getLogger(__name__)
 
@@ -262,15 +262,6 @@ def build_networks(blob: dict,
     return gen, disc
 
 
-def file_sha256(path: str | os.PathLike) -> str:
-    """Full sha256 hex digest of a file."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def check_preprocess(stored: dict, wanted: dict, path: str | os.PathLike) -> None:
     """ModelError naming the first setting where the scan differs from training."""
     flags = {"size": "--size", "history": "--history", "fps": "--fps",
@@ -286,14 +277,6 @@ def check_preprocess(stored: dict, wanted: dict, path: str | os.PathLike) -> Non
 
 # --- the scan-time predictor --------------------------------------------------------------
 
-
-def resolve_device(device: str) -> torch.device:
-    """"auto" -> cuda when available, else cpu; otherwise torch.device(device)."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise UsageError(f"--device {device} asked for, but torch sees no CUDA device")
-    return torch.device(device)
 
 
 class AEPredictor:
@@ -331,7 +314,7 @@ def load_generator(path: str | os.PathLike, device: str = "auto", batch: int = 1
     """An :class:`AEPredictor` from ``path`` without any configuration check."""
     blob = read_checkpoint(path)
     gen, _ = build_networks(blob, path)
-    return AEPredictor(gen, file_sha256(path), resolve_device(device), batch)
+    return AEPredictor(gen, file_sha256(path), pick_device(device), batch)
 
 
 def load_predictor(path: str | os.PathLike, cfg) -> AEPredictor:
@@ -343,7 +326,7 @@ def load_predictor(path: str | os.PathLike, cfg) -> AEPredictor:
     wanted = preprocess_dict(cfg.size, cfg.history, cfg.fps, cfg.image_fps)
     check_preprocess(blob.get("preprocess", {}), wanted, path)
     gen, _ = build_networks(blob, path)
-    pred = AEPredictor(gen, file_sha256(path), resolve_device(cfg.device), cfg.batch)
+    pred = AEPredictor(gen, file_sha256(path), pick_device(cfg.device), cfg.batch)
     log.info("loaded predictor %s (%s, %d parameters)", path, gen.arch.preset,
              count_parameters(gen))
     return pred

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-import os
-import shutil
 from pathlib import Path
 
 import av

@@ -42,13 +42,8 @@ def make_video(path: Path, frames: int = 40, seed: int = 0, size=(128, 64), fps:
     return path
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny tensors: one thread avoids oversubscription stalls on a busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+# Small tensors: one thread avoids oversubscription stalls on a busy machine.
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def invoke(*args):

@@ -14,13 +14,8 @@ from cornermine.train import paper_generator_lr, shuffle_buffer
 SIZE = (64, 32)  # (W, H)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Small tensors: one thread avoids oversubscription stalls on a busy machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+# Small tensors: one thread avoids oversubscription stalls on a busy machine.
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _nets(preset: str = "tiny", history: int = 3, residual: bool = True, seed: int = 0):
