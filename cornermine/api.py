@@ -12,7 +12,6 @@ and end to ``OUT/runs.jsonl`` (read by :func:`status`).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -28,10 +27,11 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from .config import ScanConfig, config_hash
+from .incremental import Planner, error_row, plan
 from .errors import DiskFullError, StoreError, UsageError
 from .lock import OutLock, holder_alive, read_holder
 from .normalize import build_corpus
-from .pipeline import FLUSH_FRAMES, INPUT_STAGES, Job, Outcome, Task
+from .pipeline import FLUSH_FRAMES, Job, Outcome, Task
 from .predict import build_predictor
 from .segment import build_segmenter
 from .store import (
@@ -39,7 +39,7 @@ from .store import (
     read_runs, stat_key, sweep_temporaries, video_table_path, video_tables, videos_in_progress,
     write_errors, write_index,
 )
-from .video import VideoRef, discover, file_fingerprint, same_content
+from .video import VideoRef, discover
 
 log = logging.getLogger(__name__)
 
@@ -77,18 +77,6 @@ def _show_progress(progress: bool | None) -> bool:
     return progress
 
 
-def is_done(out: Path, ref: VideoRef, chash: str, fingerprint: dict) -> bool:
-    """Whether ``ref`` already has a complete table for this config and content."""
-    path = video_table_path(out, ref.video_id)
-    if not path.exists():
-        return False
-    try:
-        meta = read_meta(path)
-    except StoreError:
-        return False
-    return meta.get("config_hash") == chash and same_content(meta.get("fingerprint"), fingerprint)
-
-
 def resolve_models(cfg: ScanConfig):
     """Build the predictor and segmenter (fails before any decoding) and return
     the config with their fingerprints filled in."""
@@ -110,102 +98,6 @@ def check_out(out: str | Path) -> Path:
     if not os.access(out, os.W_OK | os.X_OK):
         raise UsageError(f"--out {out} is not writable")
     return out
-
-
-def _error_row(ref: VideoRef, stage: str, reason: str, fingerprint: dict | None, chash: str) -> dict:
-    return {"video_id": ref.video_id, "path": str(ref.path), "stage": stage, "reason": reason,
-            "fingerprint": json.dumps(fingerprint or {}, sort_keys=True), "config_hash": chash}
-
-
-def _row_fingerprint(row: dict | None) -> dict:
-    try:
-        return json.loads(row["fingerprint"]) if row else {}
-    except (ValueError, TypeError):
-        return {}
-
-
-class _Planner:
-    """Sorts discovered videos into done (skip), known failures and work to do.
-
-    An unchanged video is recognised from ``index.parquet`` by two stats (the
-    source's and its table's) without hashing it or opening its table; only a
-    video whose stats moved is hashed and checked against its table's footer.
-    """
-
-    def __init__(self, out: Path, chash: str, retry_failed: bool, min_age: float) -> None:
-        self.out, self.chash = out, chash
-        self.scores = str(video_table_path(out, "x").parent)
-        self.retry_failed, self.min_age = retry_failed, min_age
-        self.old_index = read_index(out)
-        self.old_errors = {r["video_id"]: r for r in read_errors(out).to_pylist()}
-        self.index: dict[str, dict] = {}
-        self.errors: dict[str, dict] = {}
-        self.tasks: list[Task] = []
-        self.skipped = self.pending = 0
-        self.now = time.time()
-
-    def add(self, ref: VideoRef) -> None:
-        key = stat_key(ref.path) if ref.kind == "file" else None
-        if ref.kind == "file" and key is None:
-            self.errors[ref.video_id] = _error_row(ref, "discover", "file disappeared", None,
-                                                   self.chash)
-            return
-        if key and self.min_age and self.now - key[1] / 1e9 < self.min_age:
-            self.pending += 1  # probably still being recorded; next run takes it
-            return
-        entry = self.old_index.get(ref.video_id)
-        if key and entry and self._fresh(entry, key, ref):
-            self.index[ref.video_id] = entry
-            self.skipped += 1
-            return
-        try:
-            fp = self._fingerprint(ref, key)
-        except OSError as exc:
-            reason = f"cannot read: {exc.strerror or exc}"
-            self.errors[ref.video_id] = _error_row(ref, "open", reason, None, self.chash)
-            return
-        self._decide(ref, fp)
-
-    def _fresh(self, entry: dict, key: tuple[int, int], ref: VideoRef) -> bool:
-        table = stat_key(os.path.join(self.scores, ref.video_id + ".parquet"))
-        return (entry["config_hash"] == self.chash and (entry["size"], entry["mtime_ns"]) == key
-                and table == (entry["table_size"], entry["table_mtime_ns"]))
-
-    def _fingerprint(self, ref: VideoRef, key: tuple[int, int] | None) -> dict:
-        prev = _row_fingerprint(self.old_errors.get(ref.video_id))
-        if key and prev and (prev.get("size"), prev.get("mtime_ns")) == key:
-            return prev  # a known failure with unchanged stats: no need to hash it again
-        return file_fingerprint(ref.path)
-
-    def _decide(self, ref: VideoRef, fp: dict) -> None:
-        vid = ref.video_id
-        table = video_table_path(self.out, vid)
-        if is_done(self.out, ref, self.chash, fp):
-            entry = index_entry(vid, ref.rel_path, str(ref.path), fp, self.chash, table)
-            if entry:
-                self.index[vid] = entry
-            self.skipped += 1
-            return
-        prev = self.old_errors.get(vid)
-        if (prev and not self.retry_failed and prev["stage"] in INPUT_STAGES
-                and prev["config_hash"] == self.chash and same_content(_row_fingerprint(prev), fp)):
-            self.errors[vid] = {**prev, "fingerprint": json.dumps(fp, sort_keys=True)}
-            return
-        self.tasks.append(Task(ref, fp))
-
-
-def plan(out: Path, refs: list[VideoRef], rejects: list, chash: str, *,
-         retry_failed: bool = False, min_age: float = 0.0) -> _Planner:
-    """Classify every discovered (and rejected) video; see :class:`_Planner`."""
-    planner = _Planner(out, chash, retry_failed, min_age)
-    for r in rejects:
-        planner.errors[r.ref.video_id] = _error_row(r.ref, "discover", r.reason, None, chash)
-    for ref in refs:
-        planner.add(ref)
-    leftover = videos_in_progress(out) & set(planner.index)
-    for vid in leftover:  # killed after its table was committed, before clean-up
-        drop_parts(out, vid)
-    return planner
 
 
 def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = None, *,
@@ -287,7 +179,7 @@ def _scan_locked(summary: ScanSummary, out: Path, refs, rejects, cfg, chash, mod
     summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
 
 
-def _record(out: Path, summary: ScanSummary, planner: _Planner, task: Task, o: Outcome,
+def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Outcome,
             chash: str) -> None:
     """Book one outcome: index entry on success, error row (and no stale table) on failure."""
     ref, vid = task.ref, task.ref.video_id
@@ -305,14 +197,14 @@ def _record(out: Path, summary: ScanSummary, planner: _Planner, task: Task, o: O
                  o.seconds, o.frames / o.seconds if o.seconds else 0.0,
                  extra={"event": "video_finished", "video_id": vid, "frames": o.frames})
         return
-    planner.errors[vid] = _error_row(ref, o.stage, o.reason, task.fingerprint, chash)
+    planner.errors[vid] = error_row(ref, o.stage, o.reason, task.fingerprint, chash)
     # Whatever table the video had describes bytes or a config that are gone.
     video_table_path(out, vid).unlink(missing_ok=True)
     log.warning("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
                 extra={"event": "video_failed", "video_id": vid, "stage": o.stage})
 
 
-def _save_state(out: Path, planner: _Planner, discovered: set[str], prune: bool,
+def _save_state(out: Path, planner: Planner, discovered: set[str], prune: bool,
                 summary: ScanSummary) -> None:
     """Write errors.parquet and index.parquet; drop vanished videos with ``prune``."""
     if prune:

@@ -8,7 +8,7 @@ import os
 import pyarrow.parquet as pq
 import pytest
 
-import cornermine.api
+import cornermine.incremental
 import cornermine.pipeline
 from cornermine.store import read_meta
 
@@ -47,7 +47,7 @@ def test_unchanged_rerun_does_no_work_and_rewrites_nothing(archive, tmp_path, mo
     assert "scanned 3 video(s)" in r.stdout
     before = _mtimes(out)
     _forbid(monkeypatch, cornermine.pipeline, "process_video")  # no model work
-    _forbid(monkeypatch, cornermine.api, "file_fingerprint")  # no hashing either
+    _forbid(monkeypatch, cornermine.incremental, "file_fingerprint")  # no hashing either
     r = _scan(archive, out)
     assert "scanned 0 video(s), skipped 3 unchanged, failed 0" in r.stdout
     assert _mtimes(out) == before  # tables, corpus and index untouched
