@@ -88,24 +88,25 @@ def end_to_end(video: Path, cfg: ScanConfig) -> None:
         scan_s = time.perf_counter() - t0
     n = summary.frames_scanned
     chunks = decode(video, cfg.batch, cfg.fps)
+    # The scan segments and predicts only frames that have n predecessors; so do we.
+    history, work = HistoryWindows(cfg.history), []
+    for c in chunks:
+        win, pos = history.push(to_analysis_grey(c.rgb, cfg.size))
+        if len(pos):
+            work.append((c.rgb[pos], win))
     seg = build_segmenter(cfg, locations=default_locations())
     w, h = cfg.size
     t0 = time.perf_counter()
-    for c in chunks:
-        seg.segment(c.rgb, (h, w))
+    for rgb, _ in work:
+        seg.segment(rgb, (h, w))
     seg_s = time.perf_counter() - t0
-    predictor, history = build_predictor(cfg), HistoryWindows(cfg.history)
-    windows = []
-    for c in chunks:
-        win, _ = history.push(to_analysis_grey(c.rgb, cfg.size))
-        windows.append(win)
+    predictor = build_predictor(cfg)
     t0 = time.perf_counter()
-    for win in windows:
-        if len(win):
-            predictor.predict(win)
+    for _, win in work:
+        predictor.predict(win)
     pred_s = time.perf_counter() - t0
-    n_pred = sum(len(win) for win in windows)
-    scan_fps, seg_fps, pred_fps = n / scan_s, n / seg_s, n_pred / pred_s
+    # all rates per frame of the video, so that the three are comparable
+    scan_fps, seg_fps, pred_fps = n / scan_s, n / seg_s, n / pred_s
     both = 1 / (1 / seg_fps + 1 / pred_fps)
     print(f"  scan {scan_fps:6.2f} frames/s ({n} frames in {scan_s:.1f} s, model loading included)")
     print(f"  segmentation alone {seg_fps:6.2f} frames/s; prediction alone {pred_fps:6.2f} frames/s; "
