@@ -38,7 +38,7 @@ def machine() -> str:
     """bench/machine.py's line plus the versions this benchmark depends on."""
     import ray
 
-    return machine_line() + f"; ray {ray.__version__}, cornermine {cornermine.__version__}"
+    return machine_line().removeprefix("machine: ") + f"; ray {ray.__version__}, cornermine {cornermine.__version__}"
 
 
 def make_videos(root: Path, n: int, frames: int, size: tuple[int, int]) -> None:
