@@ -218,7 +218,9 @@ def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = No
     locations: a :class:`cornermine.models.registry.ModelLocations` (models dir, cache dir,
     downloads on/off); None means ``registry.default_locations()`` (the environment).
     threads: torch CPU threads (None keeps torch's default, one per physical core).
-    max_batch: frames per forward pass (default 4 on CPU, ``cfg.batch`` on CUDA).
+    max_batch: frames per forward pass (default 1 on CPU, where larger batches only
+        thrash the cache: 16 frames at 1024x512 ran 2.4 fps at 4 vs 3.0-3.5 fps at 1;
+        ``cfg.batch`` on CUDA).
     """
     spec = cfg.segmenter
     if spec == "none":
@@ -226,7 +228,7 @@ def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = No
     if threads:
         torch.set_num_threads(threads)
     device = pick_device(cfg.device)
-    batch = max_batch or (cfg.batch if device.type == "cuda" else 4)
+    batch = max_batch or (cfg.batch if device.type == "cuda" else 1)
     kind, _, path = spec.partition(":")
     if path and kind in ("torchscript", "export", "onnx"):
         return _build_user_model(cfg, kind, path, device, batch)
