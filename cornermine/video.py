@@ -25,6 +25,13 @@ from .errors import InputError, UsageError
 
 log = logging.getLogger(__name__)
 
+# FFmpeg and OpenCV print decoder complaints straight to stderr (one line per bad
+# packet), which floods cron and JSON logs. A broken file is reported once instead:
+# a row in errors.parquet and one log line. Set OPENCV_FFMPEG_LOGLEVEL to see them.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+if hasattr(cv2, "utils") and hasattr(cv2.utils, "logging"):
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+
 VIDEO_EXTS = frozenset({".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".ts"})
 IMAGE_EXTS = frozenset({".png", ".jpg", ".jpeg"})
 

@@ -228,3 +228,17 @@ def test_no_relevant_pixel_means_eps_prime_zero(make_video, tmp_path):
     assert (df["rel_frac"] == 0).all() and (df["eps_prime"] == 0).all()
     assert df["mse"].max() > 100  # the box's appearance is still a prediction error
     assert (df["eps"] == 0).all()  # max == min: nothing stands out
+
+
+@needs_shared_videos
+def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "broken.mp4").write_text("not a video")
+    (src / "cut.mp4").write_bytes((SHARED_VIDEOS / "solidWhiteRight.mp4").read_bytes()[:300_000])
+    proc = subprocess.run([sys.executable, "-m", "cornermine", "scan", str(src), "--out",
+                           str(tmp_path / "out"), "--segmenter", "none", "--quiet"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 3, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 2 and all(ln.startswith("cornermine: WARNING: video failed") for ln in lines)
