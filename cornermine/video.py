@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 # packet), which floods cron and JSON logs. A broken file is reported once instead:
 # a row in errors.parquet and one log line. Set OPENCV_FFMPEG_LOGLEVEL to see them.
 os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
-if hasattr(cv2, "utils") and hasattr(cv2.utils, "logging"):
+if "OPENCV_LOG_LEVEL" not in os.environ and hasattr(cv2, "utils") and hasattr(cv2.utils, "logging"):
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
 
 VIDEO_EXTS = frozenset({".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".ts"})
