@@ -13,6 +13,7 @@ normalised the same way as ``eps``.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -75,7 +76,7 @@ def check_compatible(metas: list[dict], paths: list[Path]) -> str | None:
     if len(hashes) > 1:
         first = metas[0]
         odd = next(i for i, m in enumerate(metas) if m["config_hash"] != first["config_hash"])
-        a, b = first["config"], metas[odd]["config"]
+        a, b = read_meta(paths[0])["config"], read_meta(paths[odd])["config"]
         diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k not in ("batch", "device"))
         raise StoreError(
             f"cannot normalise tables made with different configurations together: "
@@ -204,6 +205,35 @@ def _extremes_meta(e: Extremes, smooth: float) -> dict:
     return d
 
 
+_CACHED_META_KEYS = ("video_id", "path", "rel_path", "kind", "source", "config_hash")
+
+
+def table_facts(tables: list[Path], current: dict, smooth: float) -> tuple[list[dict], list[Extremes], list[dict]]:
+    """(metadata subset, extremes, cache records) of every video table.
+
+    Committed tables are immutable (a rescan replaces the file), so a table
+    whose size and mtime match the last corpus' record is not read again:
+    adding one video to 10,000 reads one table here, not 10,000.
+    """
+    cache = {c["table"]: c for c in current.get("table_cache", [])} \
+        if current.get("smooth") == smooth else {}
+    metas, per, records = [], [], []
+    for p in tables:
+        st = p.stat()
+        stat = [st.st_size, st.st_mtime_ns]
+        c = cache.get(p.name)
+        if c and c["stat"] == stat:
+            meta, ext = c["meta"], Extremes(*c["extremes"])
+        else:
+            full = read_meta(p)
+            meta, ext = {k: full[k] for k in _CACHED_META_KEYS}, table_extremes(p, smooth)
+        metas.append(meta)
+        per.append(ext)
+        records.append({"table": p.name, "stat": stat, "meta": meta,
+                        "extremes": list(dataclasses.astuple(ext))})
+    return metas, per, records
+
+
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                  normalize: str | None = None) -> dict:
     """Rebuild ``OUT/corpus.parquet`` from the stored per-video tables.
@@ -228,10 +258,10 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}")
     if not force and current.get("inputs_digest") == digest:
         return current
-    metas = [read_meta(p) for p in tables]
+    metas, per, cache = table_facts(tables, current, smooth)
     chash = check_compatible(metas, tables)
-    per = [table_extremes(p, smooth) for p in tables]
     ext = fold_extremes(per)
+    first = read_meta(tables[0]) if tables else None
     order = sorted(range(len(tables)), key=lambda i: metas[i]["rel_path"])
     videos = []
     for i in order:
@@ -240,11 +270,11 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     meta = {
         "cornermine_version": __version__, "normalize": mode, "smooth": smooth,
         "config_hash": chash,
-        "config": metas[0]["config"] if metas else None,
-        "patch_grid": metas[0]["patch_grid"] if metas else None,
+        "config": first["config"] if first else None,
+        "patch_grid": first["patch_grid"] if first else None,
         **_extremes_meta(ext, smooth),
         "n_videos": len(tables), "n_frames": ext.n_frames, "n_scored_frames": ext.n_scored,
-        "inputs_digest": digest, "videos": videos,
+        "inputs_digest": digest, "videos": videos, "table_cache": cache,
     }
     if ext.n_scored and ext.hi == ext.lo:
         log.warning("every scored frame has the same eps' (%g); eps is 0 everywhere", ext.lo)

@@ -242,3 +242,28 @@ def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
     assert proc.returncode == 3, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 2 and all(ln.startswith("cornermine: WARNING: video failed") for ln in lines)
+
+
+def test_renormalising_reads_only_new_tables(make_video, tmp_path, monkeypatch):
+    import importlib
+
+    norm = importlib.import_module("cornermine.normalize")  # the package exports a function of that name
+    for i in range(2):
+        make_video(f"a/v{i}.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=6 + i))
+    out = tmp_path / "out"
+    common = ("--out", out, "--segmenter", "none", "--size", "128x64")
+    assert scan(tmp_path / "a", *common).exit_code == 0
+    reference = pd.read_parquet(out / "corpus.parquet")
+    calls = []
+    real = norm.table_extremes
+    monkeypatch.setattr(norm, "table_extremes", lambda p, s=0.0: calls.append(p.name) or real(p, s))
+    make_video("a/v2.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=9))
+    assert scan(tmp_path / "a", *common).exit_code == 0
+    assert len(calls) == 1  # only the new video's table was read for the extremes
+    (out / "corpus.parquet").unlink()  # a cold rebuild agrees with the cached one
+    cached = norm.build_corpus(out, force=True)
+    cold = pd.read_parquet(out / "corpus.parquet")
+    assert len(calls) == 4 and cached["n_videos"] == 3
+    pd.testing.assert_frame_equal(cold[cold["path"].isin(reference["path"])].reset_index(drop=True)
+                                  .drop(columns=["eps", "patch_eps"]),
+                                  reference.drop(columns=["eps", "patch_eps"]))
