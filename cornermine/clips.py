@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from .errors import UsageError
+from .store import atomic_file
 
 log = logging.getLogger(__name__)
 
@@ -153,13 +154,10 @@ class ClipWriter:
 
 def write_image(path: Path, rgb: np.ndarray, quality: int = 90) -> None:
     """Write (H, W, 3) uint8 RGB as PNG or JPEG (by suffix), atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_path(path)
     params = [cv2.IMWRITE_JPEG_QUALITY, quality] if path.suffix.lower() in (".jpg", ".jpeg") else []
-    if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params):
-        tmp.unlink(missing_ok=True)
-        raise OSError(f"cannot write {path}")
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params):
+            raise OSError(f"cannot write {path}")
 
 
 def heat_image(patch_scores: np.ndarray, grid: tuple[int, int], patch: int,

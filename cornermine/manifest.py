@@ -10,14 +10,13 @@ again by the next export should that removal have been interrupted.
 from __future__ import annotations
 
 import logging
-import os
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import StoreError
-from .store import META_KEY, read_meta, with_meta, write_table_atomic
+from .store import META_KEY, atomic_file, read_meta, with_meta, write_table_atomic
 
 log = logging.getLogger(__name__)
 
@@ -51,12 +50,8 @@ def write_manifest(dest: Path, rows: list[dict], meta: dict, pending: list[str])
                        dest / MANIFEST)
     df = table.to_pandas()
     df["frame_paths"] = [";".join(p) if p is not None else "" for p in df["frame_paths"]]
-    tmp = dest / f".{MANIFEST_CSV}.tmp-{os.getpid()}"
-    try:
+    with atomic_file(dest / MANIFEST_CSV) as tmp:
         df.to_csv(tmp, index=False, lineterminator="\n")
-        os.replace(tmp, dest / MANIFEST_CSV)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def read_manifest(dest: str | Path, *, missing_ok: bool = False, as_frame: bool = False,

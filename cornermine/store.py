@@ -30,6 +30,7 @@ import shutil
 import socket
 import time
 from pathlib import Path
+from contextlib import contextmanager
 from typing import Iterable, Iterator
 
 import pyarrow as pa
@@ -114,10 +115,6 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _tmp_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
-
-
 def _disk_full(exc: OSError) -> bool:
     return exc.errno in (errno.ENOSPC, errno.EDQUOT) or "No space left on device" in str(exc)
 
@@ -128,23 +125,20 @@ def disk_full_error(path: Path) -> DiskFullError:
                          "once space is freed")
 
 
-def write_table_atomic(table: pa.Table, path: Path) -> None:
-    """Write ``table`` to ``path`` via a temporary file and a rename."""
-    write_batches_atomic(table.schema, iter(table.to_batches()), path)
+@contextmanager
+def atomic_file(path: Path) -> Iterator[Path]:
+    """Write ``path`` all or nothing: yields a temporary sibling to write to.
 
-
-def write_batches_atomic(schema: pa.Schema, batches: Iterable[pa.RecordBatch | pa.Table],
-                         path: Path) -> int:
-    """Stream batches into ``path`` atomically; returns the number of rows."""
-    tmp = _tmp_name(path)
-    rows = 0
+    The temporary name keeps the extension (encoders pick formats by it) and
+    matches ``.*.tmp-*``, which :func:`sweep_temporaries` removes after a kill.
+    On success the file is fsynced and renamed into place; on any error it is
+    deleted, and a full disk becomes a DiskFullError.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
-            for b in batches:
-                t = b if isinstance(b, pa.Table) else pa.Table.from_batches([b], schema=schema)
-                writer.write_table(t.cast(schema) if t.schema != schema else t)
-                rows += t.num_rows
+        yield tmp
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -157,6 +151,22 @@ def write_batches_atomic(schema: pa.Schema, batches: Iterable[pa.RecordBatch | p
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_table_atomic(table: pa.Table, path: Path) -> None:
+    """Write ``table`` to ``path`` via a temporary file and a rename."""
+    write_batches_atomic(table.schema, iter(table.to_batches()), path)
+
+
+def write_batches_atomic(schema: pa.Schema, batches: Iterable[pa.RecordBatch | pa.Table],
+                         path: Path) -> int:
+    """Stream batches into ``path`` atomically; returns the number of rows."""
+    rows = 0
+    with atomic_file(path) as tmp, pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
+        for b in batches:
+            t = b if isinstance(b, pa.Table) else pa.Table.from_batches([b], schema=schema)
+            writer.write_table(t.cast(schema) if t.schema != schema else t)
+            rows += t.num_rows
     return rows
 
 
@@ -336,9 +346,8 @@ def append_run(out: Path, record: dict) -> None:
     try:
         if path.exists() and path.stat().st_size > 4 << 20:
             lines = path.read_text().splitlines(keepends=True)[-RUNS_KEEP:]
-            tmp = _tmp_name(path)
-            tmp.write_text("".join(lines))
-            os.replace(tmp, path)
+            with atomic_file(path) as tmp:
+                tmp.write_text("".join(lines))
         with open(path, "a") as fh:
             fh.write(line)
     except OSError as exc:

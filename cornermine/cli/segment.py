@@ -15,6 +15,7 @@ from ..config import ScanConfig, parse_scales, parse_size
 from ..errors import InputError, UsageError
 from ..models.registry import ModelLocations, default_locations
 from ..segment import build_segmenter, overlay
+from ..store import atomic_file
 from ..video import IMAGE_EXTS, discover, iter_chunks
 from .common import handle_errors
 
@@ -24,9 +25,8 @@ def _write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", img)
     if not ok:
         raise InputError(f"cannot encode {path.name} as PNG")
-    tmp = path.with_name(f".{path.name}.part")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(buf.tobytes())
 
 
 def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int):

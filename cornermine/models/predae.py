@@ -33,6 +33,7 @@ import torch
 from torch import nn
 
 from ..errors import ModelError, UsageError
+from ..store import atomic_file
 from .loading import pick_device
 from .registry import sha256_file as file_sha256
 
@@ -228,9 +229,8 @@ def save_checkpoint(path: str | os.PathLike, arch: PredAEArch, preprocess: dict,
     blob = {"format": CHECKPOINT_FORMAT, "arch": arch.to_dict(), "preprocess": preprocess,
             "generator": generator.state_dict(), "discriminator": discriminator.state_dict(),
             **extra}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        torch.save(blob, tmp)
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
