@@ -19,14 +19,17 @@ def cpu_model() -> str:
 
 
 def machine_line() -> str:
-    """One line: CPU model, cores, memory, Python, torch and OpenCV versions."""
+    """One line: CPU, cores, memory, GPU, versions, and the load average now."""
     import cv2
     import torch
 
     mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
-    return (f"machine: {cpu_model()}, {os.cpu_count()} cores, {mem:.0f} GiB RAM; "
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    return (f"machine: {cpu_model()}, {os.cpu_count()} cores, {mem:.0f} GiB RAM, {gpu}; "
             f"Python {platform.python_version()}, torch {torch.__version__} "
-            f"({torch.get_num_threads()} threads), OpenCV {cv2.__version__}")
+            f"({torch.get_num_threads()} threads), OpenCV {cv2.__version__}; "
+            f"load average {load} (figures compare only on an idle machine)")
 
 
 def peak_rss_mib() -> float:

@@ -13,13 +13,16 @@ warm-up, and is printed with the machine it was measured on.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import machine_line  # noqa: E402
 
 from cornermine.config import parse_size
 from cornermine.models import predae
@@ -27,16 +30,7 @@ from cornermine.train import DEFAULT_BATCH, make_optimizers, train_step, TrainCo
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next(l.split(":", 1)[1].strip() for l in fh if l.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "none"
-    return (f"CPU: {cpu}, {os.cpu_count()} logical cores, torch {torch.__version__} "
-            f"({torch.get_num_threads()} threads), GPU: {gpu}, load average {load:.2f}")
+    return machine_line().removeprefix("machine: ")
 
 
 def timed(fn, seconds: float, min_reps: int = 3) -> float:

@@ -17,11 +17,13 @@ Usage: CORNERMINE_MODELS=../shared/models python bench/segment_throughput.py
 from __future__ import annotations
 
 import argparse
-import os
-import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import machine_line  # noqa: E402
 
 import numpy as np
 import torch
@@ -37,19 +39,7 @@ DEFAULT_VIDEO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" /
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no CUDA"
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    return (f"{cpu}; {os.cpu_count()} logical cores, torch threads {torch.get_num_threads()}; "
-            f"torch {torch.__version__}; {gpu}; Python {platform.python_version()}; "
-            f"load average {load} (numbers are only comparable on an idle machine)")
+    return machine_line().removeprefix("machine: ")
 
 
 def decode(video: Path, batch: int = 16, fps: float | None = None) -> list:

@@ -31,7 +31,6 @@ import argparse
 import csv
 import json
 import os
-import platform
 import resource
 import sys
 import time
@@ -40,6 +39,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig, parse_size
 from cornermine.video import discover, iter_chunks, probe
@@ -424,17 +426,9 @@ def pick_segmenter(spec: str) -> str:
 
 def machine() -> str:
     import sklearn
-    import torch
 
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
-                   if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores; python {platform.python_version()}, torch "
-            f"{torch.__version__} ({torch.get_num_threads()} threads), opencv {cv2.__version__}, "
-            f"numpy {np.__version__}, scikit-learn {sklearn.__version__}")
+    return machine_line().removeprefix("machine: ") + (
+        f"; numpy {np.__version__}, scikit-learn {sklearn.__version__}")
 
 
 def _f(x) -> str:
