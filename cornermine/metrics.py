@@ -1,8 +1,9 @@
 """Prediction quality metrics (paper section IV.B): MSE, PSNR and SSIM.
 
 Pure functions on greyscale frames on the 0-255 scale, shaped (N, H, W) for a
-batch of N frames; each returns one value per frame. PSNR itself lives in
-:func:`cornermine.score.psnr`. No I/O, logging or global state.
+batch of N frames; each returns one value per frame. ``psnr_capped`` is
+:func:`cornermine.score.psnr` with a cap for exact predictions. No I/O,
+logging or global state.
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-PIXEL_MAX = 255.0
+from .score import PIXEL_MAX, gaussian_kernel, psnr
+
 SSIM_WINDOW = 11  # Gaussian window side, pixels (Wang et al. 2004)
 SSIM_SIGMA = 1.5  # its standard deviation, pixels
 SSIM_K1, SSIM_K2 = 0.01, 0.03
@@ -39,17 +41,12 @@ def psnr_capped(mse_values: np.ndarray, cap_db: float = PSNR_CAP_DB) -> np.ndarr
 
     The cap keeps averages finite when a frame repeats its predecessor exactly.
     """
-    m = np.asarray(mse_values, dtype=np.float64)
-    with np.errstate(divide="ignore"):
-        db = 10.0 * np.log10(PIXEL_MAX**2 / m)
-    return np.minimum(db, cap_db)
+    return np.minimum(psnr(mse_values), cap_db)
 
 
 def gaussian_window(size: int = SSIM_WINDOW, sigma: float = SSIM_SIGMA) -> np.ndarray:
     """(size,) float64 Gaussian taps summing to 1, centred on the middle tap."""
-    x = np.arange(size, dtype=np.float64) - (size - 1) / 2.0
-    g = np.exp(-(x * x) / (2.0 * sigma * sigma))
-    return g / g.sum()
+    return gaussian_kernel(size, sigma)
 
 
 def ssim_map(x: np.ndarray, y: np.ndarray, size: int = SSIM_WINDOW,

@@ -16,13 +16,14 @@ import numpy as np
 PIXEL_MAX = 255.0
 
 
-def gaussian_kernel(k: int) -> np.ndarray:
-    """(k,) float64 Gaussian taps summing to 1, sigma by OpenCV's rule for size k.
+def gaussian_kernel(k: int, sigma: float | None = None) -> np.ndarray:
+    """(k,) float64 Gaussian taps summing to 1, symmetric about the kernel's middle.
 
-    sigma = 0.3 * ((k - 1) / 2 - 1) + 0.8, OpenCV's default for a kernel of
-    size k when no sigma is given (k = 10: sigma = 1.85), extended to even k.
+    Without ``sigma`` (pixels) it follows OpenCV's default for a kernel of size k,
+    sigma = 0.3 * ((k - 1) / 2 - 1) + 0.8 (k = 10: sigma = 1.85), extended to even k.
     """
-    sigma = 0.3 * ((k - 1) * 0.5 - 1) + 0.8
+    if sigma is None:
+        sigma = 0.3 * ((k - 1) * 0.5 - 1) + 0.8
     x = np.arange(k, dtype=np.float64) - (k - 1) / 2.0
     g = np.exp(-(x * x) / (2 * sigma * sigma))
     return g / g.sum()
