@@ -203,7 +203,7 @@ def probe(ref: VideoRef, image_fps: float = 10.0) -> VideoInfo:
     """Read the source properties and check that the first frame decodes."""
     if ref.kind == "images":
         files = _image_files(ref.path, os.listdir(ref.path))
-        first = _read_image(files[0])
+        first = read_image(files[0])
         return VideoInfo(float(image_fps), len(files), first.shape[1], first.shape[0])
     cap = _open_capture(ref.path)
     try:
@@ -219,7 +219,8 @@ def probe(ref: VideoRef, image_fps: float = 10.0) -> VideoInfo:
         cap.release()
 
 
-def _read_image(path: Path) -> np.ndarray:
+def read_image(path: Path) -> np.ndarray:
+    """(H, W, 3) uint8 BGR, as OpenCV decodes; InputError if it is not an image."""
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise InputError(f"{path} is not a readable image")
@@ -281,7 +282,7 @@ def _decode(ref: VideoRef, src_fps: float, out_fps: float | None) -> Iterator[tu
     if ref.kind == "images":
         for i, f in enumerate(_image_files(ref.path, os.listdir(ref.path))):
             if keep_frame(i, src_fps, out_fps):
-                yield i, _read_image(f)
+                yield i, read_image(f)
         return
     cap = _open_capture(ref.path)
     try:

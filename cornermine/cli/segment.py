@@ -16,7 +16,7 @@ from ..errors import InputError, UsageError
 from ..models.registry import ModelLocations, default_locations
 from ..segment import build_segmenter, overlay
 from ..store import atomic_file
-from ..video import IMAGE_EXTS, discover, iter_chunks
+from ..video import IMAGE_EXTS, discover, iter_chunks, read_image
 from .common import handle_errors
 
 
@@ -32,10 +32,7 @@ def _write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
 def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int):
     """(frame index, (H, W, 3) uint8 RGB) pairs of the selected frames."""
     if source.suffix.lower() in IMAGE_EXTS:
-        bgr = cv2.imread(str(source), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise InputError(f"{source} is not a readable image")
-        yield 0, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        yield 0, cv2.cvtColor(read_image(source), cv2.COLOR_BGR2RGB)
         return
     refs = discover([source])
     if len(refs) != 1 or refs[0].kind != "file":
