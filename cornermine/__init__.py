@@ -7,7 +7,7 @@ The Python API; the ``cornermine`` command is a thin layer over it::
     frames = read_corpus("/data/cm_out")
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from .api import ScanSummary, normalize, read_corpus, scan, top_frames  # noqa: E402
 from .config import ScanConfig  # noqa: E402

@@ -12,6 +12,7 @@ and end to ``OUT/runs.jsonl`` (read by :func:`status`).
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -27,19 +28,19 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from .config import ScanConfig, config_hash
-from .incremental import Planner, error_row, plan
+from .incremental import Planner, TableFate, below_roots, error_row, plan
 from .errors import DiskFullError, StoreError, UsageError
 from .lock import OutLock, holder_alive, read_holder
-from .normalize import build_corpus
+from .normalize import build_corpus, config_diff, inventory
 from .pipeline import FLUSH_FRAMES, Job, Outcome, Task
 from .predict import build_predictor
 from .segment import build_segmenter
 from .store import (
-    CORPUS_FILE, append_run, drop_parts, index_entry, read_errors, read_index, read_meta,
-    read_runs, stat_key, sweep_temporaries, video_table_path, video_tables, videos_in_progress,
-    write_errors, write_index,
+    CORPUS_FILE, RUNS_FILE, SCORES_DIR, append_run, drop_parts, index_entry, mark_tool_folder, read_errors, read_meta,
+    read_runs, rewrite_table, sweep_temporaries, video_table_path, video_tables, write_errors,
+    write_index,
 )
-from .video import VideoRef, discover
+from .video import TOOL_MARKER, Discovery, discover_archive, source_stat
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +60,8 @@ class ScanSummary:
     videos_failed: int = 0
     videos_pruned: int = 0
     videos_pending: int = 0
+    videos_duplicate: int = 0
+    videos_moved: int = 0
     frames_scanned: int = 0
     seconds: float = 0.0
     failures: list[dict] = field(default_factory=list)
@@ -107,39 +110,49 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
          min_age: float = 0.0) -> ScanSummary:
     """Scan every video below ``roots`` into ``out`` and rebuild the corpus.
 
+    A video is identified by its content, so a moved archive, a copy or a
+    second root reaching the same file is recognised without model work.
     Videos whose table already matches their content and the configuration
     are skipped; a failed, unchanged video is not retried unless
     ``retry_failed``; videos modified less than ``min_age`` seconds ago are
     left for the next run. A video that fails is recorded in
-    ``out/errors.parquet`` and the scan goes on. ``wait``: seconds to wait for
-    the lock on ``out`` (LockError, exit 4, when it stays busy). ``executor``
-    is ``local`` or ``ray`` (``address``, ``workers``: see
-    :mod:`cornermine.executors.ray`). Raises DiskFullError when OUT fills up.
+    ``out/errors.parquet`` and the scan goes on. ``prune`` deletes the tables
+    of videos whose file is gone, only below roots that could be listed and
+    are not empty. ``wait``: seconds to wait for the lock on ``out`` (LockError,
+    exit 4, when it stays busy). ``executor`` is ``local`` or ``ray``
+    (``address``, ``workers``: see :mod:`cornermine.executors.ray`). Raises
+    DiskFullError when OUT fills up; StoreError (before any model runs) when
+    OUT holds foreign tables or tables of another configuration that this
+    run would not rescan.
     """
     from .executors import EXECUTORS
 
     if executor not in EXECUTORS:
         raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     cfg = cfg or ScanConfig()
+    for r in roots:  # a missing root leaves no OUT behind
+        if not Path(r).exists():
+            raise UsageError(f"no such file or folder: {r}")
     # Models first: a missing or corrupt model fails before OUT is created or touched.
     cfg, predictor, segmenter = resolve_models(cfg)
     out = check_out(out)
     with OutLock(out, wait, command="cornermine scan"):
+        mark_tool_folder(out, "out")
         t0 = time.perf_counter()
-        rejects: list = []
-        refs = discover(roots, rejects=rejects)
+        found = discover_archive(roots, exclude=[out])
         chash = config_hash(cfg)
-        summary = ScanSummary(out=out, videos_found=len(refs) + len(rejects),
+        summary = ScanSummary(out=out, videos_found=len(found.refs) + len(found.rejects),
                               run_id=uuid.uuid4().hex[:12])
         append_run(out, {"event": "start", "run_id": summary.run_id, "config_hash": chash,
                          "roots": [str(Path(r).absolute()) for r in roots],
                          "executor": executor, "videos_found": summary.videos_found})
         status = "error"
         try:
-            _scan_locked(summary, out, refs, rejects, cfg, chash, (predictor, segmenter), prune,
-                         dict(executor=executor, address=address, workers=workers,
-                              checkpoint_frames=checkpoint_frames, retry_failed=retry_failed,
-                              min_age=min_age, progress=_show_progress(progress)))
+            _scan_locked(summary, out, found, cfg, chash, (predictor, segmenter), prune,
+                         ScanOptions(executor=executor, address=address, workers=workers,
+                                     checkpoint_frames=checkpoint_frames,
+                                     retry_failed=retry_failed, min_age=min_age,
+                                     progress=_show_progress(progress)))
             status = "partial" if summary.failures else "ok"
         except DiskFullError:
             status = "disk_full"
@@ -150,74 +163,134 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     return summary
 
 
-def _scan_locked(summary: ScanSummary, out: Path, refs, rejects, cfg, chash, models, prune,
-                 opts: dict) -> None:
+@dataclass(frozen=True)
+class ScanOptions:
+    """How a scan runs (not what it computes: that is :class:`ScanConfig`)."""
+
+    executor: str = "local"
+    address: str | None = None
+    workers: int = 0
+    checkpoint_frames: int = FLUSH_FRAMES
+    retry_failed: bool = False
+    min_age: float = 0.0
+    progress: bool = False
+
+
+def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanConfig, chash: str,
+                 models, prune: bool, opts: ScanOptions) -> None:
     from .executors import EXECUTORS
 
     sweep_temporaries(out)
-    planner = plan(out, refs, rejects, chash, retry_failed=opts["retry_failed"],
-                   min_age=opts["min_age"])
+    tables = inventory(out)  # foreign, malformed or legacy tables stop us here
+    for root, why in found.skipped_roots:
+        log.warning("root %s %s: nothing below it is pruned or considered gone", root, why,
+                    extra={"event": "root_skipped"})
+    planner = plan(out, found.refs, found.rejects, chash, tables,
+                   retry_failed=opts.retry_failed, min_age=opts.min_age)
+    fate = planner.table_fate(found.healthy_roots, found.unlisted)
+    refuse_other_configs(out, cfg, chash, tables, planner, fate, prune)
+    for vid, ref in fate.relocate.items():
+        old = tables[vid]["path"]
+        table = video_table_path(out, vid)
+        rewrite_table(table, table, path=str(ref.path), rel_path=ref.rel_path)
+        log.info("video moved: %s -> %s (table updated, no model work)", old, ref.path,
+                 extra={"event": "video_moved", "video_id": vid})
     summary.videos_skipped, summary.videos_pending = planner.skipped, planner.pending
+    summary.videos_duplicate, summary.videos_moved = len(planner.duplicates), len(fate.relocate)
     by_id = {t.ref.video_id: t for t in planner.tasks}
-    log.info("scan plan: %d to scan, %d unchanged, %d known failures, %d pending",
-             len(planner.tasks), planner.skipped, len(planner.errors), planner.pending)
+    log.info("scan plan: %d to scan, %d unchanged, %d known failures, %d pending, %d copies",
+             len(planner.tasks), planner.skipped, len(planner.errors), planner.pending,
+             len(planner.duplicates))
 
     def on_result(o: Outcome) -> None:
         _record(out, summary, planner, by_id[o.video_id], o, chash)
 
-    job = Job(str(out), cfg, chash, opts["checkpoint_frames"])
+    job = Job(str(out), cfg, chash, opts.checkpoint_frames)
     try:
-        EXECUTORS[opts["executor"]](job, planner.tasks, on_result, models=models,
-                                    progress=opts["progress"], address=opts["address"],
-                                    workers=opts["workers"])
+        EXECUTORS[opts.executor](job, planner.tasks, on_result, models=models,
+                                 progress=opts.progress, address=opts.address,
+                                 workers=opts.workers)
     finally:
-        _save_state(out, planner, {r.video_id for r in refs} | {r.ref.video_id for r in rejects},
-                    prune, summary)
+        _save_state(out, planner, fate, found, prune, summary)
     summary.videos_failed = len(summary.failures)
     # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
     summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None)
     summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
 
 
+def refuse_other_configs(out: Path, cfg: ScanConfig, chash: str, tables: dict[str, dict],
+                         planner: Planner, fate: TableFate, prune: bool) -> None:
+    """StoreError, before any model runs, when OUT would end with tables of two
+    configurations: tables of another configuration that this run neither
+    rescans nor removes."""
+    going = {t.ref.video_id for t in planner.tasks} | set(fate.superseded)
+    if prune:
+        going |= set(fate.prunable)
+    odd = [vid for vid, m in tables.items() if m["config_hash"] != chash and vid not in going]
+    if not odd:
+        return
+    example = tables[odd[0]]
+    stored = read_meta(video_table_path(out, odd[0])).get("config") or {}
+    current = json.loads(json.dumps(cfg.to_dict(), default=str))  # as stored: lists, not tuples
+    diff = config_diff(stored, current)
+    raise StoreError(
+        f"{out} holds {len(odd)} video table(s) made with another configuration "
+        f"(differs in {', '.join(diff) or 'config'}) that this run would not rescan, e.g. "
+        f"{example['path']}; scan their folders in the same run, or use another --out")
+
+
 def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Outcome,
             chash: str) -> None:
-    """Book one outcome: index entry on success, error row (and no stale table) on failure."""
+    """Book one outcome: on failure an error row (and no stale table)."""
     ref, vid = task.ref, task.ref.video_id
     if o.disk_full:
         raise DiskFullError(o.reason)
     if o.ok:
-        planner.errors.pop(vid, None)
-        entry = index_entry(vid, ref.rel_path, str(ref.path), task.fingerprint, chash,
-                            video_table_path(out, vid))
-        if entry:
-            planner.index[vid] = entry
+        planner.errors.pop(str(ref.path), None)
+        planner.succeeded.add(vid)
         summary.videos_scanned += 1
         summary.frames_scanned += o.frames
         log.info("video finished: %s (%d frames in %.1f s, %.1f frames/s)", ref.path, o.frames,
                  o.seconds, o.frames / o.seconds if o.seconds else 0.0,
                  extra={"event": "video_finished", "video_id": vid, "frames": o.frames})
         return
-    planner.errors[vid] = error_row(ref, o.stage, o.reason, task.fingerprint, chash)
-    # Whatever table the video had describes bytes or a config that are gone.
+    planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, chash)
+    # Whatever table the video had describes a config that is gone.
     video_table_path(out, vid).unlink(missing_ok=True)
     log.warning("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
                 extra={"event": "video_failed", "video_id": vid, "stage": o.stage})
 
 
-def _save_state(out: Path, planner: Planner, discovered: set[str], prune: bool,
+def _save_state(out: Path, planner: Planner, fate: TableFate, found: Discovery, prune: bool,
                 summary: ScanSummary) -> None:
-    """Write errors.parquet and index.parquet; drop vanished videos with ``prune``."""
+    """Remove superseded (and with ``prune`` vanished) tables; write errors.parquet
+    and index.parquet."""
+    gone = list(fate.superseded) + (list(fate.prunable) if prune else [])
+    for vid in gone:
+        video_table_path(out, vid).unlink(missing_ok=True)
+        drop_parts(out, vid)
+    if fate.superseded:
+        log.info("replaced %d table(s) whose file now holds other content", len(fate.superseded))
     if prune:
-        summary.videos_pruned = prune_missing(out, discovered)
-    tables = {p.stem for p in video_tables(out)}
-    errors = {k: v for k, v in planner.old_errors.items()
-              if k not in discovered and (not prune)}
+        summary.videos_pruned = len(fate.prunable)
+        if fate.prunable:
+            log.info("pruned %d table(s) of videos whose file is gone", len(fate.prunable))
+    seen = planner.seen_paths
+    errors = {p: e for p, e in planner.old_errors.items() if p not in seen
+              and not (prune and below_roots(p, found.healthy_roots)
+                       and not below_roots(p, found.unlisted) and not os.path.lexists(p))}
     errors.update(planner.errors)
-    summary.failures = sorted((e for k, e in errors.items() if k in discovered),
-                              key=lambda e: e["path"])
-    index = {k: v for k, v in planner.old_index.items() if k not in discovered and k in tables}
-    index.update({k: v for k, v in planner.index.items() if k in tables})
-    if errors != planner.old_errors or set(errors) != set(planner.old_errors):
+    summary.failures = sorted((e for p, e in errors.items() if p in seen), key=lambda e: e["path"])
+    done = (set(planner.first) - {t.ref.video_id for t in planner.tasks}) | planner.succeeded
+    index = {p: e for p, e in planner.old_index.items()
+             if p not in seen and e["video_id"] not in gone
+             and video_table_path(out, e["video_id"]).exists()}
+    for ref, fp in planner.identified.values():
+        if ref.video_id in done:
+            entry = index_entry(ref, fp, planner.chash, video_table_path(out, ref.video_id))
+            if entry:
+                index[str(ref.path)] = entry
+    if errors != planner.old_errors:
         write_errors(out, list(errors.values()))
     if index != planner.old_index:
         write_index(out, index)
@@ -228,6 +301,7 @@ def _log_end(out: Path, s: ScanSummary, status: str) -> None:
               "videos_found": s.videos_found, "videos_scanned": s.videos_scanned,
               "videos_skipped": s.videos_skipped, "videos_failed": s.videos_failed,
               "videos_pending": s.videos_pending, "videos_pruned": s.videos_pruned,
+              "videos_duplicate": s.videos_duplicate, "videos_moved": s.videos_moved,
               "frames_scanned": s.frames_scanned, "fps": round(s.fps, 3)}
     log.info("scan %s: %d scanned, %d unchanged, %d failed, %d frames in %.1f s", status,
              s.videos_scanned, s.videos_skipped, s.videos_failed, s.frames_scanned, s.seconds,
@@ -239,19 +313,6 @@ def _log_end(out: Path, s: ScanSummary, status: str) -> None:
             raise
 
 
-def prune_missing(out: Path, keep: set[str] | list[VideoRef]) -> int:
-    """Delete tables (and progress) of videos not in ``keep``; returns how many tables."""
-    keep_ids = {k.video_id if isinstance(k, VideoRef) else k for k in keep}
-    gone = [p for p in video_tables(out) if p.stem not in keep_ids]
-    for p in gone:
-        p.unlink()
-    for vid in videos_in_progress(out) - keep_ids:
-        drop_parts(out, vid)
-    if gone:
-        log.info("pruned %d table(s) of videos that no longer exist", len(gone))
-    return len(gone)
-
-
 def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
               smooth: float | None = None, mode: str | None = None) -> dict:
     """Rebuild ``out/corpus.parquet`` from stored eps' without running any model.
@@ -260,13 +321,22 @@ def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
     when no table changed. ``smooth`` (seconds) and ``mode`` (``"corpus"`` or
     ``"video"``) override the corpus' settings; None keeps them.
     """
-    out = Path(out)
-    if not out.is_dir():
-        raise UsageError(f"{out} is not an output folder of a scan")
+    out = check_out_folder(out)
     if mode not in (None, "corpus", "video"):
         raise UsageError(f"--normalize must be corpus or video, got {mode!r}")
     with OutLock(out, wait, command="cornermine normalize"):
         return build_corpus(out, force=force, smooth=smooth, normalize=mode)
+
+
+def check_out_folder(out: str | Path) -> Path:
+    """``out`` if it is the output folder of a scan, else UsageError (exit 2)."""
+    out = Path(out)
+    if not out.is_dir():
+        raise UsageError(f"{out} is not an output folder of a scan (no such folder)")
+    if not any((out / n).exists() for n in (TOOL_MARKER, RUNS_FILE, SCORES_DIR, CORPUS_FILE)):
+        raise UsageError(f"{out} is not an output folder of a scan (run `cornermine scan ... "
+                         f"--out {out}` first)")
+    return out
 
 
 def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
@@ -323,30 +393,32 @@ def wait_seconds(wait: bool, timeout: float) -> float:
 def status(out: str | Path, *, list_limit: int = 20) -> dict:
     """What OUT holds and what the last run did, without taking the lock.
 
-    Keys: ``scanned`` (videos with a table), ``failed``, ``pending`` (found
-    below the last run's roots but neither done for its configuration nor
-    failed; None if no run is recorded), ``frames``/``scored_frames`` of the
-    corpus, ``last_run`` (start/end times, seconds, fps, counts, status:
-    ok, partial, disk_full, error, running or interrupted), ``last_busy_run``
-    (time, seconds and fps of the last run that scanned frames), ``running`` (the
-    lock holder while a run is in progress), ``roots``, and up to
-    ``list_limit`` ``failed_videos`` and ``pending_videos``.
+    Keys: ``scanned`` (videos with a table), ``failed`` (failed files that
+    still exist), ``pending`` (found below the last run's roots but neither
+    known by stats to be done for its configuration nor failed; None if no run
+    is recorded), ``frames``/``scored_frames`` of the corpus, ``last_run``
+    (start/end times, seconds, fps, counts, status: ok, partial, disk_full,
+    error, running or interrupted), ``last_busy_run`` (time, seconds and fps of
+    the last run that scanned frames), ``running`` (the lock holder while a run
+    is in progress), ``roots``, ``warnings`` (problems with OUT itself), and up
+    to ``list_limit`` ``failed_videos`` and ``pending_videos``.
     """
-    out = Path(out)
-    if not out.is_dir():
-        raise UsageError(f"{out} is not an output folder of a scan")
-    errors = read_errors(out).to_pylist()
+    out = check_out_folder(out)
+    errors = [e for e in read_errors(out).to_pylist() if os.path.lexists(e["path"])]
     runs = read_runs(out)
     start = next((r for r in reversed(runs) if r.get("event") == "start"), None)
     end = next((r for r in reversed(runs) if r.get("event") == "end"
                 and start and r.get("run_id") == start.get("run_id")), None)
     holder = read_holder(out)
     running = holder if holder and holder_alive(holder) is not False else None
-    pending = _pending(out, start, {e["video_id"] for e in errors}) if start else None
-    try:
-        corpus = read_meta(out / CORPUS_FILE) if (out / CORPUS_FILE).exists() else {}
-    except StoreError:
-        corpus = {}
+    pending = _pending(out, start, {e["path"] for e in errors}) if start else None
+    warnings: list[str] = []
+    corpus: dict = {}
+    if (out / CORPUS_FILE).exists():
+        try:
+            corpus = read_meta(out / CORPUS_FILE)
+        except StoreError as exc:
+            warnings.append(f"{exc}; run `cornermine normalize {out} --force` to rebuild it")
     last = None
     if start:
         state = end["status"] if end else ("running" if running else "interrupted")
@@ -365,33 +437,24 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
         "last_busy_run": None if busy is None else {
             "finished": _iso(busy.get("time")), "seconds": busy.get("seconds"),
             "fps": busy.get("fps"), "frames_scanned": busy.get("frames_scanned")},
+        "warnings": warnings,
         "failed_videos": [{k: e[k] for k in ("path", "stage", "reason")} for e in errors][:list_limit],
         "pending_videos": (pending or [])[:list_limit],
     }
 
 
 def _pending(out: Path, start: dict, failed: set[str]) -> list[str]:
-    """Paths below the recorded roots that the next run would scan (by stats, no hashing)."""
+    """Paths below the recorded roots that are not known, by their stats alone
+    (no hashing), to be done for the last run's configuration."""
     roots = [r for r in start.get("roots", []) if Path(r).exists()]
-    index = read_index(out)
-    chash = start.get("config_hash")
+    if not roots:
+        return []
+    planner = Planner(out, start.get("config_hash"), {}, retry_failed=False, min_age=0.0)
     todo = []
-    for ref in discover(roots) if roots else []:
-        if ref.video_id in failed:
+    for ref in discover_archive(roots, exclude=[out]).refs:
+        entry, key = planner.old_index.get(str(ref.path)), source_stat(ref)
+        if str(ref.path) in failed or (entry and key and planner.fresh(entry, key)):
             continue
-        entry, key = index.get(ref.video_id), stat_key(ref.path)
-        table = video_table_path(out, ref.video_id)
-        if entry and entry["config_hash"] == chash and key == (entry["size"], entry["mtime_ns"]) \
-                and stat_key(table) == (entry["table_size"], entry["table_mtime_ns"]):
-            continue
-        if table.exists() and ref.kind == "file":
-            try:
-                meta = read_meta(table)
-            except StoreError:
-                meta = {}
-            fp = meta.get("fingerprint") or {}
-            if meta.get("config_hash") == chash and key == (fp.get("size"), fp.get("mtime_ns")):
-                continue
         todo.append(str(ref.path))
     return todo
 

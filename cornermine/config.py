@@ -26,7 +26,7 @@ VOID_ID = 255
 # Fields that do not change any stored score; everything else goes into the hash.
 # ``smooth`` only changes the corpus column eps_smooth, which is recomputed from
 # stored eps' without a model, so changing it must not force a rescan.
-_NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet", "smooth"})
+NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet", "smooth"})
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -130,7 +130,7 @@ class ScanConfig:
 
     def scoring_dict(self) -> dict:
         """The fields that change scores; the input of :func:`config_hash`."""
-        return {k: v for k, v in self.to_dict().items() if k not in _NON_SCORING_FIELDS}
+        return {k: v for k, v in self.to_dict().items() if k not in NON_SCORING_FIELDS}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ScanConfig":

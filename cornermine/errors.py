@@ -43,6 +43,19 @@ class StoreError(CornermineError):
     exit_code = EXIT_FATAL
 
 
+class LegacyLayoutError(StoreError):
+    """OUT was written by an older cornermine; ``cornermine migrate OUT`` converts it."""
+
+    exit_code = EXIT_USAGE
+
+
+class EmptyCorpus(CornermineError):
+    """The corpus holds no scored frame (every video failed, or none was found):
+    nothing to export, report or evaluate. Not a failure: exit code 0."""
+
+    exit_code = EXIT_OK
+
+
 class LockError(CornermineError):
     """Another process is writing to the same output folder."""
 

@@ -30,9 +30,9 @@ import pyarrow.parquet as pq
 from .errors import StoreError, UsageError
 from .events import Selection, select, video_events
 from .labels import Labels, load_labels, video_truth, videos_from_meta
-from .normalize import NORMALIZE_MODES, smooth_eps_prime
+from .normalize import NORMALIZE_MODES, corpus_meta, smooth_eps_prime
 from .score import minmax_normalize
-from .store import CORPUS_FILE, read_meta
+from .store import CORPUS_FILE
 
 log = logging.getLogger(__name__)
 
@@ -242,9 +242,7 @@ def _json_safe(x):
 def load_frames(out: Path, only: set[str] | None = None) -> tuple[pd.DataFrame, dict]:
     """The corpus' per-frame score columns, sorted by video then frame, and its metadata."""
     path = Path(out) / CORPUS_FILE
-    if not path.exists():
-        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
-    meta = read_meta(path)
+    meta = corpus_meta(out)
     cols = ["video_id", "frame", "time_s", *dict.fromkeys(c for _, c in ABLATIONS)]
     filters = [("video_id", "in", sorted(only))] if only else None
     df = pq.read_table(path, columns=cols, filters=filters).to_pandas()

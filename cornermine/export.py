@@ -37,8 +37,11 @@ from .errors import StoreError, UsageError
 from .events import WEIGHTINGS, Event, Selection, patch_box, peak_patch, sample_weights, select, video_events
 from .manifest import MANIFEST, read_manifest, remove_stale, write_manifest
 from .render import Geometry, Job, frame_path, render_video
-from .store import CORPUS_FILE, SCORES_DIR, read_meta, video_table_path
-from .video import VideoRef, file_fingerprint
+from .normalize import corpus_meta
+from .store import (
+    CORPUS_FILE, SCORES_DIR, mark_tool_folder, read_meta, sweep_dead_temporaries, video_table_path,
+)
+from .video import VideoRef, file_fingerprint, same_content
 
 log = logging.getLogger(__name__)
 
@@ -99,13 +102,6 @@ def safe_stem(rel_path: str, limit: int = 40) -> str:
 
 def clip_name(rel_path: str, video_id: str, peak_frame: int) -> str:
     return f"{safe_stem(rel_path)}_{video_id}_f{peak_frame:06d}"
-
-
-def corpus_meta(out: Path) -> dict:
-    path = Path(out) / CORPUS_FILE
-    if not path.exists():
-        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
-    return read_meta(path)
 
 
 def iter_video_columns(out: Path, columns: list[str]) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
@@ -175,6 +171,11 @@ def check_dest(out: Path, dest: Path) -> None:
         raise UsageError(f"--dest must not lie inside {scores}")
     if d.exists() and not d.is_dir():
         raise UsageError(f"--dest {dest} exists and is not a folder")
+    for sub in (CLIPS_DIR, OVERLAYS_DIR, FRAMES_DIR):
+        p = Path(dest) / sub
+        if p.is_symlink() or (p.exists() and d not in p.resolve().parents):
+            raise UsageError(f"{p} is a link out of --dest; cornermine only writes inside DEST: "
+                             "replace it with a folder or use another --dest")
 
 
 def plan(out: Path, events: list[Event], meta: dict, cfg: ExportConfig):
@@ -308,6 +309,9 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     if dry_run:
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0)
     old_rows, old_pending = read_manifest(dest, missing_ok=True, with_pending=True)
+    dest.mkdir(parents=True, exist_ok=True)
+    mark_tool_folder(dest, "export")
+    sweep_dead_temporaries(dest, [dest / CLIPS_DIR, dest / OVERLAYS_DIR, dest / FRAMES_DIR])
     encoder = resolve_codec(cfg.codec)
     segmenter, seg_fp = overlay_segmenter(meta, cfg)
     summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder)
@@ -383,7 +387,7 @@ def _source_problem(ref: VideoRef, fingerprint) -> str | None:
         now = file_fingerprint(ref.path)
     except OSError as exc:
         return f"cannot read {ref.path}: {exc.strerror}"
-    if now != fingerprint:
+    if not same_content(now, fingerprint):
         return f"{ref.path} changed since it was scanned; rescan it before exporting"
     return None
 

@@ -29,7 +29,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import pandas as pd
 
-from .errors import InputError, UsageError
+from .errors import EXIT_USAGE, InputError, UsageError
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +42,8 @@ _MAX_LISTED = 5  # problems quoted in one error message
 class LabelError(InputError):
     """A labels file is unreadable, malformed, or names videos that were not scanned."""
 
+    exit_code = EXIT_USAGE
+
 
 @dataclass(frozen=True)
 class Video:
@@ -52,6 +54,7 @@ class Video:
     rel_path: str
     kind: str
     fps: float
+    frame_count: int = 0  # as the container declares; 0 = unknown
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,8 @@ class Labels:
 
 def videos_from_meta(meta: dict) -> list[Video]:
     """The ``videos`` list of the corpus metadata as :class:`Video` records."""
-    return [Video(v["video_id"], v["path"], v["rel_path"], v["kind"], float(v["source"]["fps"]))
+    return [Video(v["video_id"], v["path"], v["rel_path"], v["kind"], float(v["source"]["fps"]),
+                  int(v["source"].get("frame_count") or 0))
             for v in meta.get("videos", [])]
 
 
@@ -242,7 +246,7 @@ def _units(df: pd.DataFrame, unit: str | None, name: str) -> list[str]:
 
 
 def _parse_intervals(df: pd.DataFrame, ids: list[str], unit: str | None, name: str,
-                     fps: dict[str, float]) -> pd.DataFrame:
+                     videos: dict[str, Video]) -> pd.DataFrame:
     start, end = _numbers(df, "start", name), _numbers(df, "end", name)
     units = _units(df, unit, name)
     t = pd.DataFrame({"video_id": ids, "start": start, "end": end, "unit": units,
@@ -256,7 +260,12 @@ def _parse_intervals(df: pd.DataFrame, ids: list[str], unit: str | None, name: s
         if r.unit == "frames" and (r.start != int(r.start) or r.end != int(r.end)):
             raise LabelError(f"{name}: row {r.row} gives fractional frames "
                              f"({r.start:g}..{r.end:g}); use whole frames or unit seconds")
-    check_overlaps(t, fps, name)
+        v = videos[r.video_id]
+        if v.frame_count and interval_span_s(r.start, r.end, r.unit, v.fps)[1] > v.frame_count / v.fps + 1e-9:
+            raise LabelError(f"{name}: row {r.row} ends at {r.end:g} {r.unit}, after the video's "
+                             f"last frame ({v.rel_path} has {v.frame_count} frames, "
+                             f"{v.frame_count / v.fps:.3f} s)")
+    check_overlaps(t, {vid: v.fps for vid, v in videos.items()}, name)
     return t
 
 
@@ -321,8 +330,7 @@ def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) 
     matcher = VideoMatcher(videos, [path.resolve().parent, Path.cwd()])
     ids = _match_rows(df, matcher, name)
     if form == "intervals":
-        fps = {v.video_id: v.fps for v in videos}
-        table = _parse_intervals(df, ids, unit, name, fps)
+        table = _parse_intervals(df, ids, unit, name, {v.video_id: v for v in videos})
     else:
         if unit is not None:
             log.warning("--unit is ignored for per-frame labels")

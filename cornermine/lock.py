@@ -51,17 +51,25 @@ def read_holder(out: Path) -> dict | None:
     return holder if isinstance(holder, dict) else None
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def holder_alive(holder: dict) -> bool | None:
     """Whether the holder's pid still runs: True/False on this host, None elsewhere."""
     if holder.get("host") != socket.gethostname():
         return None
     try:
-        os.kill(int(holder["pid"]), 0)
-    except (KeyError, ValueError, ProcessLookupError):
+        return pid_alive(int(holder["pid"]))
+    except (KeyError, ValueError):
         return False
-    except PermissionError:
-        return True
-    return True
 
 
 def describe(holder: dict | None) -> str:

@@ -10,7 +10,7 @@ again by the next export should that removal have been interrupted.
 from __future__ import annotations
 
 import logging
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -75,8 +75,24 @@ def read_manifest(dest: str | Path, *, missing_ok: bool = False, as_frame: bool 
             raise StoreError(f"{path} is not a cornermine export manifest ({exc}); "
                              "use an empty --dest folder") from None
         pending = list(meta.get("pending_delete", []))
+        check_manifest_paths(path, table.to_pylist(), pending)
     rows = table.to_pandas() if as_frame else table.to_pylist()
     return (rows, pending) if with_pending else rows
+
+
+PATH_COLUMNS = ("clip_path", "overlay_path", "overlay_peak_path", "peak_frame_path")
+
+
+def check_manifest_paths(manifest: Path, rows: list[dict], pending: list[str]) -> None:
+    """StoreError when a listed file is absolute or leaves DEST (``..``): an
+    export only ever deletes or rewrites what its manifest lists, so such a
+    manifest could make it touch files outside DEST."""
+    listed = [r.get(c) for r in rows for c in PATH_COLUMNS]
+    listed += [p for r in rows for p in (r.get("frame_paths") or [])] + list(pending)
+    for p in listed:
+        if p and (PurePosixPath(p).is_absolute() or Path(p).is_absolute() or ".." in PurePosixPath(p).parts):
+            raise StoreError(f"{manifest} lists {p!r}, which is not a path inside DEST; refusing to "
+                             "touch it: move that manifest away or export to a new --dest")
 
 
 def manifest_meta(dest: str | Path) -> dict:

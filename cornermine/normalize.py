@@ -25,12 +25,14 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from . import __version__
-from .errors import StoreError, UsageError
+from .config import NON_SCORING_FIELDS
+from .errors import EmptyCorpus, LegacyLayoutError, StoreError, UsageError
 from .score import causal_moving_average, minmax_normalize
 from .store import (
-    CORPUS_FILE, VIDEO_SCHEMA, read_meta, tables_digest, video_tables, with_meta,
-    write_batches_atomic,
+    CORPUS_FILE, VIDEO_SCHEMA, check_video_table, read_meta, tables_digest, video_tables,
+    with_meta, write_batches_atomic,
 )
+from .video import content_id
 
 log = logging.getLogger(__name__)
 
@@ -70,14 +72,18 @@ def combine_extremes(pairs: list[tuple[float, float]]) -> tuple[float, float]:
     return min(p[0] for p in finite), max(p[1] for p in finite)
 
 
+def config_diff(a: dict, b: dict) -> list[str]:
+    """The scoring settings in which two stored configurations differ."""
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k not in NON_SCORING_FIELDS)
+
+
 def check_compatible(metas: list[dict], paths: list[Path]) -> str | None:
     """The one config hash shared by all tables; StoreError if they differ."""
     hashes = {m["config_hash"] for m in metas}
     if len(hashes) > 1:
         first = metas[0]
         odd = next(i for i, m in enumerate(metas) if m["config_hash"] != first["config_hash"])
-        a, b = read_meta(paths[0])["config"], read_meta(paths[odd])["config"]
-        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k not in ("batch", "device"))
+        diff = config_diff(read_meta(paths[0])["config"], read_meta(paths[odd])["config"])
         raise StoreError(
             f"cannot normalise tables made with different configurations together: "
             f"{paths[0].name} and {paths[odd].name} differ in {', '.join(diff) or 'config'}; "
@@ -205,7 +211,50 @@ def _extremes_meta(e: Extremes, smooth: float) -> dict:
     return d
 
 
-_CACHED_META_KEYS = ("video_id", "path", "rel_path", "kind", "source", "config_hash")
+_CACHED_META_KEYS = ("video_id", "path", "rel_path", "kind", "source", "config_hash", "fingerprint")
+
+
+def _cache(current: dict) -> dict[str, dict]:
+    return {c["table"]: c for c in current.get("table_cache", [])}
+
+
+def _table_meta(p: Path, cached: dict | None) -> dict:
+    """The cached metadata subset of one table: from the last corpus' record
+    while the table's stats are unchanged (committed tables are immutable),
+    else read and checked (:func:`store.check_video_table`)."""
+    st = p.stat()
+    if cached and cached["stat"] == [st.st_size, st.st_mtime_ns] and "fingerprint" in cached["meta"]:
+        return cached["meta"]
+    full = check_video_table(p)
+    return {k: full[k] for k in _CACHED_META_KEYS}
+
+
+def check_identity(out: Path, metas: list[dict], tables: list[Path]) -> None:
+    """LegacyLayoutError when a table is named by a path-based id (OUT folders
+    from cornermine 0.1), which ``cornermine migrate`` converts."""
+    legacy = [p for p, m in zip(tables, metas)
+              if p.stem != m["video_id"] or m["video_id"] != content_id(m["kind"], m["fingerprint"])]
+    if legacy:
+        raise LegacyLayoutError(
+            f"{out} holds {len(legacy)} table(s) from cornermine 0.1, which identified videos by "
+            f"path (e.g. {legacy[0].name}); run `cornermine migrate {out}` once: it renames "
+            "them by content, keeps every row and runs no model")
+
+
+def inventory(out: Path) -> dict[str, dict]:
+    """video_id -> checked metadata subset (path, rel_path, kind, source,
+    config_hash, fingerprint) of every table in ``OUT/scores``.
+
+    Reads only the footers of tables added or rewritten since the last corpus
+    build. StoreError names a foreign or malformed file; LegacyLayoutError
+    asks for ``cornermine migrate``.
+    """
+    out = Path(out)
+    tables = video_tables(out)
+    cache = _cache(_current_meta(out))
+    metas = [_table_meta(p, cache.get(p.name)) for p in tables]
+    check_identity(out, metas, tables)
+    return {m["video_id"]: m for m in metas}
 
 
 def table_facts(tables: list[Path], current: dict, smooth: float) -> tuple[list[dict], list[Extremes], list[dict]]:
@@ -215,23 +264,37 @@ def table_facts(tables: list[Path], current: dict, smooth: float) -> tuple[list[
     whose size and mtime match the last corpus' record is not read again:
     adding one video to 10,000 reads one table here, not 10,000.
     """
-    cache = {c["table"]: c for c in current.get("table_cache", [])} \
-        if current.get("smooth") == smooth else {}
+    cache = _cache(current)
+    same_smooth = current.get("smooth") == smooth
     metas, per, records = [], [], []
     for p in tables:
         st = p.stat()
         stat = [st.st_size, st.st_mtime_ns]
         c = cache.get(p.name)
-        if c and c["stat"] == stat:
-            meta, ext = c["meta"], Extremes(*c["extremes"])
+        meta = _table_meta(p, c)
+        if c and same_smooth and c["stat"] == stat:
+            ext = Extremes(*c["extremes"])
         else:
-            full = read_meta(p)
-            meta, ext = {k: full[k] for k in _CACHED_META_KEYS}, table_extremes(p, smooth)
+            ext = table_extremes(p, smooth)
         metas.append(meta)
         per.append(ext)
         records.append({"table": p.name, "stat": stat, "meta": meta,
                         "extremes": list(dataclasses.astuple(ext))})
     return metas, per, records
+
+
+def corpus_meta(out: Path) -> dict:
+    """The metadata of ``OUT/corpus.parquet``: StoreError if there is none,
+    EmptyCorpus (exit 0) if it holds no scored frame."""
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
+    meta = read_meta(path)
+    if not meta.get("n_scored_frames"):
+        raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
+                          f"({meta.get('n_videos', 0)} video(s); failed ones are listed in "
+                          f"{Path(out) / 'errors.parquet'}); nothing to do")
+    return meta
 
 
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
@@ -259,6 +322,7 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     if not force and current.get("inputs_digest") == digest:
         return current
     metas, per, cache = table_facts(tables, current, smooth)
+    check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     ext = fold_extremes(per)
     first = read_meta(tables[0]) if tables else None

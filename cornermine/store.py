@@ -26,6 +26,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import shutil
 import socket
 import time
@@ -37,6 +38,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import DiskFullError, StoreError
+from .lock import pid_alive
+from .video import TOOL_MARKER
 
 log = logging.getLogger(__name__)
 
@@ -210,6 +213,64 @@ def finalize_video(out: Path, video_id: str, meta: dict) -> Path:
     return path
 
 
+_REQUIRED_META = ("video_id", "path", "rel_path", "kind", "fingerprint", "config_hash", "source",
+                  "patch_grid", "config")
+
+
+def check_video_table(path: Path) -> dict:
+    """The footer metadata of ``scores/<id>.parquet``, checked.
+
+    StoreError naming the file and what to do when it is not a cornermine
+    video table, has other columns, or lacks metadata. Such a file is never
+    deleted: it may be somebody's data.
+    """
+    def foreign(why: str) -> StoreError:
+        return StoreError(f"{path} is not a cornermine video table ({why}); move it out of "
+                          f"{path.parent} (cornermine never deletes files it did not write)")
+
+    try:
+        meta = read_meta(path)
+        schema = pq.read_schema(path).remove_metadata()
+    except StoreError as exc:
+        raise foreign(str(exc).removeprefix(f"{path} ")) from None
+    if not schema.equals(VIDEO_SCHEMA):
+        raise foreign("its columns differ from cornermine's")
+    missing = [k for k in _REQUIRED_META if k not in meta]
+    if missing:
+        raise foreign(f"its metadata lacks {', '.join(missing)}")
+    return meta
+
+
+def rewrite_table(src: Path, dest: Path, **meta_updates) -> Path:
+    """Write video table ``src`` to ``dest`` (atomically, one row group at a
+    time) with footer fields replaced by ``meta_updates``; the ``video_id`` and
+    ``path`` columns follow the footer. Used when a video moves or is renamed;
+    no model work. ``src`` may equal ``dest``."""
+    meta = {**read_meta(src), **meta_updates}
+    source = pq.ParquetFile(src)
+    constant = {c: meta[c] for c in ("video_id", "path")}
+
+    def batches() -> Iterator[pa.Table]:
+        for i in range(source.num_row_groups):
+            t = source.read_row_group(i).replace_schema_metadata(None)
+            for name, value in constant.items():
+                t = t.set_column(VIDEO_SCHEMA.get_field_index(name), name,
+                                 pa.array([value] * t.num_rows, pa.string()))
+            yield t
+
+    write_batches_atomic(with_meta(VIDEO_SCHEMA, meta), batches(), dest)
+    return dest
+
+
+def mark_tool_folder(folder: Path, kind: str) -> None:
+    """Leave :data:`video.TOOL_MARKER` in an OUT or export DEST, so that a scan
+    whose root contains it never reads cornermine's own output as videos."""
+    marker = Path(folder) / TOOL_MARKER
+    if not marker.exists():
+        with atomic_file(marker) as tmp:
+            tmp.write_text(json.dumps({"written_by": "cornermine", "kind": kind}) + "\n")
+
+
 def video_tables(out: Path) -> list[Path]:
     """Completed per-video tables, sorted by name."""
     d = scores_dir(out)
@@ -262,6 +323,25 @@ def sweep_temporaries(out: Path) -> int:
     return n
 
 
+def sweep_dead_temporaries(root: Path, trees: list[Path]) -> int:
+    """Delete ``.*.tmp-<pid>*`` files in ``root`` and below ``trees`` whose
+    writer process is gone (a killed export); a live writer's are kept, so two
+    exports into one DEST never delete each other's work."""
+    n = 0
+    candidates = list(Path(root).glob(".*.tmp-*"))
+    for t in trees:
+        if t.is_dir() and not t.is_symlink():
+            candidates += t.rglob(".*.tmp-*")
+    for p in candidates:
+        m = re.search(r"\.tmp-(\d+)", p.name)
+        if m and not pid_alive(int(m.group(1))) and p.is_file() and not p.is_symlink():
+            p.unlink(missing_ok=True)
+            n += 1
+    if n:
+        log.info("removed %d temporary file(s) left by an interrupted export in %s", n, root)
+    return n
+
+
 def videos_in_progress(out: Path) -> set[str]:
     """video_ids with a parts folder (one listdir, however large the archive)."""
     pdir = scores_dir(out) / PARTS_DIR
@@ -272,9 +352,9 @@ def videos_in_progress(out: Path) -> set[str]:
 
 INDEX_SCHEMA = pa.schema(
     [
-        ("video_id", pa.string()),
+        ("video_id", pa.string()),    # content id of what lies at path
         ("rel_path", pa.string()),
-        ("path", pa.string()),
+        ("path", pa.string()),        # the key: one row per known location
         ("size", pa.int64()),         # source bytes, as last seen
         ("mtime_ns", pa.int64()),     # source mtime, as last seen
         ("content", pa.string()),     # head+tail hash of the source (video.file_fingerprint)
@@ -295,7 +375,7 @@ def stat_key(path: Path) -> tuple[int, int] | None:
 
 
 def read_index(out: Path) -> dict[str, dict]:
-    """video_id -> index row; empty when missing or unreadable (it is only a cache)."""
+    """source path -> index row; empty when missing or unreadable (it is only a cache)."""
     path = Path(out) / INDEX_FILE
     if not path.exists():
         return {}
@@ -304,7 +384,7 @@ def read_index(out: Path) -> dict[str, dict]:
     except (OSError, pa.ArrowInvalid) as exc:
         log.warning("ignoring unreadable %s (%s); it is rebuilt from the tables", path, exc)
         return {}
-    return {r["video_id"]: r for r in rows}
+    return {r["path"]: r for r in rows}
 
 
 def write_index(out: Path, entries: dict[str, dict]) -> None:
@@ -312,13 +392,13 @@ def write_index(out: Path, entries: dict[str, dict]) -> None:
     write_table_atomic(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA), Path(out) / INDEX_FILE)
 
 
-def index_entry(video_id: str, rel_path: str, path: str, fingerprint: dict, chash: str,
-                table: Path) -> dict | None:
-    """The index row of a done video whose (just verified) table is ``table``."""
+def index_entry(ref, fingerprint: dict, chash: str, table: Path) -> dict | None:
+    """The index row of a path ``ref`` (a :class:`video.VideoRef` with its id)
+    whose video's (just verified) table is ``table``; None if it is gone."""
     key = stat_key(table)
     if key is None:
         return None
-    return {"video_id": video_id, "rel_path": rel_path, "path": path,
+    return {"video_id": ref.video_id, "rel_path": ref.rel_path, "path": str(ref.path),
             "size": fingerprint["size"], "mtime_ns": fingerprint["mtime_ns"],
             "content": fingerprint["content"], "config_hash": chash,
             "table_size": key[0], "table_mtime_ns": key[1]}

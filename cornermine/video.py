@@ -14,7 +14,7 @@ import logging
 import os
 import re
 import stat
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -38,17 +38,21 @@ IMAGE_EXTS = frozenset({".png", ".jpg", ".jpeg"})
 
 @dataclass(frozen=True)
 class VideoRef:
-    """One video of the archive.
+    """One video of the archive, where discovery found it.
 
-    ``rel_path`` is the path below the scan root, prefixed with the root's own
-    name; ``video_id`` hashes it, so it survives moving the archive to another
-    mount point. ``kind`` is ``"file"`` or ``"images"`` (a folder of frames).
+    ``path`` is absolute; ``rel_path`` is the path below the scan root,
+    prefixed with the root's own name (for display and sort order).
+    ``kind`` is ``"file"`` or ``"images"`` (a folder of frames).
+    ``video_id`` is the video's identity: :func:`content_id` of its bytes, so
+    the same video keeps its id when it is moved, re-mounted or reached
+    through another root. Discovery does not read content, so it leaves the
+    id empty; the scan planner fills it in (:func:`identify`).
     """
 
     path: Path
     kind: str
     rel_path: str
-    video_id: str
+    video_id: str = ""
 
 
 @dataclass(frozen=True)
@@ -81,9 +85,20 @@ def natural_key(name: str) -> list:
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
-def make_video_id(rel_path: str) -> str:
-    """16 hex chars of sha256 over the root-relative path (posix separators)."""
-    return hashlib.sha256(rel_path.encode("utf-8")).hexdigest()[:16]
+def content_id(kind: str, fingerprint: dict) -> str:
+    """A video's identity: 16 hex chars of sha256 over its kind and
+    :func:`file_fingerprint` (size and content hash, never path or mtime).
+
+    Two paths holding the same bytes (a copy, a second mount) get one id;
+    different bytes get different ids whatever their names.
+    """
+    key = f"{kind}:{fingerprint['size']}:{fingerprint['content']}"
+    return hashlib.sha256(key.encode("utf-8")).hexdigest()[:16]
+
+
+def identify(ref: VideoRef, fingerprint: dict) -> VideoRef:
+    """``ref`` with its content :attr:`VideoRef.video_id` filled in."""
+    return replace(ref, video_id=content_id(ref.kind, fingerprint))
 
 
 def _is_video(name: str) -> bool:
@@ -93,10 +108,6 @@ def _is_video(name: str) -> bool:
 def _image_files(folder: Path, names: Iterable[str]) -> list[Path]:
     imgs = [n for n in names if Path(n).suffix.lower() in IMAGE_EXTS and (folder / n).is_file()]
     return [folder / n for n in sorted(imgs, key=natural_key)]
-
-
-def _ref(path: Path, kind: str, rel: str) -> VideoRef:
-    return VideoRef(path=path, kind=kind, rel_path=rel, video_id=make_video_id(rel))
 
 
 def not_regular_reason(path: Path) -> str | None:
@@ -122,25 +133,68 @@ def not_regular_reason(path: Path) -> str | None:
 
 @dataclass(frozen=True)
 class Rejected:
-    """A path that looks like a video but is not a readable regular file."""
+    """A path that looks like a video (or a folder to search) but cannot be read."""
 
     ref: VideoRef
     reason: str
+    unlisted_folder: bool = False  # a folder that could not be listed, not a video
 
 
-def discover(roots: Iterable[str | os.PathLike],
-             rejects: list[Rejected] | None = None) -> list[VideoRef]:
-    """Every video below ``roots``, in a stable sorted order, without duplicates.
+# A file that marks a folder cornermine wrote (an OUT or an export DEST):
+# discovery never descends into such a folder, so a scan never eats its own output.
+TOOL_MARKER = ".cornermine"
+# Folders from versions that wrote no marker, recognised by what they hold.
+_OUT_SIGNS = ("runs.jsonl", "scores")
+_DEST_SIGNS = ("manifest.parquet", "clips")
+
+
+def is_tool_folder(folder: Path, names: Iterable[str]) -> bool:
+    """Whether ``folder`` (whose entries are ``names``) is an OUT or export DEST."""
+    names = set(names)
+    if TOOL_MARKER in names:
+        return True
+    return any(all(n in names for n in signs) and (folder / signs[1]).is_dir()
+               for signs in (_OUT_SIGNS, _DEST_SIGNS))
+
+
+@dataclass
+class Discovery:
+    """What :func:`discover_archive` found.
+
+    ``refs``: readable videos, sorted by ``rel_path`` then path, each path once.
+    ``rejects``: unreadable videos and folders (recorded as ``discover`` failures).
+    ``healthy_roots``: roots that could be listed and hold at least one entry;
+    only below those may ``--prune`` conclude that a video is gone, and never
+    below ``unlisted`` folders (sub-folders that could not be listed).
+    ``skipped_roots``: (root, why) for the others.
+    """
+
+    refs: list[VideoRef] = field(default_factory=list)
+    rejects: list[Rejected] = field(default_factory=list)
+    healthy_roots: list[Path] = field(default_factory=list)
+    skipped_roots: list[tuple[Path, str]] = field(default_factory=list)
+
+    @property
+    def unlisted(self) -> list[Path]:
+        return [r.ref.path for r in self.rejects if r.unlisted_folder]
+
+
+def discover_archive(roots: Iterable[str | os.PathLike],
+                     exclude: Iterable[str | os.PathLike] = ()) -> Discovery:
+    """Every video below ``roots``, in a stable sorted order, each path once.
 
     Video files are matched by extension, case-insensitively. A folder holding
     two or more ``.png/.jpg/.jpeg`` frames is one video of kind ``images``.
     Symlinked folders are followed once; loops are cut by (device, inode).
-    Names with a video extension that are not regular files (broken symlinks,
-    FIFOs, sockets) are not returned; if ``rejects`` is a list they are
-    appended to it, so that the caller can record them.
+    Folders in ``exclude`` (the scan's OUT) and folders cornermine wrote (see
+    :func:`is_tool_folder`) are never entered. Names with a video extension
+    that are not regular files (broken symlinks, FIFOs, sockets) and folders
+    that cannot be listed are returned as ``rejects``.
     """
+    found = Discovery()
     refs: dict[str, VideoRef] = {}
     bad: dict[str, Rejected] = {}
+    skip = {os.path.realpath(e) for e in exclude}
     for root_arg in roots:
         root = Path(root_arg)
         if not root.exists():
@@ -148,36 +202,73 @@ def discover(roots: Iterable[str | os.PathLike],
         root = root.resolve()
         if not root.is_dir():
             why = not_regular_reason(root)
-            if why:
-                bad.setdefault(str(root), Rejected(_ref(root, "file", root.name), why))
-            else:
-                refs.setdefault(str(root), _ref(root, "file", root.name))
+            target = bad if why else refs
+            ref = VideoRef(root, "file", root.name)
+            target.setdefault(str(root), Rejected(ref, why) if why else ref)
+            found.healthy_roots.append(root)
             continue
-        seen: set[tuple[int, int]] = set()
-        for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
-            st = os.stat(dirpath)
-            if (st.st_dev, st.st_ino) in seen:
-                dirnames[:] = []
+        entries = _walk_root(root, skip, refs, bad)
+        if entries is None:
+            found.skipped_roots.append((root, "cannot be listed"))
+        elif entries == 0:
+            found.skipped_roots.append((root, "is empty (not mounted?)"))
+        else:
+            found.healthy_roots.append(root)
+    found.rejects = sorted(bad.values(), key=lambda r: natural_key(r.ref.rel_path))
+    found.refs = sorted(refs.values(), key=lambda r: (natural_key(r.rel_path), str(r.path)))
+    return found
+
+
+def _walk_root(root: Path, skip: set[str], refs: dict, bad: dict) -> int | None:
+    """Add the videos below one root folder; returns how many entries its top
+    level holds, or None if it cannot be listed."""
+    listed_root: list[int] = []
+
+    def unreadable(exc: OSError) -> None:
+        folder = Path(exc.filename or root)
+        if folder == root:
+            return
+        rel = f"{root.name}/{folder.relative_to(root).as_posix()}"
+        reason = f"cannot list folder: {exc.strerror or exc}"
+        bad.setdefault(str(folder), Rejected(VideoRef(folder, "images", rel), reason, True))
+
+    seen: set[tuple[int, int]] = set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True, onerror=unreadable):
+        folder = Path(dirpath)
+        if folder == root:
+            listed_root.append(len(dirnames) + len(filenames))
+        st = os.stat(dirpath)
+        if ((st.st_dev, st.st_ino) in seen or os.path.realpath(dirpath) in skip
+                or is_tool_folder(folder, dirnames + filenames)):
+            dirnames[:] = []
+            continue
+        seen.add((st.st_dev, st.st_ino))
+        dirnames.sort(key=natural_key)
+        rel_dir = folder.relative_to(root).as_posix()
+        prefix = root.name if rel_dir == "." else f"{root.name}/{rel_dir}"
+        if len(_image_files(folder, filenames)) >= 2:
+            refs.setdefault(str(folder), VideoRef(folder, "images", prefix))
+        for name in sorted(filenames, key=natural_key):
+            if not _is_video(name):
                 continue
-            seen.add((st.st_dev, st.st_ino))
-            dirnames.sort(key=natural_key)
-            folder = Path(dirpath)
-            rel_dir = folder.relative_to(root).as_posix()
-            prefix = root.name if rel_dir == "." else f"{root.name}/{rel_dir}"
-            if len(_image_files(folder, filenames)) >= 2:
-                refs.setdefault(str(folder), _ref(folder, "images", prefix))
-            for name in sorted(filenames, key=natural_key):
-                if not _is_video(name):
-                    continue
-                p = folder / name
-                why = not_regular_reason(p)
-                if why:
-                    bad.setdefault(str(p), Rejected(_ref(p, "file", f"{prefix}/{name}"), why))
-                else:
-                    refs.setdefault(str(p), _ref(p, "file", f"{prefix}/{name}"))
+            p = folder / name
+            ref = VideoRef(p, "file", f"{prefix}/{name}")
+            why = not_regular_reason(p)
+            if why:
+                bad.setdefault(str(p), Rejected(ref, why))
+            else:
+                refs.setdefault(str(p), ref)
+    return listed_root[0] if listed_root else None
+
+
+def discover(roots: Iterable[str | os.PathLike],
+             rejects: list[Rejected] | None = None) -> list[VideoRef]:
+    """The readable videos of :func:`discover_archive` (rejects appended to
+    ``rejects`` when it is a list)."""
+    found = discover_archive(roots)
     if rejects is not None:
-        rejects.extend(sorted(bad.values(), key=lambda r: natural_key(r.ref.rel_path)))
-    return sorted(refs.values(), key=lambda r: natural_key(r.rel_path))
+        rejects.extend(found.rejects)
+    return found.refs
 
 
 def _open_capture(path: Path) -> cv2.VideoCapture:
@@ -212,7 +303,7 @@ def probe(ref: VideoRef, image_fps: float = 10.0) -> VideoInfo:
         ok, frame = cap.read()
         if not ok or frame is None:
             raise InputError(f"{ref.path} has no decodable frame")
-        if not (fps and np.isfinite(fps) and 0 < fps < 1000):
+        if not (fps and np.isfinite(fps) and 0 < fps <= 1000):
             raise InputError(f"{ref.path} reports no usable frame rate ({fps})")
         return VideoInfo(float(fps), max(count, 0), frame.shape[1], frame.shape[0])
     finally:
@@ -315,21 +406,24 @@ def to_analysis_grey(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 
 def file_fingerprint(path: Path, block: int = 1 << 20) -> dict:
-    """Size, mtime (ns) and sha256 of the first and last ``block`` bytes.
+    """Size (bytes), mtime (ns) and ``content``: sha256 of the first and last
+    ``block`` bytes, the video's identity (see :func:`content_id`).
 
-    For an image folder: the same over the sorted list of frame names, sizes
-    and mtimes. Cheap enough to run on 10,000 files every cron run.
+    For an image folder: total size, newest mtime, and a hash over the sorted
+    frame names, their sizes and the first 64 KiB of each frame, so a copy or
+    a bare ``touch`` keeps its identity. Cheap enough to run on 10,000 files
+    every cron run; the mtime is only a cache key.
     """
     if path.is_dir():
-        files = _image_files(path, os.listdir(path))
         h = hashlib.sha256()
-        size = 0
-        mtime = 0
-        for f in files:
+        size = mtime = 0
+        for f in _image_files(path, os.listdir(path)):
             st = f.stat()
             size += st.st_size
             mtime = max(mtime, st.st_mtime_ns)
-            h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns}\n".encode())
+            with open(f, "rb") as fh:
+                head = hashlib.sha256(fh.read(1 << 16)).hexdigest()
+            h.update(f"{f.name}:{st.st_size}:{head}\n".encode())
         return {"size": size, "mtime_ns": mtime, "content": h.hexdigest()[:32]}
     why = not_regular_reason(path)
     if why:  # never open a FIFO: it would block
@@ -342,6 +436,23 @@ def file_fingerprint(path: Path, block: int = 1 << 20) -> dict:
             fh.seek(max(st.st_size - block, block))
             h.update(fh.read(block))
     return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "content": h.hexdigest()[:32]}
+
+
+def source_stat(ref: VideoRef) -> tuple[int, int] | None:
+    """(size in bytes, mtime in ns) of a video without reading it, or None if it
+    is gone. For an image folder: total size and newest mtime of its frames,
+    the same pair :func:`file_fingerprint` records."""
+    try:
+        if ref.kind != "images":
+            st = os.stat(ref.path)
+            return st.st_size, st.st_mtime_ns
+        size = mtime = 0
+        for f in _image_files(ref.path, os.listdir(ref.path)):
+            st = f.stat()
+            size, mtime = size + st.st_size, max(mtime, st.st_mtime_ns)
+        return size, mtime
+    except OSError:
+        return None
 
 
 def same_content(a: dict | None, b: dict | None) -> bool:

@@ -36,7 +36,8 @@ def handle_errors(fn: Callable) -> Callable:
         except CornermineError as exc:
             if _debug_enabled():
                 raise
-            typer.echo(f"cornermine: error: {exc}", err=True)
+            kind = "" if exc.exit_code == 0 else "error: "
+            typer.echo(f"cornermine: {kind}{exc}", err=True)
             raise typer.Exit(exc.exit_code) from None
         except KeyboardInterrupt:
             typer.echo("cornermine: interrupted; committed results are kept", err=True)

@@ -14,6 +14,7 @@ from . import config as config_cmd
 from . import eval_predictor as eval_predictor_cmd
 from . import evaluate as evaluate_cmd
 from . import export as export_cmd
+from . import migrate as migrate_cmd
 from . import models as models_cmd
 from . import normalize as normalize_cmd
 from . import report as report_cmd
@@ -59,6 +60,7 @@ def main(
 app.command("scan")(scan_cmd.scan_cli)
 app.command("status")(status_cmd.status_cli)
 app.command("normalize")(normalize_cmd.normalize_cli)
+app.command("migrate")(migrate_cmd.migrate_cli)
 app.command("export")(export_cmd.export_cli)
 app.command("report")(report_cmd.report_cli)
 app.command("evaluate")(evaluate_cmd.evaluate_cli)

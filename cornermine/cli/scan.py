@@ -40,6 +40,11 @@ def format_summary(s: ScanSummary) -> str:
     if s.videos_pending:
         lines.append(f"{s.videos_pending} video(s) modified less than --min-age ago, left for "
                      "the next run")
+    if s.videos_duplicate:
+        lines.append(f"{s.videos_duplicate} path(s) hold a copy of a video found at another path; "
+                     "each video is scanned once")
+    if s.videos_moved:
+        lines.append(f"{s.videos_moved} video(s) moved: their tables now record the new paths")
     if s.videos_pruned:
         lines.append(f"pruned {s.videos_pruned} table(s) of videos that no longer exist")
     if s.top:
@@ -110,8 +115,8 @@ def scan_cli(
     wait_timeout: Optional[str] = _opt("Give up waiting after this many seconds  [default: inf]",
                                        "SECONDS"),
     prune: Optional[bool] = typer.Option(
-        None, "--prune/--no-prune", help="Drop tables of videos that no longer exist  "
-                                         "[default: no-prune]", show_default=False),
+        None, "--prune/--no-prune", help="Drop tables of videos whose file is gone (only below roots "
+                                         "that are listed and not empty)  [default: no-prune]", show_default=False),
     retry_failed: Optional[bool] = typer.Option(
         None, "--retry-failed/--no-retry-failed",
         help="Retry unchanged videos that failed to open or decode before  [default: no]",

@@ -52,4 +52,6 @@ def status_cli(
     Reads only; needs no lock. Example: cornermine status /data/cm --json
     """
     st = status(out)
+    for w in st["warnings"]:
+        typer.echo(f"cornermine: warning: {w}", err=True)
     typer.echo(json.dumps(st, indent=2, default=str) if as_json else format_status(st))

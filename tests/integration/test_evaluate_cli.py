@@ -124,7 +124,7 @@ def test_normalize_smooth_adds_eps_smooth(scanned):
 def test_malformed_labels_give_one_line_errors(scanned, text, message):
     root, out = scanned
     r = evaluate(out, "--labels", labels_file(root, text, "bad.csv"))
-    assert r.exit_code == 1
+    assert r.exit_code == 2  # a label problem is a bad input value, like a bad flag
     lines = r.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("cornermine: error: ") and message in lines[0]
 

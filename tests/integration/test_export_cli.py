@@ -189,7 +189,7 @@ def test_idempotent_and_stale_clips_removed_only_inside_dest(gen_out, tmp_path):
     cli("export", out, "--top", "1", "--dest", dest)
     m1 = pd.read_parquet(dest / "manifest.parquet")
     files = {p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file()}
-    assert files == {"notes.txt", "manifest.parquet", "manifest.csv", *m1["clip_path"]}
+    assert files == {"notes.txt", "manifest.parquet", "manifest.csv", ".cornermine", *m1["clip_path"]}
     assert outside.read_bytes() == b"keep" and (dest / "notes.txt").read_text() == "mine"
     assert read_meta(dest / "manifest.parquet")["export"]["top"] == 1
 

@@ -65,10 +65,13 @@ def test_touch_is_not_a_change_but_new_content_is(archive, tmp_path):
     r = _scan(archive, out)
     assert "scanned 1 video(s), skipped 2 unchanged" in r.stdout
     second = tables(out)
-    changed = [k for k in first if k.startswith("scores/") and not first[k].equals(second[k])]
-    assert len(changed) == 1
-    vid = changed[0].split("/")[1][:-8]
-    assert read_meta(out / changed[0])["rel_path"].endswith("drive1.mp4"), vid
+    # New content is a new video: the old table is replaced, the other two are untouched.
+    gone, added = sorted(first.keys() - second.keys()), sorted(second.keys() - first.keys())
+    assert len(gone) == len(added) == 1 and gone[0].startswith("scores/")
+    assert all(first[k].equals(second[k]) for k in first.keys() & second.keys()
+               if k.startswith("scores/"))
+    assert first[gone[0]]["path"].iloc[0] == second[added[0]]["path"].iloc[0]
+    assert read_meta(out / added[0])["rel_path"].endswith("drive1.mp4")
     corpus = second["corpus.parquet"]
     assert corpus["eps"].max() == pytest.approx(1.0)  # re-normalised over the new extremes
 

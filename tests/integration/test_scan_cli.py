@@ -168,12 +168,12 @@ def test_new_video_is_scanned_alone_and_corpus_renormalised(make_video, tmp_path
 
 def test_mixed_configurations_are_refused(make_video, tmp_path):
     make_video("a/one.mp4", [textured_background(64, 128, s) for s in range(10)])
-    make_video("b/two.mp4", [textured_background(64, 128, s) for s in range(10)])
+    make_video("b/two.mp4", [textured_background(64, 128, s) for s in range(10, 20)])
     out = tmp_path / "out"
     assert scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64").exit_code == 0
     res = scan(tmp_path / "b", "--out", out, "--segmenter", "none", "--size", "128x64", "--blur", "0")
     assert res.exit_code != 0
-    assert "different configurations" in res.output
+    assert "another configuration (differs in blur)" in res.output
 
 
 @pytest.mark.parametrize("flag,value,needle", [

@@ -6,6 +6,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cornermine.normalize import build_corpus, smooth_eps_prime, smooth_window
+from cornermine.video import content_id
 from cornermine.store import VIDEO_SCHEMA, read_meta, video_table_path, with_meta, write_table_atomic
 
 
@@ -40,8 +41,13 @@ def _table(out, vid, eps_prime, fps=10.0, config=None):
         cols[c] = pa.array(np.asarray(eps_prime, float), mask=mask)
     cols["patch_eps_prime"] = pa.array([None if m else [float(e)] for m, e in zip(mask, eps_prime)],
                                        pa.list_(pa.float32()))
-    meta = {"video_id": vid, "path": f"/v/{vid}.mp4", "rel_path": f"v/{vid}.mp4", "kind": "file",
+    name = vid
+    fingerprint = {"size": n, "mtime_ns": 0, "content": name}
+    vid = content_id("file", fingerprint)  # tables are named by content
+    cols["video_id"] = [vid] * n
+    meta = {"video_id": vid, "path": f"/v/{name}.mp4", "rel_path": f"v/{name}.mp4", "kind": "file",
             "source": {"fps": fps, "frame_count": n, "width": 64, "height": 32},
+            "fingerprint": fingerprint,
             "config": config or {"smooth": 0.0}, "config_hash": "h", "patch_grid": [1, 1]}
     t = pa.Table.from_pydict(cols, schema=with_meta(VIDEO_SCHEMA, meta))
     write_table_atomic(t, video_table_path(out, vid))

@@ -9,7 +9,7 @@ import pytest
 from cornermine.errors import InputError, UsageError
 from cornermine.predict import HistoryWindows
 from cornermine.video import (
-    discover, iter_chunks, keep_frame, make_video_id, natural_key, probe, to_analysis_grey,
+    content_id, discover, file_fingerprint, identify, iter_chunks, keep_frame, natural_key, probe, to_analysis_grey,
 )
 from tests.conftest import textured_background, write_video
 
@@ -45,15 +45,28 @@ def test_discover_finds_videos_and_image_folders_in_stable_order(tmp_path):
     assert discover([root]) == refs
 
 
-def test_video_id_survives_moving_the_archive(tmp_path):
+def test_video_id_is_content_so_it_survives_moving_the_archive(tmp_path):
     a = tmp_path / "mnt1" / "archive"
     _archive(a)
-    b = tmp_path / "mnt2" / "archive"
+    b = tmp_path / "mnt2" / "other-name"
     shutil.copytree(a, b)
-    ids_a = [r.video_id for r in discover([a])]
-    ids_b = [r.video_id for r in discover([b])]
-    assert ids_a == ids_b and len(set(ids_a)) == 3
-    assert ids_a[0] == make_video_id("archive/day1/b.MP4")
+
+    def ids(root):
+        return [identify(r, file_fingerprint(r.path)).video_id for r in discover([root])]
+
+    assert ids(a) == ids(b) and len(set(ids(a))) == 3
+    first = discover([a])[0]
+    assert first.video_id == ""  # discovery reads no content
+    assert ids(a)[0] == content_id("file", file_fingerprint(first.path))
+
+
+def test_content_id_hashes_kind_size_and_content_only():
+    fp = {"size": 10, "mtime_ns": 1, "content": "ab"}
+    assert content_id("file", fp) == content_id("file", {**fp, "mtime_ns": 2})
+    assert len({content_id("file", fp), content_id("images", fp),
+                content_id("file", {**fp, "size": 11}), content_id("file", {**fp, "content": "ac"})}) == 4
+    import hashlib
+    assert content_id("file", fp) == hashlib.sha256(b"file:10:ab").hexdigest()[:16]
 
 
 def test_single_file_root_and_missing_root(tmp_path):
