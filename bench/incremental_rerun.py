@@ -37,7 +37,7 @@ from cornermine.api import resolve_models, scan
 from cornermine.config import ScanConfig, config_hash
 from cornermine.pipeline import video_meta
 from cornermine.store import VIDEO_SCHEMA, video_table_path, with_meta, write_table_atomic
-from cornermine.video import VideoInfo, discover, file_fingerprint
+from cornermine.video import VideoInfo, discover, file_fingerprint, identify
 
 CFG = ScanConfig(segmenter="none", predictor="last", size=(128, 64), history=2)
 FLAGS = ["--segmenter", "none", "--predictor", "last", "--size", "128x64", "--history", "2"]
@@ -79,6 +79,7 @@ def build(root: Path, out: Path, n: int, frames: int) -> None:
         p.write_bytes(rng.bytes(2048))
     for ref in discover([root]):
         fp = file_fingerprint(ref.path)
+        ref = identify(ref, fp)
         meta = video_meta(ref, VideoInfo(25.0, frames, 160, 96), cfg, chash, fp)
         meta["frames"] = frames
         t = synthetic_table(ref.video_id, str(ref.path), frames, tuple(meta["patch_grid"]), rng)
