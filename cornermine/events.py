@@ -33,6 +33,8 @@ from .errors import UsageError
 
 SCORE_COLUMNS = ("eps", "eps_smooth")
 WEIGHTINGS = ("eps", "rank", "uniform")
+# Default bound on the spread of sample weights: largest / smallest.
+DEFAULT_MAX_WEIGHT = 10.0
 
 
 @dataclass(frozen=True)
@@ -188,13 +190,16 @@ def select(per_video: Iterable[list[Event]], sel: Selection) -> list[Event]:
     return heapq.nsmallest(sel.top, (e for evs in per_video for e in evs), key=sort_key)
 
 
-def sample_weights(eps_peak: np.ndarray, rule: str = "eps") -> np.ndarray:
-    """(N,) oversampling weights with mean 1 over the exported set.
+def sample_weights(eps_peak: np.ndarray, rule: str = "eps", max_weight: float = DEFAULT_MAX_WEIGHT
+                   ) -> np.ndarray:
+    """(N,) oversampling weights with mean 1 over the exported set, spread bounded.
 
     ``eps``: w_i = eps_peak_i / mean(eps_peak) (all 1 if the mean is 0).
     ``rank``: w_i = 2 (N - r_i + 1) / (N + 1) with r_i the 1-based rank by
     descending eps_peak (ties share their average rank): the best event weighs
     about 2, the last about 0, linearly. ``uniform``: all 1.
+    Then :func:`bound_weights` with ``max_weight``: the largest weight is at
+    most ``max_weight`` times the smallest (``inf`` leaves the rule's spread).
     """
     x = np.asarray(eps_peak, dtype=np.float64)
     n = len(x)
@@ -204,10 +209,29 @@ def sample_weights(eps_peak: np.ndarray, rule: str = "eps") -> np.ndarray:
         return np.ones(n)
     if rule == "eps":
         m = x.mean()
-        return x / m if m > 0 else np.ones(n)
-    if rule == "rank":
-        return 2.0 * (n - descending_ranks(x) + 1) / (n + 1)
-    raise UsageError(f"--weighting must be one of {', '.join(WEIGHTINGS)}, got {rule!r}")
+        w = x / m if m > 0 else np.ones(n)
+    elif rule == "rank":
+        w = 2.0 * (n - descending_ranks(x) + 1) / (n + 1)
+    else:
+        raise UsageError(f"--weighting must be one of {', '.join(WEIGHTINGS)}, got {rule!r}")
+    return bound_weights(w, max_weight)
+
+
+def bound_weights(w: np.ndarray, max_weight: float) -> np.ndarray:
+    """(N,) weights raised to at least max(w)/max_weight, then rescaled to mean 1.
+
+    Raising the floor (rather than cutting the top) keeps the order of the
+    events and the best event's lead, while no event becomes practically
+    undrawable: afterwards max/min <= max_weight.
+    """
+    if not max_weight >= 1:
+        raise UsageError(f"--max-weight must be >= 1 (largest / smallest weight), got {max_weight}")
+    w = np.asarray(w, dtype=np.float64)
+    if len(w) == 0 or w.max() <= 0:
+        return np.ones(len(w))
+    if math.isfinite(max_weight):
+        w = np.maximum(w, w.max() / max_weight)
+    return w / w.mean()
 
 
 def descending_ranks(x: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ import pytest
 from cornermine.errors import UsageError
 from cornermine.events import (
     Event, Selection, descending_ranks, merge_runs, patch_box, peak_events, peak_patch,
-    runs_above, sample_weights, select, threshold_events, video_events,
+    bound_weights, runs_above, sample_weights, select, threshold_events, video_events,
 )
 
 EPS = np.array([np.nan, 0.1, 0.6, 0.7, 0.2, 0.65, 0.1, 0.1, 0.1, 0.9, 0.8, 0.3])
@@ -129,6 +129,22 @@ def test_sample_weights_rules():
     assert descending_ranks(np.array([3.0, 1.0, 2.0])) == pytest.approx([1, 3, 2])
     with pytest.raises(UsageError):
         sample_weights(x, "log")
+
+
+def test_sample_weights_are_bounded_by_max_weight():
+    # eps/mean = [3.2, 0.4, 0.2, 0.2]; floor 3.2/4 = 0.8 -> [3.2, .8, .8, .8] / 1.4
+    x = np.array([0.8, 0.1, 0.05, 0.05])
+    assert sample_weights(x, "eps", 4.0) == pytest.approx([16 / 7, 4 / 7, 4 / 7, 4 / 7])
+    assert sample_weights(x, "eps", float("inf")) == pytest.approx([3.2, 0.4, 0.2, 0.2])
+    # default 10: floor 0.32 lifts the last two; the order is kept
+    w = sample_weights(x, "eps")
+    assert w.max() / w.min() == pytest.approx(10.0) and w.mean() == pytest.approx(1.0)
+    # rank over 21 events spreads 21x unbounded, 10x by default
+    r = sample_weights(np.arange(21.0), "rank")
+    assert r.max() / r.min() == pytest.approx(10.0)
+    assert bound_weights(np.array([0.0, 0.0]), 10) == pytest.approx([1, 1])
+    with pytest.raises(UsageError, match="max-weight"):
+        bound_weights(np.array([1.0]), 0.5)
 
 
 def test_patch_box_scales_to_source_pixels():
