@@ -31,7 +31,7 @@ from .config import ScanConfig, config_hash
 from .incremental import Planner, TableFate, below_roots, error_row, plan
 from .errors import DiskFullError, StoreError, UsageError
 from .lock import OutLock, holder_alive, read_holder
-from .normalize import build_corpus, config_diff, inventory
+from .normalize import build_corpus, check_mode, config_diff, inventory
 from .pipeline import FLUSH_FRAMES, Job, Outcome, Task
 from .predict import build_predictor
 from .segment import build_segmenter
@@ -314,18 +314,21 @@ def _log_end(out: Path, s: ScanSummary, status: str) -> None:
 
 
 def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
-              smooth: float | None = None, mode: str | None = None) -> dict:
+              smooth: float | None = None, mode: str | None = None, clip: float | None = None
+              ) -> dict:
     """Rebuild ``out/corpus.parquet`` from stored eps' without running any model.
 
     Holds the lock on ``out`` (``wait`` seconds at most); ``force`` rebuilds even
-    when no table changed. ``smooth`` (seconds) and ``mode`` (``"corpus"`` or
-    ``"video"``) override the corpus' settings; None keeps them.
+    when no table changed. ``smooth`` (seconds), ``mode`` (``"corpus"``,
+    ``"video"``, ``"quantile"``, ``"video-quantile"``) and ``clip`` (the
+    percentile the quantile modes map to 1) override the corpus' settings;
+    None keeps them.
     """
     out = check_out_folder(out)
-    if mode not in (None, "corpus", "video"):
-        raise UsageError(f"--normalize must be corpus or video, got {mode!r}")
+    if mode is not None:
+        check_mode(mode)
     with OutLock(out, wait, command="cornermine normalize"):
-        return build_corpus(out, force=force, smooth=smooth, normalize=mode)
+        return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip)
 
 
 def check_out_folder(out: str | Path) -> Path:

@@ -30,8 +30,10 @@ import pyarrow.parquet as pq
 from .errors import StoreError, UsageError
 from .events import Selection, select, video_events
 from .labels import Labels, load_labels, video_truth, videos_from_meta
-from .normalize import NORMALIZE_MODES, corpus_meta, smooth_eps_prime
-from .score import minmax_normalize
+from .normalize import (
+    DEFAULT_CLIP, QUANTILE_MODES, check_mode, corpus_meta, normalize_name, smooth_eps_prime,
+)
+from .score import minmax_normalize, quantile_normalize
 from .store import CORPUS_FILE
 
 log = logging.getLogger(__name__)
@@ -129,24 +131,31 @@ def event_hits(labelled: list[tuple[str, int, int]], peaks: list[tuple[str, int]
     return hit_events, hit_peaks
 
 
-def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str) -> np.ndarray:
-    """Min-max normalise (N,) values over all of them (``corpus``) or within each
-    ``video`` group (``video``); NaN stays NaN. video: (N,) group keys."""
+def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str, clip: float = DEFAULT_CLIP
+                    ) -> np.ndarray:
+    """Normalise (N,) values as ``cornermine normalize --normalize MODE`` does: min-max
+    over all of them (``corpus``) or within each ``video`` group (``video``); the
+    quantile modes map the ``clip``-th percentile to 1 and clip above. NaN stays
+    NaN. video: (N,) group keys."""
     v = np.asarray(values, dtype=np.float64)
-    if mode not in NORMALIZE_MODES:
-        raise UsageError(f"--normalize must be corpus or video, got {mode!r}")
-    if mode == "corpus":
-        return minmax_normalize(v, *_finite_range(v))
+    check_mode(mode)
+    scale = quantile_normalize if mode in QUANTILE_MODES else minmax_normalize
+    if mode in ("corpus", "quantile"):
+        return scale(v, *_finite_range(v, clip if mode == "quantile" else None))
     out = np.empty_like(v)
     for key in pd.unique(video):
         sel = video == key
-        out[sel] = minmax_normalize(v[sel], *_finite_range(v[sel]))
+        out[sel] = scale(v[sel], *_finite_range(v[sel], clip if mode == "video-quantile" else None))
     return out
 
 
-def _finite_range(v: np.ndarray) -> tuple[float, float]:
+def _finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float]:
+    """(min, max) of the finite values, or (min, clip-th percentile)."""
     f = v[np.isfinite(v)]
-    return (float(f.min()), float(f.max())) if len(f) else (math.nan, math.nan)
+    if not len(f):
+        return math.nan, math.nan
+    return float(f.min()), float(f.max() if clip is None else np.percentile(f, clip))
+
 
 
 # --- the evaluate API ----------------------------------------------------------
@@ -158,6 +167,7 @@ class EvalConfig:
 
     unit: str | None = None
     normalize: str = "corpus"
+    clip: float = DEFAULT_CLIP
     smooth: float = 0.0
     theta: float | None = None
     target_far: float = 0.05
@@ -168,8 +178,9 @@ class EvalConfig:
     only_labelled: bool = False
 
     def __post_init__(self) -> None:
-        if self.normalize not in NORMALIZE_MODES:
-            raise UsageError(f"--normalize must be corpus or video, got {self.normalize!r}")
+        check_mode(self.normalize)
+        if not (0.0 < self.clip <= 100.0):
+            raise UsageError(f"--clip must be a percentile in (0, 100], got {self.clip:g}")
         if not (math.isfinite(self.smooth) and self.smooth >= 0):
             raise UsageError(f"--smooth must be >= 0 seconds, got {self.smooth}")
         if self.theta is not None and not (0.0 <= self.theta <= 1.0):
@@ -297,7 +308,7 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
 
     def make(name: str, column: str, smooth: float) -> Scored:
         raw = smooth_by_video(df, column, smooth) if smooth > 0 else df[column].to_numpy(np.float64)
-        return Scored(name, column, smooth, minmax_by_video(raw, video, cfg.normalize))
+        return Scored(name, column, smooth, minmax_by_video(raw, video, cfg.normalize, cfg.clip))
 
     main_name = ABLATIONS[-1][0] if cfg.smooth == 0 else f"full eps, smoothed {cfg.smooth:g} s"
     main = make(main_name, "eps_prime", cfg.smooth)
@@ -363,7 +374,7 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         precision = hit_peaks / len(peaks) if peaks else math.nan
     report = EvalReport(
         out=str(out), labels={"path": str(labels_path), "form": labels.form, "rows": len(labels.table)},
-        normalize=cfg.normalize, score=score_name, smooth_s=cfg.smooth,
+        normalize=normalize_name(cfg.normalize, cfg.clip), score=score_name, smooth_s=cfg.smooth,
         n_videos=int(df["video_id"][in_scope].nunique()), n_frames=int(keep.sum()),
         n_positive=int(t.sum()), n_negative=int((~t).sum()), n_excluded_null=int((in_scope & ~keep).sum()),
         auc=roc_auc(s, t), ap=average_precision(s, t), theta=cfg.theta, far=far, frr=frr,

@@ -6,6 +6,11 @@ configuration, and writes ``corpus.parquet`` in two streaming passes: one for
 the extremes, one to write. The arithmetic is :func:`score.minmax_normalize`.
 
 With ``normalize="video"`` the extremes are taken within each video instead.
+``"quantile"`` (corpus-wide) and ``"video-quantile"`` (per video) replace the
+maximum by the ``clip``-th percentile of eps' and clip above it
+(:func:`score.quantile_normalize`), so one extreme clip no longer squeezes
+every other event towards 0. The corpus-wide percentile is exact and streamed
+(:func:`score.streaming_percentile`), in a few passes over the eps' columns.
 With ``smooth`` > 0 seconds the corpus gets one more column, ``eps_smooth``:
 the causal moving average of eps' within each video (:func:`smooth_eps_prime`),
 normalised the same way as ``eps``.
@@ -27,7 +32,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import NON_SCORING_FIELDS
 from .errors import EmptyCorpus, LegacyLayoutError, StoreError, UsageError
-from .score import causal_moving_average, minmax_normalize
+from .score import causal_moving_average, minmax_normalize, quantile_normalize, streaming_percentile
 from .store import (
     CORPUS_FILE, VIDEO_SCHEMA, check_video_table, read_meta, tables_digest, video_tables,
     with_meta, write_batches_atomic,
@@ -36,7 +41,9 @@ from .video import content_id
 
 log = logging.getLogger(__name__)
 
-NORMALIZE_MODES = ("corpus", "video")
+NORMALIZE_MODES = ("corpus", "video", "quantile", "video-quantile")
+QUANTILE_MODES = ("quantile", "video-quantile")
+DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 
 CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
     pa.field("patch_eps", pa.list_(pa.float32()))
@@ -150,48 +157,97 @@ def corpus_extremes(tables: list[Path], smooth: float = 0.0) -> Extremes:
     return fold_extremes([table_extremes(p, smooth) for p in tables])
 
 
+def column_chunks(tables: list[Path], column: str, smooth: float = 0.0):
+    """One pass over a float column of every table, as ``score.kth_values`` wants it:
+    ``eps_prime``, ``patch_eps_prime`` (flattened) or ``eps_smooth`` (computed)."""
+    def chunks():
+        for p in tables:
+            if column == "eps_smooth":
+                t = pq.read_table(p, columns=["eps_prime", "time_s"])
+                yield smooth_eps_prime(_np(t["eps_prime"]), _np(t["time_s"]), smooth)
+            elif column == "patch_eps_prime":
+                yield _np(pc.list_flatten(pq.read_table(p, columns=[column])[column]))
+            else:
+                yield _np(pq.read_table(p, columns=[column])[column])
+    return chunks
+
+
+def quantile_extremes(tables: list[Path], ext: Extremes, clip: float, smooth: float) -> Extremes:
+    """``ext`` with each upper end replaced by the ``clip``-th percentile over ``tables``."""
+    def pct(column: str) -> float:
+        return streaming_percentile(column_chunks(tables, column, smooth), clip)
+
+    return dataclasses.replace(
+        ext, hi=pct("eps_prime"), patch_hi=pct("patch_eps_prime"),
+        smooth_hi=pct("eps_smooth") if smooth > 0 else ext.smooth_hi)
+
+
 def corpus_schema(smooth: float = 0.0) -> pa.Schema:
     """The corpus columns: the video columns, eps, patch_eps, and eps_smooth when smoothing."""
     return CORPUS_SCHEMA.append(pa.field("eps_smooth", pa.float64())) if smooth > 0 else CORPUS_SCHEMA
 
 
-def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0) -> pa.Table:
+def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: bool = False
+                    ) -> pa.Table:
     """Append ``eps`` and ``patch_eps`` (and ``eps_smooth`` when ``smooth`` > 0 s) to one
-    video table, min-max normalised by ``ext``."""
+    video table, min-max normalised by ``ext``; with ``clip`` values above ``ext``'s
+    upper ends (the percentiles of the quantile modes) become 1."""
+    scale = quantile_normalize if clip else minmax_normalize
     eps_prime = _np(table["eps_prime"])
-    eps = minmax_normalize(eps_prime, ext.lo, ext.hi)
+    eps = scale(eps_prime, ext.lo, ext.hi)
     patches = table["patch_eps_prime"].combine_chunks()
     flat = np.asarray(patches.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
-    flat_eps = minmax_normalize(flat, ext.patch_lo, ext.patch_hi).astype(np.float32)
+    flat_eps = scale(flat, ext.patch_lo, ext.patch_hi).astype(np.float32)
     patch_eps = pa.ListArray.from_arrays(patches.offsets, pa.array(flat_eps, pa.float32()),
                                          mask=patches.is_null())
     eps_arr = pa.array(eps, pa.float64(), from_pandas=True)
     table = table.append_column("eps", eps_arr).append_column("patch_eps", patch_eps)
     if smooth > 0:
         s = smooth_eps_prime(eps_prime, _np(table["time_s"]), smooth)
-        s = minmax_normalize(s, ext.smooth_lo, ext.smooth_hi)
+        s = scale(s, ext.smooth_lo, ext.smooth_hi)
         table = table.append_column("eps_smooth", pa.array(s, pa.float64(), from_pandas=True))
     return table
 
 
 def resolve_settings(tables: list[Path], current: dict, smooth: float | None,
-                     normalize: str | None) -> tuple[float, str]:
-    """(smooth seconds, normalisation mode) for a corpus build.
+                     normalize: str | None, clip: float | None = None) -> tuple[float, str, float | None]:
+    """(smooth seconds, normalisation mode, clip percentile or None) for a corpus build.
 
     An explicit argument wins; else a scan's ``--smooth`` (from the tables'
     configuration); else what the existing corpus used; else no smoothing and
-    the paper's corpus-wide normalisation.
+    the paper's corpus-wide normalisation. ``clip`` only applies to the
+    quantile modes (default :data:`DEFAULT_CLIP`).
     """
     if normalize is None:
         normalize = current.get("normalize") or "corpus"
-    if normalize not in NORMALIZE_MODES:
-        raise UsageError(f"--normalize must be corpus or video, got {normalize!r}")
+    check_mode(normalize)
+    if normalize in QUANTILE_MODES:
+        clip = float(clip if clip is not None else current.get("clip") or DEFAULT_CLIP)
+        if not (0.0 < clip <= 100.0):
+            raise UsageError(f"--clip must be a percentile in (0, 100], got {clip:g}")
+    elif clip is not None:
+        raise UsageError("--clip needs --normalize quantile or video-quantile")
     if smooth is None:
         scanned = float((read_meta(tables[0]).get("config") or {}).get("smooth") or 0.0) if tables else 0.0
         smooth = scanned if scanned > 0 else float(current.get("smooth") or 0.0)
     if not (math.isfinite(smooth) and smooth >= 0):
         raise UsageError(f"--smooth must be >= 0 seconds, got {smooth}")
-    return float(smooth), normalize
+    return float(smooth), normalize, clip if normalize in QUANTILE_MODES else None
+
+
+def normalize_name(mode: str | None, clip: float | None = None) -> str:
+    """The mode as reports name it: ``quantile (99th percentile)``, or just the mode."""
+    mode = mode or "corpus"
+    if mode in QUANTILE_MODES:
+        return f"{mode} ({float(clip if clip is not None else DEFAULT_CLIP):g}th percentile)"
+    return mode
+
+
+def check_mode(mode: str) -> str:
+    """``mode`` if it is a normalisation mode; else a UsageError listing them."""
+    if mode not in NORMALIZE_MODES:
+        raise UsageError(f"--normalize must be one of {', '.join(NORMALIZE_MODES)}, got {mode!r}")
+    return mode
 
 
 def _current_meta(out: Path) -> dict:
@@ -208,6 +264,14 @@ def _extremes_meta(e: Extremes, smooth: float) -> dict:
          "patch_eps_prime_min": e.patch_lo, "patch_eps_prime_max": e.patch_hi}
     if smooth > 0:
         d.update(eps_smooth_min=e.smooth_lo, eps_smooth_max=e.smooth_hi)
+    return d
+
+
+def _quantile_meta(e: Extremes, smooth: float) -> dict:
+    """The percentiles that the quantile modes map to 1."""
+    d = {"eps_prime_q": e.hi, "patch_eps_prime_q": e.patch_hi}
+    if smooth > 0:
+        d["eps_smooth_q"] = e.smooth_hi
     return d
 
 
@@ -298,11 +362,12 @@ def corpus_meta(out: Path) -> dict:
 
 
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
-                 normalize: str | None = None) -> dict:
+                 normalize: str | None = None, clip: float | None = None) -> dict:
     """Rebuild ``OUT/corpus.parquet`` from the stored per-video tables.
 
     ``normalize``: ``"corpus"`` (min-max over every scored frame, the paper's
-    offline mode) or ``"video"`` (min-max within each video); ``smooth``: seconds
+    offline mode), ``"video"`` (min-max within each video), or ``"quantile"`` /
+    ``"video-quantile"`` (the ``clip``-th percentile maps to 1); ``smooth``: seconds
     of causal moving average of eps' for the ``eps_smooth`` column (0 = none).
     None keeps the setting described in :func:`resolve_settings`.
 
@@ -316,27 +381,37 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     out = Path(out)
     tables = video_tables(out)
     current = _current_meta(out)
-    smooth, mode = resolve_settings(tables, current, smooth, normalize)
+    smooth, mode, clip = resolve_settings(tables, current, smooth, normalize, clip)
     schema = corpus_schema(smooth)
-    digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}")
+    digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}")
     if not force and current.get("inputs_digest") == digest:
         return current
     metas, per, cache = table_facts(tables, current, smooth)
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     ext = fold_extremes(per)
+    scale_ext, scale_per = ext, per
+    if mode == "quantile":
+        scale_ext = quantile_extremes(tables, ext, clip, smooth)
+    elif mode == "video-quantile":
+        scale_per = [quantile_extremes([t], e, clip, smooth) for t, e in zip(tables, per)]
     first = read_meta(tables[0]) if tables else None
     order = sorted(range(len(tables)), key=lambda i: metas[i]["rel_path"])
     videos = []
     for i in order:
         v = {k: metas[i][k] for k in ("video_id", "path", "rel_path", "kind", "source")}
-        videos.append({**v, **_extremes_meta(per[i], smooth)} if mode == "video" else v)
+        if mode in ("video", "video-quantile"):
+            v = {**v, **_extremes_meta(per[i], smooth)}
+        if mode == "video-quantile":
+            v.update(_quantile_meta(scale_per[i], smooth))
+        videos.append(v)
     meta = {
-        "cornermine_version": __version__, "normalize": mode, "smooth": smooth,
+        "cornermine_version": __version__, "normalize": mode, "clip": clip, "smooth": smooth,
         "config_hash": chash,
         "config": first["config"] if first else None,
         "patch_grid": first["patch_grid"] if first else None,
         **_extremes_meta(ext, smooth),
+        **(_quantile_meta(scale_ext, smooth) if mode == "quantile" else {}),
         "n_videos": len(tables), "n_frames": ext.n_frames, "n_scored_frames": ext.n_scored,
         "inputs_digest": digest, "videos": videos, "table_cache": cache,
     }
@@ -346,7 +421,9 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     def batches():
         for i in order:
             t = pq.read_table(tables[i], schema=VIDEO_SCHEMA)
-            yield normalize_table(t, per[i] if mode == "video" else ext, smooth)
+            by_video = mode in ("video", "video-quantile")
+            yield normalize_table(t, scale_per[i] if by_video else scale_ext, smooth,
+                                  clip=mode in QUANTILE_MODES)
 
     write_batches_atomic(with_meta(schema, meta), batches(), out / CORPUS_FILE)
     return meta

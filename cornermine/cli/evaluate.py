@@ -11,12 +11,9 @@ from typing import Optional
 import typer
 
 from ..evaluate import EvalConfig, EvalReport, evaluate
+from ..normalize import DEFAULT_CLIP
 from .common import handle_errors
-
-
-class Mode(str, Enum):
-    corpus = "corpus"
-    video = "video"
+from .normalize import Mode
 
 
 class Unit(str, Enum):
@@ -66,7 +63,9 @@ def evaluate_cli(
     labels: Path = typer.Option(..., "--labels", "-l", help="Labels: CSV or Parquet, intervals or per frame."),
     unit: Optional[Unit] = typer.Option(None, help="Unit of start/end when the labels have no unit column."),
     normalize: Mode = typer.Option(Mode.corpus, "--normalize",
-                                   help="Min-max over the whole corpus (the paper's offline mode) or per video."),
+                                   help="Min-max over the whole corpus (the paper's offline mode) or per "
+                                        "video; quantile / video-quantile: the --clip percentile maps to 1."),
+    clip: float = typer.Option(DEFAULT_CLIP, "--clip", help="Percentile that the quantile modes map to 1."),
     smooth: float = typer.Option(0.0, help="Score by a causal moving average of eps' over this many seconds."),
     theta: Optional[float] = typer.Option(None, help="Report FAR and FRR at this threshold on eps."),
     target_far: float = typer.Option(0.05, help="Report the smallest theta whose FAR is at most this."),
@@ -83,7 +82,8 @@ def evaluate_cli(
 
     Example: cornermine evaluate /data/cm --labels incidents.csv --unit seconds --top 50 --ablate
     """
-    cfg = EvalConfig(unit=unit.value if unit else None, normalize=normalize.value, smooth=smooth,
+    cfg = EvalConfig(unit=unit.value if unit else None, normalize=normalize.value, clip=clip,
+                     smooth=smooth,
                      theta=theta, target_far=target_far, top=top, min_gap=min_gap,
                      per_video_max=per_video_max, ablate=ablate, only_labelled=only_labelled)
     report = evaluate(out, labels, cfg, plot_dir=plot)

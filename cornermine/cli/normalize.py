@@ -15,6 +15,8 @@ from .common import handle_errors
 class Mode(str, Enum):
     corpus = "corpus"
     video = "video"
+    quantile = "quantile"
+    video_quantile = "video-quantile"
 
 
 @handle_errors
@@ -25,17 +27,26 @@ def normalize_cli(
                    "0 = none  [default: the scan's --smooth, else the corpus' last setting]"),
     normalize: Optional[Mode] = typer.Option(
         None, "--normalize", help="Min-max over the whole corpus (the paper's offline mode) or "
-                                  "within each video  [default: the corpus' last setting, else corpus]"),
+                                  "within each video; quantile / video-quantile: the --clip "
+                                  "percentile maps to 1, clipped above  [default: the corpus' "
+                                  "last setting, else corpus]"),
+    clip: Optional[float] = typer.Option(
+        None, "--clip", help="Percentile Q (0-100] that the quantile modes map to 1  "
+                             "[default: 99]"),
     wait: bool = typer.Option(False, "--wait", help="If a scan holds OUT, wait for it instead of "
                                                     "exiting with code 4."),
 ) -> None:
     """Recompute eps = (eps' - min)/(max - min) over every scored frame in OUT.
 
-    Example: cornermine normalize /data/cm --smooth 0.5
+    Example: cornermine normalize /data/cm --smooth 0.5 --normalize quantile --clip 99
     """
     meta = api_normalize(out, wait=float("inf") if wait else 0.0, force=True, smooth=smooth,
-                         mode=normalize.value if normalize else None)
+                         mode=normalize.value if normalize else None, clip=clip)
     extra = f"; eps_smooth over {meta['smooth']:g} s" if meta.get("smooth") else ""
+    if meta.get("clip") is not None:
+        extra += f"; {meta['clip']:g}th percentile -> 1"
+        if meta.get("eps_prime_q") is not None:
+            extra += f" (eps' {meta['eps_prime_q']:.4g})"
     typer.echo(
         f"normalised {meta['n_videos']} video(s), {meta['n_frames']} frames "
         f"({meta['n_scored_frames']} scored) per {meta['normalize']}; eps' range "

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from cornermine.score import (
-    blur, causal_moving_average, gaussian_kernel, minmax_normalize, patch_grid, patch_sums,
-    psnr, row_weights, score_frames,
+    blur, causal_moving_average, gaussian_kernel, kth_values, minmax_normalize, patch_grid,
+    patch_sums, psnr, quantile_normalize, row_weights, score_frames, streaming_percentile,
 )
 
 ACTUAL = np.array([[1, 2], [3, 4], [5, 6]], dtype=np.float32)[None]  # (1, 3, 2)
@@ -126,3 +126,29 @@ def test_causal_moving_average():
 def test_shape_mismatch_is_an_error():
     with pytest.raises(ValueError):
         score_frames(np.zeros((1, 4, 4)), np.zeros((1, 4, 5)), np.ones((1, 4, 4), bool), 0, 2)
+
+
+def test_quantile_normalize_maps_percentile_to_one_and_clips():
+    v = np.array([0.0, 1.0, 2.0, 4.0, 100.0, np.nan])
+    out = quantile_normalize(v, 0.0, 4.0)
+    assert out[:5] == pytest.approx([0.0, 0.25, 0.5, 1.0, 1.0]) and np.isnan(out[5])
+    assert quantile_normalize(v, 2.0, 2.0)[:5] == pytest.approx([0, 0, 0, 0, 0])
+
+
+@pytest.mark.parametrize("max_exact", [1 << 20, 7])
+def test_streaming_percentile_equals_numpy(max_exact):
+    rng = np.random.default_rng(0)
+    parts = [rng.lognormal(0, 2, n) for n in (1000, 1, 333, 0)]
+    parts[1][0] = np.nan
+    chunks = lambda: iter(parts)  # noqa: E731
+    flat = np.concatenate(parts)
+    flat = flat[np.isfinite(flat)]
+    for q in (0, 50, 99, 99.9, 100):
+        ks = (int(np.floor(q / 100 * (len(flat) - 1))),)
+        assert kth_values(chunks, ks, bins=16, max_exact=max_exact) == [np.sort(flat)[ks[0]]]
+        assert streaming_percentile(chunks, q) == pytest.approx(np.percentile(flat, q))
+    # hand-computed: 99th percentile of 0..100 (101 values) is 99
+    assert streaming_percentile(lambda: [np.arange(101.0)], 99) == pytest.approx(99.0)
+    assert np.isnan(streaming_percentile(lambda: [np.array([np.nan])], 99))
+    # many equal values: the range shrinks to one value
+    assert kth_values(lambda: [np.full(50, 3.0)], (10, 20), bins=4, max_exact=2) == [3.0, 3.0]
