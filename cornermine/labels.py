@@ -10,6 +10,11 @@ A labels file is CSV or Parquet, in one of two forms:
 * **frames**: ``video_id`` (or ``path``), ``frame``, ``label`` (0/1 or
   true/false). Frames not listed are negative; each run of consecutive positive
   frames is one labelled event.
+* **review**: the ``review.csv`` that ``cornermine report``'s accept/reject
+  buttons save: ``video_id`` (or ``path``), ``start_frame``, ``end_frame``,
+  ``verdict`` (``accept`` or ``reject``) [, ``peak_frame``, ``note``, ...]. Each
+  accepted event is a labelled interval in frames; rejected events, like every
+  frame outside an accepted one, are negative.
 
 Videos are matched to the scan by ``video_id``, by their absolute path, by a
 path relative to the labels file's folder or the working directory, or by a
@@ -103,9 +108,15 @@ def read_table(path: str | Path) -> pd.DataFrame:
     return df
 
 
+REVIEW_COLUMNS = ("start_frame", "end_frame", "verdict")
+VERDICTS = ("accept", "reject")
+
+
 def detect_form(columns: list[str], name: str) -> str:
-    """``"intervals"`` or ``"frames"`` from the column names; LabelError if neither fits."""
+    """``"review"``, ``"intervals"`` or ``"frames"`` from the column names; LabelError if none fits."""
     has_video = "video_id" in columns or "path" in columns
+    if has_video and set(REVIEW_COLUMNS) <= set(columns):
+        return "review"
     if has_video and {"start", "end"} <= set(columns):
         return "intervals"
     if has_video and {"frame", "label"} <= set(columns):
@@ -113,7 +124,7 @@ def detect_form(columns: list[str], name: str) -> str:
     raise LabelError(
         f"{name}: columns {', '.join(columns) or '(none)'} fit neither label form; give "
         "path (or video_id), start, end [, unit] for intervals, or video_id (or path), "
-        "frame, label for per-frame labels")
+        "frame, label for per-frame labels, or a report's review.csv")
 
 
 # --- matching label paths to scanned videos ----------------------------------
@@ -319,6 +330,25 @@ def _parse_frames(df: pd.DataFrame, ids: list[str], name: str) -> pd.DataFrame:
     return t.drop_duplicates(["video_id", "frame"]).reset_index(drop=True)
 
 
+def review_intervals(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """A review table as the intervals form: accepted events, in frames, with their row.
+
+    LabelError for a verdict other than accept/reject; reviewed rows without a
+    verdict (an event the reviewer skipped) are dropped.
+    """
+    verdict = df["verdict"].fillna("").astype(str).str.strip().str.lower()
+    bad = np.flatnonzero(~verdict.isin(("", *VERDICTS)).to_numpy())
+    if len(bad):
+        raise LabelError(f"{name}: row {bad[0] + 1} has verdict {df['verdict'].iloc[bad[0]]!r}; "
+                         "use accept or reject")
+    rows = df.assign(start=df["start_frame"], end=df["end_frame"], unit="frames",
+                     _row=np.arange(1, len(df) + 1))
+    log.info("%s: %d accepted, %d rejected, %d unreviewed event(s)", name,
+             int((verdict == "accept").sum()), int((verdict == "reject").sum()),
+             int((verdict == "").sum()))
+    return rows[(verdict == "accept").to_numpy()]
+
+
 def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) -> Labels:
     """Read, match and check a labels file against the scanned ``videos``."""
     path = Path(path)
@@ -329,6 +359,13 @@ def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) 
         raise LabelError(f"{name}: the labels file has no rows")
     matcher = VideoMatcher(videos, [path.resolve().parent, Path.cwd()])
     ids = _match_rows(df, matcher, name)
+    if form == "review":
+        accepted = review_intervals(df, name)
+        fps = {v.video_id: v.fps for v in videos}
+        table = _parse_intervals(accepted.reset_index(drop=True),
+                                 [ids[i - 1] for i in accepted["_row"]], "frames", name, fps)
+        table["row"] = accepted["_row"].to_numpy()
+        return Labels("intervals", str(path), table)
     if form == "intervals":
         table = _parse_intervals(df, ids, unit, name, {v.video_id: v for v in videos})
     else:

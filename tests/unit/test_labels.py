@@ -167,3 +167,22 @@ def test_missing_or_unreadable_file(tmp_path):
         load_labels(bad, VIDEOS)
     with pytest.raises(LabelError, match=".csv or .parquet"):
         load_labels(write(tmp_path, "x", "labels.json"), VIDEOS)
+
+
+def test_review_csv_from_the_report_becomes_interval_labels(tmp_path):
+    p = write(tmp_path, "video_id,path,rank,peak_frame,start_frame,end_frame,start_s,end_s,"
+                        "eps_peak,verdict,note\n"
+                        f"{'a' * 16},drives/2019/drive1.mp4,1,12,10,14,1.0,1.4,0.9,accept,car cuts in\n"
+                        f"{'d' * 16},solo.mp4,2,50,48,52,1.92,2.08,0.5,reject,shadow\n"
+                        f"{'b' * 16},drives/2020/drive1.mp4,3,5,5,5,0.5,0.5,0.4,,\n")
+    lab = load_labels(p, VIDEOS)
+    assert lab.form == "intervals" and lab.table["row"].tolist() == [1]
+    t = video_truth(lab, "a" * 16, np.arange(20), np.arange(20) / 10)
+    assert t.events == [(10, 14)] and t.y.sum() == 5
+    assert video_truth(lab, "d" * 16, np.arange(60), np.arange(60) / 25).y.sum() == 0
+
+
+def test_review_csv_with_a_bad_verdict(tmp_path):
+    p = write(tmp_path, f"video_id,start_frame,end_frame,verdict\n{'a' * 16},1,2,maybe\n")
+    with pytest.raises(LabelError, match="row 1 has verdict 'maybe'; use accept or reject"):
+        load_labels(p, VIDEOS)
