@@ -34,8 +34,13 @@ import pyarrow.parquet as pq
 from . import __version__
 from .clips import CODECS, resolve_codec
 from .errors import StoreError, UsageError
-from .events import WEIGHTINGS, Event, Selection, patch_box, peak_patch, sample_weights, select, video_events
-from .manifest import MANIFEST, read_manifest, remove_stale, write_manifest
+from .events import (
+    DEFAULT_MAX_WEIGHT, WEIGHTINGS, Event, Selection, bound_weights, patch_box, peak_patch, sample_weights,
+    select, video_events,
+)
+from .formats import check_formats, write_formats
+from .manifest import MANIFEST, manifest_meta, read_manifest, remove_stale, write_manifest
+from .normalize import normalize_name
 from .render import Geometry, Job, frame_path, render_video
 from .normalize import corpus_meta
 from .store import (
@@ -64,6 +69,8 @@ class ExportConfig:
     overlay: bool = False
     weighting: str = "eps"
     codec: str = "auto"
+    max_weight: float = DEFAULT_MAX_WEIGHT
+    formats: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("before", "after"):
@@ -74,6 +81,8 @@ class ExportConfig:
             raise UsageError(f"--frames must be peak or all, got {self.frames!r}")
         if self.weighting not in WEIGHTINGS:
             raise UsageError(f"--weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
+        bound_weights([1.0], self.max_weight)  # validates the bound
+        object.__setattr__(self, "formats", check_formats(tuple(self.formats)))
         if self.codec not in CODECS:
             raise UsageError(f"--codec must be one of {', '.join(CODECS)}, got {self.codec!r}")
 
@@ -90,6 +99,8 @@ class ExportSummary:
     removed: int = 0
     failures: list[dict] = field(default_factory=list)
     seconds: float = 0.0
+    normalize: str = "corpus"
+    views: list[Path] = field(default_factory=list)
 
 
 def safe_stem(rel_path: str, limit: int = 40) -> str:
@@ -306,15 +317,17 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     meta = corpus_meta(out)
     events = find_events(out, cfg.selection)
     rows, geo, patches, scores = plan(out, events, meta, cfg)
+    norm = normalize_name(meta.get("normalize"), meta.get("clip"))
     if dry_run:
-        return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0)
+        return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0,
+                             normalize=norm)
     old_rows, old_pending = read_manifest(dest, missing_ok=True, with_pending=True)
     dest.mkdir(parents=True, exist_ok=True)
     mark_tool_folder(dest, "export")
     sweep_dead_temporaries(dest, [dest / CLIPS_DIR, dest / OVERLAYS_DIR, dest / FRAMES_DIR])
     encoder = resolve_codec(cfg.codec)
     segmenter, seg_fp = overlay_segmenter(meta, cfg)
-    summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder)
+    summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder, normalize=norm)
     old = {r["name"]: r for r in old_rows}
     finished: dict[str, dict] = {}
     todo: dict[str, list[tuple[dict, Job, str]]] = {}
@@ -332,7 +345,8 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
             todo.setdefault(vid, []).append((r, job, key))
     _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finished, dest)
     final = [finished[r["name"]] for r in rows if r["name"] in finished]
-    weights = sample_weights(np.array([r["eps_peak"] for r in final]), cfg.weighting)
+    weights = sample_weights(np.array([r["eps_peak"] for r in final]), cfg.weighting,
+                             cfg.max_weight)
     for r, w in zip(final, weights):
         r["sample_weight"] = float(w)
     keep = {p for r in final for p in _files(r, dest)}
@@ -340,9 +354,12 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     stale += [dest / p for p in old_pending if dest / p not in keep]
     write_manifest(dest, final, {"export": _cfg_dict(cfg), "out": str(out.resolve()),
                                  "corpus_config_hash": meta.get("config_hash"),
+                                 "normalize": norm,
                                  "cornermine_version": __version__, "format": EXPORT_FORMAT},
                    pending=[p.relative_to(dest).as_posix() for p in stale])
     summary.removed = remove_stale(dest, stale)
+    if cfg.formats:
+        summary.views = write_formats(dest, read_manifest(dest), manifest_meta(dest), cfg.formats)
     summary.rows = read_manifest(dest, as_frame=True)
     summary.seconds = time.perf_counter() - t0
     return summary
@@ -397,7 +414,8 @@ def _cfg_dict(cfg: ExportConfig) -> dict:
     return {"top": s.top, "threshold": s.threshold, "min_gap": s.min_gap,
             "per_video_max": s.per_video_max, "extent": s.extent, "score": s.score,
             "before": cfg.before, "after": cfg.after, "frames": cfg.frames,
-            "overlay": cfg.overlay, "weighting": cfg.weighting, "codec": cfg.codec}
+            "overlay": cfg.overlay, "weighting": cfg.weighting, "codec": cfg.codec,
+            "max_weight": cfg.max_weight, "formats": list(cfg.formats)}
 
 
 __all__ = ["ExportConfig", "ExportSummary", "MANIFEST", "check_dest", "clip_name", "export",

@@ -9,7 +9,7 @@ import pandas as pd
 import typer
 
 from ..errors import EXIT_OK, EXIT_PARTIAL
-from ..events import Selection
+from ..events import DEFAULT_MAX_WEIGHT, Selection
 from ..export import ExportConfig, ExportSummary, export
 from .common import handle_errors
 
@@ -32,7 +32,11 @@ def format_summary(s: ExportSummary) -> str:
     lines = [format_events(s.rows),
              f"exported {len(s.rows)} event(s) to {s.dest} in {s.seconds:.1f} s: "
              f"{s.written} written, {s.reused} unchanged, {s.removed} stale file(s) removed; "
-             f"codec {s.encoder}; manifest {s.dest / 'manifest.parquet'}"]
+             f"codec {s.encoder}; scores normalised per {s.normalize}; "
+             f"manifest {s.dest / 'manifest.parquet'}"]
+    folders = sorted({p.relative_to(s.dest).parts[0] for p in s.views})
+    if folders:
+        lines.append(f"labelling-tool views: {', '.join(f'{s.dest / f}/' for f in folders)}")
     for f in s.failures:
         lines.append(f"FAILED frame {f['peak_frame']} of {f['path']}: {f['reason']}")
     return "\n".join(lines)
@@ -54,6 +58,11 @@ def export_cli(
     frames: Optional[str] = typer.Option(None, help="Also write PNG frames: peak | all."),
     overlay: bool = typer.Option(False, "--overlay", help="Also write heat-map + mask review copies."),
     weighting: str = typer.Option("eps", help="sample_weight rule: eps | rank | uniform."),
+    max_weight: float = typer.Option(
+        DEFAULT_MAX_WEIGHT, help="Largest sample_weight at most W x the smallest (inf: unbounded)."),
+    formats: list[str] = typer.Option(
+        [], "--format", help="Also write a labelling-tool view: labelstudio | cvat | fiftyone "
+        "(repeatable; the manifest is always written)."),
     codec: str = typer.Option("auto", help="auto (H.264 if available, else mp4v) | h264 | mp4v."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the events; write nothing."),
 ) -> None:
@@ -64,11 +73,13 @@ def export_cli(
     sel = Selection(top=top, threshold=threshold, min_gap=min_gap, per_video_max=per_video_max,
                     extent=extent, score=score)
     cfg = ExportConfig(sel, before=before, after=after, frames=frames, overlay=overlay,
-                       weighting=weighting, codec=codec)
+                       weighting=weighting, codec=codec, max_weight=max_weight,
+                       formats=tuple(formats))
     summary = export(out, dest, cfg, dry_run=dry_run)
     if dry_run:
         typer.echo(format_events(summary.rows))
-        typer.echo(f"dry run: {len(summary.rows)} event(s) would be exported to {dest}")
+        typer.echo(f"dry run: {len(summary.rows)} event(s) would be exported to {dest} "
+                   f"(scores normalised per {summary.normalize})")
         return
     typer.echo(format_summary(summary))
     raise typer.Exit(EXIT_PARTIAL if summary.failures else EXIT_OK)

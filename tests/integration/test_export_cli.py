@@ -52,6 +52,14 @@ def make_video(path: Path, n: int = 40, size=(160, 96), fps: float = 10.0, jump:
     return path
 
 
+def two_videos(src: Path, first: str = "a.mp4", second: str = "b.mp4") -> Path:
+    """Folder ``src`` with two generated videos: 40 frames (event at 25) and 30 (event at 12)."""
+    src.mkdir(parents=True)
+    make_video(src / first, n=40, jump=25)
+    make_video(src / second, n=30, jump=12)
+    return src
+
+
 def decode(path: Path) -> list[np.ndarray]:
     with av.open(str(path)) as c:
         return [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]

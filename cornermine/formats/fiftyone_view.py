@@ -1,0 +1,85 @@
+"""FiftyOne view: ``DEST/fiftyone/``, a ``fo.types.FiftyOneVideoLabelsDataset``.
+
+Written through the real ``fiftyone`` package (``pip install 'cornermine[fiftyone]'``):
+its label classes and its converter to the dataset type's ETA VideoLabels
+files (``fiftyone.utils.eta.to_video_labels``). One video sample per clip:
+
+* ``event``: an ``fo.TemporalDetection`` (label ``corner case``) over the
+  event's frames, confidence ``eps_peak``, with the scores and source
+  coordinates as its attributes (``eps_peak``, ``eps_mean``, ``rank``,
+  ``video_id``, ``peak_frame``, ``sample_weight``, ...);
+* ``peak_patch`` on the peak frame: an ``fo.Detections`` with the peak-patch
+  box (relative [x, y, w, h], as FiftyOne stores boxes).
+
+FiftyOne numbers frames from 1. ``manifest.json`` points at ``../clips/``,
+so nothing is copied and a copied DEST still loads::
+
+    ds = fo.Dataset.from_dir("DEST/fiftyone", fo.types.FiftyOneVideoLabelsDataset)
+    # loaded, ``event`` is an fo.TemporalDetections holding that one detection
+    ds.set_values("eps_peak", [e[0] for e in ds.values("event.detections.eps_peak")])
+
+This dataset type is used rather than ``fo.types.FiftyOneDataset`` because
+writing needs no database: FiftyOne's bundled MongoDB (``fiftyone-db``) is
+fetched from mongodb.org when that package is built, which fails where only
+package registries are reachable.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import UsageError
+from .common import LABEL, ClipEvent, score_fields, write_text
+
+FOLDER = "fiftyone"
+
+
+def _fiftyone():
+    os.environ.setdefault("FIFTYONE_DO_NOT_TRACK", "true")
+    try:
+        import fiftyone.core.labels as fol
+        import fiftyone.utils.eta as foue
+    except ImportError as exc:
+        raise UsageError("--format fiftyone needs the fiftyone package: "
+                         f"pip install 'cornermine[fiftyone]' ({exc})") from None
+    return fol, foue
+
+
+def sample_labels(fol, r: dict) -> tuple[dict, dict]:
+    """(sample-level labels, {frame number: frame labels}) of one manifest row."""
+    e = ClipEvent.of(r)
+    event = fol.TemporalDetection(label=LABEL, support=[e.start + 1, e.end + 1],
+                                  confidence=float(r["eps_peak"]), **score_fields(r))
+    frames = {}
+    if e.box is not None:
+        x0, y0, x1, y1 = e.box
+        box = [x0 / e.width, y0 / e.height, (x1 - x0) / e.width, (y1 - y0) / e.height]
+        frames[e.peak + 1] = {"peak_patch": fol.Detections(detections=[
+            fol.Detection(label=LABEL, bounding_box=box, confidence=float(r["eps_peak"]))])}
+    return {"event": event}, frames
+
+
+def write(dest: Path, rows: list[dict], meta: dict) -> list[Path]:
+    """Write ``manifest.json`` and ``labels/<name>.json`` into DEST/fiftyone."""
+    fol, foue = _fiftyone()
+    import eta.core.datasets as etad
+    import eta.core.utils as etau
+
+    folder = Path(dest) / FOLDER
+    index = etad.LabeledDatasetIndex(etau.get_class_name(etad.LabeledVideoDataset))
+    index.description = (f"cornermine {meta.get('cornermine_version', '')} export, "
+                         f"normalize {meta.get('normalize', 'corpus')}")
+    written = []
+    for r in rows:
+        label, frames = sample_labels(fol, r)
+        labels = foue.to_video_labels(label=label, frames=frames)
+        path = folder / "labels" / f"{r['name']}.json"
+        written.append(write_text(path, labels.to_str(pretty_print=True)))
+        index.append(etad.LabeledDataRecord(f"../{r['clip_path']}", f"labels/{r['name']}.json"))
+    keep = set(written)
+    for old in (folder / "labels").glob("*.json"):
+        if old not in keep and old.is_file() and not old.is_symlink():
+            old.unlink()
+    written.append(write_text(folder / "manifest.json", index.to_str(pretty_print=True)))
+    return written

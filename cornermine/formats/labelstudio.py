@@ -1,0 +1,85 @@
+"""Label Studio view: ``DEST/labelstudio/tasks.json`` and its labelling config.
+
+One video task per event, in Label Studio's JSON import format, with the
+event as *predictions* (pre-annotations a labeller accepts or corrects):
+
+* a ``timelinelabels`` region spanning the event's frames, and
+* a ``videorectangle`` track: the peak-patch box as a keyframe at the event's
+  first frame, peak and last frame, switched off on the frame after it.
+
+``config.xml`` is the matching labelling interface (Video + TimelineLabels +
+VideoRectangle + Labels). Label Studio counts frames from 1 and places boxes
+in percent of the frame. The video URL is ``/data/local-files/?d=`` plus the
+clip's path relative to DEST: start Label Studio with
+``LABEL_STUDIO_LOCAL_FILES_SERVING_ENABLED=true`` and
+``LABEL_STUDIO_LOCAL_FILES_DOCUMENT_ROOT=<DEST>`` (and a Local Storage whose
+path is DEST), wherever DEST has been copied to.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .common import LABEL, ClipEvent, score_fields, write_text
+
+FOLDER = "labelstudio"
+URL_PREFIX = "/data/local-files/?d="
+
+CONFIG = f"""<View>
+  <Header value="Is this a corner case? Correct the span and the box, or delete them."/>
+  <Video name="video" value="$video" framerate="$fps" timelineHeight="80"/>
+  <TimelineLabels name="span" toName="video">
+    <Label value="{LABEL}" background="#d62728"/>
+  </TimelineLabels>
+  <Labels name="box_label" toName="video">
+    <Label value="{LABEL}" background="#f59e0b"/>
+  </Labels>
+  <VideoRectangle name="box" toName="video"/>
+  <Choices name="verdict" toName="video" choice="single" showInline="true">
+    <Choice value="accept"/>
+    <Choice value="reject"/>
+  </Choices>
+</View>
+"""
+
+
+def _keyframe(e: ClipEvent, frame: int, enabled: bool) -> dict:
+    x0, y0, x1, y1 = e.box
+    return {"frame": frame + 1, "enabled": enabled, "rotation": 0,
+            "x": 100.0 * x0 / e.width, "y": 100.0 * y0 / e.height,
+            "width": 100.0 * (x1 - x0) / e.width, "height": 100.0 * (y1 - y0) / e.height,
+            "time": frame / e.fps}
+
+
+def task(r: dict, model_version: str) -> dict:
+    """One Label Studio task (data + one prediction) for a manifest row."""
+    e = ClipEvent.of(r)
+    result = [{
+        "id": f"{e.name}_span", "from_name": "span", "to_name": "video", "type": "timelinelabels",
+        "origin": "prediction",
+        "value": {"ranges": [{"start": e.start + 1, "end": e.end + 1}], "timelinelabels": [LABEL]},
+    }]
+    if e.box is not None:
+        seq = [_keyframe(e, f, True) for f in sorted({e.start, e.peak, e.end})]
+        if e.end + 1 < e.n_frames:  # the track ends with the event
+            seq.append(_keyframe(e, e.end + 1, False))
+        result.append({
+            "id": f"{e.name}_box", "from_name": "box", "to_name": "video", "type": "videorectangle",
+            "origin": "prediction",
+            "value": {"framesCount": e.n_frames, "duration": e.n_frames / e.fps, "sequence": seq,
+                      "labels": [LABEL]},
+        })
+    data = {"video": URL_PREFIX + e.clip_path, "fps": e.fps, "name": e.name, **score_fields(r)}
+    return {"data": data,
+            "predictions": [{"model_version": model_version, "score": float(r["eps_peak"]),
+                             "result": result}]}
+
+
+def write(dest: Path, rows: list[dict], meta: dict) -> list[Path]:
+    """Write ``tasks.json`` and ``config.xml`` into DEST/labelstudio."""
+    version = f"cornermine {meta.get('cornermine_version', '')} {meta.get('normalize', '')}".strip()
+    tasks = [task(r, version) for r in rows]
+    folder = Path(dest) / FOLDER
+    return [write_text(folder / "tasks.json", json.dumps(tasks, indent=1)),
+            write_text(folder / "config.xml", CONFIG)]
