@@ -202,8 +202,13 @@ def draw_overlay(rgb: np.ndarray, heat: np.ndarray | None, vmax: float, mask: np
 
 
 def thumbnail(rgb: np.ndarray, width: int = 480) -> np.ndarray:
-    """Downscale (H, W, 3) to ``width`` pixels wide (area filter), keeping the aspect ratio."""
+    """(H, W, 3) resized to exactly ``width`` pixels wide, keeping the aspect ratio.
+
+    Larger frames are area-filtered down; smaller ones are enlarged (bilinear)
+    so that a review page never shows a postage stamp.
+    """
     h, w = rgb.shape[:2]
-    if w <= width:
+    if w == width:
         return rgb
-    return cv2.resize(rgb, (width, max(2, round(h * width / w))), interpolation=cv2.INTER_AREA)
+    interp = cv2.INTER_AREA if w > width else cv2.INTER_LINEAR
+    return cv2.resize(rgb, (width, max(2, round(h * width / w))), interpolation=interp)

@@ -1,4 +1,8 @@
-"""The HTML of ``cornermine report``: one page, inline CSS, no scripts, no network.
+"""The HTML of ``cornermine report``: one page, inline CSS and JS, no network.
+
+Each event is a card with an inline ``<video>`` player of its clip (the
+heat-map still as poster, at least 480 px wide), a caption in page text, and
+accept/reject controls (:mod:`cornermine.report_review`).
 
 Every string that comes from the data (paths, names, ids) goes through
 :func:`esc`, and every link through :func:`href` (percent-encoded, then escaped).
@@ -11,6 +15,8 @@ import os
 import time
 import urllib.parse
 from pathlib import Path
+
+from .report_review import REVIEW_CSS, REVIEW_JS, events_json, toolbar, verdict_controls
 
 CSS = """
 :root { --ink:#1d2330; --mute:#667085; --line:#e4e7ec; --bg:#f6f7f9; --card:#fff;
@@ -32,15 +38,16 @@ h2 small { color:var(--mute); font-weight:400; font-size:13px; margin-left:8px; 
 .panel img { width:100%; height:auto; display:block; }
 .config { color:var(--mute); font-size:13px; margin-top:10px; }
 .config code { background:#eef0f4; padding:1px 5px; border-radius:4px; color:var(--ink); }
-.grid { display:grid; grid-template-columns:repeat(auto-fill,minmax(270px,1fr)); gap:16px; }
+.grid { display:grid; grid-template-columns:repeat(auto-fill,minmax(480px,1fr)); gap:18px; }
 .event { background:var(--card); border:1px solid var(--line); border-radius:10px; overflow:hidden; }
-.event a.thumb { display:block; position:relative; background:#000; }
-.event img { width:100%; display:block; aspect-ratio:16/9; object-fit:cover; }
+.event .player { position:relative; background:#000; }
+.event video { width:100%; min-width:480px; display:block; aspect-ratio:16/9; background:#000; }
 .rank { position:absolute; top:8px; right:8px; background:var(--accent); color:#fff;
-        font-weight:700; border-radius:999px; padding:1px 10px; font-size:13px; }
-.meta { padding:10px 12px 12px; font-size:13px; }
+        font-weight:700; border-radius:999px; padding:2px 12px; font-size:15px; pointer-events:none; }
+.meta { padding:12px 14px 14px; font-size:15px; }
 .meta .name { font-weight:600; word-break:break-all; }
-.meta .row { color:var(--mute); }
+.meta .caption { font-size:16px; margin:2px 0; }
+.meta .row { color:var(--mute); font-size:14px; }
 .bar { height:6px; background:#eef0f4; border-radius:3px; margin:8px 0; }
 .bar i { display:block; height:6px; border-radius:3px; background:linear-gradient(90deg,#fbbf24,#d62728); }
 .links a { color:#3730a3; text-decoration:none; margin-right:12px; font-weight:600; }
@@ -59,6 +66,15 @@ def href(target: Path, page_dir: Path) -> str:
     """A relative, percent-encoded, HTML-escaped link from the page to ``target``."""
     rel = Path(os.path.relpath(target, page_dir)).as_posix()
     return esc(urllib.parse.quote(rel))
+
+
+def normalization_label(meta: dict) -> str:
+    """How the corpus was normalised, in words (from the corpus metadata)."""
+    mode = meta.get("normalize") or "corpus"
+    words = {"corpus": "min-max over the corpus", "video": "min-max within each video",
+             "quantile": "corpus-wide, {q:g}th percentile -> 1, clipped above",
+             "video-quantile": "per video, {q:g}th percentile -> 1, clipped above"}
+    return words.get(mode, mode).format(q=float(meta.get("clip") or 0.0))
 
 
 def _stat(value, label: str) -> str:
@@ -89,30 +105,39 @@ def _stats_block(meta: dict, stats: dict, rows: list, errors: int) -> str:
             f'<code>{esc(meta.get("config_hash"))}</code></div>')
 
 
-def _event_card(r: dict, base: Path, dest: Path) -> str:
+def _event_card(idx: int, r: dict, base: Path, dest: Path) -> str:
     clip = href(base / r["clip_path"], dest)
-    links = [f'<a href="{clip}">clip</a>']
+    links = [f'<a href="{clip}">clip file</a>']
     if r.get("overlay_path"):
-        links.append(f'<a href="{href(base / r["overlay_path"], dest)}">overlay</a>')
+        links.append(f'<a href="{href(base / r["overlay_path"], dest)}">heat-map clip</a>')
     patch = f"patch ({r['patch_row']}, {r['patch_col']})" if r["patch_row"] >= 0 else "no patch"
-    img = (f'<img src="{r["thumb"]}" alt="event {esc(r["rank"])}">' if r.get("thumb")
-           else '<div style="aspect-ratio:16/9"></div>')
+    poster = f' poster="{r["thumb"]}"' if r.get("thumb") else ""
     return (
-        f'<div class="event"><a class="thumb" href="{clip}">{img}'
-        f'<span class="rank">#{esc(r["rank"])}</span></a><div class="meta">'
+        f'<div class="event" data-idx="{idx}"><div class="player">'
+        f'<video controls preload="none" playsinline{poster} src="{clip}" '
+        f'aria-label="clip of event {esc(r["rank"])}"></video>'
+        f'<span class="rank">#{esc(r["rank"])}</span></div><div class="meta">'
+        f'<div class="caption"><b>#{esc(r["rank"])}</b> &middot; {esc(r["score"])} '
+        f'<b>{r["eps_peak"]:.3f}</b> &middot; peak frame {esc(r["peak_frame"])} '
+        f'({r["peak_s"]:.2f} s)</div>'
         f'<div class="name">{esc(r["rel_path"])}</div>'
         f'<div class="bar"><i style="width:{max(2.0, 100 * float(r["eps_peak"])):.1f}%"></i></div>'
-        f'<div class="row">{esc(r["score"])} peak <b>{r["eps_peak"]:.3f}</b>, mean {r["eps_mean"]:.3f}</div>'
-        f'<div class="row">{r["start_s"]:.2f}-{r["end_s"]:.2f} s, peak frame {esc(r["peak_frame"])}, '
+        f'<div class="row">event {r["start_s"]:.2f}-{r["end_s"]:.2f} s '
+        f'(frames {esc(r["start_frame"])}-{esc(r["end_frame"])}), mean {r["eps_mean"]:.3f}, '
         f'{esc(patch)}</div>'
-        f'<div class="links">{"".join(links)}</div></div></div>'
+        f'<div class="links">{"".join(links)}</div>{verdict_controls(idx)}</div></div>'
     )
 
 
 def render_page(*, out: Path, dest: Path, base: Path, meta: dict, stats: dict, rows: list,
                 timelines: list, errors: int, score: str, version: str, distribution: str) -> str:
     """The whole page as a string."""
-    cards = "".join(_event_card(r, base, dest) for r in rows) or "<p>No events were selected.</p>"
+    cards = "".join(_event_card(i, r, base, dest) for i, r in enumerate(rows)) \
+        or "<p>No events were selected.</p>"
+    names = {r["video_id"]: r["rel_path"] for r in rows}
+    tools = toolbar(sorted(((esc(v), esc(n)) for v, n in names.items()), key=lambda x: x[1]))
+    report_id = esc(f"{Path(out).resolve()}:{meta.get('config_hash')}")
+    norm = normalization_label(meta)
     tl = "".join(
         f'<div class="panel timeline"><h3>{esc(t["rel_path"])}</h3>'
         f'<img src="{t["plot"]}" alt="timeline of {esc(t["rel_path"])}"></div>' for t in timelines)
@@ -123,23 +148,27 @@ def render_page(*, out: Path, dest: Path, base: Path, meta: dict, stats: dict, r
 <html lang="en"><head><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>cornermine report: {esc(Path(out).name)}</title>
-<style>{CSS}</style></head>
-<body>
+<style>{CSS}{REVIEW_CSS}</style></head>
+<body data-report-id="{report_id}">
 <header><h1>Corner cases in {esc(Path(out).name)}</h1>
 <p>{esc(Path(out).resolve())} &middot; generated {esc(when)} by cornermine {esc(version)}</p></header>
 <main>
 <h2>Corpus</h2>
 {_stats_block(meta, stats, rows, errors)}
-<h2>Score distribution<small>{esc(score)} over every scored frame (log scale)</small></h2>
+<h2>Score distribution<small>{esc(score)} over every scored frame (log scale);
+normalised {esc(norm)}</small></h2>
 <div class="panel"><img src="{distribution}" alt="distribution of {esc(score)}"></div>
-<h2>Top events<small>heat-map of patch eps{mask_note}, green box: peak patch;
-click a picture for its clip</small></h2>
-<div class="grid">{cards}</div>
+<h2>Top events<small>poster: heat-map of patch eps{mask_note}, green box: peak patch;
+play for the clip; accept or reject, then save review.csv</small></h2>
+{tools}
+<div class="grid" id="cm-grid">{cards}</div>
+<script type="application/json" id="cm-events">{events_json(rows)}</script>
+<script>{REVIEW_JS}</script>
 <h2>Timelines<small>upper: {esc(score)} with exported events (amber, #rank);
 lower: D_MSE unblurred (dashed) and blurred (solid), as in Bolte et al. 2019, Fig. 6</small></h2>
 {tl or "<p>No timelines.</p>"}
 </main>
 <footer>cornermine {esc(version)} &middot; self-contained page: pictures are embedded,
-clips are files next to it</footer>
+clips are files next to it; review.csv goes to your downloads folder</footer>
 </body></html>
 """

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 
-from .test_export_cli import make_video
+from .test_export_cli import two_videos
 
 runner = CliRunner()
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -27,8 +27,15 @@ window.__errors = [];
 window.addEventListener('error', e => window.__errors.push(String(e.message || (e.target && e.target.src))), true);
 window.addEventListener('load', () => {
   const imgs = Array.from(document.images);
-  const bad = imgs.filter(i => !(i.complete && i.naturalWidth > 0)).length;
-  document.body.setAttribute('data-probe', 'images=' + imgs.length + ' bad=' + bad + ' errors=' + window.__errors.length);
+  let bad = imgs.filter(i => !(i.complete && i.naturalWidth > 0)).length;
+  const posters = Array.from(document.querySelectorAll('video[poster]')).map(v => new Promise(ok => {
+    const i = new Image(); i.onload = () => ok(i.naturalWidth >= 480); i.onerror = () => ok(false);
+    i.src = v.poster; }));
+  Promise.all(posters).then(oks => {
+    bad += oks.filter(x => !x).length;
+    document.body.setAttribute('data-probe', 'images=' + (imgs.length + oks.length) + ' bad=' + bad +
+                               ' errors=' + window.__errors.length);
+  });
 });
 </script></body>"""
 
@@ -45,10 +52,7 @@ def chromium(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def report(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("rep")
-    src = d / "videos"
-    src.mkdir()
-    make_video(src / 'odd <b>&"name".mp4', n=40, jump=25)
-    make_video(src / "second.mp4", n=30, jump=12)
+    src = two_videos(d / "videos", 'odd <b>&"name".mp4', "second.mp4")
     out = d / "out"
     res = runner.invoke(app, ["scan", str(src), "--out", str(out), "--segmenter", "none",
                               "--size", "128x64", "--history", "2", "--quiet"])
@@ -64,9 +68,10 @@ def test_report_is_self_contained_and_escaped(report):
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page)
     assert "<link" not in page and "@import" not in page
     assert "<b>&" not in page and "odd &lt;b&gt;&amp;&quot;name&quot;.mp4" in page
-    # thumbnails link to clips that exist next to the page
-    links = re.findall(r'href="([^"]+\.mp4)"', page)
+    # players and links point to clips that exist next to the page
+    links = re.findall(r'(?:href|src)="([^"]+\.mp4)"', page)
     assert links and all((report.parent / html.unescape(unquote(link))).is_file() for link in links)
+    assert page.count("<video controls") == page.count('class="event"')
     assert page.count('class="event"') >= 2 and page.count('class="panel timeline"') == 2
 
 
@@ -88,7 +93,7 @@ def test_report_renders_in_chromium(report, tmp_path):
     m = re.search(r'data-probe="images=(\d+) bad=(\d+) errors=(\d+)"', res.stdout)
     assert m, res.stdout[-1000:] + res.stderr[-1000:]
     images, bad, errors = map(int, m.groups())
-    assert images >= 1 + 2 + 2  # distribution, timelines, thumbnails
+    assert images >= 1 + 2 + 2  # distribution, timelines, thumbnails (video posters >= 480 px)
     assert bad == 0 and errors == 0
     shot = tmp_path / "shot.png"
     res = chromium(f"--screenshot={shot}", "--window-size=1280,1600", report.as_uri())
@@ -105,6 +110,74 @@ def test_report_from_an_existing_export_renders_its_own_thumbnails(report, tmp_p
     assert res.exit_code == 0, res.output
     page = (dest / "index.html").read_text()
     assert len(list((dest / "thumbs").glob("*.jpg"))) == 2
-    assert page.count('src="data:image/jpeg;base64,') == 2
+    assert page.count('poster="data:image/jpeg;base64,') == 2
     assert 'href="../exp/clips/' in page
     assert not (dest / "clips").exists()  # nothing exported by the report itself
+
+
+def _playwright():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright not installed (pip install -e '.[test]')")
+    return sync_playwright
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
+def test_review_round_trip_in_chromium(report, tmp_path):
+    """Click accept on one event and reject on another, save, and evaluate reads the file."""
+    sync_playwright = _playwright()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"])
+        try:
+            page = browser.new_page(accept_downloads=True)
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(report.as_uri())
+            cards = page.locator("#cm-grid .event")
+            n = cards.count()
+            assert n >= 2
+            # thumbnails: posters of at least 480 px, captions in page text
+            width = page.evaluate("""() => new Promise(ok => { const i = new Image();
+                i.onload = () => ok(i.naturalWidth); i.onerror = () => ok(0);
+                i.src = document.querySelector('video').poster; })""")
+            assert width >= 480
+            assert page.locator("video").first.bounding_box()["width"] >= 480
+            assert "peak frame" in cards.first.locator(".caption").inner_text()
+            # sort by video and filter to one video
+            page.select_option("#cm-sort", "video")
+            names = [c.locator(".name").inner_text() for c in cards.all()]
+            assert names == sorted(names)
+            vid = page.locator("#cm-video option").nth(1).get_attribute("value")
+            page.select_option("#cm-video", vid)
+            visible = [c for c in cards.all() if c.is_visible()]
+            assert 0 < len(visible) < n
+            page.select_option("#cm-video", "")
+            page.select_option("#cm-sort", "score")
+            cards.nth(0).locator("button.accept").click()
+            cards.nth(0).locator("input.note").fill('car, "cut in"')
+            cards.nth(1).locator("button.reject").click()
+            assert "1 accepted, 1 rejected" in page.inner_text("#cm-count")
+            with page.expect_download() as dl:
+                page.click("#cm-save")
+            saved = tmp_path / dl.value.suggested_filename
+            dl.value.save_as(saved)
+            assert errors == []
+        finally:
+            browser.close()
+    import pandas as pd
+
+    assert saved.name == "review.csv"
+    review = pd.read_csv(saved)
+    assert list(review.columns) == ["video_id", "path", "rank", "peak_frame", "start_frame",
+                                    "end_frame", "start_s", "end_s", "eps_peak", "verdict", "note"]
+    assert review["verdict"].tolist() == ["accept", "reject"]
+    assert review["note"].iloc[0] == 'car, "cut in"'
+    manifest = pd.read_parquet(report.parent / "clips" / "manifest.parquet")
+    first = manifest.iloc[0]
+    assert (review["video_id"].iloc[0], review["peak_frame"].iloc[0]) == (first.video_id, first.peak_frame)
+    assert review["start_frame"].iloc[0] == first.start_frame
+    out = report.parent.parent / "out"
+    res = runner.invoke(app, ["evaluate", str(out), "--labels", str(saved), "--json"])
+    assert res.exit_code == 0, res.output
+    assert '"n_positive": %d' % (first.end_frame - first.start_frame + 1) in res.output
