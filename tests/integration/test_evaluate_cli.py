@@ -137,3 +137,48 @@ def test_bad_flags_and_missing_scan(scanned, tmp_path):
     assert evaluate(out, "--labels", tmp_path / "none.csv").exit_code == 2
     r = evaluate(tmp_path, "--labels", lab)
     assert r.exit_code == 1 and "run `cornermine scan` first" in r.output
+
+
+def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned, tmp_path):
+    root, out = scanned
+    try:
+        r = runner.invoke(app, ["normalize", str(out), "--normalize", "quantile", "--clip", "90"])
+        assert r.exit_code == 0, r.output
+        assert "per quantile; " in r.output and "90th percentile -> 1" in r.output
+        meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
+        t = pq.read_table(out / "corpus.parquet", columns=["eps_prime", "eps"]).to_pandas().dropna()
+        q = np.percentile(t["eps_prime"], 90)
+        assert meta["normalize"] == "quantile" and meta["clip"] == 90 and meta["eps_prime_q"] == pytest.approx(q)
+        lo = t["eps_prime"].min()
+        assert np.allclose(t["eps"], np.clip((t["eps_prime"] - lo) / (q - lo), 0, 1))
+        assert (t["eps"] == 1.0).sum() == (t["eps_prime"] >= q).sum() >= 9
+        r = runner.invoke(app, ["export", str(out), "--top", "1", "--dest", str(tmp_path / "x"), "--dry-run"])
+        assert r.exit_code == 0 and "normalised per quantile (90th percentile)" in r.output
+        lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1]},frames\n")
+        r = evaluate(out, "--labels", lab, "--json", "--normalize", "video-quantile", "--clip", "95")
+        assert r.exit_code == 0, r.output
+        assert json.loads(r.output)["normalize"] == "video-quantile (95th percentile)"
+        r = runner.invoke(app, ["normalize", str(out), "--normalize", "video-quantile"])
+        assert r.exit_code == 0 and "90th percentile" in r.output  # --clip kept from last time
+        videos = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])["videos"]
+        assert all("eps_prime_q" in v for v in videos)
+        bad = runner.invoke(app, ["normalize", str(out), "--normalize", "corpus", "--clip", "90"])
+        assert bad.exit_code == 2 and "--clip needs --normalize quantile" in bad.output
+    finally:
+        assert runner.invoke(app, ["normalize", str(out), "--normalize", "corpus"]).exit_code == 0
+
+
+def test_evaluate_reads_the_reports_review_csv(scanned):
+    root, out = scanned
+    meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
+    vid = {v["rel_path"].split("/")[-1]: v["video_id"] for v in meta["videos"]}
+    review = labels_file(root, "video_id,path,rank,peak_frame,start_frame,end_frame,start_s,end_s,"
+                               "eps_peak,verdict,note\n"
+                               f"{vid['a.mp4']},drives/a.mp4,1,33,{EVENT[0]},{EVENT[1]},1.2,1.48,1.0,accept,\n"
+                               f"{vid['b.mp4']},drives/b.mp4,2,20,18,22,0.72,0.88,0.3,reject,\"flicker, no object\"\n",
+                         "review.csv")
+    r = evaluate(out, "--labels", review, "--json")
+    assert r.exit_code == 0, r.output
+    rep = json.loads(r.output)
+    assert rep["labels"]["form"] == "intervals" and rep["n_positive"] == EVENT[1] - EVENT[0] + 1
+    assert rep["auc"] > 0.5
