@@ -29,8 +29,13 @@ log = logging.getLogger(__name__)
 # packet), which floods cron and JSON logs. A broken file is reported once instead:
 # a row in errors.parquet and one log line. Set OPENCV_FFMPEG_LOGLEVEL to see them.
 os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
-if "OPENCV_LOG_LEVEL" not in os.environ and hasattr(cv2, "utils") and hasattr(cv2.utils, "logging"):
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+if "OPENCV_LOG_LEVEL" not in os.environ:
+    # cv2.utils.logging is missing from some builds (4.12); cv2.setLogLevel is in all 4.x.
+    _cv_log = getattr(getattr(cv2, "utils", None), "logging", None)
+    if _cv_log is not None:
+        _cv_log.setLogLevel(_cv_log.LOG_LEVEL_ERROR)
+    else:
+        cv2.setLogLevel(2)  # LOG_LEVEL_ERROR
 
 VIDEO_EXTS = frozenset({".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".ts"})
 IMAGE_EXTS = frozenset({".png", ".jpg", ".jpeg"})
