@@ -1,6 +1,6 @@
 """`cornermine export --format labelstudio|cvat|fiftyone`: each view of the manifest is
-loaded back by its tool's own library (label-studio-sdk, datumaro / the CVAT 1.1 layout,
-fiftyone), and survives copying DEST elsewhere."""
+loaded back by its tool's own library (label-studio-sdk; an XSD of CVAT for video 1.1 and,
+where installed, datumaro; fiftyone), and survives copying DEST elsewhere."""
 
 from __future__ import annotations
 
@@ -70,8 +70,11 @@ def test_labelstudio_tasks_validate_with_label_studio_sdk(export_dir):
 
 
 def test_cvat_xml_is_cvat_for_video_1_1(export_dir):
+    xmlschema = pytest.importorskip("xmlschema")
+    schema = xmlschema.XMLSchema(str(Path(__file__).parents[1] / "data" / "cvat_video_1_1.xsd"))
     m = _manifest(export_dir)
     for r in m.itertuples():
+        schema.validate(str(export_dir / "cvat" / f"{r.name}.xml"))
         root = ET.parse(export_dir / "cvat" / f"{r.name}.xml").getroot()
         assert root.tag == "annotations" and root.findtext("version") == "1.1"
         task = root.find("meta/task")
@@ -92,6 +95,8 @@ def test_cvat_xml_is_cvat_for_video_1_1(export_dir):
 
 
 def test_cvat_xml_loads_in_datumaro(export_dir):
+    # datumaro is what CVAT itself imports annotations with; it pins pandas ~=2.3 and
+    # pyarrow ~=25, so it is not in the test extra: `pip install datumaro` to run this.
     dm = pytest.importorskip("datumaro")
     m = _manifest(export_dir)
     r = m.iloc[0]
