@@ -74,10 +74,12 @@ class Labels:
     form: str
     source: str
     table: pd.DataFrame
+    reviewed: frozenset[str] = frozenset()  # review.csv: every video it lists
 
     @property
     def video_ids(self) -> set[str]:
-        return set(self.table["video_id"])
+        """The videos the labels name (for a review: also those with no accepted event)."""
+        return set(self.table["video_id"]) | self.reviewed
 
 
 def videos_from_meta(meta: dict) -> list[Video]:
@@ -365,7 +367,7 @@ def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) 
         table = _parse_intervals(accepted.reset_index(drop=True),
                                  [ids[i - 1] for i in accepted["_row"]], "frames", name, fps)
         table["row"] = accepted["_row"].to_numpy()
-        return Labels("intervals", str(path), table)
+        return Labels("intervals", str(path), table, frozenset(v for v in ids if v))
     if form == "intervals":
         table = _parse_intervals(df, ids, unit, name, {v.video_id: v for v in videos})
     else:

@@ -177,6 +177,7 @@ def test_review_csv_from_the_report_becomes_interval_labels(tmp_path):
                         f"{'b' * 16},drives/2020/drive1.mp4,3,5,5,5,0.5,0.5,0.4,,\n")
     lab = load_labels(p, VIDEOS)
     assert lab.form == "intervals" and lab.table["row"].tolist() == [1]
+    assert lab.video_ids == {"a" * 16, "b" * 16, "d" * 16}  # --only-labelled keeps rejected ones
     t = video_truth(lab, "a" * 16, np.arange(20), np.arange(20) / 10)
     assert t.events == [(10, 14)] and t.y.sum() == 5
     assert video_truth(lab, "d" * 16, np.arange(60), np.arange(60) / 25).y.sum() == 0
