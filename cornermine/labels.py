@@ -361,15 +361,15 @@ def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) 
         raise LabelError(f"{name}: the labels file has no rows")
     matcher = VideoMatcher(videos, [path.resolve().parent, Path.cwd()])
     ids = _match_rows(df, matcher, name)
+    by_id = {v.video_id: v for v in videos}
     if form == "review":
         accepted = review_intervals(df, name)
-        fps = {v.video_id: v.fps for v in videos}
         table = _parse_intervals(accepted.reset_index(drop=True),
-                                 [ids[i - 1] for i in accepted["_row"]], "frames", name, fps)
+                                 [ids[i - 1] for i in accepted["_row"]], "frames", name, by_id)
         table["row"] = accepted["_row"].to_numpy()
         return Labels("intervals", str(path), table, frozenset(v for v in ids if v))
     if form == "intervals":
-        table = _parse_intervals(df, ids, unit, name, {v.video_id: v for v in videos})
+        table = _parse_intervals(df, ids, unit, name, by_id)
     else:
         if unit is not None:
             log.warning("--unit is ignored for per-frame labels")
