@@ -36,7 +36,7 @@ import cornermine
 from cornermine.api import resolve_models, scan
 from cornermine.config import ScanConfig, config_hash
 from cornermine.pipeline import video_meta
-from cornermine.store import VIDEO_SCHEMA, video_table_path, with_meta, write_table_atomic
+from cornermine.store import FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, video_table_path, with_meta, write_table_atomic
 from cornermine.video import VideoInfo, discover, file_fingerprint, identify
 
 CFG = ScanConfig(segmenter="none", predictor="last", size=(128, 64), history=2)
@@ -60,8 +60,7 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
         "frame": pa.array(np.arange(frames), pa.int64()),
         "time_s": pa.array(np.arange(frames) / 25.0),
     }
-    for name in ("eps_prime", "mse", "mse_blur", "psnr", "rel_frac", "sse_rel", "sse_rel_blur",
-                 "eps_prime_noblur"):
+    for name in FLOAT_SCORE_COLUMNS:
         cols[name] = pa.array(eps, pa.float64(), mask=~valid)
     flat = pa.array(rng.random(frames * cells, dtype=np.float32))
     offsets = pa.array(np.arange(frames + 1, dtype=np.int32) * cells)

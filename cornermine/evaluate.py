@@ -33,7 +33,7 @@ from .labels import Labels, load_labels, video_truth, videos_from_meta
 from .normalize import (
     DEFAULT_CLIP, QUANTILE_MODES, check_mode, corpus_meta, normalize_name, smooth_eps_prime,
 )
-from .score import minmax_normalize, quantile_normalize
+from .score import minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize
 from .store import CORPUS_FILE
 
 log = logging.getLogger(__name__)
@@ -46,6 +46,7 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("mask + blur", "sse_rel_blur"),
     ("mask + row weight", "eps_prime_noblur"),
     ("full eps (mask + row weight + blur)", "eps_prime"),
+    ("full eps, exposure change removed", "eps_prime_exposure"),
 )
 ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is configured
 
@@ -135,8 +136,9 @@ def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str, clip: floa
                     ) -> np.ndarray:
     """Normalise (N,) values as ``cornermine normalize --normalize MODE`` does: min-max
     over all of them (``corpus``) or within each ``video`` group (``video``); the
-    quantile modes map the ``clip``-th percentile to 1 and clip above. NaN stays
-    NaN. video: (N,) group keys."""
+    quantile modes map the ``clip``-th percentile to 1 and clip above; ``robust``
+    standardises each group by its median and robust sigma, then min-max over all.
+    NaN stays NaN. video: (N,) group keys."""
     v = np.asarray(values, dtype=np.float64)
     check_mode(mode)
     scale = quantile_normalize if mode in QUANTILE_MODES else minmax_normalize
@@ -145,8 +147,11 @@ def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str, clip: floa
     out = np.empty_like(v)
     for key in pd.unique(video):
         sel = video == key
-        out[sel] = scale(v[sel], *_finite_range(v[sel], clip if mode == "video-quantile" else None))
-    return out
+        if mode == "robust":
+            out[sel] = robust_standardize(v[sel], *robust_center_scale(v[sel]))
+        else:
+            out[sel] = scale(v[sel], *_finite_range(v[sel], clip if mode == "video-quantile" else None))
+    return minmax_normalize(out, *_finite_range(out)) if mode == "robust" else out
 
 
 def _finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float]:
@@ -254,9 +259,13 @@ def load_frames(out: Path, only: set[str] | None = None) -> tuple[pd.DataFrame, 
     """The corpus' per-frame score columns, sorted by video then frame, and its metadata."""
     path = Path(out) / CORPUS_FILE
     meta = corpus_meta(out)
-    cols = ["video_id", "frame", "time_s", *dict.fromkeys(c for _, c in ABLATIONS)]
+    wanted = ["video_id", "frame", "time_s", *dict.fromkeys(c for _, c in ABLATIONS)]
+    names = pq.read_schema(path).names
     filters = [("video_id", "in", sorted(only))] if only else None
-    df = pq.read_table(path, columns=cols, filters=filters).to_pandas()
+    df = pq.read_table(path, columns=[c for c in wanted if c in names], filters=filters).to_pandas()
+    for c in wanted:  # a corpus built by an older version lacks later ablation columns
+        if c not in df:
+            df[c] = np.nan
     order = {v["video_id"]: i for i, v in enumerate(meta.get("videos", []))}
     df["_v"] = df["video_id"].map(order)
     df = df.sort_values(["_v", "frame"], kind="stable").drop(columns="_v").reset_index(drop=True)
@@ -310,11 +319,20 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
         raw = smooth_by_video(df, column, smooth) if smooth > 0 else df[column].to_numpy(np.float64)
         return Scored(name, column, smooth, minmax_by_video(raw, video, cfg.normalize, cfg.clip))
 
-    main_name = ABLATIONS[-1][0] if cfg.smooth == 0 else f"full eps, smoothed {cfg.smooth:g} s"
+    paper = dict((c, n) for n, c in ABLATIONS)["eps_prime"]
+    main_name = paper if cfg.smooth == 0 else f"full eps, smoothed {cfg.smooth:g} s"
     main = make(main_name, "eps_prime", cfg.smooth)
     if not cfg.ablate:
         return [main]
-    rows = [main if (c == "eps_prime" and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ABLATIONS]
+    scored = np.isfinite(df["eps_prime"].to_numpy(np.float64))
+    ablations = []
+    for n, c in ABLATIONS:
+        if not np.isfinite(df[c].to_numpy(np.float64)[scored]).all():
+            log.warning("ablation %r left out: column %s is missing for videos scanned by an "
+                        "older cornermine (rescan them to add it)", n, c)
+            continue
+        ablations.append((n, c))
+    rows = [main if (c == "eps_prime" and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ablations]
     s = cfg.smooth or float(meta.get("smooth") or 0.0) or ABLATE_SMOOTH_S
     rows.append(main if s == cfg.smooth else make(f"full eps, smoothed {s:g} s", "eps_prime", s))
     return [main] + rows

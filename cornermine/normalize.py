@@ -6,6 +6,10 @@ configuration, and writes ``corpus.parquet`` in two streaming passes: one for
 the extremes, one to write. The arithmetic is :func:`score.minmax_normalize`.
 
 With ``normalize="video"`` the extremes are taken within each video instead.
+With ``normalize="robust"`` each video's eps' is first standardised by its own
+median and robust sigma (how unusual a frame is *for its video*), then min-max
+mapped to [0, 1] over the corpus: clips of different cameras, weather and
+speeds then rank by surprise rather than by their baseline error.
 ``"quantile"`` (corpus-wide) and ``"video-quantile"`` (per video) replace the
 maximum by the ``clip``-th percentile of eps' and clip above it
 (:func:`score.quantile_normalize`), so one extreme clip no longer squeezes
@@ -32,16 +36,20 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import NON_SCORING_FIELDS
 from .errors import EmptyCorpus, LegacyLayoutError, StoreError, UsageError
-from .score import causal_moving_average, minmax_normalize, quantile_normalize, streaming_percentile
+from .score import (
+    causal_moving_average, minmax_normalize, quantile_normalize, robust_center_scale,
+    robust_standardize, streaming_percentile,
+)
 from .store import (
-    CORPUS_FILE, VIDEO_SCHEMA, check_video_table, read_meta, tables_digest, video_tables,
+    CORPUS_FILE, VIDEO_SCHEMA, check_video_table, read_meta, read_video_table, tables_digest,
+    video_tables,
     with_meta, write_batches_atomic,
 )
 from .video import content_id
 
 log = logging.getLogger(__name__)
 
-NORMALIZE_MODES = ("corpus", "video", "quantile", "video-quantile")
+NORMALIZE_MODES = ("corpus", "video", "quantile", "video-quantile", "robust")
 QUANTILE_MODES = ("quantile", "video-quantile")
 DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 
@@ -63,6 +71,12 @@ class Extremes:
     n_frames: int
     smooth_lo: float = np.nan
     smooth_hi: float = np.nan
+    # normalize="robust": the video's median and robust sigma of eps' (and of the smoothed
+    # eps'); lo/hi (smooth_lo/hi) are then the extremes of the standardised values.
+    center: float = np.nan
+    scale: float = np.nan
+    smooth_center: float = np.nan
+    smooth_scale: float = np.nan
 
 
 def _minmax(arr: pa.Array | pa.ChunkedArray) -> tuple[float, float]:
@@ -129,19 +143,34 @@ def _np(col: pa.ChunkedArray) -> np.ndarray:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
 
 
-def table_extremes(path: Path, smooth: float = 0.0) -> Extremes:
-    """Extremes of one video table; with ``smooth`` > 0 s also of its smoothed eps'."""
+def _nan_range(v: np.ndarray) -> tuple[float, float]:
+    return (float(np.nanmin(v)), float(np.nanmax(v))) if np.isfinite(v).any() else (np.nan, np.nan)
+
+
+def table_extremes(path: Path, smooth: float = 0.0, robust: bool = False) -> Extremes:
+    """Extremes of one video table; with ``smooth`` > 0 s also of its smoothed eps'.
+
+    With ``robust`` the frame extremes are those of eps' standardised by the
+    video's own median and robust sigma (:func:`score.robust_center_scale`);
+    patch extremes stay those of the raw patch eps'.
+    """
     cols = ["eps_prime", "patch_eps_prime"] + (["time_s"] if smooth > 0 else [])
     t = pq.read_table(path, columns=cols)
-    lo, hi = _minmax(t["eps_prime"])
     plo, phi = _minmax(pc.list_flatten(t["patch_eps_prime"]))
-    slo = shi = np.nan
-    if smooth > 0:
-        s = smooth_eps_prime(_np(t["eps_prime"]), _np(t["time_s"]), smooth)
-        if np.isfinite(s).any():
-            slo, shi = float(np.nanmin(s)), float(np.nanmax(s))
     n = t.num_rows - t["eps_prime"].null_count
-    return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
+    raw = _np(t["eps_prime"])
+    smoothed = smooth_eps_prime(raw, _np(t["time_s"]), smooth) if smooth > 0 else None
+    if not robust:
+        lo, hi = _minmax(t["eps_prime"])
+        slo, shi = _nan_range(smoothed) if smoothed is not None else (np.nan, np.nan)
+        return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
+    c, s = robust_center_scale(raw)
+    lo, hi = _nan_range(robust_standardize(raw, c, s))
+    sc = ss = slo = shi = np.nan
+    if smoothed is not None:
+        sc, ss = robust_center_scale(smoothed)
+        slo, shi = _nan_range(robust_standardize(smoothed, sc, ss))
+    return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi, c, s, sc, ss)
 
 
 def fold_extremes(parts: list[Extremes]) -> Extremes:
@@ -151,10 +180,6 @@ def fold_extremes(parts: list[Extremes]) -> Extremes:
     slo, shi = combine_extremes([(e.smooth_lo, e.smooth_hi) for e in parts])
     return Extremes(lo, hi, plo, phi, sum(e.n_scored for e in parts),
                     sum(e.n_frames for e in parts), slo, shi)
-
-
-def corpus_extremes(tables: list[Path], smooth: float = 0.0) -> Extremes:
-    return fold_extremes([table_extremes(p, smooth) for p in tables])
 
 
 def column_chunks(tables: list[Path], column: str, smooth: float = 0.0):
@@ -187,14 +212,17 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
     return CORPUS_SCHEMA.append(pa.field("eps_smooth", pa.float64())) if smooth > 0 else CORPUS_SCHEMA
 
 
-def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: bool = False
-                    ) -> pa.Table:
+def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: bool = False,
+                    own: Extremes | None = None) -> pa.Table:
     """Append ``eps`` and ``patch_eps`` (and ``eps_smooth`` when ``smooth`` > 0 s) to one
     video table, min-max normalised by ``ext``; with ``clip`` values above ``ext``'s
-    upper ends (the percentiles of the quantile modes) become 1."""
+    upper ends (the percentiles of the quantile modes) become 1. With ``own`` (the
+    video's robust :class:`Extremes`), eps' is first standardised by the video's
+    median and robust sigma."""
     scale = quantile_normalize if clip else minmax_normalize
     eps_prime = _np(table["eps_prime"])
-    eps = scale(eps_prime, ext.lo, ext.hi)
+    level = eps_prime if own is None else robust_standardize(eps_prime, own.center, own.scale)
+    eps = scale(level, ext.lo, ext.hi)
     patches = table["patch_eps_prime"].combine_chunks()
     flat = np.asarray(patches.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
     flat_eps = scale(flat, ext.patch_lo, ext.patch_hi).astype(np.float32)
@@ -204,6 +232,8 @@ def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: b
     table = table.append_column("eps", eps_arr).append_column("patch_eps", patch_eps)
     if smooth > 0:
         s = smooth_eps_prime(eps_prime, _np(table["time_s"]), smooth)
+        if own is not None:
+            s = robust_standardize(s, own.smooth_center, own.smooth_scale)
         s = scale(s, ext.smooth_lo, ext.smooth_hi)
         table = table.append_column("eps_smooth", pa.array(s, pa.float64(), from_pandas=True))
     return table
@@ -282,13 +312,14 @@ def _cache(current: dict) -> dict[str, dict]:
     return {c["table"]: c for c in current.get("table_cache", [])}
 
 
-def _table_meta(p: Path, cached: dict | None) -> dict:
-    """The cached metadata subset of one table: from the last corpus' record
-    while the table's stats are unchanged (committed tables are immutable),
-    else read and checked (:func:`store.check_video_table`)."""
+def _table_meta(p: Path, *cached: dict | None) -> dict:
+    """The metadata subset of one table: from a record (the last corpus', or an
+    inventory of this run) whose stats still match (committed tables are
+    immutable), else read and checked (:func:`store.check_video_table`)."""
     st = p.stat()
-    if cached and cached["stat"] == [st.st_size, st.st_mtime_ns] and "fingerprint" in cached["meta"]:
-        return cached["meta"]
+    for c in cached:
+        if c and c["stat"] == [st.st_size, st.st_mtime_ns] and "fingerprint" in c["meta"]:
+            return c["meta"]
     full = check_video_table(p)
     return {k: full[k] for k in _CACHED_META_KEYS}
 
@@ -305,23 +336,31 @@ def check_identity(out: Path, metas: list[dict], tables: list[Path]) -> None:
             "them by content, keeps every row and runs no model")
 
 
-def inventory(out: Path) -> dict[str, dict]:
+def inventory(out: Path, records: dict[str, dict] | None = None) -> dict[str, dict]:
     """video_id -> checked metadata subset (path, rel_path, kind, source,
     config_hash, fingerprint) of every table in ``OUT/scores``.
 
     Reads only the footers of tables added or rewritten since the last corpus
     build. StoreError names a foreign or malformed file; LegacyLayoutError
-    asks for ``cornermine migrate``.
+    asks for ``cornermine migrate``. ``records``, if a dict, receives a record
+    per table (name -> stat and metadata) that :func:`build_corpus` can reuse.
     """
     out = Path(out)
     tables = video_tables(out)
     cache = _cache(_current_meta(out))
-    metas = [_table_meta(p, cache.get(p.name)) for p in tables]
+    metas = []
+    for p in tables:
+        meta = _table_meta(p, cache.get(p.name))
+        metas.append(meta)
+        if records is not None:
+            st = p.stat()
+            records[p.name] = {"stat": [st.st_size, st.st_mtime_ns], "meta": meta}
     check_identity(out, metas, tables)
     return {m["video_id"]: m for m in metas}
 
 
-def table_facts(tables: list[Path], current: dict, smooth: float) -> tuple[list[dict], list[Extremes], list[dict]]:
+def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool = False,
+                known: dict[str, dict] | None = None) -> tuple[list[dict], list[Extremes], list[dict]]:
     """(metadata subset, extremes, cache records) of every video table.
 
     Committed tables are immutable (a rescan replaces the file), so a table
@@ -329,17 +368,20 @@ def table_facts(tables: list[Path], current: dict, smooth: float) -> tuple[list[
     adding one video to 10,000 reads one table here, not 10,000.
     """
     cache = _cache(current)
-    same_smooth = current.get("smooth") == smooth
+    # Cached extremes hold for the same smoothing and the same kind (raw or robust).
+    same_kind = (current.get("smooth") == smooth
+                 and (current.get("normalize") == "robust") == robust)
+    width = len(dataclasses.fields(Extremes))
     metas, per, records = [], [], []
     for p in tables:
         st = p.stat()
         stat = [st.st_size, st.st_mtime_ns]
         c = cache.get(p.name)
-        meta = _table_meta(p, c)
-        if c and same_smooth and c["stat"] == stat:
+        meta = _table_meta(p, c, (known or {}).get(p.name))
+        if c and same_kind and c["stat"] == stat and len(c["extremes"]) == width:
             ext = Extremes(*c["extremes"])
         else:
-            ext = table_extremes(p, smooth)
+            ext = table_extremes(p, smooth, robust)
         metas.append(meta)
         per.append(ext)
         records.append({"table": p.name, "stat": stat, "meta": meta,
@@ -362,12 +404,16 @@ def corpus_meta(out: Path) -> dict:
 
 
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
-                 normalize: str | None = None, clip: float | None = None) -> dict:
+                 normalize: str | None = None, clip: float | None = None,
+                 known: dict[str, dict] | None = None) -> dict:
     """Rebuild ``OUT/corpus.parquet`` from the stored per-video tables.
 
     ``normalize``: ``"corpus"`` (min-max over every scored frame, the paper's
     offline mode), ``"video"`` (min-max within each video), or ``"quantile"`` /
-    ``"video-quantile"`` (the ``clip``-th percentile maps to 1); ``smooth``: seconds
+    ``"video-quantile"`` (the ``clip``-th percentile maps to 1), or ``"robust"`` (each
+    video standardised by its median and robust sigma, then min-max over the
+    corpus); ``known``: table records from :func:`inventory` of the same run, so
+    footers already checked are not read again; ``smooth``: seconds
     of causal moving average of eps' for the ``eps_smooth`` column (0 = none).
     None keeps the setting described in :func:`resolve_settings`.
 
@@ -386,7 +432,7 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}")
     if not force and current.get("inputs_digest") == digest:
         return current
-    metas, per, cache = table_facts(tables, current, smooth)
+    metas, per, cache = table_facts(tables, current, smooth, robust=mode == "robust", known=known)
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     ext = fold_extremes(per)
@@ -404,6 +450,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
             v = {**v, **_extremes_meta(per[i], smooth)}
         if mode == "video-quantile":
             v.update(_quantile_meta(scale_per[i], smooth))
+        if mode == "robust":
+            v.update(eps_prime_median=per[i].center, eps_prime_sigma=per[i].scale)
         videos.append(v)
     meta = {
         "cornermine_version": __version__, "normalize": mode, "clip": clip, "smooth": smooth,
@@ -420,10 +468,11 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
 
     def batches():
         for i in order:
-            t = pq.read_table(tables[i], schema=VIDEO_SCHEMA)
+            t = read_video_table(tables[i])
             by_video = mode in ("video", "video-quantile")
             yield normalize_table(t, scale_per[i] if by_video else scale_ext, smooth,
-                                  clip=mode in QUANTILE_MODES)
+                                  clip=mode in QUANTILE_MODES,
+                                  own=per[i] if mode == "robust" else None)
 
     write_batches_atomic(with_meta(schema, meta), batches(), out / CORPUS_FILE)
     return meta

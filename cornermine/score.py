@@ -98,7 +98,9 @@ class FrameScores:
     sse_rel: (N,) sum of unblurred e^2 over relevant pixels (mask only).
     sse_rel_blur: (N,) the same on blurred frames (mask and blur, no row weight).
     eps_prime_noblur: (N,) eq. 6 without blur (mask and row weight).
-    The last three exist so that ablations can be recomputed without a model.
+    eps_prime_exposure: (N,) eq. 6 after removing a global gain and offset between
+    the blurred prediction and frame (:func:`exposure_corrected_error`).
+    The last four exist so that ablations can be recomputed without a model.
     """
 
     eps_prime: np.ndarray
@@ -110,6 +112,42 @@ class FrameScores:
     sse_rel: np.ndarray
     sse_rel_blur: np.ndarray
     eps_prime_noblur: np.ndarray
+    eps_prime_exposure: np.ndarray
+
+
+GAIN_LIMITS = (1 / 3, 3.0)  # a fitted gain outside this range is not an exposure change
+
+
+def fit_gain_offset(predicted: np.ndarray, actual: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame least-squares gain a and offset b such that a * predicted + b ~ actual.
+
+    predicted, actual: (N, H, W) grey values. Returns (N,) a and (N,) b, float64:
+    a = cov(x_hat, x) / var(x_hat), b = mean(x) - a * mean(x_hat), with a clipped to
+    GAIN_LIMITS (and 1 where the prediction is flat), so that a frame that is mostly a
+    new object is not explained away by an absurd gain.
+    """
+    n = predicted.shape[0]
+    p = np.asarray(predicted, dtype=np.float64).reshape(n, -1)
+    x = np.asarray(actual, dtype=np.float64).reshape(n, -1)
+    pm, xm = p.mean(axis=1), x.mean(axis=1)
+    var = ((p - pm[:, None]) ** 2).mean(axis=1)
+    cov = ((p - pm[:, None]) * (x - xm[:, None])).mean(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.where(var > 1e-12, cov / np.where(var > 1e-12, var, 1.0), 1.0)
+    a = np.clip(a, *GAIN_LIMITS)
+    return a, xm - a * pm
+
+
+def exposure_corrected_error(predicted: np.ndarray, actual: np.ndarray) -> np.ndarray:
+    """e_t after removing a global exposure change: a * x_hat + b - x, (N, H, W) float64.
+
+    A uniform brightness or contrast change between prediction and frame (tunnel
+    exit, flare, auto-exposure) then gives no error; a new object still does,
+    since one gain and offset cannot explain a local change.
+    """
+    a, b = fit_gain_offset(predicted, actual)
+    p = np.asarray(predicted, dtype=np.float64)
+    return a[:, None, None] * p + b[:, None, None] - np.asarray(actual, dtype=np.float64)
 
 
 def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray,
@@ -127,7 +165,9 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     n, h, w = act.shape
     weights = row_weights(h)[None, :, None]
     err = (pred - act).astype(np.float64)  # eq. 2
-    err_blur = (blur(pred, blur_kernel) - blur(act, blur_kernel)).astype(np.float64)
+    pred_blur, act_blur = blur(pred, blur_kernel), blur(act, blur_kernel)
+    err_blur = (pred_blur - act_blur).astype(np.float64)
+    err_exposure = exposure_corrected_error(pred_blur, act_blur)
     sq, sq_blur = err * err, err_blur * err_blur
     rel_sq, rel_sq_blur = sq * relevant, sq_blur * relevant  # eq. 5, squared
     weighted = rel_sq_blur * weights
@@ -142,6 +182,7 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
         sse_rel=rel_sq.sum(axis=(1, 2)),
         sse_rel_blur=rel_sq_blur.sum(axis=(1, 2)),
         eps_prime_noblur=(rel_sq * weights).sum(axis=(1, 2)),
+        eps_prime_exposure=(err_exposure * err_exposure * relevant * weights).sum(axis=(1, 2)),
     )
 
 
@@ -220,6 +261,33 @@ def streaming_percentile(chunks, q: float) -> float:
     k1 = min(k0 + 1, n - 1)
     v0, v1 = kth_values(chunks, (k0, k1))
     return v0 + (v1 - v0) * (pos - k0)
+MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution times this is its standard deviation
+MEAN_AD_TO_SIGMA = 1.2533  # the same for the mean absolute deviation, sqrt(pi / 2)
+
+
+def robust_center_scale(values: np.ndarray) -> tuple[float, float]:
+    """(median, robust sigma) of the finite values; NaN, NaN when there are none.
+
+    sigma = 1.4826 * MAD; when more than half the values are equal (MAD 0) it falls
+    back to 1.2533 * mean absolute deviation, and to 1 when all are equal, so that
+    standardising never divides by zero.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return np.nan, np.nan
+    med = float(np.median(v))
+    dev = np.abs(v - med)
+    scale = MAD_TO_SIGMA * float(np.median(dev))
+    if scale <= 0:
+        scale = MEAN_AD_TO_SIGMA * float(dev.mean())
+    return med, scale if scale > 0 else 1.0
+
+
+def robust_standardize(values: np.ndarray, center: float, scale: float) -> np.ndarray:
+    """(v - center) / scale: how many robust sigmas above its video's typical level
+    each frame lies. NaN stays NaN."""
+    return (np.asarray(values, dtype=np.float64) - center) / scale
 
 
 def causal_moving_average(values: np.ndarray, window: int) -> np.ndarray:

@@ -53,8 +53,11 @@ RUNS_FILE = "runs.jsonl"
 
 FLOAT_SCORE_COLUMNS = (
     "eps_prime", "mse", "mse_blur", "psnr", "rel_frac",
-    "sse_rel", "sse_rel_blur", "eps_prime_noblur",
+    "sse_rel", "sse_rel_blur", "eps_prime_noblur", "eps_prime_exposure",
 )
+# Ablation columns added after cornermine 0.1. A table written without them stays
+# valid: readers (read_video_table) give them nulls until the video is rescanned.
+LATER_COLUMNS = ("eps_prime_exposure",)
 
 VIDEO_SCHEMA = pa.schema(
     [
@@ -205,7 +208,7 @@ def finalize_video(out: Path, video_id: str, meta: dict) -> Path:
 
     def batches() -> Iterator[pa.Table]:
         for p in parts:
-            yield pq.read_table(p, schema=VIDEO_SCHEMA)
+            yield read_video_table(p)
 
     path = video_table_path(out, video_id)
     write_batches_atomic(schema, batches(), path)
@@ -215,6 +218,28 @@ def finalize_video(out: Path, video_id: str, meta: dict) -> Path:
 
 _REQUIRED_META = ("video_id", "path", "rel_path", "kind", "fingerprint", "config_hash", "source",
                   "patch_grid", "config")
+
+
+def known_schema(schema: pa.Schema) -> bool:
+    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS."""
+    lacking = [n for n in LATER_COLUMNS if n not in schema.names]
+    expected = VIDEO_SCHEMA
+    for name in lacking:
+        expected = expected.remove(expected.get_field_index(name))
+    return schema.remove_metadata().equals(expected)
+
+
+def conform(table: pa.Table) -> pa.Table:
+    """A video table (or part of one) with VIDEO_SCHEMA's columns, in its order:
+    LATER_COLUMNS that an older version did not write become nulls."""
+    cols = [table.column(f.name) if f.name in table.column_names
+            else pa.nulls(table.num_rows, f.type) for f in VIDEO_SCHEMA]
+    return pa.Table.from_arrays(cols, schema=VIDEO_SCHEMA)
+
+
+def read_video_table(path: Path) -> pa.Table:
+    """A whole video table (or part) conformed to VIDEO_SCHEMA (see :func:`conform`)."""
+    return conform(pq.read_table(path))
 
 
 def check_video_table(path: Path) -> dict:
@@ -233,7 +258,7 @@ def check_video_table(path: Path) -> dict:
         schema = pq.read_schema(path).remove_metadata()
     except StoreError as exc:
         raise foreign(str(exc).removeprefix(f"{path} ")) from None
-    if not schema.equals(VIDEO_SCHEMA):
+    if not known_schema(schema):
         raise foreign("its columns differ from cornermine's")
     missing = [k for k in _REQUIRED_META if k not in meta]
     if missing:
@@ -252,7 +277,7 @@ def rewrite_table(src: Path, dest: Path, **meta_updates) -> Path:
 
     def batches() -> Iterator[pa.Table]:
         for i in range(source.num_row_groups):
-            t = source.read_row_group(i).replace_schema_metadata(None)
+            t = conform(source.read_row_group(i))
             for name, value in constant.items():
                 t = t.set_column(VIDEO_SCHEMA.get_field_index(name), name,
                                  pa.array([value] * t.num_rows, pa.string()))

@@ -12,8 +12,7 @@ import typer
 
 from ..evaluate import EvalConfig, EvalReport, evaluate
 from ..normalize import DEFAULT_CLIP
-from .common import handle_errors
-from .normalize import Mode
+from .common import NormalizeMode, handle_errors
 
 
 class Unit(str, Enum):
@@ -62,9 +61,11 @@ def evaluate_cli(
     out: Path = typer.Argument(..., help="Output folder of a scan."),
     labels: Path = typer.Option(..., "--labels", "-l", help="Labels: CSV or Parquet, intervals or per frame."),
     unit: Optional[Unit] = typer.Option(None, help="Unit of start/end when the labels have no unit column."),
-    normalize: Mode = typer.Option(Mode.corpus, "--normalize",
-                                   help="Min-max over the whole corpus (the paper's offline mode) or per "
-                                        "video; quantile / video-quantile: the --clip percentile maps to 1."),
+    normalize: NormalizeMode = typer.Option(
+        NormalizeMode.corpus, "--normalize",
+        help="Min-max over the whole corpus (the paper's offline mode) or per video; robust: "
+             "per-video median/MAD standardisation, then min-max; quantile / video-quantile: "
+             "the --clip percentile maps to 1."),
     clip: float = typer.Option(DEFAULT_CLIP, "--clip", help="Percentile that the quantile modes map to 1."),
     smooth: float = typer.Option(0.0, help="Score by a causal moving average of eps' over this many seconds."),
     theta: Optional[float] = typer.Option(None, help="Report FAR and FRR at this threshold on eps."),

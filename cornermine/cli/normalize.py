@@ -2,21 +2,13 @@
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 from typing import Optional
 
 import typer
 
 from ..api import normalize as api_normalize
-from .common import handle_errors
-
-
-class Mode(str, Enum):
-    corpus = "corpus"
-    video = "video"
-    quantile = "quantile"
-    video_quantile = "video-quantile"
+from .common import NormalizeMode, handle_errors
 
 
 @handle_errors
@@ -25,9 +17,11 @@ def normalize_cli(
     smooth: Optional[float] = typer.Option(
         None, help="Add eps_smooth: causal moving average of eps' over this many seconds, "
                    "0 = none  [default: the scan's --smooth, else the corpus' last setting]"),
-    normalize: Optional[Mode] = typer.Option(
+    normalize: Optional[NormalizeMode] = typer.Option(
         None, "--normalize", help="Min-max over the whole corpus (the paper's offline mode) or "
-                                  "within each video; quantile / video-quantile: the --clip "
+                                  "within each video; robust: each video standardised by its "
+                                  "median and MAD, then min-max over the corpus (ranks mixed "
+                                  "archives by surprise, not by scene); quantile / video-quantile: the --clip "
                                   "percentile maps to 1, clipped above  [default: the corpus' "
                                   "last setting, else corpus]"),
     clip: Optional[float] = typer.Option(

@@ -95,7 +95,8 @@ def test_per_frame_labels_ablate_smooth_video_and_plots(scanned):
     assert "normalize: video" in r.output and "score: eps_smooth" in r.output
     for name in ("D_MSE [mse]", "D_MSE, blurred [mse_blur]", "mask only [sse_rel]",
                  "mask + blur [sse_rel_blur]", "mask + row weight [eps_prime_noblur]",
-                 "full eps (mask + row weight + blur) [eps_prime]", "full eps, smoothed 0.2 s"):
+                 "full eps (mask + row weight + blur) [eps_prime]",
+                 "full eps, exposure change removed [eps_prime_exposure]", "full eps, smoothed 0.2 s"):
         assert name in r.output
     assert "48 evaluated in 1 video(s)" in r.output
     pngs = sorted(x.name for x in (root / "plots").iterdir())

@@ -416,3 +416,28 @@ def test_a_file_declaring_1000_fps_is_accepted(tmp_path):
     if info.fps != 1000:
         pytest.skip(f"the encoder stored {info.fps} fps, not 1000")
     assert info.fps == 1000
+
+
+def test_tables_without_a_later_ablation_column_stay_valid(tmp_path):
+    """A table from before eps_prime_exposure existed (e.g. migrated from 0.1) is read
+    with nulls there; evaluate --ablate leaves that row out and says why."""
+    vids = tmp_path / "vids"
+    make_video(vids / "a.mp4", N, seed=1)
+    make_video(vids / "b.mp4", N, seed=2)
+    out = tmp_path / "out"
+    _scan(vids, "--out", out)
+    table = sorted((out / "scores").glob("*.parquet"))[0]
+    t = pq.read_table(table)
+    pq.write_table(t.drop_columns(["eps_prime_exposure"]), table)
+    r = invoke(["normalize", out])
+    assert r.exit_code == 0, r.output
+    corpus = pq.read_table(out / "corpus.parquet").to_pandas()
+    old = corpus["video_id"] == table.stem
+    assert corpus.loc[old, "eps_prime_exposure"].isna().all()
+    assert corpus.loc[~old & corpus["eps_prime"].notna(), "eps_prime_exposure"].notna().all()
+    labels = tmp_path / "labels.csv"
+    labels.write_text("path,start,end,unit\na.mp4,10,14,frames\n")
+    r = invoke(["evaluate", out, "--labels", labels, "--ablate"])
+    assert r.exit_code == 0, r.output
+    assert "[eps_prime_exposure]" not in r.stdout and "rescan them to add it" in r.stderr
+    assert "[eps_prime_noblur]" in r.stdout

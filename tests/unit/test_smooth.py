@@ -7,7 +7,7 @@ import pytest
 
 from cornermine.normalize import build_corpus, smooth_eps_prime, smooth_window
 from cornermine.video import content_id
-from cornermine.store import VIDEO_SCHEMA, read_meta, video_table_path, with_meta, write_table_atomic
+from cornermine.store import FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, read_meta, video_table_path, with_meta, write_table_atomic
 
 
 def test_window_from_timestamps():
@@ -36,8 +36,7 @@ def _table(out, vid, eps_prime, fps=10.0, config=None):
     mask = np.isnan(eps_prime)
     cols = {"video_id": [vid] * n, "path": [f"/v/{vid}.mp4"] * n, "frame": np.arange(n),
             "time_s": np.arange(n) / fps}
-    for c in ("eps_prime", "mse", "mse_blur", "psnr", "rel_frac", "sse_rel", "sse_rel_blur",
-              "eps_prime_noblur"):
+    for c in FLOAT_SCORE_COLUMNS:
         cols[c] = pa.array(np.asarray(eps_prime, float), mask=mask)
     cols["patch_eps_prime"] = pa.array([None if m else [float(e)] for m, e in zip(mask, eps_prime)],
                                        pa.list_(pa.float32()))
@@ -97,3 +96,23 @@ def test_bad_settings(tmp_path):
         build_corpus(tmp_path, normalize="frame")
     with pytest.raises(UsageError):
         build_corpus(tmp_path, smooth=-1.0)
+
+
+def test_corpus_robust_normalisation(tmp_path):
+    # a: nan 1 2 3 4 100 (median 3, sigma 1.4826); b: nan 10 20 30 (median 20, sigma 14.826)
+    _table(tmp_path, "a", [np.nan, 1.0, 2.0, 3.0, 4.0, 100.0])
+    _table(tmp_path, "b", [np.nan, 10.0, 20.0, 30.0])
+    meta = build_corpus(tmp_path, normalize="robust")
+    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    z = np.array([-2, -1, 0, 1, 97]) / 1.4826
+    zb = np.array([-10, 0, 10]) / 14.826
+    lo, hi = z.min(), z.max()
+    expected = np.concatenate([[np.nan], (z - lo) / (hi - lo), [np.nan], (zb - lo) / (hi - lo)])
+    np.testing.assert_allclose(corpus["eps"], expected)
+    assert meta["normalize"] == "robust"
+    assert [v["eps_prime_median"] for v in meta["videos"]] == [3.0, 20.0]
+    assert meta["videos"][1]["eps_prime_sigma"] == pytest.approx(14.826)
+    # Robust extremes are not mistaken for raw ones when the mode changes back.
+    build_corpus(tmp_path, normalize="corpus")
+    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    assert corpus["eps"].max() == 1.0 and corpus["eps"].iloc[5] == 1.0
