@@ -181,7 +181,8 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
     from .executors import EXECUTORS
 
     sweep_temporaries(out)
-    tables = inventory(out)  # foreign, malformed or legacy tables stop us here
+    checked: dict[str, dict] = {}
+    tables = inventory(out, checked)  # foreign, malformed or legacy tables stop us here
     for root, why in found.skipped_roots:
         log.warning("root %s %s: nothing below it is pruned or considered gone", root, why,
                     extra={"event": "root_skipped"})
@@ -214,7 +215,7 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
         _save_state(out, planner, fate, found, prune, summary)
     summary.videos_failed = len(summary.failures)
     # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
-    summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None)
+    summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked)
     summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
 
 

@@ -101,13 +101,19 @@ def with_meta(schema: pa.Schema, meta: dict) -> pa.Schema:
 
 def read_meta(path: Path) -> dict:
     """The cornermine metadata of a Parquet file (reads only the footer)."""
+    return _read_footer(path)[0]
+
+
+def _read_footer(path: Path) -> tuple[dict, pa.Schema]:
+    """(cornermine metadata, schema without metadata) from one read of the footer."""
     try:
-        md = pq.read_schema(path).metadata or {}
+        schema = pq.read_schema(path)
     except (OSError, pa.ArrowInvalid) as exc:
         raise StoreError(f"{path} is not a readable Parquet table: {exc}") from None
+    md = schema.metadata or {}
     if META_KEY not in md:
         raise StoreError(f"{path} has no cornermine metadata")
-    return json.loads(md[META_KEY])
+    return json.loads(md[META_KEY]), schema.remove_metadata()
 
 
 def _fsync_dir(path: Path) -> None:
@@ -254,8 +260,7 @@ def check_video_table(path: Path) -> dict:
                           f"{path.parent} (cornermine never deletes files it did not write)")
 
     try:
-        meta = read_meta(path)
-        schema = pq.read_schema(path).remove_metadata()
+        meta, schema = _read_footer(path)
     except StoreError as exc:
         raise foreign(str(exc).removeprefix(f"{path} ")) from None
     if not known_schema(schema):
