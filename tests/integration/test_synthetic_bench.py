@@ -57,7 +57,8 @@ def test_tiny_benchmark_is_complete_and_deterministic(sources, tmp_path):
     a = run(bench, sources, tmp_path / "a", seed=5)
     rows = a.report["ablation"]
     assert [r["column"] for r in rows] == ["mse", "mse_blur", "sse_rel", "sse_rel_blur",
-                                           "eps_prime_noblur", "eps_prime", "eps_prime"]
+                                           "eps_prime_noblur", "eps_prime", "eps_prime_exposure",
+                                           "eps_prime"]
     assert all(0.0 <= r["auc"] <= 1.0 for r in rows)
     assert a.n_clips == 2 and a.report["normalize"] == "corpus"
     inserted = list(csv.DictReader(open(tmp_path / "a" / "inserted.csv")))
