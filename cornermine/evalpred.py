@@ -4,7 +4,8 @@
 and scores every predictor on the same (n previous frames, frame) pairs; the
 training-free baselines ``last`` and ``flow`` are always included. With a
 ``leave_one_out`` training configuration it reproduces the paper's protocol:
-for each video, train a model on all the others, test on it, and average.
+for each video, train a model (an AE, a PredNet or both) on all the others,
+test on it, and average.
 
 Per video, each metric is the mean over its predicted frames (PSNR per frame,
 capped at ``metrics.PSNR_CAP_DB`` for exact predictions); the summary is the
@@ -25,7 +26,7 @@ import numpy as np
 from . import metrics
 from .config import ScanConfig
 from .errors import UsageError
-from .predict import HistoryWindows, Predictor, build_predictor
+from .predict import Predictor, build_predictor
 from .video import VideoRef, discover, iter_chunks, to_analysis_grey
 
 log = logging.getLogger(__name__)
@@ -41,20 +42,19 @@ def evaluate_video(ref: VideoRef, predictors: dict[str, Predictor], cfg: ScanCon
     """
     sums = {name: dict.fromkeys(METRICS, 0.0) for name in predictors}
     frames = 0
-    hist = HistoryWindows(cfg.history)
+    streams = {name: pred.open_stream(cfg.history) for name, pred in predictors.items()}
     for chunk in iter_chunks(ref, batch=cfg.batch, fps=cfg.fps, image_fps=cfg.image_fps):
         grey = to_analysis_grey(chunk.rgb, cfg.size)
-        windows, pos = hist.push(grey)
-        if not len(pos):
-            continue
-        actual = grey[pos]
-        for name, pred in predictors.items():
-            x_hat = pred.predict(windows)
+        for name, stream in streams.items():  # every stream scores the same frames
+            pos, x_hat = stream.push(grey)
+            if not len(pos):
+                continue
+            actual = grey[pos]
             m = metrics.mse(x_hat, actual)
             sums[name]["mse"] += float(m.sum())
             sums[name]["psnr"] += float(metrics.psnr_capped(m).sum())
             sums[name]["ssim"] += float(metrics.ssim(x_hat, actual).sum())
-        frames += len(pos)
+        frames += len(pos)  # the same for every stream
     out = {}
     for name, s in sums.items():
         out[name] = {k: (v / frames if frames else None) for k, v in s.items()}
@@ -81,15 +81,21 @@ def summarize(per_video: dict[str, dict[str, dict]], fingerprints: dict[str, str
     return report
 
 
-def _predictor_names(specs: Sequence[str], reserve_ae: bool) -> dict[str, str]:
-    """spec -> display name: baselines by name, a single model as ``ae``, others by spec."""
-    models = [s for s in specs if s not in BASELINES]
-    short = len(models) == 1 and not reserve_ae
-    return {s: ("ae" if s in models and short else s) for s in specs}
+def _predictor_names(specs: Sequence[str], reserved: Sequence[str]) -> dict[str, str]:
+    """spec -> display name: baselines by name, the only model of a kind by its kind
+    (``ae``, ``prednet``) unless ``reserved``, other models by their spec."""
+    kinds = [s.partition(":")[0] for s in specs if s not in BASELINES]
+    names = {}
+    for s in specs:
+        kind = s.partition(":")[0]
+        short = s in BASELINES or (kinds.count(kind) == 1 and kind not in reserved)
+        names[s] = kind if short else s
+    return names
 
 
-def _build(specs: Sequence[str], cfg: ScanConfig, reserve_ae: bool = False) -> dict[str, Predictor]:
-    names = _predictor_names(specs, reserve_ae)
+def _build(specs: Sequence[str], cfg: ScanConfig,
+           reserved: Sequence[str] = ()) -> dict[str, Predictor]:
+    names = _predictor_names(specs, reserved)
     return {names[s]: build_predictor(cfg.replace(predictor=s)) for s in specs}
 
 
@@ -98,9 +104,11 @@ def evaluate_predictors(videos: Sequence[str | Path], specs: Sequence[str] = (),
                         work_dir: str | Path | None = None, progress: bool = False) -> dict:
     """Score ``specs`` plus the baselines on ``videos``; see the module docstring.
 
-    leave_one_out: a ``train.TrainConfig`` (its size, history, fps, image_fps and
-    device are taken from ``cfg``) to train one ``ae`` per held-out video, saved
-    as ``loo_<k>.pt`` in ``work_dir`` (a temporary folder when None).
+    leave_one_out: a ``train.TrainConfig`` or a sequence of them, one per
+    architecture (``arch`` "ae", "prednet"; size, history, fps, image_fps and
+    device are taken from ``cfg``): per held-out video, one model of each is
+    trained on the other videos, saved as ``loo_<arch>_<k>.pt`` in ``work_dir``
+    (a temporary folder when None), and reported under its arch's name.
     Returns {"videos": [...], "leave_one_out": bool, "config": {...},
     "predictors": {name: {"mse", "psnr", "ssim", "fingerprint", "videos": {rel: ...}}}}.
     """
@@ -112,9 +120,10 @@ def evaluate_predictors(videos: Sequence[str | Path], specs: Sequence[str] = (),
     refs = discover(videos)
     if not refs:
         raise UsageError("no videos found in the given paths")
+    loo = [leave_one_out] if dataclasses.is_dataclass(leave_one_out) else leave_one_out
     per_video: dict[str, dict] = {}
     fingerprints: dict[str, str] = {}
-    if leave_one_out is None:
+    if loo is None:
         predictors = _build(specs, cfg)
         fingerprints = {n: p.fingerprint for n, p in predictors.items()}
         for ref in refs:
@@ -122,37 +131,40 @@ def evaluate_predictors(videos: Sequence[str | Path], specs: Sequence[str] = (),
     else:
         if len(refs) < 2:
             raise UsageError("--leave-one-out needs at least two videos")
+        archs = [t.arch for t in loo]
         with tempfile.TemporaryDirectory(prefix="cornermine-loo-") as tmp:
             folder = Path(work_dir or tmp)
             folder.mkdir(parents=True, exist_ok=True)
             for k, ref in enumerate(refs):
-                model = _train_fold(refs, k, leave_one_out, cfg, folder, progress)
-                predictors = _build(specs, cfg, reserve_ae=True)
-                predictors["ae"] = build_predictor(cfg.replace(predictor=f"ae:{model}"))
-                fingerprints[f"ae/{ref.rel_path}"] = predictors["ae"].fingerprint
+                predictors = _build(specs, cfg, reserved=archs)
+                for tcfg in loo:
+                    model = _train_fold(refs, k, tcfg, cfg, folder, progress)
+                    pred = build_predictor(cfg.replace(predictor=f"{tcfg.arch}:{model}"))
+                    predictors[tcfg.arch] = pred
+                    fingerprints[f"{tcfg.arch}/{ref.rel_path}"] = pred.fingerprint
                 per_video[ref.rel_path] = evaluate_video(ref, predictors, cfg)
         fingerprints.update({n: n for n in specs if n in BASELINES})
     report = summarize(per_video, fingerprints)
-    if leave_one_out is not None:
-        report["ae"]["fingerprint"] = {v: fingerprints[f"ae/{v}"] for v in per_video}
-    return {"videos": [r.rel_path for r in refs], "leave_one_out": leave_one_out is not None,
+    for arch in ([] if loo is None else archs):
+        report[arch]["fingerprint"] = {v: fingerprints[f"{arch}/{v}"] for v in per_video}
+    return {"videos": [r.rel_path for r in refs], "leave_one_out": loo is not None,
             "config": {"size": list(cfg.size), "history": cfg.history, "fps": cfg.fps,
                        "image_fps": cfg.image_fps,
-                       "train": None if leave_one_out is None else leave_one_out.to_dict()},
+                       "train": None if loo is None else {t.arch: t.to_dict() for t in loo}},
             "predictors": report}
 
 
 def _train_fold(refs: list[VideoRef], k: int, tcfg, cfg: ScanConfig, folder: Path,
                 progress: bool) -> Path:
-    """Train on every video but ``refs[k]``; returns the checkpoint path."""
+    """Train ``tcfg.arch`` on every video but ``refs[k]``; returns the checkpoint path."""
     from .train import train  # torch loads only when a model is trained
 
     tcfg = dataclasses.replace(tcfg, size=cfg.size, history=cfg.history, fps=cfg.fps,
                                image_fps=cfg.image_fps, device=cfg.device)
-    out = folder / f"loo_{k}.pt"
+    out = folder / f"loo_{tcfg.arch}_{k}.pt"
     others = [r.path for i, r in enumerate(refs) if i != k]
-    log.info("leave-one-out %d/%d: training on %d video(s), testing on %s",
-             k + 1, len(refs), len(others), refs[k].rel_path)
+    log.info("leave-one-out %d/%d: training %s on %d video(s), testing on %s",
+             k + 1, len(refs), tcfg.arch, len(others), refs[k].rel_path)
     train(others, out, tcfg, progress=progress)
     return out
 

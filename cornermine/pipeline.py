@@ -35,7 +35,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import ScanConfig
 from .errors import CornermineError, DiskFullError, ModelError
-from .predict import HistoryWindows, Predictor
+from .predict import Predictor
 from .score import patch_grid, score_frames
 from .segment import Segmenter, relevant_mask
 from .store import (
@@ -188,7 +188,7 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     n_parts, last_done = _resume_point(out, ref, chash, fingerprint)
     if n_parts:
         log.info("resuming %s after frame %d (%d part(s) committed)", ref.path, last_done, n_parts)
-    history = HistoryWindows(cfg.history)
+    stream = predictor.open_stream(cfg.history)  # this video's predictor state
     pending: list[pa.Table] = []
     pending_rows = frames_seen = scored_total = 0
     last_src = -1
@@ -199,17 +199,16 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             if chunk is None:
                 break
             grey = to_analysis_grey(chunk.rgb, cfg.size)
-        windows, pos = history.push(grey)
         frames_seen += len(chunk.frame)
         last_src = int(chunk.frame[-1])
         new = chunk.frame > last_done  # frames not yet committed
         if on_frames:
             on_frames(len(chunk.frame))
+        with stage("predict"):  # always: a recurrent predictor replays committed frames
+            pos, pred = stream.push(grey, new)
         if not new.any():
             continue
-        keep = new[pos]
-        windows, pos = windows[keep], pos[keep]
-        scores = _score_chunk(chunk.rgb, grey, windows, pos, cfg, predictor, segmenter)
+        scores = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter)
         sel = np.flatnonzero(new)
         scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
         pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid))
@@ -229,16 +228,14 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     return VideoResult(ref, path, frames_seen, scored_total, time.perf_counter() - t0)
 
 
-def _score_chunk(rgb, grey, windows, pos, cfg: ScanConfig, predictor, segmenter):
-    """Scores of the frames at ``pos`` of one chunk, or None if there are none."""
+def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter):
+    """Scores of the frames at ``pos`` of one chunk (``pred`` their x_hat), or None if none."""
     if not len(pos):
         return None
     w, h = cfg.size
     with stage("segment"):
         maps = segmenter.segment(rgb[pos], (h, w))
         mask = relevant_mask(maps, cfg.relevant_ids, (len(pos), h, w))
-    with stage("predict"):
-        pred = predictor.predict(windows)
     with stage("score"):
         return score_frames(pred, grey[pos], mask, cfg.blur, cfg.patch)
 

@@ -1,8 +1,11 @@
 """Predictors: the n previous frames -> a prediction x_hat_t of the current one.
 
-A predictor is anything with ``name``, ``fingerprint`` and ``predict``; see
-:class:`Predictor`. ``build_predictor`` turns a ``--predictor`` spec into one:
-``last``, ``flow`` or ``ae:PATH`` (the paper's predictive autoencoder).
+A predictor is anything with ``name``, ``fingerprint`` and ``open_stream``;
+see :class:`Predictor`. A stream holds one video's state: the window
+predictors (``last``, ``flow``, ``ae:PATH``, the paper's predictive
+autoencoder) keep the last n frames in :class:`HistoryWindows` and map each
+window with ``predict``; ``prednet:PATH`` keeps its recurrent state.
+``build_predictor`` turns a ``--predictor`` spec into a predictor.
 """
 
 from __future__ import annotations
@@ -16,18 +19,61 @@ from .config import ScanConfig
 from .errors import UsageError
 
 
+class Stream(Protocol):
+    """One video's predictor state; chunks are pushed in order, none skipped."""
+
+    def push(self, grey: np.ndarray,
+             wanted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """grey (N, H, W) uint8 -> (positions (M,) int64, x_hat (M, H, W) float32 0-255).
+
+        Positions index the chunk's frames that have n predecessors and are
+        ``wanted`` ((N,) bool; None = all). A chunk must be pushed even when
+        nothing in it is wanted, so that the state stays that of the video.
+        """
+        ...
+
+
 class Predictor(Protocol):
     """``name`` and ``fingerprint`` are recorded in every score table."""
 
     name: str
     fingerprint: str
 
-    def predict(self, windows: np.ndarray) -> np.ndarray:
-        """windows: (B, n, H, W) uint8 grey, oldest first -> (B, H, W) float32, 0-255."""
+    def open_stream(self, n: int) -> Stream:
+        """A fresh state for the next video; its first n frames get no prediction."""
         ...
 
 
-class LastFramePredictor:
+class WindowPredictor:
+    """Base of predictors that map each window of n previous frames on its own."""
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        """windows: (B, n, H, W) uint8 grey, oldest first -> (B, H, W) float32, 0-255."""
+        raise NotImplementedError
+
+    def open_stream(self, n: int) -> "WindowStream":
+        return WindowStream(self, n)
+
+
+class WindowStream:
+    """The stream of a :class:`WindowPredictor`: history windows, then ``predict``."""
+
+    def __init__(self, predictor: WindowPredictor, n: int) -> None:
+        self.predictor = predictor
+        self.history = HistoryWindows(n)
+
+    def push(self, grey: np.ndarray,
+             wanted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        windows, pos = self.history.push(grey)
+        if wanted is not None:
+            keep = wanted[pos]
+            windows, pos = windows[keep], pos[keep]
+        if not len(pos):
+            return pos, np.empty((0,) + grey.shape[1:], dtype=np.float32)
+        return pos, self.predictor.predict(windows)
+
+
+class LastFramePredictor(WindowPredictor):
     """``--predictor last``: x_hat_t = x_{t-1}."""
 
     name = "last"
@@ -37,7 +83,7 @@ class LastFramePredictor:
         return windows[:, -1].astype(np.float32)
 
 
-class FlowPredictor:
+class FlowPredictor(WindowPredictor):
     """``--predictor flow``: constant-velocity extrapolation by dense optical flow.
 
     DIS flow from x_{t-1} back to x_{t-2} tells, for each pixel q of x_{t-1},
@@ -75,20 +121,41 @@ class FlowPredictor:
         return out
 
 
+def _last(cfg: ScanConfig, path: str) -> Predictor:
+    return LastFramePredictor()
+
+
+def _flow(cfg: ScanConfig, path: str) -> Predictor:
+    if cfg.history < 2:
+        raise UsageError("--predictor flow needs --history of at least 2")
+    return FlowPredictor()
+
+
+def _ae(cfg: ScanConfig, path: str) -> Predictor:
+    from .models.predae import load_predictor  # torch loads only when asked for
+
+    return load_predictor(path, cfg)
+
+
+def _prednet(cfg: ScanConfig, path: str) -> Predictor:
+    from .models.prednet import load_predictor
+
+    return load_predictor(path, cfg)
+
+
+# --predictor kind -> (builder(cfg, path), whether the kind takes a model PATH).
+PREDICTORS = {"last": (_last, False), "flow": (_flow, False), "ae": (_ae, True),
+              "prednet": (_prednet, True)}
+
+
 def build_predictor(cfg: ScanConfig) -> Predictor:
     """Turn ``cfg.predictor`` into a predictor; a model file is checked against cfg."""
-    spec = cfg.predictor
-    if spec == "last":
-        return LastFramePredictor()
-    if spec == "flow":
-        if cfg.history < 2:
-            raise UsageError("--predictor flow needs --history of at least 2")
-        return FlowPredictor()
-    if spec.startswith("ae:"):
-        from .models.predae import load_predictor  # torch loads only when asked for
-
-        return load_predictor(spec[3:], cfg)
-    raise UsageError(f"unknown --predictor {spec!r}; choose last, flow or ae:PATH")
+    kind, colon, path = cfg.predictor.partition(":")
+    builder, takes_path = PREDICTORS.get(kind, (None, False))
+    if builder is None or takes_path != bool(colon and path):
+        raise UsageError(f"unknown --predictor {cfg.predictor!r}; choose last, flow, ae:PATH "
+                         "or prednet:PATH")
+    return builder(cfg, path)
 
 
 class HistoryWindows:

@@ -1,13 +1,14 @@
-"""Training the predictive autoencoder (paper sections IV.B and V.C).
+"""Training the learned predictors: the predictive AE (paper IV.B, V.C) and PredNet.
 
-``train(videos, out, cfg)`` streams (n previous frames, frame) samples from the
-same decoder and preprocessing as the scan (``video.iter_chunks`` ->
-``video.to_analysis_grey`` -> ``predict.HistoryWindows``), mixes them through a
-bounded shuffle buffer, and optimises J_G = J_MSE + lambda * J_ADV against the
-patch discriminator. No video is ever held in memory whole. The last
-``val_fraction`` of each video's frames is held out for validation. A
+``train(videos, out, cfg)`` streams (n previous frames, frame) samples
+(``samples.sample_stream``: the scan's decoder and preprocessing, a bounded
+shuffle buffer, no video ever held whole; the last ``val_fraction`` of each
+video held out for validation) and, for the AE, optimises J_G = J_MSE +
+lambda * J_ADV against the patch discriminator. A
 checkpoint is written atomically after every epoch; ``resume`` continues from
 it, and per-epoch seeds make a resumed run shuffle exactly like an unbroken one.
+What differs per architecture (networks, loss, optimiser, checkpoint) is a
+*recipe*: :class:`AERecipe` here, ``train_prednet.PredNetRecipe`` for PredNet.
 """
 
 from __future__ import annotations
@@ -18,24 +19,25 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Sequence
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from .errors import InputError, UsageError
-from .models import predae
-from .predict import HistoryWindows
-from .video import VideoRef, discover, iter_chunks, keep_frame, probe, to_analysis_grey
+from .errors import UsageError
+from .models import predae, prednet
+from .samples import readable_videos, sample_stream, shuffle_buffer  # noqa: F401
+from .video import discover
 
 log = logging.getLogger(__name__)
 
 SCHEDULES = ("paper", "fast")
+ARCHS = ("ae", "prednet")
 DEFAULT_BATCH = {"paper": 3, "fast": 4}
+PREDNET_BATCH = 4  # Lotter et al.
 FAST_LR = 2e-4  # Adam, generator and discriminator (betas 0.5, 0.999)
-MAX_OPEN_VIDEOS = 4  # decoders open at once while interleaving videos
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,10 @@ class TrainConfig:
     """How to train. ``size`` is (W, H) pixels; ``fps`` None keeps the source rate.
 
     batch None takes the schedule's default (paper 3, fast 4); lr None the fast
-    schedule's Adam rate FAST_LR (the paper schedule fixes its own). ``max_steps``
+    schedule's Adam rate FAST_LR (the paper schedule fixes its own). ``arch`` "prednet"
+    trains PredNet instead (batch 4, Adam 1e-3, see ``train_prednet``), with
+    ``upper_weight`` the loss weight of the layers above 0 (0 = Lotter's L_0,
+    0.1 = L_all); residual, schedule and lambda_adv are the AE's. ``max_steps``
     caps the optimiser steps per epoch (None = a full pass), for tests and
     benchmarks. ``shuffle_buffer`` is in samples; each holds n + 1 frames.
     """
@@ -65,10 +70,21 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     max_steps: int | None = None
+    arch: str = "ae"
+    upper_weight: float = 0.0
 
     def __post_init__(self) -> None:
-        predae.check_size(self.size)
-        predae.make_arch(self.preset, self.history, self.residual)  # validates both
+        if self.arch not in ARCHS:
+            raise UsageError(f"unknown --arch {self.arch!r}; choose {', '.join(ARCHS)}")
+        if self.arch == "prednet":
+            prednet.check_size(self.size, prednet.make_arch(self.preset))
+        else:
+            predae.check_size(self.size)
+            predae.make_arch(self.preset, self.history, self.residual)  # validates both
+        if self.history < 1:
+            raise UsageError(f"the predictor needs --history >= 1, got {self.history}")
+        if not (0.0 <= self.upper_weight <= 1.0):
+            raise UsageError(f"--upper-weight must lie in [0, 1], got {self.upper_weight}")
         if self.schedule not in SCHEDULES:
             raise UsageError(f"unknown --schedule {self.schedule!r}; choose {', '.join(SCHEDULES)}")
         if self.epochs < 1:
@@ -84,7 +100,8 @@ class TrainConfig:
 
     @property
     def batch_size(self) -> int:
-        return self.batch or DEFAULT_BATCH[self.schedule]
+        default = PREDNET_BATCH if self.arch == "prednet" else DEFAULT_BATCH[self.schedule]
+        return self.batch or default
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -133,85 +150,6 @@ def generator_lr(cfg: TrainConfig, epoch: float) -> float:
     if cfg.schedule == "paper":
         return paper_generator_lr(epoch)
     return (cfg.lr or FAST_LR) * 0.8 ** math.floor(epoch)
-
-
-# --- the sample stream --------------------------------------------------------------------
-
-
-def _kept_count(ref: VideoRef, cfg: TrainConfig) -> int:
-    info = probe(ref, cfg.image_fps)
-    return sum(keep_frame(i, info.fps, cfg.fps) for i in range(info.frame_count))
-
-
-def _video_samples(ref: VideoRef, cfg: TrainConfig, split: str,
-                   n_kept: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """(window (n, H, W) uint8, target (H, W) uint8) for one split of one video."""
-    boundary = n_kept - int(round(n_kept * cfg.val_fraction))
-    hist = HistoryWindows(cfg.history)
-    seen = 0
-    for chunk in iter_chunks(ref, batch=cfg.chunk, fps=cfg.fps, image_fps=cfg.image_fps):
-        grey = to_analysis_grey(chunk.rgb, cfg.size)
-        windows, pos = hist.push(grey)
-        for w, p in zip(windows, pos):
-            in_val = seen + p >= boundary
-            if in_val == (split == "val"):
-                yield w, grey[p]
-        seen += len(grey)
-        if split == "train" and seen >= boundary:
-            return
-
-
-def _interleave(streams: list, rng: np.random.Generator) -> Iterator:
-    """Draw from up to MAX_OPEN_VIDEOS streams at random, opening the next when one ends."""
-    pending, active = list(streams), []
-    while pending or active:
-        while pending and len(active) < MAX_OPEN_VIDEOS:
-            active.append(iter(pending.pop(0)))
-        k = int(rng.integers(len(active)))
-        try:
-            yield next(active[k])
-        except StopIteration:
-            active.pop(k)
-
-
-def shuffle_buffer(items: Iterator, size: int, rng: np.random.Generator) -> Iterator:
-    """Yield ``items`` in a random order using at most ``size`` of them in memory."""
-    buf: list = []
-    for item in items:
-        if len(buf) < size:
-            buf.append(item)
-            continue
-        k = int(rng.integers(size))
-        yield buf[k]
-        buf[k] = item
-    rng.shuffle(buf)
-    yield from buf
-
-
-def _batches(samples: Iterator, batch: int) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
-    """(windows (B, n, H, W), targets (B, H, W)) float32 tensors on the 0-255 scale."""
-    xs, ys = [], []
-    for w, t in samples:
-        xs.append(w)
-        ys.append(t)
-        if len(xs) == batch:
-            yield torch.from_numpy(np.stack(xs)).float(), torch.from_numpy(np.stack(ys)).float()
-            xs, ys = [], []
-    if xs:
-        yield torch.from_numpy(np.stack(xs)).float(), torch.from_numpy(np.stack(ys)).float()
-
-
-def sample_stream(refs: Sequence[VideoRef], counts: Sequence[int], cfg: TrainConfig,
-                  split: str, rng: np.random.Generator | None):
-    """Batches of one split; shuffled across videos when ``rng`` is given."""
-    streams = [_video_samples(r, cfg, split, c) for r, c in zip(refs, counts)]
-    if rng is None:
-        samples: Iterator = (s for st in streams for s in st)
-    else:
-        order = rng.permutation(len(streams))
-        samples = shuffle_buffer(_interleave([streams[i] for i in order], rng),
-                                 cfg.shuffle_buffer, rng)
-    return _batches(samples, cfg.batch_size)
 
 
 # --- one epoch ----------------------------------------------------------------------------
@@ -263,61 +201,99 @@ def validate(gen, batches, device) -> dict:
 # --- the training run ---------------------------------------------------------------------
 
 
-def _readable(refs: Sequence[VideoRef], cfg: TrainConfig) -> tuple[list[VideoRef], list[int]]:
-    """The videos that decode, with their kept-frame counts; unreadable ones are skipped."""
-    if not refs:
-        raise UsageError("no videos found in the given paths")
-    ok, counts = [], []
-    for ref in refs:
-        try:
-            counts.append(_kept_count(ref, cfg))
-            ok.append(ref)
-        except InputError as e:
-            log.warning("skipping %s: %s", ref.rel_path, e)
-    if not ok:
-        raise InputError("none of the training videos can be read")
-    return ok, counts
+class AERecipe:
+    """What is particular to training the predictive AE: two networks, J_G, their optimisers.
+
+    The generic loop in :func:`train` calls ``step`` per batch, ``validate`` and
+    ``save`` per epoch; ``load`` restores a checkpoint for ``--resume``.
+    """
+
+    format = predae.CHECKPOINT_FORMAT
+    loss_keys = ("mse", "adv", "d")
+
+    def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
+        self.cfg, self.device = cfg, device
+        self.arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
+        self.gen, self.disc = predae.Generator(self.arch), predae.Discriminator(self.arch)
+        self._optim_state = None
+
+    def load(self, blob: dict, path: Path) -> None:
+        self.gen, self.disc = predae.build_networks(blob, path)
+        self._optim_state = blob["optim"]
+
+    def start(self) -> None:
+        """Move to the device and build the optimisers (restoring a resumed state)."""
+        self.gen.to(self.device)
+        self.disc.to(self.device)
+        self.opt_g, self.opt_d = make_optimizers(self.cfg, self.gen, self.disc)
+        if self._optim_state is not None:
+            self.opt_g.load_state_dict(self._optim_state["g"])
+            self.opt_d.load_state_dict(self._optim_state["d"])
+
+    def train_mode(self, on: bool) -> None:
+        self.gen.train(on)
+        self.disc.train(on)
+
+    def step(self, x: torch.Tensor, y: torch.Tensor, epoch: float) -> dict:
+        for group in self.opt_g.param_groups:
+            group["lr"] = generator_lr(self.cfg, epoch)
+        return train_step(self.gen, self.disc, self.opt_g, self.opt_d, x, y, self.cfg.lambda_adv)
+
+    def rates(self, epoch: int) -> dict:
+        return {"lr_g": generator_lr(self.cfg, epoch)}
+
+    def validate(self, batches) -> dict:
+        return validate(self.gen, batches, self.device)
+
+    def save(self, out: Path, prep: dict, extra: dict) -> None:
+        optim = {"optim": {"g": self.opt_g.state_dict(), "d": self.opt_d.state_dict()}}
+        predae.save_checkpoint(out, self.arch, prep, self.gen, self.disc, {**extra, **optim})
+
+    def parameter_counts(self) -> tuple[int, int]:
+        return predae.count_parameters(self.gen), predae.count_parameters(self.disc)
 
 
-def _resume_state(out: Path, cfg: TrainConfig, arch, prep: dict):
-    """Networks, optimiser states, epochs done and history from an earlier run on ``out``."""
-    blob = predae.read_checkpoint(out)
-    if blob["arch"] != arch.to_dict() or blob["preprocess"] != prep:
+def _recipe(cfg: TrainConfig, device: torch.device):
+    if cfg.arch == "prednet":
+        from .train_prednet import PredNetRecipe
+
+        return PredNetRecipe(cfg, device)
+    return AERecipe(cfg, device)
+
+
+def _resume(recipe, out: Path, cfg: TrainConfig, prep: dict) -> tuple[int, list[dict]]:
+    """Load an earlier run on ``out`` into ``recipe``; (epochs done, history)."""
+    blob = predae.read_checkpoint(out, recipe.format)
+    if blob["arch"] != recipe.arch.to_dict() or blob["preprocess"] != prep:
         raise UsageError(f"--resume: {out} was trained with other settings ({blob['arch']}, "
                          f"{blob['preprocess']}); use the same flags or a new --out")
     if blob["train"]["config"]["schedule"] != cfg.schedule:
         raise UsageError(f"--resume: {out} used --schedule {blob['train']['config']['schedule']}")
-    gen, disc = predae.build_networks(blob, out)
-    return gen, disc, blob["optim"], int(blob["train"]["epoch"]), list(blob["train"]["history"])
+    recipe.load(blob, out)
+    return int(blob["train"]["epoch"]), list(blob["train"]["history"])
 
 
 def train(videos: Sequence[str | Path], out: str | Path, cfg: TrainConfig, *,
           resume: bool = False, progress: bool = False) -> TrainResult:
-    """Train a predictor on ``videos`` (files or folders) and write it to ``out``.
+    """Train a predictor (``cfg.arch``) on ``videos`` (files or folders) and write it to ``out``.
 
     Runs epochs ``[done, cfg.epochs)``, checkpointing after each. With
     ``resume`` the run continues from the checkpoint already at ``out``.
     ``progress`` shows one tqdm bar per epoch on stderr.
     """
     out = Path(out)
-    refs, counts = _readable(discover(videos), cfg)
+    refs, counts = readable_videos(discover(videos), cfg)
     device = predae.pick_device(cfg.device)
-    arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
     prep = predae.preprocess_dict(cfg.size, cfg.history, cfg.fps, cfg.image_fps)
     torch.manual_seed(cfg.seed)
-    gen, disc = predae.Generator(arch), predae.Discriminator(arch)
-    start, history, optim_state = 0, [], None
+    recipe = _recipe(cfg, device)
+    start, history = 0, []
     if resume and out.exists():
-        gen, disc, optim_state, start, history = _resume_state(out, cfg, arch, prep)
+        start, history = _resume(recipe, out, cfg, prep)
         log.info("resuming %s after epoch %d", out, start)
     elif resume:
         log.warning("--resume: %s does not exist yet; starting from scratch", out)
-    gen.to(device)
-    disc.to(device)
-    opt_g, opt_d = make_optimizers(cfg, gen, disc)
-    if optim_state is not None:
-        opt_g.load_state_dict(optim_state["g"])
-        opt_d.load_state_dict(optim_state["d"])
+    recipe.start()
     n_train = sum(max(0, c - int(round(c * cfg.val_fraction)) - cfg.history) for c in counts)
     steps = max(1, math.ceil(max(n_train, 1) / cfg.batch_size))
     if cfg.max_steps is not None:
@@ -325,38 +301,30 @@ def train(videos: Sequence[str | Path], out: str | Path, cfg: TrainConfig, *,
     for epoch in range(start, cfg.epochs):
         t0 = time.perf_counter()
         rng = np.random.default_rng([cfg.seed, epoch])
-        gen.train()
-        disc.train()
-        sums, k = {"mse": 0.0, "adv": 0.0, "d": 0.0}, 0
+        recipe.train_mode(True)
+        sums, k = dict.fromkeys(recipe.loss_keys, 0.0), 0
         bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="step",
                    disable=not progress, leave=True)
         for x, y in sample_stream(refs, counts, cfg, "train", rng):
-            lr = generator_lr(cfg, epoch + k / steps)
-            for group in opt_g.param_groups:
-                group["lr"] = lr
-            losses = train_step(gen, disc, opt_g, opt_d, x.to(device), y.to(device),
-                                cfg.lambda_adv)
+            losses = recipe.step(x.to(device), y.to(device), epoch + k / steps)
             for key in sums:
                 sums[key] += losses[key]
             k += 1
             bar.update(1)
-            bar.set_postfix({"mse": f"{losses['mse']:.1f}", "adv": f"{losses['adv']:.3f}",
-                             "d": f"{losses['d']:.3f}"})
+            bar.set_postfix({key: f"{v:.3g}" for key, v in losses.items()})
             if k >= steps:
                 break
         bar.close()
-        gen.eval()
-        record = {"epoch": epoch + 1, "steps": k, "lr_g": generator_lr(cfg, epoch),
+        recipe.train_mode(False)
+        record = {"epoch": epoch + 1, "steps": k, **recipe.rates(epoch),
                   **{f"train_{key}": v / max(k, 1) for key, v in sums.items()},
-                  **validate(gen, sample_stream(refs, counts, cfg, "val", None), device)}
+                  **recipe.validate(sample_stream(refs, counts, cfg, "val", None))}
         record["seconds"] = time.perf_counter() - t0
         history.append(record)
         log.info("epoch %d/%d: train mse %.2f, val mse %.2f (copy-last %.2f), %.1f s",
                  epoch + 1, cfg.epochs, record["train_mse"], record["val_mse"],
                  record["val_mse_last"], record["seconds"])
-        extra = {"train": {"epoch": epoch + 1, "config": cfg.to_dict(), "history": history,
-                           "videos": [r.rel_path for r in refs]},
-                 "optim": {"g": opt_g.state_dict(), "d": opt_d.state_dict()}}
-        predae.save_checkpoint(out, arch, prep, gen, disc, extra)
-    return TrainResult(out, len(history), history, predae.count_parameters(gen),
-                       predae.count_parameters(disc))
+        recipe.save(out, prep, {"train": {"epoch": epoch + 1, "config": cfg.to_dict(),
+                                          "history": history,
+                                          "videos": [r.rel_path for r in refs]}})
+    return TrainResult(out, len(history), history, *recipe.parameter_counts())

@@ -18,9 +18,11 @@ from .train import set_threads
 def eval_predictor_cli(
     videos: List[Path] = typer.Argument(..., help="Video files or folders to test on."),
     predictor: List[str] = typer.Option(
-        [], "--predictor", "-p", help="ae:PATH (repeatable); last and flow are always added."),
+        [], "--predictor", "-p",
+        help="ae:PATH or prednet:PATH (repeatable); last and flow are always added."),
     leave_one_out: bool = typer.Option(
-        False, "--leave-one-out", help="Per video, train an ae on the others, test on it."),
+        False, "--leave-one-out", help="Per video, train each --arch on the others, test on it."),
+    arch: str = typer.Option("ae,prednet", help="--leave-one-out: models to train, comma-separated."),
     size: str = typer.Option("512x256", help="Analysis size WIDTHxHEIGHT."),
     history: int = typer.Option(8, help="n, the number of previous frames."),
     fps: Optional[float] = typer.Option(None, help="Resample to this rate (default: source rate)."),
@@ -51,9 +53,10 @@ def eval_predictor_cli(
     if leave_one_out:
         from ..train import TrainConfig
 
-        loo = TrainConfig(size=cfg.size, history=history, fps=fps, image_fps=image_fps,
-                          preset=preset, schedule=schedule, epochs=epochs, residual=residual,
-                          seed=seed, device=device)
+        loo = [TrainConfig(size=cfg.size, history=history, fps=fps, image_fps=image_fps,
+                           preset=preset, schedule=schedule, epochs=epochs, residual=residual,
+                           seed=seed, device=device, arch=a.strip())
+               for a in dict.fromkeys(arch.split(",")) if a.strip()]
     report = evaluate_predictors(videos, predictor, cfg, leave_one_out=loo, work_dir=work_dir,
                                  progress=not quiet and sys.stderr.isatty())
     typer.echo(json.dumps(report, indent=2) if as_json else format_table(report))

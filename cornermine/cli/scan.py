@@ -76,7 +76,7 @@ def scan_cli(
     config: Optional[Path] = typer.Option(
         None, "--config", help="cornermine.toml to read  [default: $CORNERMINE_CONFIG, "
                                "else OUT/cornermine.toml if present]", show_default=False),
-    predictor: Optional[str] = _opt("last | flow | ae:PATH  [default: flow]", "SPEC"),
+    predictor: Optional[str] = _opt("last | flow | ae:PATH | prednet:PATH  [default: flow]", "SPEC"),
     segmenter: Optional[str] = _opt(
         "espnetv2 | none | torchscript:PATH | onnx:PATH  [default: espnetv2]", "SPEC"),
     relevant: Optional[str] = _opt(

@@ -23,6 +23,17 @@ def set_threads(threads: int | None) -> None:
         torch.set_num_threads(threads)
 
 
+def parameter_line(cfg) -> str:
+    """"generator N parameters, discriminator M" for the AE, "N parameters" for PredNet."""
+    from ..models import predae, prednet
+
+    if cfg.arch == "prednet":
+        return f"{predae.count_parameters(prednet.PredNet(prednet.make_arch(cfg.preset))):,} parameters"
+    arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
+    return (f"generator {predae.count_parameters(predae.Generator(arch)):,} parameters, "
+            f"discriminator {predae.count_parameters(predae.Discriminator(arch)):,}")
+
+
 _O = typer.Option
 
 
@@ -30,13 +41,18 @@ _O = typer.Option
 def train_cli(
     videos: List[Path] = typer.Argument(..., help="Video files or folders of normal driving."),
     out: Path = _O(..., "--out", "-o", help="Checkpoint to write (rewritten every epoch)."),
-    preset: str = _O("paper", help="Model size: paper (~7.2 M parameters) or small (CPU)."),
+    arch: str = _O("ae", help="ae (the predictive autoencoder) or prednet (Lotter et al.)."),
+    preset: str = _O("paper", help="Model size: paper (ae ~7.2 M, prednet 6.9 M parameters) "
+                     "or small (CPU)."),
     schedule: str = _O(
         "fast", help="fast: Adam, minutes on a CPU for small data. paper: SGD batch 3, "
         "cyclic generator LR 1e-7..7e-7 over 20 epochs (peak x0.85 per epoch), D LR 1e-6."),
     epochs: int = _O(5, help="Total epochs (with --resume: including those done)."),
     batch: Optional[int] = _O(None, help="Samples per step (default: 3 paper, 4 fast)."),
-    lr: Optional[float] = _O(None, help="fast schedule: Adam learning rate (default: 2e-4)."),
+    lr: Optional[float] = _O(
+        None, help="fast schedule: Adam learning rate (default: ae 2e-4, prednet 1e-3)."),
+    upper_weight: float = _O(
+        0.0, help="prednet: loss weight of the layers above 0 (0: L_0, 0.1: L_all)."),
     size: str = _O("512x256", help="Analysis size WxH (multiples of 8); scans must match."),
     history: int = _O(8, help="n, the number of previous frames fed to the model."),
     fps: Optional[float] = _O(None, help="Resample to this rate (default: the source rate)."),
@@ -51,22 +67,19 @@ def train_cli(
     threads: Optional[int] = _O(None, help="torch CPU threads; 1 is fastest on a busy machine."),
     quiet: bool = _O(False, "--quiet", "-q", help="No progress bars."),
 ) -> None:
-    """Train the predictive autoencoder on VIDEOS and write the checkpoint to --out.
+    """Train a predictor (the predictive autoencoder or PredNet) on VIDEOS, write it to --out.
 
     Example: cornermine train videos/ --out model.pt --preset small --epochs 2
     """
-    from ..models import predae
     from ..train import TrainConfig, train
 
     set_threads(threads)
     cfg = TrainConfig(size=parse_size(size), history=history, fps=fps, image_fps=image_fps,
                       preset=preset, residual=residual, schedule=schedule, epochs=epochs,
                       batch=batch, lr=lr, val_fraction=val_fraction, shuffle_buffer=shuffle_buffer,
-                      seed=seed, device=device, max_steps=max_steps)
-    arch = predae.make_arch(preset, history, residual)
-    n_g = predae.count_parameters(predae.Generator(arch))
-    n_d = predae.count_parameters(predae.Discriminator(arch))
-    typer.echo(f"preset {preset}: generator {n_g:,} parameters, discriminator {n_d:,}", err=True)
+                      seed=seed, device=device, max_steps=max_steps, arch=arch,
+                      upper_weight=upper_weight)
+    typer.echo(f"{arch} preset {preset}: {parameter_line(cfg)}", err=True)
     result = train(videos, out, cfg, resume=resume, progress=not quiet and sys.stderr.isatty())
     last = result.history[-1] if result.history else {}
     nan = float("nan")

@@ -33,6 +33,7 @@ import torch
 from torch import nn
 
 from ..errors import ModelError, UsageError
+from ..predict import WindowPredictor
 from ..store import atomic_file
 from .loading import pick_device
 from .registry import sha256_file as file_sha256
@@ -218,6 +219,12 @@ def preprocess_dict(size: tuple[int, int], history: int, fps: float | None,
             "resize": "area", "grey": "bt601"}
 
 
+def save_blob(path: str | os.PathLike, blob: dict) -> None:
+    """``torch.save`` a checkpoint dict atomically (temporary file, fsync, rename)."""
+    with atomic_file(Path(path)) as tmp:
+        torch.save(blob, tmp)
+
+
 def save_checkpoint(path: str | os.PathLike, arch: PredAEArch, preprocess: dict,
                     generator: Generator, discriminator: Discriminator, extra: dict) -> None:
     """Write weights, architecture, preprocessing and ``extra`` (training state) atomically.
@@ -225,16 +232,17 @@ def save_checkpoint(path: str | os.PathLike, arch: PredAEArch, preprocess: dict,
     Everything is a tensor or a plain dict/list/str/int/float/bool/None, so
     :func:`read_checkpoint` can use ``torch.load(weights_only=True)``.
     """
-    path = Path(path)
-    blob = {"format": CHECKPOINT_FORMAT, "arch": arch.to_dict(), "preprocess": preprocess,
-            "generator": generator.state_dict(), "discriminator": discriminator.state_dict(),
-            **extra}
-    with atomic_file(path) as tmp:
-        torch.save(blob, tmp)
+    save_blob(path, {"format": CHECKPOINT_FORMAT, "arch": arch.to_dict(),
+                     "preprocess": preprocess, "generator": generator.state_dict(),
+                     "discriminator": discriminator.state_dict(), **extra})
 
 
-def read_checkpoint(path: str | os.PathLike) -> dict:
-    """Load a checkpoint written by :func:`save_checkpoint`; ModelError if unusable."""
+# Checkpoint format -> the --predictor kind that reads it, for a helpful refusal.
+FORMAT_KINDS = {CHECKPOINT_FORMAT: "ae", "cornermine.prednet/1": "prednet"}
+
+
+def read_checkpoint(path: str | os.PathLike, fmt: str = CHECKPOINT_FORMAT) -> dict:
+    """Load a cornermine checkpoint of format ``fmt``; ModelError if unusable or another kind."""
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"predictor checkpoint {path} does not exist")
@@ -243,9 +251,14 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     except Exception as e:  # torch raises many types for truncated/foreign files
         raise ModelError(f"{path} is not a readable cornermine predictor checkpoint "
                          f"({type(e).__name__})") from e
-    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
+    got = blob.get("format") if isinstance(blob, dict) else None
+    if got != fmt:
+        if got in FORMAT_KINDS:
+            kind = FORMAT_KINDS[got]
+            raise ModelError(f"{path} holds a {kind} model; use --predictor {kind}:{path} "
+                             f"(or train with --arch {kind})")
         raise ModelError(f"{path} is not a cornermine predictor checkpoint "
-                         f"(expected format {CHECKPOINT_FORMAT})")
+                         f"(expected format {fmt})")
     return blob
 
 
@@ -279,7 +292,7 @@ def check_preprocess(stored: dict, wanted: dict, path: str | os.PathLike) -> Non
 
 
 
-class AEPredictor:
+class AEPredictor(WindowPredictor):
     """``--predictor ae:PATH``: the trained generator, run batched in inference mode.
 
     ``fingerprint`` is ``ae-`` plus the first 16 hex chars of the file's sha256;
