@@ -29,8 +29,10 @@ from .export import (
     ExportConfig, overlay_segmenter, check_dest, collect_patches, corpus_meta, export, iter_video_columns,
 )
 from .manifest import read_manifest
+from .normalize import QUANTILE_MODES, normalize_name
 from .render import Geometry, Job, render_video
 from .report_html import render_page
+from .score import minmax_normalize
 from .store import CORPUS_FILE, read_errors
 from .video import VideoRef
 
@@ -75,6 +77,23 @@ def corpus_stats(out: Path, score: str) -> dict:
             "per_video": per_video}
 
 
+def minmax_histogram(out: Path, meta: dict, score: str) -> np.ndarray | None:
+    """Under a quantile normalisation, the histogram ``eps`` would have had under the
+    paper's min-max (corpus-wide or per video, as normalised), to show what the
+    quantile changed; None otherwise. One streaming pass over eps'."""
+    if meta.get("normalize") not in QUANTILE_MODES or score != "eps":
+        return None
+    per_video = meta.get("normalize") == "video-quantile"
+    ranges = {v["video_id"]: v for v in meta["videos"]} if per_video else {}
+    hist = np.zeros(HIST_BINS, dtype=np.int64)
+    for vid, c in iter_video_columns(out, ["eps_prime"]):
+        ext = ranges.get(vid, meta)
+        eps = minmax_normalize(c["eps_prime"].astype(np.float64), ext["eps_prime_min"],
+                               ext["eps_prime_max"])
+        hist += np.histogram(eps[~np.isnan(eps)], bins=HIST_BINS, range=(0.0, 1.0))[0]
+    return hist
+
+
 def video_series(out: Path, video_id: str, score: str) -> dict[str, np.ndarray]:
     """time_s, score, mse, mse_blur of one video (reads only its rows)."""
     t = pq.read_table(Path(out) / CORPUS_FILE, columns=["time_s", score, "mse", "mse_blur"],
@@ -91,13 +110,19 @@ def _png(fig) -> str:
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
 
 
-def distribution_plot(hist: np.ndarray, peaks: list[float], score: str) -> str:
+def distribution_plot(hist: np.ndarray, peaks: list[float], score: str,
+                      minmax_hist: np.ndarray | None = None, mode: str = "min-max") -> str:
+    """Histogram of the score over [0, 1]; with ``minmax_hist`` (a quantile mode) the
+    min-max histogram of the same frames is drawn over it as an outline."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(9, 2.8))
     edges = np.linspace(0, 1, len(hist) + 1)
     ax.bar(edges[:-1], np.maximum(hist, 0), width=edges[1] - edges[0], align="edge",
-           color="#4c72b0", edgecolor="white", linewidth=0.4)
+           color="#4c72b0", edgecolor="white", linewidth=0.4, label=f"{score}, {mode}")
+    if minmax_hist is not None:
+        ax.stairs(minmax_hist, edges, color="#111827", lw=1.2, label=f"{score}, min-max (the paper's)")
+        ax.legend(loc="upper center", fontsize=8, frameon=False)
     ax.set_yscale("symlog", linthresh=1)
     for p in peaks:
         ax.axvline(p, color="#c44e52", lw=1, alpha=0.7)
@@ -220,7 +245,9 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
     page = render_page(
         out=out, dest=dest, base=base, meta=meta, stats=stats, rows=rows, timelines=timelines,
         errors=read_errors(out).num_rows, score=cfg.score, version=__version__,
-        distribution=distribution_plot(stats["hist"], [r["eps_peak"] for r in rows], cfg.score),
+        distribution=distribution_plot(stats["hist"], [r["eps_peak"] for r in rows], cfg.score,
+                                       minmax_histogram(out, meta, cfg.score),
+                                       normalize_name(meta.get("normalize"), meta.get("clip"))),
     )
     path = dest / "index.html"
     tmp = dest / ".index.html.tmp"

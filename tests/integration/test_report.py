@@ -181,3 +181,25 @@ def test_review_round_trip_in_chromium(report, tmp_path):
     res = runner.invoke(app, ["evaluate", str(out), "--labels", str(saved), "--json"])
     assert res.exit_code == 0, res.output
     assert '"n_positive": %d' % (first.end_frame - first.start_frame + 1) in res.output
+
+
+def test_quantile_report_shows_both_histograms(report, tmp_path):
+    from cornermine.export import corpus_meta
+    from cornermine.report import corpus_stats, minmax_histogram
+
+    out = report.parent.parent / "out"
+    assert minmax_histogram(out, corpus_meta(out), "eps") is None  # min-max: nothing to compare
+    try:
+        assert runner.invoke(app, ["normalize", str(out), "--normalize", "quantile",
+                                   "--clip", "90"]).exit_code == 0
+        meta = corpus_meta(out)
+        ref, stats = minmax_histogram(out, meta, "eps"), corpus_stats(out, "eps")
+        assert ref.sum() == stats["hist"].sum() == stats["scored"]
+        # the top 10 % of frames pile up at 1 under the quantile, not under min-max
+        assert stats["hist"][-1] >= 0.1 * stats["scored"] - 1 and ref[-1] < stats["hist"][-1]
+        res = runner.invoke(app, ["report", str(out), "--dest", str(tmp_path / "q"), "--top", "2",
+                                  "--min-gap", "0.5"])
+        assert res.exit_code == 0, res.output
+        assert "corpus-wide, 90th percentile -&gt; 1, clipped above" in (tmp_path / "q" / "index.html").read_text()
+    finally:
+        assert runner.invoke(app, ["normalize", str(out), "--normalize", "corpus"]).exit_code == 0
