@@ -33,6 +33,8 @@ def check_formats(names: tuple[str, ...]) -> tuple[str, ...]:
     bad = [n for n in names if n not in FORMATS]
     if bad:
         raise UsageError(f"--format must be one of {', '.join(FORMATS)}, got {bad[0]!r}")
+    if "fiftyone" in names:
+        fiftyone_view.check_installed()
     return tuple(dict.fromkeys(names))
 
 

@@ -26,6 +26,7 @@ package registries are reachable.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 
@@ -33,6 +34,13 @@ from ..errors import UsageError
 from .common import LABEL, ClipEvent, score_fields, write_text
 
 FOLDER = "fiftyone"
+
+
+def check_installed() -> None:
+    """UsageError now, before any clip is encoded, when fiftyone is missing."""
+    if importlib.util.find_spec("fiftyone") is None:
+        raise UsageError("--format fiftyone needs the fiftyone package: "
+                         "pip install 'cornermine[fiftyone]'")
 
 
 def _fiftyone():
