@@ -249,6 +249,7 @@ def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
     weights = registry.resolve_weights(
         card, explicit=cfg.seg_weights, models_dir=locations.models_dir,
         cache_dir=locations.cache_dir, allow_download=locations.allow_download,
+        packaged_dir=locations.packaged_dir,
     )
     sha = registry.sha256_file(weights)
     if cfg.seg_weights and sha != card.sha256:

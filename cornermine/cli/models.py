@@ -70,11 +70,16 @@ def import_cli(
 def download_cli(
     name: str = typer.Argument("espnetv2", help="Model name or alias."),
 ) -> None:
-    """Fetch a model's weights into the user cache now (verified), instead of on first use.
+    """Fetch a model's weights into the user cache (verified) unless a copy is already found.
+
+    Copies are looked for in CORNERMINE_MODELS, the package and the cache; with
+    CORNERMINE_OFFLINE=1 nothing is fetched.
 
     Example: cornermine models download espnetv2
     """
     card = registry.get_card(name)
     loc = locations()
-    path = registry.resolve_weights(card, models_dir=loc.models_dir, cache_dir=loc.cache_dir)
+    path = registry.resolve_weights(card, models_dir=loc.models_dir, cache_dir=loc.cache_dir,
+                                    allow_download=loc.allow_download,
+                                    packaged_dir=loc.packaged_dir)
     typer.echo(f"{card.name}: {path}")

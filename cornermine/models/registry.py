@@ -4,11 +4,13 @@ Weights are looked up in this order (:func:`resolve_weights`):
 
 1. an explicit path (``--seg-weights PATH``);
 2. ``models_dir`` (the CLI passes ``$CORNERMINE_MODELS``), file ``card.filename``;
-3. ``cache_dir`` (``$XDG_CACHE_HOME/cornermine`` or ``~/.cache/cornermine``);
-4. a download from ``card.url`` into ``cache_dir``, verified against ``card.sha256`` and
+3. the copy shipped inside the package (:data:`PACKAGED_DIR`);
+4. ``cache_dir`` (``$XDG_CACHE_HOME/cornermine`` or ``~/.cache/cornermine``);
+5. a download from ``card.url`` into ``cache_dir``, verified against ``card.sha256`` and
    moved into place atomically.
 
-Files found in 2 or 3 must match the card's full sha256. An explicit path may hold other
+An explicit path or a ``models_dir`` that does not exist is an error, never skipped.
+Files found in 2, 3 or 4 must match the card's full sha256. An explicit path may hold other
 weights of the same architecture (fine-tuned); its sha256 is reported, not enforced.
 Only :func:`default_locations` looks at the environment, and only when asked.
 """
@@ -35,6 +37,8 @@ from . import espnetv2
 log = logging.getLogger(__name__)
 
 IMPORT_HINT = "cornermine models import FILE"
+# Weights shipped as package data (see weights/NOTICE for their licence).
+PACKAGED_DIR = Path(__file__).resolve().parent / "weights"
 _CHUNK = 1 << 20
 
 
@@ -88,11 +92,16 @@ ALIASES: dict[str, str] = {"espnetv2": "espnetv2_s2.city"}
 
 @dataclass(frozen=True)
 class ModelLocations:
-    """Where to look for weights, and whether a download is allowed."""
+    """Where to look for weights, and whether a download is allowed.
+
+    ``packaged_dir`` is the package's own weights folder (:func:`default_locations` sets
+    :data:`PACKAGED_DIR`); None leaves it out.
+    """
 
     models_dir: Path | None
     cache_dir: Path
     allow_download: bool = True
+    packaged_dir: Path | None = None
 
 
 def default_locations(environ: Mapping[str, str] | None = None) -> ModelLocations:
@@ -110,6 +119,7 @@ def default_locations(environ: Mapping[str, str] | None = None) -> ModelLocation
         models_dir=Path(models).expanduser() if models else None,
         cache_dir=cache_root.expanduser() / "cornermine",
         allow_download=not offline,
+        packaged_dir=PACKAGED_DIR,
     )
 
 
@@ -130,12 +140,25 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def find_weights(card: ModelCard, locations: ModelLocations) -> tuple[Path, str] | None:
-    """(path, where) of a verified local copy, where = "CORNERMINE_MODELS" or "cache"; else None.
+def check_models_dir(locations: ModelLocations) -> None:
+    """ModelError naming ``models_dir`` when it is set but is not a folder."""
+    folder = locations.models_dir
+    if folder is not None and not Path(folder).is_dir():
+        what = "is not a folder" if Path(folder).exists() else "does not exist"
+        raise ModelError(f"CORNERMINE_MODELS={folder} {what}; point it at a folder holding "
+                         "weight files, or unset it")
 
-    A local copy with the wrong sha256 raises ModelError rather than being skipped.
+
+def find_weights(card: ModelCard, locations: ModelLocations) -> tuple[Path, str] | None:
+    """(path, where) of a verified local copy, where = "CORNERMINE_MODELS", "package" or
+    "cache"; else None.
+
+    A local copy with the wrong sha256, or a ``models_dir`` that does not exist, raises
+    ModelError rather than being skipped.
     """
-    for folder, where in ((locations.models_dir, "CORNERMINE_MODELS"), (locations.cache_dir, "cache")):
+    check_models_dir(locations)
+    for folder, where in ((locations.models_dir, "CORNERMINE_MODELS"),
+                          (locations.packaged_dir, "package"), (locations.cache_dir, "cache")):
         if folder is None:
             continue
         path = Path(folder) / card.filename
@@ -151,10 +174,12 @@ def resolve_weights(
     models_dir: str | Path | None = None,
     cache_dir: str | Path | None = None,
     allow_download: bool = True,
+    packaged_dir: str | Path | None = None,
 ) -> Path:
     """Path of the weights for ``card``, downloading into ``cache_dir`` if needed.
 
-    ``cache_dir`` None means :func:`default_locations` ``().cache_dir``. Raises ModelError
+    ``cache_dir`` None means :func:`default_locations` ``().cache_dir``; ``packaged_dir``
+    None skips the packaged copy (pass :data:`PACKAGED_DIR` to use it). Raises ModelError
     with one line naming ``cornermine models import`` when no copy can be had.
     """
     if explicit is not None:
@@ -163,13 +188,14 @@ def resolve_weights(
             raise ModelError(f"--seg-weights {path}: no such file")
         return path
     cache = Path(cache_dir) if cache_dir is not None else default_locations().cache_dir
-    locations = ModelLocations(Path(models_dir) if models_dir else None, cache, allow_download)
+    locations = ModelLocations(Path(models_dir) if models_dir else None, cache, allow_download,
+                               Path(packaged_dir) if packaged_dir else None)
     found = find_weights(card, locations)
     if found is not None:
         log.debug("weights for %s: %s (%s)", card.name, found[0], found[1])
         return found[0]
     if not allow_download:
-        raise ModelError(_missing_message(card, cache, "downloads are off"))
+        raise ModelError(_missing_message(card, cache, "downloads are off (CORNERMINE_OFFLINE)"))
     try:
         return download(card, cache)
     except (urllib.error.URLError, OSError, TimeoutError) as e:
@@ -241,6 +267,7 @@ def import_weights(src: str | Path, cache_dir: str | Path, name: str | None = No
 
 def list_models(locations: ModelLocations) -> list[dict[str, str]]:
     """One row per known model: name, location (path or "missing"), where, sha256, licence, url."""
+    check_models_dir(locations)
     rows = []
     for card in MODELS.values():
         try:

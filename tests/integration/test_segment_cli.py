@@ -41,7 +41,11 @@ def env_shared(tmp_path):
 
 
 @pytest.fixture
-def env_empty(tmp_path):
+def env_empty(tmp_path, monkeypatch):
+    """No copy anywhere: not even the packaged one."""
+    from cornermine.models import registry
+
+    monkeypatch.setattr(registry, "PACKAGED_DIR", tmp_path / "no-package")
     return {"CORNERMINE_MODELS": None, "XDG_CACHE_HOME": str(tmp_path / "xdg"),
             "HOME": str(tmp_path / "home"), "CORNERMINE_OFFLINE": "1"}
 
@@ -178,3 +182,17 @@ def test_scan_with_espnetv2_on_a_real_clip(tmp_path, env_shared):
     corpus = read_corpus(tmp_path / "out").dropna(subset=["rel_frac"])  # the first frames are unscored
     assert len(corpus) >= 5
     assert (corpus["rel_frac"] > 0).all()  # two cars ahead in every frame
+
+
+@pytest.mark.parametrize("command", ["scan", "segment"])
+@pytest.mark.parametrize("how", ["env", "flag"])
+def test_missing_models_folder_or_weights_file_is_one_line_naming_it(tmp_path, env_empty,
+                                                                     command, how):
+    src = _need(VIDEOS / "vd_test_video.mp4")
+    missing = tmp_path / "not-there"
+    env = {**env_empty, "CORNERMINE_MODELS": str(missing)} if how == "env" else env_empty
+    extra = ["--seg-weights", missing / "w.pth"] if how == "flag" else []
+    r = _invoke([command, src, "--out", tmp_path / "out", *extra], env)
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 5 and len(lines) == 1, r.output
+    assert str(missing) in lines[0] and not (tmp_path / "out").exists()

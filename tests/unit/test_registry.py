@@ -76,13 +76,15 @@ def test_sha256_mismatch_raises_and_leaves_nothing(tmp_path, http_url):
     assert list(cache.iterdir()) == []
 
 
-def test_lookup_order_explicit_then_models_dir_then_cache(tmp_path, source):
-    models, cache = tmp_path / "models", tmp_path / "cache"
-    models.mkdir()
-    cache.mkdir()
+def test_lookup_order_explicit_then_models_dir_then_package_then_cache(tmp_path, source):
+    models, package, cache = tmp_path / "models", tmp_path / "package", tmp_path / "cache"
+    for d in (models, package, cache):
+        d.mkdir()
     (cache / "w.pth").write_bytes(PAYLOAD)
-    kw = dict(models_dir=models, cache_dir=cache, allow_download=False)
+    kw = dict(models_dir=models, cache_dir=cache, allow_download=False, packaged_dir=package)
     assert registry.resolve_weights(CARD, **kw) == cache / "w.pth"
+    (package / "w.pth").write_bytes(PAYLOAD)
+    assert registry.resolve_weights(CARD, **kw) == package / "w.pth"
     (models / "w.pth").write_bytes(PAYLOAD)
     assert registry.resolve_weights(CARD, **kw) == models / "w.pth"
     assert registry.resolve_weights(CARD, explicit=source, **kw) == source
@@ -90,10 +92,37 @@ def test_lookup_order_explicit_then_models_dir_then_cache(tmp_path, source):
         registry.resolve_weights(CARD, explicit=tmp_path / "absent.pth", **kw)
 
 
-def test_corrupt_local_copy_is_an_error_not_skipped(tmp_path):
+@pytest.mark.parametrize("where", ["cache_dir", "packaged_dir"])
+def test_corrupt_local_copy_is_an_error_not_skipped(tmp_path, where):
     (tmp_path / "w.pth").write_bytes(b"truncated")
+    kw = {"cache_dir": tmp_path / "empty", where: tmp_path}
     with pytest.raises(ModelError, match="expected"):
-        registry.resolve_weights(CARD, cache_dir=tmp_path, allow_download=False)
+        registry.resolve_weights(CARD, allow_download=False, **kw)
+
+
+@pytest.mark.parametrize("make", [None, "file"])
+def test_models_dir_that_does_not_exist_is_a_one_line_error_naming_it(tmp_path, make):
+    missing = tmp_path / "no-such-models"
+    if make == "file":
+        missing.write_bytes(b"")
+    (tmp_path / "cache").mkdir()
+    (tmp_path / "cache" / "w.pth").write_bytes(PAYLOAD)  # never silently used instead
+    with pytest.raises(ModelError) as info:
+        registry.resolve_weights(CARD, models_dir=missing, cache_dir=tmp_path / "cache")
+    msg = str(info.value)
+    assert "\n" not in msg and f"CORNERMINE_MODELS={missing}" in msg
+    assert ("is not a folder" if make else "does not exist") in msg
+    with pytest.raises(ModelError, match="CORNERMINE_MODELS"):
+        registry.list_models(ModelLocations(missing, tmp_path / "cache"))
+
+
+def test_packaged_checkpoint_is_found_and_verified(tmp_path):
+    card = MODELS["espnetv2_s2.city"]
+    assert (registry.PACKAGED_DIR / "NOTICE").is_file()
+    loc = registry.default_locations({"HOME": str(tmp_path), "CORNERMINE_OFFLINE": "1"})
+    path, where = registry.find_weights(card, loc)
+    assert where == "package" and path == registry.PACKAGED_DIR / card.filename
+    assert registry.sha256_file(path) == card.sha256
 
 
 @pytest.mark.parametrize("offline", [True, False])
@@ -129,7 +158,43 @@ def test_list_models_reports_location(tmp_path, monkeypatch):
 
 
 def test_default_locations_from_an_environment_mapping(tmp_path):
+    pkg = registry.PACKAGED_DIR
     loc = registry.default_locations({"CORNERMINE_MODELS": "/m", "XDG_CACHE_HOME": "/x"})
-    assert loc == ModelLocations(Path("/m"), Path("/x/cornermine"), True)
+    assert loc == ModelLocations(Path("/m"), Path("/x/cornermine"), True, pkg)
     loc = registry.default_locations({"HOME": str(tmp_path), "CORNERMINE_OFFLINE": "1"})
-    assert loc == ModelLocations(None, tmp_path / ".cache" / "cornermine", False)
+    assert loc == ModelLocations(None, tmp_path / ".cache" / "cornermine", False, pkg)
+
+
+def test_models_download_offline_never_touches_the_network(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from cornermine.cli.main import app
+
+    hits = []
+
+    class Counting(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - http.server's name
+            hits.append(self.path)
+            self.send_response(200)
+            self.end_headers()
+            self.wfile.write(PAYLOAD)
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Counting)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/w.pth"
+        monkeypatch.setitem(MODELS, CARD.name, dataclasses.replace(CARD, url=url))
+        monkeypatch.setattr(registry, "PACKAGED_DIR", tmp_path / "no-package")
+        env = {"XDG_CACHE_HOME": str(tmp_path / "xdg"), "CORNERMINE_MODELS": None}
+        r = CliRunner().invoke(app, ["models", "download", CARD.name],
+                               env={**env, "CORNERMINE_OFFLINE": "1"})
+        assert r.exit_code == 5 and "downloads are off" in r.output and hits == []
+        r = CliRunner().invoke(app, ["models", "download", CARD.name], env=env)
+        assert r.exit_code == 0, r.output
+        assert hits == ["/w.pth"] and (tmp_path / "xdg" / "cornermine" / "w.pth").is_file()
+    finally:
+        server.shutdown()
+        server.server_close()
