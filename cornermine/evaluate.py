@@ -33,6 +33,7 @@ from .labels import Labels, load_labels, video_truth, videos_from_meta
 from .normalize import (
     DEFAULT_CLIP, QUANTILE_MODES, check_mode, corpus_meta, normalize_name, smooth_eps_prime,
 )
+from .progress import Progress
 from .score import minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize
 from .store import CORPUS_FILE
 
@@ -361,12 +362,13 @@ def _scored_events(events: list, df: pd.DataFrame, keep: np.ndarray) -> list:
 
 
 def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = None, *,
-             plot_dir: str | Path | None = None) -> EvalReport:
+             plot_dir: str | Path | None = None, progress: bool = False) -> EvalReport:
     """Score the frames of OUT's corpus against the labels in ``labels_path``.
 
     Frames without a score (the first ``history`` of each video) are left out
     and counted. Videos of the scan that no label names count as all negative,
     unless ``cfg.only_labelled``. ``plot_dir`` gets ROC and timeline PNGs.
+    ``progress`` draws a bar over the ablation scores; without it each is logged (INFO).
     """
     cfg = cfg or EvalConfig()
     df, meta = load_frames(Path(out))
@@ -384,6 +386,12 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
     at = theta_at_far(s, t, cfg.target_far)
     far, frr = far_frr(s, t, cfg.theta) if cfg.theta is not None else (None, None)
     score_name = "eps_smooth" if cfg.smooth > 0 else "eps"
+    with Progress(len(rows) - 1, "ablation", "score", bar=progress,
+                  event="score_evaluated") as tracker:
+        ablation = []
+        for r in rows[1:]:
+            ablation.append(_row_metrics(r, y, keep, cfg, df, events))
+            tracker.done(r.name)
     recalled = precision = None
     peaks: list[tuple[str, int]] = []
     if cfg.top is not None:
@@ -400,7 +408,7 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         n_events=len(events), events_recalled=recalled,
         event_recall=(recalled / len(events) if events else math.nan) if cfg.top is not None else None,
         event_precision=precision,
-        ablation=[_row_metrics(r, y, keep, cfg, df, events) for r in rows[1:]],
+        ablation=ablation,
     )
     if plot_dir is not None:
         from .evalplot import write_plots

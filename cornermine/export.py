@@ -41,6 +41,7 @@ from .events import (
 from .formats import check_formats, write_formats
 from .manifest import MANIFEST, manifest_meta, read_manifest, remove_stale, write_manifest
 from .normalize import normalize_name
+from .progress import Progress
 from .render import Geometry, Job, frame_path, render_video
 from .normalize import corpus_meta
 from .store import (
@@ -303,11 +304,13 @@ def _finished_row(r: dict, job: Job, dest: Path, encoder: str, key: str) -> dict
     return r
 
 
-def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: bool = False
-           ) -> ExportSummary:
+def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: bool = False,
+           progress: bool = False) -> ExportSummary:
     """Select events in OUT's corpus and write their clips and manifest into DEST.
 
     With ``dry_run`` nothing is written or created; ``rows`` holds the plan.
+    ``progress`` draws a bar over the events to encode; without it each finished event
+    is logged (INFO).
     Events whose source is missing, changed since the scan, or fails to
     decode are left out and listed in ``failures``; the rest are exported.
     """
@@ -343,7 +346,10 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
             summary.reused += 1
         else:
             todo.setdefault(vid, []).append((r, job, key))
-    _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finished, dest)
+    with Progress(sum(map(len, todo.values())), "events", "event", bar=progress,
+                  event="event_exported") as tracker:
+        _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finished, dest,
+                    tracker)
     final = [finished[r["name"]] for r in rows if r["name"] in finished]
     weights = sample_weights(np.array([r["eps_peak"] for r in final]), cfg.weighting,
                              cfg.max_weight)
@@ -365,7 +371,8 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     return summary
 
 
-def _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finished, dest) -> None:
+def _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finished, dest,
+                tracker: Progress) -> None:
     videos = {v["video_id"]: v for v in meta["videos"]}
     relevant = ()
     if segmenter is not None:
@@ -388,9 +395,11 @@ def _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finis
                 log.warning("event at frame %d of %s not exported: %s", r["peak_frame"], ref.path, err)
                 summary.failures.append({"video_id": vid, "path": str(ref.path),
                                          "peak_frame": r["peak_frame"], "reason": err})
+                tracker.done(f"{r['name']} failed")
                 continue
             finished[r["name"]] = _finished_row(r, job, dest, encoder, key)
             summary.written += 1
+            tracker.done(r["name"])
 
 
 def _source_problem(ref: VideoRef, fingerprint) -> str | None:

@@ -391,7 +391,10 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool =
 
 def corpus_meta(out: Path) -> dict:
     """The metadata of ``OUT/corpus.parquet``: StoreError if there is none,
-    EmptyCorpus (exit 0) if it holds no scored frame."""
+    EmptyCorpus (exit 0) if it holds no scored frame; UsageError (exit 2) if OUT is not
+    a folder."""
+    if not Path(out).is_dir():
+        raise UsageError(f"OUT {out} is not a folder; give the --out folder of a scan")
     path = Path(out) / CORPUS_FILE
     if not path.exists():
         raise StoreError(f"{path} does not exist; run `cornermine scan` first")

@@ -204,7 +204,8 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
     return stills
 
 
-def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig) -> tuple[list[dict], Path]:
+def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig,
+                progress: bool = False) -> tuple[list[dict], Path]:
     """Manifest rows of the events shown, and the folder their paths are relative to."""
     if cfg.export_dir is not None:
         base = Path(cfg.export_dir)
@@ -212,22 +213,25 @@ def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig) -> tuple[l
     base = dest / "clips"
     sel = Selection(top=cfg.top, min_gap=cfg.min_gap, per_video_max=cfg.per_video_max,
                     score=cfg.score)
-    summary = export(out, base, ExportConfig(sel, overlay=True))
+    summary = export(out, base, ExportConfig(sel, overlay=True), progress=progress)
     for f in summary.failures:
         log.warning("report: event at frame %d of %s left out: %s", f["peak_frame"], f["path"],
                     f["reason"])
     return read_manifest(base), base
 
 
-def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = None) -> Path:
-    """Write ``DEST/index.html`` for the scan in OUT; returns its path."""
+def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = None, *,
+                 progress: bool = False) -> Path:
+    """Write ``DEST/index.html`` for the scan in OUT; returns its path.
+
+    ``progress`` draws a bar over the events it exports; without it each is logged."""
     cfg = cfg or ReportConfig()
     out, dest = Path(out), Path(dest)
     check_dest(out, dest)
     t0 = time.perf_counter()
     meta = corpus_meta(out)
     stats = corpus_stats(out, cfg.score)
-    rows, base = _event_rows(out, dest, meta, cfg)
+    rows, base = _event_rows(out, dest, meta, cfg, progress)
     dest.mkdir(parents=True, exist_ok=True)
     missing = [r for r in rows if not (r.get("overlay_peak_path") and (base / r["overlay_peak_path"]).is_file())]
     stills = render_stills(out, meta, missing, dest / "thumbs") if missing else {}

@@ -90,7 +90,7 @@ class TrainConfig:
         if self.epochs < 1:
             raise UsageError(f"--epochs must be >= 1, got {self.epochs}")
         if self.batch is not None and self.batch < 1:
-            raise UsageError(f"--batch must be >= 1, got {self.batch}")
+            raise UsageError(f"--batch-size must be >= 1, got {self.batch}")
         if self.lr is not None and (self.schedule == "paper" or not (0 < self.lr < 1)):
             raise UsageError("--lr applies to --schedule fast only and must lie in (0, 1)")
         if not (0.0 <= self.val_fraction < 1.0):

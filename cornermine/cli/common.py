@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import functools
+import json
 import logging
+import sys
 from enum import Enum
-from typing import Callable
+from typing import Any, Callable
 
 import typer
 
@@ -23,9 +25,31 @@ NormalizeMode = Enum("NormalizeMode", {m.replace("-", "_"): m for m in NORMALIZE
 log = logging.getLogger("cornermine")
 
 
-def _debug_enabled() -> bool:
+def _root_param(name: str) -> Any:
     ctx = get_current_context(silent=True)
-    return bool(ctx and ctx.find_root().params.get("debug"))
+    return ctx.find_root().params.get(name) if ctx else None
+
+
+def _debug_enabled() -> bool:
+    return bool(_root_param("debug"))
+
+
+def json_logs() -> bool:
+    """True under ``cornermine --log-format json``: stdout and stderr carry only JSON lines."""
+    fmt = _root_param("log_format")
+    return getattr(fmt, "value", fmt) == "json"
+
+
+def _error_line(exc: CornermineError) -> str:
+    """One line for ``exc``; an exit-0 stop (e.g. an empty corpus) is not called an error."""
+    if json_logs():
+        from .logfmt import json_record
+
+        level, event = ("info", "stopped") if exc.exit_code == 0 else ("error", "error")
+        return json_record(level, str(exc), event=event, error=type(exc).__name__,
+                           exit_code=exc.exit_code)
+    kind = "" if exc.exit_code == 0 else "error: "
+    return f"cornermine: {kind}{exc}"
 
 
 def handle_errors(fn: Callable) -> Callable:
@@ -41,21 +65,68 @@ def handle_errors(fn: Callable) -> Callable:
         except CornermineError as exc:
             if _debug_enabled():
                 raise
-            kind = "" if exc.exit_code == 0 else "error: "
-            typer.echo(f"cornermine: {kind}{exc}", err=True)
+            typer.echo(_error_line(exc), err=True)
             raise typer.Exit(exc.exit_code) from None
         except KeyboardInterrupt:
-            typer.echo("cornermine: interrupted; committed results are kept", err=True)
+            message = "interrupted; committed results are kept"
+            if json_logs():
+                from .logfmt import json_record
+
+                message = json_record("error", message, event="interrupted", exit_code=130)
+            else:
+                message = f"cornermine: {message}"
+            typer.echo(message, err=True)
             raise typer.Exit(130) from None
 
     return wrapper
 
 
 def setup_logging(verbose: bool, quiet: bool, fmt: str = "text") -> None:
-    """Send library logs to stderr; ``fmt`` is ``text`` or ``json``."""
+    """Send library logs to stderr; ``fmt`` is ``text`` or ``json``.
+
+    Without a terminal on stderr (cron, CI, a log shipper) INFO lines are shown, e.g. one
+    per finished video or event; on a terminal the progress bars say the same, so only
+    warnings are. ``quiet`` leaves errors only; ``verbose`` adds debug lines.
+    """
     from .logfmt import make_handler
 
     root = logging.getLogger("cornermine")
     root.handlers[:] = [make_handler(fmt)]
-    root.setLevel(logging.DEBUG if verbose else logging.ERROR if quiet else logging.WARNING)
+    level = logging.INFO if not stderr_is_terminal() else logging.WARNING
+    root.setLevel(logging.DEBUG if verbose else logging.ERROR if quiet else level)
     root.propagate = False
+
+
+def stderr_is_terminal() -> bool:
+    return sys.stderr.isatty()
+
+
+def set_quiet(quiet: bool) -> None:
+    """A command's ``--quiet``: from now on only errors are logged."""
+    if quiet and not _root_param("verbose"):
+        logging.getLogger("cornermine").setLevel(logging.ERROR)
+
+
+def show_progress(quiet: bool) -> bool:
+    """Progress bars only on a terminal, never with ``--quiet`` or JSON logs."""
+    return not quiet and stderr_is_terminal() and not json_logs()
+
+
+def emit_summary(event: str, text: str, data: dict, *, quiet: bool = False,
+                 as_json: bool = False) -> None:
+    """A command's end-of-run report on stdout.
+
+    ``--json``: ``data`` as one JSON object. ``--log-format json``: one JSON log line
+    (``event``, the first line of ``text`` as message, and ``data``). ``--quiet``: nothing.
+    Otherwise ``text``.
+    """
+    if as_json:
+        typer.echo(json.dumps(data, default=str))
+    elif json_logs():
+        if not quiet:
+            from .logfmt import json_record
+
+            typer.echo(json_record("info", text.splitlines()[-1] if text else event,
+                                   event=event, **data))
+    elif not quiet:
+        typer.echo(text)

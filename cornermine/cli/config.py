@@ -11,17 +11,18 @@ import typer
 
 from .. import settings as settings_mod
 from .common import handle_errors
+from .options import Command, Group
 
 app = typer.Typer(help="Inspect the layered configuration (flags > env > file > defaults).",
-                  no_args_is_help=True)
+                  no_args_is_help=True, cls=Group)
 
 
-@app.command("show")
+@app.command("show", cls=Command)
 @handle_errors
 def show_cli(
     config: Optional[Path] = typer.Option(
-        None, "--config", help="cornermine.toml to read  [default: $CORNERMINE_CONFIG, else "
-                               "OUT/cornermine.toml if present]", show_default=False),
+        None, "--config", metavar="PATH", help="cornermine.toml to read; default: "
+        "$CORNERMINE_CONFIG, else OUT/cornermine.toml if present", show_default=False),
     out: Optional[str] = typer.Option(None, "--out", "-o", metavar="DIR", show_default=False,
                                       help="Output folder whose cornermine.toml applies."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead."),

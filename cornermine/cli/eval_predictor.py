@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
 from ..config import ScanConfig, parse_size
-from .common import handle_errors
+from ..settings import format_value
+from .common import emit_summary, handle_errors, set_quiet, show_progress
+from .options import field_default
+
+
+def _scan(name: str):
+    return field_default(ScanConfig, name)
+
+
+def _train(name: str):
+    from ..train import TrainConfig
+
+    return field_default(TrainConfig, name)
 from .train import set_threads
 
 
@@ -18,27 +29,29 @@ from .train import set_threads
 def eval_predictor_cli(
     videos: List[Path] = typer.Argument(..., help="Video files or folders to test on."),
     predictor: List[str] = typer.Option(
-        [], "--predictor", "-p",
+        [], "--predictor", "-p", metavar="SPEC",
         help="ae:PATH or prednet:PATH (repeatable); last and flow are always added."),
     leave_one_out: bool = typer.Option(
         False, "--leave-one-out", help="Per video, train each --arch on the others, test on it."),
-    arch: str = typer.Option("ae,prednet", help="--leave-one-out: models to train, comma-separated."),
-    size: str = typer.Option("512x256", help="Analysis size WIDTHxHEIGHT."),
-    history: int = typer.Option(8, help="n, the number of previous frames."),
-    fps: Optional[float] = typer.Option(None, help="Resample to this rate (default: source rate)."),
-    image_fps: float = typer.Option(10.0, help="Frame rate of image-folder videos."),
-    batch: int = typer.Option(16, help="Frames decoded and predicted per batch."),
-    preset: str = typer.Option("paper", help="--leave-one-out: model size, paper or small."),
-    schedule: str = typer.Option("fast", help="--leave-one-out: training schedule, fast or paper."),
-    epochs: int = typer.Option(5, help="--leave-one-out: epochs per fold."),
-    residual: bool = typer.Option(True, help="--leave-one-out: residual model (see train)."),
-    seed: int = typer.Option(0, help="--leave-one-out: seed."),
-    work_dir: Optional[Path] = typer.Option(None, help="--leave-one-out: keep fold models here."),
+    arch: str = typer.Option("ae,prednet", metavar="LIST",
+                             help="--leave-one-out: models to train, comma-separated."),
+    size: str = typer.Option(format_value(_scan("size")), metavar="WxH", help="Analysis size."),
+    history: int = typer.Option(_scan("history"), metavar="N", help="n, the number of previous frames."),
+    fps: Optional[float] = typer.Option(_scan("fps"), metavar="FPS",
+                                       help="Resample to this rate; default: the source rate."),
+    image_fps: float = typer.Option(_scan("image_fps"), metavar="FPS", help="Frame rate of image-folder videos."),
+    batch: int = typer.Option(_scan("batch"), metavar="N", help="Frames decoded and predicted per batch."),
+    preset: str = typer.Option(_train("preset"), metavar="paper|small", help="--leave-one-out: model size, paper or small."),
+    schedule: str = typer.Option(_train("schedule"), metavar="fast|paper", help="--leave-one-out: training schedule, fast or paper."),
+    epochs: int = typer.Option(_train("epochs"), metavar="N", help="--leave-one-out: epochs per fold."),
+    residual: bool = typer.Option(_train("residual"), help="--leave-one-out: residual model (see train)."),
+    seed: int = typer.Option(_train("seed"), metavar="N", help="--leave-one-out: seed."),
+    work_dir: Optional[Path] = typer.Option(None, metavar="DIR", help="--leave-one-out: keep fold models here."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
-    device: str = typer.Option("auto", help="auto, cpu or cuda."),
+    device: str = typer.Option(_scan("device"), metavar="DEVICE", help="auto, cpu or cuda."),
     threads: Optional[int] = typer.Option(
-        None, help="torch CPU threads; 1 is fastest on a busy machine."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+        None, metavar="N", help="torch CPU threads; 1 is fastest on a busy machine."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors (no progress bars, no table)."),
 ) -> None:
     """Report MSE, PSNR and SSIM of predictors on VIDEOS, per video and averaged.
 
@@ -46,6 +59,7 @@ def eval_predictor_cli(
     """
     from ..evalpred import evaluate_predictors, format_table
 
+    set_quiet(quiet)
     set_threads(threads)
     cfg = ScanConfig(size=parse_size(size), history=history, fps=fps, image_fps=image_fps,
                      batch=batch, device=device)
@@ -58,5 +72,8 @@ def eval_predictor_cli(
                            seed=seed, device=device, arch=a.strip())
                for a in dict.fromkeys(arch.split(",")) if a.strip()]
     report = evaluate_predictors(videos, predictor, cfg, leave_one_out=loo, work_dir=work_dir,
-                                 progress=not quiet and sys.stderr.isatty())
-    typer.echo(json.dumps(report, indent=2) if as_json else format_table(report))
+                                 progress=show_progress(quiet))
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+    else:
+        emit_summary("eval_predictor_summary", format_table(report), report, quiet=quiet)

@@ -11,8 +11,8 @@ from typing import Optional
 import typer
 
 from ..evaluate import EvalConfig, EvalReport, evaluate
-from ..normalize import DEFAULT_CLIP
-from .common import NormalizeMode, handle_errors
+from .common import NormalizeMode, emit_summary, handle_errors, set_quiet, show_progress
+from .options import field_default
 
 
 class Unit(str, Enum):
@@ -56,28 +56,44 @@ def format_report(r: EvalReport) -> str:
     return "\n".join(lines)
 
 
+_V = EvalConfig
+
+
 @handle_errors
 def evaluate_cli(
     out: Path = typer.Argument(..., help="Output folder of a scan."),
-    labels: Path = typer.Option(..., "--labels", "-l", help="Labels: CSV or Parquet, intervals or per frame."),
-    unit: Optional[Unit] = typer.Option(None, help="Unit of start/end when the labels have no unit column."),
+    labels: Path = typer.Option(..., "--labels", "-l", metavar="PATH",
+                                help="Labels: CSV or Parquet, intervals or per frame."),
+    unit: Optional[Unit] = typer.Option(field_default(_V, "unit"),
+                                        help="Unit of start/end when the labels have no unit column."),
     normalize: NormalizeMode = typer.Option(
-        NormalizeMode.corpus, "--normalize",
+        NormalizeMode(field_default(_V, "normalize")), "--normalize",
         help="Min-max over the whole corpus (the paper's offline mode) or per video; robust: "
              "per-video median/MAD standardisation, then min-max; quantile / video-quantile: "
              "the --clip percentile maps to 1."),
-    clip: float = typer.Option(DEFAULT_CLIP, "--clip", help="Percentile that the quantile modes map to 1."),
-    smooth: float = typer.Option(0.0, help="Score by a causal moving average of eps' over this many seconds."),
-    theta: Optional[float] = typer.Option(None, help="Report FAR and FRR at this threshold on eps."),
-    target_far: float = typer.Option(0.05, help="Report the smallest theta whose FAR is at most this."),
-    top: Optional[int] = typer.Option(None, help="Event recall at this top-k budget (export's selection)."),
-    min_gap: float = typer.Option(2.0, help="Seconds between two selected events (as in export)."),
-    per_video_max: Optional[int] = typer.Option(None, help="At most this many events per video (as in export)."),
-    ablate: bool = typer.Option(False, "--ablate", help="Also score by each ingredient of eps."),
-    only_labelled: bool = typer.Option(False, "--only-labelled",
+    clip: float = typer.Option(field_default(_V, "clip"), "--clip", metavar="Q",
+                               help="Percentile that the quantile modes map to 1."),
+    smooth: float = typer.Option(field_default(_V, "smooth"), metavar="SECONDS",
+                                 help="Score by a causal moving average of eps' over this many seconds."),
+    theta: Optional[float] = typer.Option(field_default(_V, "theta"), metavar="THETA",
+                                          help="Report FAR and FRR at this threshold on eps."),
+    target_far: float = typer.Option(field_default(_V, "target_far"), metavar="FAR",
+                                     help="Report the smallest theta whose FAR is at most this."),
+    top: Optional[int] = typer.Option(field_default(_V, "top"), metavar="K",
+                                      help="Event recall at this top-k budget (export's selection)."),
+    min_gap: float = typer.Option(field_default(_V, "min_gap"), metavar="SECONDS",
+                                  help="Seconds between two selected events (as in export)."),
+    per_video_max: Optional[int] = typer.Option(field_default(_V, "per_video_max"), metavar="M",
+                                                help="At most this many events per video (as in export)."),
+    ablate: bool = typer.Option(field_default(_V, "ablate"), "--ablate",
+                                help="Also score by each ingredient of eps."),
+    only_labelled: bool = typer.Option(field_default(_V, "only_labelled"), "--only-labelled",
                                        help="Evaluate only videos the labels name (default: all are)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
-    plot: Optional[Path] = typer.Option(None, help="Write roc.png and score timelines into this folder."),
+    plot: Optional[Path] = typer.Option(None, metavar="DIR",
+                                        help="Write roc.png and score timelines into this folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="Print nothing but errors (no progress bars, no table)."),
 ) -> None:
     """Frame-level ROC AUC, AP, FAR/FRR and event recall of OUT's scores against LABELS.
 
@@ -87,5 +103,9 @@ def evaluate_cli(
                      smooth=smooth,
                      theta=theta, target_far=target_far, top=top, min_gap=min_gap,
                      per_video_max=per_video_max, ablate=ablate, only_labelled=only_labelled)
-    report = evaluate(out, labels, cfg, plot_dir=plot)
-    typer.echo(json.dumps(report.to_dict(), indent=2) if as_json else format_report(report))
+    set_quiet(quiet)
+    report = evaluate(out, labels, cfg, plot_dir=plot, progress=show_progress(quiet))
+    if as_json:  # kept as the indented document it always was
+        typer.echo(json.dumps(report.to_dict(), indent=2))
+    else:
+        emit_summary("evaluate_summary", format_report(report), report.to_dict(), quiet=quiet)

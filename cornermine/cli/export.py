@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Optional
 
@@ -9,9 +10,10 @@ import pandas as pd
 import typer
 
 from ..errors import EXIT_OK, EXIT_PARTIAL
-from ..events import DEFAULT_MAX_WEIGHT, Selection
+from ..events import Selection
 from ..export import ExportConfig, ExportSummary, export
-from .common import handle_errors
+from .common import emit_summary, handle_errors, set_quiet, show_progress
+from .options import field_default
 
 
 def format_events(rows: pd.DataFrame) -> str:
@@ -28,8 +30,29 @@ def format_events(rows: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def format_summary(s: ExportSummary) -> str:
-    lines = [format_events(s.rows),
+def shortfall(rows: pd.DataFrame, top: int | None) -> str | None:
+    """A line saying that fewer events exist than ``--top`` asked for, or None."""
+    if top is None or len(rows) >= top:
+        return None
+    return f"only {len(rows)} event(s) exist, fewer than --top {top}"
+
+
+def summary_data(s: ExportSummary, top: int | None, dry_run: bool = False) -> dict:
+    """The export summary as one JSON-able object."""
+    return {"dest": str(s.dest), "dry_run": dry_run, "events": len(s.rows), "top": top,
+            "written": s.written, "reused": s.reused, "removed": s.removed, "codec": s.encoder,
+            "manifest": None if dry_run else str(s.dest / "manifest.parquet"),
+            "seconds": round(s.seconds, 3), "failures": s.failures, "normalize": s.normalize,
+            "views": [str(p) for p in s.views],
+            "rows": json.loads(s.rows.to_json(orient="records")) if len(s.rows) else []}
+
+
+def format_summary(s: ExportSummary, top: int | None = None) -> str:
+    lines = [format_events(s.rows)]
+    short = shortfall(s.rows, top)
+    if short:
+        lines.append(short)
+    lines += [
              f"exported {len(s.rows)} event(s) to {s.dest} in {s.seconds:.1f} s: "
              f"{s.written} written, {s.reused} unchanged, {s.removed} stale file(s) removed; "
              f"codec {s.encoder}; scores normalised per {s.normalize}; "
@@ -42,29 +65,49 @@ def format_summary(s: ExportSummary) -> str:
     return "\n".join(lines)
 
 
+_S, _E = Selection, ExportConfig
+
+
 @handle_errors
 def export_cli(
     out: Path = typer.Argument(..., help="Output folder of a scan (holds corpus.parquet)."),
-    dest: Path = typer.Option(..., "--dest", "-d", help="Folder for clips, frames and the manifest."),
-    top: Optional[int] = typer.Option(None, "--top", "-k", help="Export the K highest events."),
+    dest: Path = typer.Option(..., "--dest", "-d", metavar="DIR",
+                              help="Folder for clips, frames and the manifest."),
+    top: Optional[int] = typer.Option(field_default(_S, "top"), "--top", "-k", metavar="K",
+                                      help="Export the K highest events."),
     threshold: Optional[float] = typer.Option(
-        None, "--threshold", "-t", help="Export every event with eps > THETA, 0 < THETA < 1."),
-    min_gap: float = typer.Option(2.0, help="Seconds that separate two events of one video (NMS)."),
-    per_video_max: Optional[int] = typer.Option(None, help="At most M events per video."),
-    extent: float = typer.Option(0.5, help="--top: an event spans the frames >= EXTENT x its peak."),
-    score: str = typer.Option("eps", help="Corpus column to select on: eps | eps_smooth."),
-    before: float = typer.Option(2.0, help="Seconds of video before each event."),
-    after: float = typer.Option(2.0, help="Seconds of video after each event."),
-    frames: Optional[str] = typer.Option(None, help="Also write PNG frames: peak | all."),
-    overlay: bool = typer.Option(False, "--overlay", help="Also write heat-map + mask review copies."),
-    weighting: str = typer.Option("eps", help="sample_weight rule: eps | rank | uniform."),
+        field_default(_S, "threshold"), "--threshold", "-t", metavar="THETA",
+        help="Export every event with eps > THETA, 0 < THETA < 1."),
+    min_gap: float = typer.Option(field_default(_S, "min_gap"), metavar="SECONDS",
+                                  help="Seconds that separate two events of one video (NMS)."),
+    per_video_max: Optional[int] = typer.Option(field_default(_S, "per_video_max"), metavar="M",
+                                                help="At most M events per video."),
+    extent: float = typer.Option(field_default(_S, "extent"), metavar="EXTENT",
+                                 help="--top: an event spans the frames >= EXTENT x its peak."),
+    score: str = typer.Option(field_default(_S, "score"), metavar="COLUMN",
+                              help="Corpus column to select on: eps | eps_smooth."),
+    before: float = typer.Option(field_default(_E, "before"), metavar="SECONDS",
+                                 help="Seconds of video before each event."),
+    after: float = typer.Option(field_default(_E, "after"), metavar="SECONDS",
+                                help="Seconds of video after each event."),
+    frames: Optional[str] = typer.Option(field_default(_E, "frames"), metavar="peak|all",
+                                         help="Also write PNG frames: peak | all."),
+    overlay: bool = typer.Option(field_default(_E, "overlay"), "--overlay",
+                                 help="Also write heat-map + mask review copies."),
+    weighting: str = typer.Option(field_default(_E, "weighting"), metavar="RULE",
+                                  help="sample_weight rule: eps | rank | uniform."),
     max_weight: float = typer.Option(
-        DEFAULT_MAX_WEIGHT, help="Largest sample_weight at most W x the smallest (inf: unbounded)."),
+        field_default(_E, "max_weight"), metavar="W",
+        help="Largest sample_weight at most W x the smallest (inf: unbounded)."),
     formats: list[str] = typer.Option(
-        [], "--format", help="Also write a labelling-tool view: labelstudio | cvat | fiftyone "
-        "(repeatable; the manifest is always written)."),
-    codec: str = typer.Option("auto", help="auto (H.264 if available, else mp4v) | h264 | mp4v."),
+        [], "--format", metavar="VIEW", help="Also write a labelling-tool view: labelstudio | cvat | "
+        "fiftyone (repeatable; the manifest is always written)."),
+    codec: str = typer.Option(field_default(_E, "codec"), metavar="CODEC",
+                              help="auto (H.264 if available, else mp4v) | h264 | mp4v."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the events; write nothing."),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="Print nothing but errors (no progress bars, no summary)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Cut the selected corner-case events of OUT into clips and a manifest in DEST.
 
@@ -75,11 +118,16 @@ def export_cli(
     cfg = ExportConfig(sel, before=before, after=after, frames=frames, overlay=overlay,
                        weighting=weighting, codec=codec, max_weight=max_weight,
                        formats=tuple(formats))
-    summary = export(out, dest, cfg, dry_run=dry_run)
+    set_quiet(quiet)
+    summary = export(out, dest, cfg, dry_run=dry_run, progress=show_progress(quiet))
+    data = summary_data(summary, top, dry_run)
     if dry_run:
-        typer.echo(format_events(summary.rows))
-        typer.echo(f"dry run: {len(summary.rows)} event(s) would be exported to {dest} "
-                   f"(scores normalised per {summary.normalize})")
+        text = [format_events(summary.rows), shortfall(summary.rows, top),
+                f"dry run: {len(summary.rows)} event(s) would be exported to {dest} "
+                f"(scores normalised per {summary.normalize})"]
+        emit_summary("export_summary", "\n".join(t for t in text if t), data, quiet=quiet,
+                     as_json=as_json)
         return
-    typer.echo(format_summary(summary))
+    emit_summary("export_summary", format_summary(summary, top), data, quiet=quiet,
+                 as_json=as_json)
     raise typer.Exit(EXIT_PARTIAL if summary.failures else EXIT_OK)

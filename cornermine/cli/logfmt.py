@@ -12,13 +12,25 @@ import time
 _STANDARD = set(vars(logging.makeLogRecord({}))) | {"message", "asctime", "taskName"}
 
 
+def _stamp(created: float) -> str:
+    return (time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(created))
+            + f".{int((created % 1) * 1000):03d}Z")
+
+
+def json_record(level: str, message: str, **fields) -> str:
+    """One JSON log line, shaped like :class:`JsonFormatter`'s, for what the CLI prints itself."""
+    doc = {"time": _stamp(time.time()), "level": level, "logger": "cornermine",
+           "message": message}
+    doc.update({k: v for k, v in fields.items() if k not in doc})
+    return json.dumps(doc, default=str)
+
+
 class JsonFormatter(logging.Formatter):
     """``{"time", "level", "logger", "message", ...extra fields}`` per record."""
 
     def format(self, record: logging.LogRecord) -> str:
         doc = {
-            "time": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created))
-            + f".{int(record.msecs):03d}Z",
+            "time": _stamp(record.created),
             "level": record.levelname.lower(),
             "logger": record.name,
             "message": record.getMessage(),

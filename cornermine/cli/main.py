@@ -23,12 +23,13 @@ from . import segment as segment_cmd
 from . import status as status_cmd
 from . import train as train_cmd
 from .common import setup_logging
+from .options import Command, Group
 
 app = typer.Typer(
     name="cornermine",
     help="Mine corner cases out of driving-video archives (Bolte et al., IV 2019).",
     no_args_is_help=True,
-    add_completion=False,
+    cls=Group,
     pretty_exceptions_enable=False,
 )
 
@@ -57,16 +58,16 @@ def main(
 
 
 # One line per command; keep them in pipeline order.
-app.command("scan")(scan_cmd.scan_cli)
-app.command("status")(status_cmd.status_cli)
-app.command("normalize")(normalize_cmd.normalize_cli)
-app.command("migrate")(migrate_cmd.migrate_cli)
-app.command("export")(export_cmd.export_cli)
-app.command("report")(report_cmd.report_cli)
-app.command("evaluate")(evaluate_cmd.evaluate_cli)
-app.command("segment")(segment_cmd.segment_cli)
-app.command("train")(train_cmd.train_cli)
-app.command("eval-predictor")(eval_predictor_cmd.eval_predictor_cli)
+app.command("scan", cls=Command)(scan_cmd.scan_cli)
+app.command("status", cls=Command)(status_cmd.status_cli)
+app.command("normalize", cls=Command)(normalize_cmd.normalize_cli)
+app.command("migrate", cls=Command)(migrate_cmd.migrate_cli)
+app.command("export", cls=Command)(export_cmd.export_cli)
+app.command("report", cls=Command)(report_cmd.report_cli)
+app.command("evaluate", cls=Command)(evaluate_cmd.evaluate_cli)
+app.command("segment", cls=Command)(segment_cmd.segment_cli)
+app.command("train", cls=Command)(train_cmd.train_cli)
+app.command("eval-predictor", cls=Command)(eval_predictor_cmd.eval_predictor_cli)
 app.add_typer(models_cmd.app, name="models")
 app.add_typer(config_cmd.app, name="config")
 

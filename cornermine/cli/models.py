@@ -11,10 +11,11 @@ from typing import Optional
 import typer
 
 from ..models import registry
-from .common import handle_errors
+from .common import emit_summary, handle_errors
+from .options import Command, Group
 
 app = typer.Typer(name="models", help="Pretrained segmentation weights: list, import, download.",
-                  no_args_is_help=True, add_completion=False)
+                  no_args_is_help=True, cls=Group)
 
 
 def locations() -> registry.ModelLocations:
@@ -36,7 +37,7 @@ def format_rows(rows: list[dict[str, str]]) -> str:
     return "\n".join(lines)
 
 
-@app.command("list")
+@app.command("list", cls=Command)
 @handle_errors
 def list_cli(as_json: bool = typer.Option(False, "--json", help="One JSON object per line.")) -> None:
     """Show every known model, where its weights were found, its sha256 and licence.
@@ -48,10 +49,10 @@ def list_cli(as_json: bool = typer.Option(False, "--json", help="One JSON object
         for r in rows:
             typer.echo(json.dumps(r))
     else:
-        typer.echo(format_rows(rows))
+        emit_summary("models", format_rows(rows), {"models": rows})
 
 
-@app.command("import")
+@app.command("import", cls=Command)
 @handle_errors
 def import_cli(
     file: Path = typer.Argument(..., help="A weights file copied from a machine with internet."),
@@ -62,10 +63,11 @@ def import_cli(
     Example: cornermine models import ./espnetv2_s_2.0_city_1024x512.pth
     """
     card, dest = registry.import_weights(file, locations().cache_dir, name=name)
-    typer.echo(f"imported {card.name} (sha256 {card.sha256[:12]}) -> {dest}")
+    emit_summary("model_imported", f"imported {card.name} (sha256 {card.sha256[:12]}) -> {dest}",
+                 {"name": card.name, "path": str(dest)})
 
 
-@app.command("download")
+@app.command("download", cls=Command)
 @handle_errors
 def download_cli(
     name: str = typer.Argument("espnetv2", help="Model name or alias."),
@@ -82,4 +84,4 @@ def download_cli(
     path = registry.resolve_weights(card, models_dir=loc.models_dir, cache_dir=loc.cache_dir,
                                     allow_download=loc.allow_download,
                                     packaged_dir=loc.packaged_dir)
-    typer.echo(f"{card.name}: {path}")
+    emit_summary("model_ready", f"{card.name}: {path}", {"name": card.name, "path": str(path)})

@@ -8,27 +8,30 @@ from typing import Optional
 import typer
 
 from ..api import normalize as api_normalize
-from .common import NormalizeMode, handle_errors
+from ..normalize import DEFAULT_CLIP
+from .common import NormalizeMode, emit_summary, handle_errors
 
 
 @handle_errors
 def normalize_cli(
     out: Path = typer.Argument(..., help="Output folder of an earlier scan."),
     smooth: Optional[float] = typer.Option(
-        None, help="Add eps_smooth: causal moving average of eps' over this many seconds, "
-                   "0 = none  [default: the scan's --smooth, else the corpus' last setting]"),
+        None, metavar="SECONDS",
+        help="Add eps_smooth: causal moving average of eps' over this many seconds, "
+             "0 = none; default: the scan's --smooth, else the corpus' last setting"),
     normalize: Optional[NormalizeMode] = typer.Option(
         None, "--normalize", help="Min-max over the whole corpus (the paper's offline mode) or "
                                   "within each video; robust: each video standardised by its "
                                   "median and MAD, then min-max over the corpus (ranks mixed "
-                                  "archives by surprise, not by scene); quantile / video-quantile: the --clip "
-                                  "percentile maps to 1, clipped above  [default: the corpus' "
-                                  "last setting, else corpus]"),
+                                  "archives by surprise, not by scene); quantile / video-quantile: "
+                                  "the --clip percentile maps to 1, clipped above; default: the "
+                                  "corpus' last setting, else corpus"),
     clip: Optional[float] = typer.Option(
-        None, "--clip", help="Percentile Q (0-100] that the quantile modes map to 1  "
-                             "[default: 99]"),
+        None, "--clip", metavar="Q", help="Percentile Q (0-100] that the quantile modes map to "
+                                          f"1; default: {DEFAULT_CLIP:g}"),
     wait: bool = typer.Option(False, "--wait", help="If a scan holds OUT, wait for it instead of "
                                                     "exiting with code 4."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors."),
 ) -> None:
     """Recompute eps = (eps' - min)/(max - min) over every scored frame in OUT.
 
@@ -41,9 +44,9 @@ def normalize_cli(
         extra += f"; {meta['clip']:g}th percentile -> 1"
         if meta.get("eps_prime_q") is not None:
             extra += f" (eps' {meta['eps_prime_q']:.4g})"
-    typer.echo(
-        f"normalised {meta['n_videos']} video(s), {meta['n_frames']} frames "
-        f"({meta['n_scored_frames']} scored) per {meta['normalize']}; eps' range "
-        f"[{meta['eps_prime_min']:.4g}, {meta['eps_prime_max']:.4g}]{extra} "
-        f"-> {Path(out) / 'corpus.parquet'}"
-    )
+    text = (f"normalised {meta['n_videos']} video(s), {meta['n_frames']} frames "
+            f"({meta['n_scored_frames']} scored) per {meta['normalize']}; eps' range "
+            f"[{meta['eps_prime_min']:.4g}, {meta['eps_prime_max']:.4g}]{extra} "
+            f"-> {Path(out) / 'corpus.parquet'}")
+    data = {"out": str(out), **{k: v for k, v in meta.items() if k != "videos"}}
+    emit_summary("normalize_summary", text, data, quiet=quiet)

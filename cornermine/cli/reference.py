@@ -29,12 +29,36 @@ def _commands(group, prefix: str = "") -> list[tuple[str, object]]:
     return out
 
 
+def shown_default(p) -> str | None:
+    """The default that ``--help`` shows for option ``p`` (as ``[default: X]``), or None."""
+    if p.show_default is False or p.default is None or p.required:
+        return None
+    if isinstance(p.show_default, str):
+        return p.show_default
+    if p.is_flag:
+        if not p.secondary_opts:
+            return None
+        return (p.opts if p.default else p.secondary_opts)[0].lstrip("-")
+    value = getattr(p.default, "value", p.default)  # an Enum's value
+    if isinstance(value, (list, tuple)):
+        return None if not value else ",".join(map(str, value))
+    return str(value)
+
+
 def _option_row(p) -> str:
     names = ", ".join(f"`{o}`" for o in p.opts)
     if getattr(p, "secondary_opts", None):
         names += " / " + ", ".join(f"`{o}`" for o in p.secondary_opts)
-    text = (getattr(p, "help", None) or "").replace("|", "\\|").replace("\n", " ")
-    return f"| {names} | {text} |"
+    if p.metavar:
+        names += f" {p.metavar}"
+    text = (getattr(p, "help", None) or "").replace("\n", " ")
+    default = shown_default(p)
+    if default is not None:
+        text += f" [default: {default}]"
+    def cell(t: str) -> str:
+        return t.replace("|", "\\|")
+
+    return f"| {cell(names)} | {cell(text)} |"
 
 
 def reference(app: typer.Typer) -> str:
@@ -46,7 +70,8 @@ def reference(app: typer.Typer) -> str:
                         for p in cmd.params if p.param_type_name == "argument")
         summary = (cmd.help or "").strip().split("\n\n")[0].replace("\n", " ")
         lines += [f"### `cornermine {name}{' ' + args if args else ''}`", "", summary, ""]
-        opts = [p for p in cmd.params if p.param_type_name == "option" and p.name != "help"]
+        opts = [p for p in cmd.params
+                if p.param_type_name == "option" and p.name != "help" and not p.hidden]
         if opts:
             lines += ["| option | meaning |", "|---|---|"] + [_option_row(p) for p in opts] + [""]
     lines.append(END)

@@ -2,26 +2,41 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Optional
 
 import typer
 
 from ..report import ReportConfig, build_report
-from .common import handle_errors
+from .common import emit_summary, handle_errors, set_quiet, show_progress
+from .options import field_default
+
+
+_R = ReportConfig
 
 
 @handle_errors
 def report_cli(
     out: Path = typer.Argument(..., help="Output folder of a scan (holds corpus.parquet)."),
-    dest: Path = typer.Option(..., "--dest", "-d", help="Folder for index.html (and clips/)."),
-    top: int = typer.Option(12, "--top", "-k", help="Events to show (exported with overlays)."),
-    videos: int = typer.Option(4, help="Timelines of the videos holding the top events."),
-    min_gap: float = typer.Option(2.0, help="Seconds that separate two events of one video."),
-    per_video_max: Optional[int] = typer.Option(None, help="At most M events per video."),
-    score: str = typer.Option("eps", help="Corpus column to rank by: eps | eps_smooth."),
+    dest: Path = typer.Option(..., "--dest", "-d", metavar="DIR",
+                              help="Folder for index.html (and clips/)."),
+    top: int = typer.Option(field_default(_R, "top"), "--top", "-k", metavar="K",
+                            help="Events to show (exported with overlays)."),
+    videos: int = typer.Option(field_default(_R, "videos"), metavar="N",
+                               help="Timelines of the videos holding the top events."),
+    min_gap: float = typer.Option(field_default(_R, "min_gap"), metavar="SECONDS",
+                                  help="Seconds that separate two events of one video."),
+    per_video_max: Optional[int] = typer.Option(field_default(_R, "per_video_max"), metavar="M",
+                                                help="At most M events per video."),
+    score: str = typer.Option(field_default(_R, "score"), metavar="COLUMN",
+                              help="Corpus column to rank by: eps | eps_smooth."),
     export_dir: Optional[Path] = typer.Option(
-        None, "--export", help="Reuse this export's manifest and clips instead of exporting."),
+        field_default(_R, "export_dir"), "--export", metavar="DIR",
+        help="Reuse this export's manifest and clips instead of exporting."),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="Print nothing but errors (no progress bars, no summary)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Write DEST/index.html: corpus statistics, score distribution, top events, timelines.
 
@@ -29,5 +44,9 @@ def report_cli(
     """
     cfg = ReportConfig(top=top, videos=videos, min_gap=min_gap, per_video_max=per_video_max,
                        score=score, export_dir=export_dir)
-    path = build_report(out, dest, cfg)
-    typer.echo(f"report: {path}")
+    set_quiet(quiet)
+    t0 = time.perf_counter()
+    path = build_report(out, dest, cfg, progress=show_progress(quiet))
+    data = {"report": str(path), "out": str(out), "dest": str(dest), "top": top,
+            "seconds": round(time.perf_counter() - t0, 3)}
+    emit_summary("report_summary", f"report: {path}", data, quiet=quiet, as_json=as_json)

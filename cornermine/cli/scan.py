@@ -17,7 +17,8 @@ from .. import settings as settings_mod
 from ..api import ScanSummary, scan, wait_seconds
 from ..config import ScanConfig
 from ..errors import EXIT_OK, EXIT_PARTIAL, UsageError
-from .common import handle_errors
+from .common import emit_summary, handle_errors, set_quiet, show_progress
+from .options import given
 
 
 def config_from_flags(**flags) -> ScanConfig:
@@ -59,69 +60,93 @@ def format_summary(s: ScanSummary) -> str:
     return "\n".join(lines)
 
 
+def summary_data(s: ScanSummary) -> dict:
+    """The scan summary as one JSON-able object (``--json``, and the JSON log's summary)."""
+    return {"out": str(s.out), "run_id": s.run_id, "videos_found": s.videos_found,
+            "videos_scanned": s.videos_scanned, "videos_skipped": s.videos_skipped,
+            "videos_failed": s.videos_failed, "videos_pending": s.videos_pending,
+            "videos_pruned": s.videos_pruned, "videos_duplicate": s.videos_duplicate,
+            "videos_moved": s.videos_moved, "frames_scanned": s.frames_scanned,
+            "seconds": round(s.seconds, 3), "fps": round(s.fps, 3), "corpus": s.corpus,
+            "top": s.top, "failures": s.failures}
+
+
 def _num(x) -> str:
     return "nan" if x is None else f"{x:.4g}"
 
 
-def _opt(help: str, metavar: str = "TEXT", *names: str):
-    return typer.Option(None, *names, help=help, metavar=metavar, show_default=False)
+# Settings whose default None is typed as a word that the parser reads back as None.
+_NONE_WORDS = {"fps": "native"}
+
+
+def shown_default(key: str) -> str | None:
+    """The default of a scan setting as typed on the command line; None if it has none."""
+    value = settings_mod.KEYS[key].default
+    return _NONE_WORDS.get(key) if value is None else settings_mod.format_value(value)
+
+
+def _opt(key: str, help: str, metavar: str, *names: str):
+    """A value option whose default (shown in --help) is the scan setting's default."""
+    default = shown_default(key)
+    return typer.Option(default, *names, help=help, metavar=metavar,
+                        show_default=default is not None)
+
+
+def _flag(key: str, names: str, help: str):
+    return typer.Option(settings_mod.KEYS[key].default, names, help=help)
 
 
 @handle_errors
 def scan_cli(
+    ctx: typer.Context,
     roots: Optional[List[Path]] = typer.Argument(
-        None, help="Video files or folders to scan (recursively)  [default: roots in the config]",
-        show_default=False),
-    out: Optional[str] = _opt("Output folder for the score tables.", "DIR", "--out", "-o"),
+        None, help="Video files or folders to scan (recursively); default: the roots in the "
+                   "config file", show_default=False),
+    out: Optional[str] = _opt("out", "Output folder for the score tables.", "DIR", "--out", "-o"),
     config: Optional[Path] = typer.Option(
-        None, "--config", help="cornermine.toml to read  [default: $CORNERMINE_CONFIG, "
-                               "else OUT/cornermine.toml if present]", show_default=False),
-    predictor: Optional[str] = _opt("last | flow | ae:PATH | prednet:PATH  [default: flow]", "SPEC"),
-    segmenter: Optional[str] = _opt(
-        "espnetv2 | none | torchscript:PATH | onnx:PATH  [default: espnetv2]", "SPEC"),
-    relevant: Optional[str] = _opt(
-        "Comma-separated relevant Cityscapes classes  "
-        "[default: person,rider,car,truck,bus,train,motorcycle,bicycle]", "CLASSES"),
-    size: Optional[str] = _opt("Analysis size WxH  [default: 512x256]", "WxH"),
-    fps: Optional[str] = _opt("Resample to this many frames/s  [default: native]", "FPS"),
-    image_fps: Optional[str] = _opt("Frame rate of image-sequence folders  [default: 10]", "FPS"),
-    batch: Optional[str] = _opt("Frames per decoded chunk  [default: 16]", "N"),
-    history: Optional[str] = _opt("Previous frames the predictor sees (n)  [default: 8]", "N"),
-    blur: Optional[str] = _opt("Gaussian blur kernel in pixels, 0 = off  [default: 10]", "PX"),
-    patch: Optional[str] = _opt("Patch size P for localisation  [default: 32]", "PX"),
-    smooth: Optional[str] = _opt(
-        "Causal moving average of eps' in seconds, 0 = off  [default: 0]", "SECONDS"),
-    seg_size: Optional[str] = _opt("Segmentation input size WxH  [default: 1024x512]", "WxH"),
-    seg_scales: Optional[str] = _opt("Multi-scale inference, e.g. 0.75,1,1.25  [default: 1]",
-                                     "SCALES"),
-    seg_weights: Optional[str] = _opt("Segmentation weights file (skips model lookup).", "PATH"),
-    class_map: Optional[str] = _opt("JSON file mapping model outputs to Cityscapes trainIds.",
+        None, "--config", metavar="PATH", help="cornermine.toml to read; default: "
+        "$CORNERMINE_CONFIG, else OUT/cornermine.toml if present", show_default=False),
+    predictor: str = _opt("predictor", "last | flow | ae:PATH | prednet:PATH", "SPEC"),
+    segmenter: str = _opt("segmenter", "espnetv2 | none | torchscript:PATH | onnx:PATH", "SPEC"),
+    relevant: str = _opt("relevant", "Comma-separated relevant Cityscapes classes", "CLASSES"),
+    size: str = _opt("size", "Analysis size", "WxH"),
+    fps: str = _opt("fps", "Resample to this many frames/s, or native", "FPS"),
+    image_fps: str = _opt("image_fps", "Frame rate of image-sequence folders", "FPS"),
+    batch: str = _opt("batch", "Frames per decoded chunk (segmented together)", "N"),
+    history: str = _opt("history", "Previous frames the predictor sees (n)", "N"),
+    blur: str = _opt("blur", "Gaussian blur kernel in pixels, 0 = off", "PX"),
+    patch: str = _opt("patch", "Patch size P for localisation", "PX"),
+    smooth: str = _opt("smooth", "Causal moving average of eps' in seconds, 0 = off", "SECONDS"),
+    seg_size: str = _opt("seg_size", "Segmentation input size", "WxH"),
+    seg_scales: str = _opt("seg_scales", "Multi-scale inference, e.g. 0.75,1,1.25", "SCALES"),
+    seg_weights: Optional[str] = _opt("seg_weights",
+                                      "Segmentation weights file (skips model lookup).", "PATH"),
+    class_map: Optional[str] = _opt("class_map",
+                                    "JSON file mapping model outputs to Cityscapes trainIds.",
                                     "PATH"),
-    device: Optional[str] = _opt("auto | cpu | cuda  [default: auto]", "DEVICE"),
-    executor: Optional[str] = _opt("local | ray  [default: local]", "NAME"),
+    device: str = _opt("device", "auto | cpu | cuda", "DEVICE"),
+    executor: str = _opt("executor", "local | ray", "NAME"),
     address: Optional[str] = _opt(
-        "Ray cluster to join (auto, HOST:6379, ray://HOST:10001)  [default: start a local one]",
-        "ADDR"),
-    workers: Optional[str] = _opt("Ray workers  [default: one per GPU, else one per CPU]", "N"),
-    checkpoint_frames: Optional[str] = _opt(
-        "Frames per committed part of a video: what a kill can lose  [default: 512]", "N"),
-    min_age: Optional[str] = _opt(
-        "Leave videos modified less than this many seconds ago for the next run  [default: 0]",
+        "address", "Ray cluster to join (auto, HOST:6379, ray://HOST:10001); default: start a "
+        "local one", "ADDR"),
+    workers: str = _opt("workers", "Ray workers, 0 = one per GPU, else one per CPU", "N"),
+    checkpoint_frames: str = _opt(
+        "checkpoint_frames", "Frames per committed part of a video: what a kill can lose", "N"),
+    min_age: str = _opt(
+        "min_age", "Leave videos modified less than this many seconds ago for the next run",
         "SECONDS"),
-    wait: Optional[bool] = typer.Option(
-        None, "--wait/--no-wait", help="If another run holds OUT, wait for it instead of "
-                                       "exiting with code 4  [default: no-wait]",
-        show_default=False),
-    wait_timeout: Optional[str] = _opt("Give up waiting after this many seconds  [default: inf]",
-                                       "SECONDS"),
-    prune: Optional[bool] = typer.Option(
-        None, "--prune/--no-prune", help="Drop tables of videos whose file is gone (only below roots "
-                                         "that are listed and not empty)  [default: no-prune]", show_default=False),
-    retry_failed: Optional[bool] = typer.Option(
-        None, "--retry-failed/--no-retry-failed",
-        help="Retry unchanged videos that failed to open or decode before  [default: no]",
-        show_default=False),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
+    wait: bool = _flag("wait", "--wait/--no-wait",
+                       "If another run holds OUT, wait for it instead of exiting with code 4"),
+    wait_timeout: str = _opt("wait_timeout", "Give up waiting after this many seconds",
+                             "SECONDS"),
+    prune: bool = _flag("prune", "--prune/--no-prune",
+                        "Drop tables of videos whose file is gone (only below roots that are listed "
+                        "and not empty)"),
+    retry_failed: bool = _flag("retry_failed", "--retry-failed/--no-retry-failed",
+                               "Retry unchanged videos that failed to open or decode before"),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="Print nothing but errors (no progress bars, no summary)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Score every frame of every video below ROOTS; write OUT/scores/ and OUT/corpus.parquet.
 
@@ -130,8 +155,8 @@ def scan_cli(
 
     Example: cornermine scan /data/drives --out /data/cm --segmenter none
     """
-    flags = dict(
-        roots=[str(r) for r in roots] if roots else None, out=out, predictor=predictor,
+    typed = dict(
+        out=out, predictor=predictor,
         segmenter=segmenter, relevant=relevant, size=size, fps=fps, image_fps=image_fps,
         batch=batch, history=history, blur=blur, patch=patch, smooth=smooth, seg_size=seg_size,
         seg_scales=seg_scales, seg_weights=seg_weights, class_map=class_map, device=device,
@@ -139,6 +164,9 @@ def scan_cli(
         checkpoint_frames=checkpoint_frames, min_age=min_age, wait=wait,
         wait_timeout=wait_timeout, prune=prune, retry_failed=retry_failed,
     )
+    # Only typed flags override env and file; a default shown in --help is not "typed".
+    flags = {k: (v if given(ctx, k) else None) for k, v in typed.items()}
+    flags["roots"] = [str(r) for r in roots] if roots else None
     st = settings_mod.resolve(flags, env=os.environ, config=config)
     if not st["roots"]:
         raise UsageError("no ROOTS given: pass video files or folders, or set roots in the "
@@ -146,12 +174,14 @@ def scan_cli(
     if not st["out"]:
         raise UsageError("no output folder: pass --out DIR (or set CORNERMINE_OUT or out in "
                          "cornermine.toml)")
+    set_quiet(quiet)
     summary = scan(
-        st["roots"], st["out"], st.scan_config(), progress=False if quiet else None,
+        st["roots"], st["out"], st.scan_config(), progress=show_progress(quiet),
         prune=st["prune"], wait=wait_seconds(st["wait"], st["wait_timeout"]),
         executor=st["executor"], address=st["address"], workers=st["workers"],
         checkpoint_frames=st["checkpoint_frames"], retry_failed=st["retry_failed"],
         min_age=st["min_age"],
     )
-    typer.echo(format_summary(summary))
+    emit_summary("scan_summary", format_summary(summary), summary_data(summary), quiet=quiet,
+                 as_json=as_json)
     raise typer.Exit(EXIT_PARTIAL if summary.failures else EXIT_OK)

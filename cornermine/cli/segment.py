@@ -15,9 +15,12 @@ from ..config import ScanConfig, parse_scales, parse_size
 from ..errors import InputError, UsageError
 from ..models.registry import ModelLocations, default_locations
 from ..segment import build_segmenter, overlay
+from ..progress import Progress
 from ..store import atomic_file
 from ..video import IMAGE_EXTS, discover, iter_chunks, read_image
-from .common import handle_errors
+from ..settings import format_value
+from .common import emit_summary, handle_errors, set_quiet, show_progress
+from .options import arg_default, deprecated_alias, field_default, prefer
 
 
 def _write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
@@ -50,13 +53,15 @@ def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int)
 
 def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
                   frames: list[int] | None = None, every: int = 25, max_frames: int = 20,
-                  alpha: float = 0.5, locations: ModelLocations | None = None) -> list[Path]:
+                  alpha: float = 0.5, locations: ModelLocations | None = None,
+                  progress: bool = False) -> list[Path]:
     """Segment selected frames of ``source`` and write, per frame, ``<stem>_f<frame>.png``
     (overlay at source resolution) and ``<stem>_f<frame>_labels.png`` (uint8 trainIds,
     255 = void). Returns the written paths.
 
     frames: explicit 0-based frame indices; else every ``every``-th frame, at most
-    ``max_frames``. alpha: weight of the class colours in the overlay, 0..1.
+    ``max_frames``. alpha: weight of the class colours in the overlay, 0..1. ``progress``
+    draws a bar over the frames; without it each finished frame is logged (INFO).
     """
     source, out = Path(source), Path(out)
     if not source.is_file():
@@ -68,36 +73,64 @@ def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
         raise UsageError("cornermine segment needs a segmentation model, not --segmenter none")
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for idx, rgb in _frames(source, frames, every, max_frames):
-        labels = segmenter.segment(rgb[None], rgb.shape[:2])[0]
-        base = out / f"{source.stem}_f{idx:06d}"
-        _write_png(base.with_name(base.name + ".png"), overlay(rgb, labels, alpha))
-        _write_png(base.with_name(base.name + "_labels.png"), labels)
-        written += [base.with_name(base.name + ".png"), base.with_name(base.name + "_labels.png")]
+    total = len(set(frames)) if frames else max_frames  # an upper bound without --frames
+    with Progress(total, "frames", "frame", bar=progress, event="frame_segmented") as tracker:
+        for idx, rgb in _frames(source, frames, every, max_frames):
+            labels = segmenter.segment(rgb[None], rgb.shape[:2])[0]
+            base = out / f"{source.stem}_f{idx:06d}"
+            _write_png(base.with_name(base.name + ".png"), overlay(rgb, labels, alpha))
+            _write_png(base.with_name(base.name + "_labels.png"), labels)
+            written += [base.with_name(base.name + ".png"),
+                        base.with_name(base.name + "_labels.png")]
+            tracker.done(f"frame {idx}")
     if not written:
         raise InputError(f"{source}: none of the requested frames exist")
     return written
 
 
+def _scan_default(name: str) -> str:
+    return format_value(field_default(ScanConfig, name))
+
+
+def _media_default(name: str):
+    return arg_default(segment_media, name)
+
+
 @handle_errors
 def segment_cli(
     source: Path = typer.Argument(..., help="An image (.png/.jpg) or a video file."),
-    out: Path = typer.Option(..., "--out", "-o", help="Folder for the overlay and label PNGs."),
-    segmenter: str = typer.Option("espnetv2", help="espnetv2 | torchscript:PATH | export:PATH.pt2 | onnx:PATH"),
-    seg_size: str = typer.Option("1024x512", help="Segmentation input size WxH."),
-    seg_scales: str = typer.Option("1", help="Multi-scale inference, e.g. 0.75,1,1.25."),
-    seg_weights: Optional[Path] = typer.Option(None, help="Segmentation weights file (skips model lookup)."),
-    class_map: Optional[Path] = typer.Option(None, help="JSON file mapping model outputs to Cityscapes trainIds."),
-    device: str = typer.Option("auto", help="auto | cpu | cuda"),
-    frames: Optional[str] = typer.Option(None, help="Comma-separated 0-based frame indices, e.g. 0,20."),
-    every: int = typer.Option(25, help="Without --frames: every N-th frame."),
-    max_frames: int = typer.Option(20, help="At most this many frames."),
-    alpha: float = typer.Option(0.5, help="Colour weight in the overlay, 0..1."),
+    dest: Optional[Path] = typer.Option(None, "--dest", "-d", metavar="DIR",
+                                        help="Folder for the overlay and label PNGs."),
+    old_out: Optional[Path] = deprecated_alias("--out", "-o", instead="--dest"),
+    segmenter: str = typer.Option(_scan_default("segmenter"), metavar="SPEC",
+                                  help="espnetv2 | torchscript:PATH | export:PATH.pt2 | onnx:PATH"),
+    seg_size: str = typer.Option(_scan_default("seg_size"), metavar="WxH",
+                                 help="Segmentation input size."),
+    seg_scales: str = typer.Option(_scan_default("seg_scales"), metavar="SCALES",
+                                   help="Multi-scale inference, e.g. 0.75,1,1.25."),
+    seg_weights: Optional[Path] = typer.Option(None, metavar="PATH",
+                                               help="Segmentation weights file (skips model lookup)."),
+    class_map: Optional[Path] = typer.Option(None, metavar="PATH",
+                                             help="JSON file mapping model outputs to Cityscapes trainIds."),
+    device: str = typer.Option(_scan_default("device"), metavar="DEVICE", help="auto | cpu | cuda"),
+    frames: Optional[str] = typer.Option(None, metavar="LIST",
+                                         help="Comma-separated 0-based frame indices, e.g. 0,20."),
+    every: int = typer.Option(_media_default("every"), metavar="N",
+                              help="Without --frames: every N-th frame."),
+    max_frames: int = typer.Option(_media_default("max_frames"), metavar="N",
+                                   help="At most this many frames."),
+    alpha: float = typer.Option(_media_default("alpha"), metavar="ALPHA",
+                                help="Colour weight in the overlay, 0..1."),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="Print nothing but errors (no progress bars, no file list)."),
 ) -> None:
-    """Write colour-coded Cityscapes overlays (and trainId label PNGs) of SOURCE into OUT.
+    """Write colour-coded Cityscapes overlays (and trainId label PNGs) of SOURCE into DEST.
 
-    Example: cornermine segment drive.mp4 --out /tmp/seg --frames 0,250 --seg-size 512x256
+    Example: cornermine segment drive.mp4 --dest /tmp/seg --frames 0,250 --seg-size 512x256
     """
+    dest = prefer(dest, old_out, "--out", "--dest")
+    if dest is None:
+        raise UsageError("no output folder: pass --dest DIR")
     try:
         picked = [int(f) for f in frames.split(",") if f.strip()] if frames else None
     except ValueError:
@@ -105,7 +138,10 @@ def segment_cli(
     cfg = ScanConfig(segmenter=segmenter, seg_size=parse_size(seg_size), seg_scales=parse_scales(seg_scales),
                      seg_weights=str(seg_weights) if seg_weights else None,
                      class_map=str(class_map) if class_map else None, device=device)
-    paths = segment_media(source, out, cfg, frames=picked, every=every, max_frames=max_frames,
-                          alpha=alpha, locations=default_locations(os.environ))
-    for p in paths:
-        typer.echo(str(p))
+    set_quiet(quiet)
+    paths = segment_media(source, dest, cfg, frames=picked, every=every, max_frames=max_frames,
+                          alpha=alpha, locations=default_locations(os.environ),
+                          progress=show_progress(quiet))
+    emit_summary("segment_summary", "\n".join(map(str, paths)),
+                 {"source": str(source), "dest": str(dest), "files": [str(p) for p in paths]},
+                 quiet=quiet)

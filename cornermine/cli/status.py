@@ -8,7 +8,8 @@ from pathlib import Path
 import typer
 
 from ..api import status
-from .common import handle_errors
+from .common import emit_summary, handle_errors, json_logs
+from .logfmt import json_record
 
 
 def format_status(st: dict) -> str:
@@ -53,5 +54,9 @@ def status_cli(
     """
     st = status(out)
     for w in st["warnings"]:
-        typer.echo(f"cornermine: warning: {w}", err=True)
-    typer.echo(json.dumps(st, indent=2, default=str) if as_json else format_status(st))
+        typer.echo(json_record("warning", w, event="status_warning") if json_logs()
+                   else f"cornermine: warning: {w}", err=True)
+    if as_json:
+        typer.echo(json.dumps(st, indent=2, default=str))
+    else:
+        emit_summary("status", format_status(st), st)

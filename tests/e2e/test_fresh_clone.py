@@ -5,10 +5,11 @@ The install is a real, non-editable build of the clone (``pip install --target``
 reuses the dependencies already installed here instead of downloading them again; the
 console script of that install runs the README's ``cornermine`` commands literally.
 
-One thing differs from a user's run, for the suite's time only: ``CORNERMINE_SEG_SIZE``
-(the same layered setting as ``--seg-size``) makes the segmenter run at 512x256 instead of
-1024x512, about 4x less work on a 2-core machine. Model, weights, lookup and every other
-step are the user's.
+One thing differs from a user's run, for the suite's time only: ``CORNERMINE_SEG_SIZE`` and
+``CORNERMINE_SIZE`` (the same layered settings as ``--seg-size`` and ``--size``) run the
+segmenter at 256x128 instead of 1024x512 and score at 256x128 instead of 512x256, about 16x
+less network work on a 2-core machine. Model, packaged weights, lookup, install and every
+command are the user's.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def test_readme_quick_start_runs_from_a_fresh_clone_offline(clone, tmp_path):
            if not k.startswith("CORNERMINE_") and k != "PYTHONPATH"}
     env.update(PATH=f"{site / 'bin'}{os.pathsep}{env.get('PATH', '')}", PYTHONPATH=str(site),
                HOME=str(tmp_path / "home"), XDG_CACHE_HOME=str(tmp_path / "cache"),
-               CORNERMINE_OFFLINE="1", CORNERMINE_SEG_SIZE="512x256")
+               CORNERMINE_OFFLINE="1", CORNERMINE_SEG_SIZE="256x128", CORNERMINE_SIZE="256x128")
     where = _run([sys.executable, "-c", "import cornermine; print(cornermine.__file__)"],
                  env=env, cwd=tmp_path)
     assert Path(where.stdout.strip()).is_relative_to(site), where  # the install, not this repo

@@ -65,7 +65,7 @@ def _share(region: np.ndarray, classes) -> float:
                                                   ("solidWhiteRight.mp4", 100, False)])
 def test_overlay_of_a_real_frame(tmp_path, env_shared, video, frame, want_car):
     src = _need(VIDEOS / video)
-    r = _invoke(["segment", src, "--out", tmp_path / "seg", "--frames", frame,
+    r = _invoke(["segment", src, "--dest", tmp_path / "seg", "--frames", frame,
                  "--seg-size", "512x256", "--device", "cpu"], env_shared)
     assert r.exit_code == 0, r.output
     lab = _labels(tmp_path / "seg", src.stem, frame)
@@ -85,7 +85,7 @@ def test_overlay_of_an_image(tmp_path, env_shared):
     cap.release()
     assert ok
     cv2.imwrite(str(tmp_path / "frame.jpg"), bgr)
-    r = _invoke(["segment", tmp_path / "frame.jpg", "--out", tmp_path / "seg", "--seg-size", "256x128"], env_shared)
+    r = _invoke(["segment", tmp_path / "frame.jpg", "--dest", tmp_path / "seg", "--seg-size", "256x128"], env_shared)
     assert r.exit_code == 0, r.output
     assert _labels(tmp_path / "seg", "frame", 0).shape == bgr.shape[:2]
 

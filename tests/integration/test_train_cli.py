@@ -61,7 +61,7 @@ def videos(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def model(videos, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("model") / "m.pt"
-    res = invoke("train", videos, "--out", out, "--preset", "tiny", "--epochs", "1", *SIZE,
+    res = invoke("train", videos, "--model", out, "--preset", "tiny", "--epochs", "1", *SIZE,
                  "--quiet")
     assert res.exit_code == 0, res.output
     return out
@@ -93,11 +93,11 @@ def test_training_lowers_the_loss_and_the_checkpoint_reloads_identically(videos,
 
 def test_resume_continues_exactly_like_an_unbroken_run(videos, tmp_path):
     whole, split = tmp_path / "whole.pt", tmp_path / "split.pt"
-    args = [videos, "--preset", "tiny", *SIZE, "--batch", "4", "--seed", "3", "--quiet",
+    args = [videos, "--preset", "tiny", *SIZE, "--batch-size", "4", "--seed", "3", "--quiet",
             "--device", "cpu"]
-    assert invoke("train", "--out", whole, "--epochs", "2", *args).exit_code == 0
-    assert invoke("train", "--out", split, "--epochs", "1", *args).exit_code == 0
-    res = invoke("train", "--out", split, "--epochs", "2", "--resume", *args)
+    assert invoke("train", "--model", whole, "--epochs", "2", *args).exit_code == 0
+    assert invoke("train", "--model", split, "--epochs", "1", *args).exit_code == 0
+    res = invoke("train", "--model", split, "--epochs", "2", "--resume", *args)
     assert res.exit_code == 0, res.output
     a, b = torch.load(whole, weights_only=True), torch.load(split, weights_only=True)
     assert b["train"]["epoch"] == 2 and len(b["train"]["history"]) == 2
@@ -108,7 +108,7 @@ def test_resume_continues_exactly_like_an_unbroken_run(videos, tmp_path):
 def test_resume_with_other_settings_is_refused(videos, model, tmp_path):
     copy = tmp_path / "m.pt"
     copy.write_bytes(model.read_bytes())
-    res = invoke("train", videos, "--out", copy, "--preset", "small", "--epochs", "2",
+    res = invoke("train", videos, "--model", copy, "--preset", "small", "--epochs", "2",
                  *SIZE, "--resume", "--quiet")
     assert res.exit_code != 0 and "other settings" in res.output
 
@@ -151,7 +151,7 @@ def test_a_scan_uses_the_model_and_refuses_other_settings(videos, model, tmp_pat
 
 @pytest.mark.skipif(not SHARED_VIDEOS.is_dir(), reason="../shared/data/videos is not present")
 def test_no_videos_is_a_usage_error(tmp_path):
-    res = invoke("train", tmp_path, "--out", tmp_path / "m.pt", "--preset", "tiny", *SIZE)
+    res = invoke("train", tmp_path, "--model", tmp_path / "m.pt", "--preset", "tiny", *SIZE)
     assert res.exit_code == 2 and "no videos" in res.output
 
 

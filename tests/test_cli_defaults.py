@@ -1,0 +1,151 @@
+"""--help shows every default, and each one is the config dataclass' default.
+
+The expected values are read from the dataclasses (ScanConfig via settings.KEYS,
+Selection, ExportConfig, ReportConfig, EvalConfig, TrainConfig) and from
+segment_media's signature, and compared with what ``--help`` actually prints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import re
+
+import pytest
+from typer.testing import CliRunner
+
+from cornermine import settings
+from cornermine.cli.main import app
+from cornermine.cli.segment import segment_media
+from cornermine.config import ScanConfig
+from cornermine.evaluate import EvalConfig
+from cornermine.events import Selection
+from cornermine.export import ExportConfig
+from cornermine.report import ReportConfig
+from cornermine.train import TrainConfig
+
+ROW = re.compile(r"^\W*(?P<opt>--[a-z][\w-]*)(?P<rest>.*)$")
+DEFAULT = re.compile(r"\[default: (?P<value>[^\]]*)\]")
+
+
+def help_defaults(*command: str) -> dict[str, str]:
+    """``--option`` -> the text of its ``[default: ...]`` in the rendered help."""
+    res = CliRunner().invoke(app, [*command, "--help"], env={"COLUMNS": "400", "TERM": "dumb"})
+    assert res.exit_code == 0, res.output
+    found = {}
+    for line in res.output.splitlines():
+        row = ROW.match(line.replace("│", " ").strip())
+        if row:
+            shown = DEFAULT.search(row["rest"])
+            found[row["opt"]] = shown["value"] if shown else None
+    assert found, res.output
+    return found
+
+
+def _fmt(value) -> str | None:
+    if value is None:
+        return None
+    return settings.format_value(value) if isinstance(value, tuple) else str(value)
+
+
+def _flag(name: str, value: bool) -> str:
+    return name if value else f"no-{name}"
+
+
+def _fields(cls, rename: dict[str, str] | None = None) -> dict[str, object]:
+    """``--option`` -> default, for every field of a dataclass that has one."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.default is dataclasses.MISSING:
+            continue
+        name = (rename or {}).get(f.name, f.name)
+        out["--" + name.replace("_", "-")] = f.default
+    return out
+
+
+def _expect(defaults: dict[str, object], flags_with_negation=()) -> dict[str, str | None]:
+    out = {}
+    for opt, value in defaults.items():
+        if isinstance(value, bool):
+            out[opt] = _flag(opt[2:], value) if opt in flags_with_negation else None
+        else:
+            out[opt] = _fmt(value)
+    return out
+
+
+def _check(command: tuple[str, ...], expected: dict[str, str | None]) -> None:
+    shown = help_defaults(*command)
+    compared = 0
+    for opt, want in expected.items():
+        if opt not in shown:
+            continue  # a field that is not a flag of this command
+        assert shown[opt] == want, f"cornermine {' '.join(command)} {opt}: help shows " \
+                                   f"{shown[opt]!r}, the dataclass default is {want!r}"
+        compared += 1
+    assert compared >= 3, (command, shown)
+
+
+def test_scan_help_defaults_are_the_settings_defaults():
+    expected = {}
+    for key, spec in settings.KEYS.items():
+        opt = settings.flag_name(key)
+        if isinstance(spec.default, bool):
+            expected[opt] = _flag(key.replace("_", "-"), spec.default)
+        elif key == "fps":
+            expected[opt] = "native"  # None, typed as the word the parser reads back as None
+        else:
+            expected[opt] = _fmt(spec.default)
+    assert settings.KEYS["size"].default == ScanConfig().size  # the chain is ScanConfig's
+    shown = help_defaults("scan")
+    assert {o for o in shown if o in expected} == {settings.flag_name(k) for k in settings.KEYS
+                                                   if k != "roots"}
+    _check(("scan",), expected)
+
+
+@pytest.mark.parametrize("command,defaults,negatable", [
+    (("export",), {**_fields(Selection), **_fields(ExportConfig)}, ()),
+    (("report",), {**_fields(ReportConfig, {"export_dir": "export"})}, ()),
+    (("evaluate",), _fields(EvalConfig), ()),
+    (("train",), _fields(TrainConfig, {"batch": "batch_size"}), ("--residual",)),
+    (("eval-predictor",),  # its --predictor is a list of ae:PATH, not ScanConfig.predictor
+     {k: v for k, v in {**_fields(TrainConfig), **_fields(ScanConfig)}.items()
+      if k != "--predictor"}, ("--residual",)),
+])
+def test_help_defaults_are_the_dataclass_defaults(command, defaults, negatable):
+    _check(command, _expect(defaults, negatable))
+
+
+def test_segment_help_defaults_are_scan_config_and_segment_media_defaults():
+    expected = _expect({o: v for o, v in _fields(ScanConfig).items()
+                        if o in ("--segmenter", "--seg-size", "--seg-scales", "--device")})
+    for name in ("every", "max_frames", "alpha"):
+        expected["--" + name.replace("_", "-")] = _fmt(
+            inspect.signature(segment_media).parameters[name].default)
+    _check(("segment",), expected)
+
+
+@pytest.mark.parametrize("command", [("scan",), ("export",), ("train",), ("segment",),
+                                     ("models", "download"), ()])
+def test_placeholders_are_readable(command):
+    res = CliRunner().invoke(app, [*command, "--help"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0
+    for ugly in ("<bool>", "<int>", "<float>", "<path>", "<str>", "list[Path]", "{"):
+        assert ugly not in res.output, (command, ugly)
+
+
+def test_shell_completion_is_offered():
+    res = CliRunner().invoke(app, ["--help"], env={"COLUMNS": "200"})
+    assert "--install-completion" in res.output and "--show-completion" in res.output
+    res = CliRunner().invoke(app, ["--show-completion", "bash"])
+    assert res.exit_code == 0 and "_CORNERMINE_COMPLETE" in res.output.upper()
+
+
+@pytest.mark.parametrize("argv,old,new", [
+    (["train", ".", "--out", "m.pt", "--epochs", "0"], "--out", "--model"),
+    (["train", ".", "--model", "m.pt", "--batch", "2", "--epochs", "0"], "--batch", "--batch-size"),
+])
+def test_old_spellings_still_work_with_a_deprecation_warning(argv, old, new):
+    res = CliRunner().invoke(app, argv)
+    # The value reached the command (it then refuses --epochs 0 with a usage error).
+    assert res.exit_code == 2 and "--epochs must be >= 1" in res.output, res.output
+    assert f"{old} is deprecated" in res.output and new in res.output
