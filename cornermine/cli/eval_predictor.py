@@ -11,7 +11,7 @@ import typer
 from ..config import ScanConfig, parse_size
 from ..settings import format_value
 from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import field_default
+from .options import field_default, quiet_option
 
 
 def _scan(name: str):
@@ -51,7 +51,7 @@ def eval_predictor_cli(
     device: str = typer.Option(_scan("device"), metavar="DEVICE", help="auto, cpu or cuda."),
     threads: Optional[int] = typer.Option(
         None, metavar="N", help="torch CPU threads; 1 is fastest on a busy machine."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors (no progress bars, no table)."),
+    quiet: bool = quiet_option("no progress bars, no table"),
 ) -> None:
     """Report MSE, PSNR and SSIM of predictors on VIDEOS, per video and averaged.
 

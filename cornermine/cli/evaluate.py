@@ -12,7 +12,7 @@ import typer
 
 from ..evaluate import EvalConfig, EvalReport, evaluate
 from .common import NormalizeMode, emit_summary, handle_errors, set_quiet, show_progress
-from .options import field_default
+from .options import field_default, quiet_option
 
 
 class Unit(str, Enum):
@@ -92,8 +92,7 @@ def evaluate_cli(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
     plot: Optional[Path] = typer.Option(None, metavar="DIR",
                                         help="Write roc.png and score timelines into this folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q",
-                               help="Print nothing but errors (no progress bars, no table)."),
+    quiet: bool = quiet_option("no progress bars, no table"),
 ) -> None:
     """Frame-level ROC AUC, AP, FAR/FRR and event recall of OUT's scores against LABELS.
 

@@ -13,7 +13,7 @@ from ..errors import EXIT_OK, EXIT_PARTIAL
 from ..events import Selection
 from ..export import ExportConfig, ExportSummary, export
 from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import field_default
+from .options import field_default, json_option, quiet_option
 
 
 def format_events(rows: pd.DataFrame) -> str:
@@ -105,9 +105,8 @@ def export_cli(
     codec: str = typer.Option(field_default(_E, "codec"), metavar="CODEC",
                               help="auto (H.264 if available, else mp4v) | h264 | mp4v."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the events; write nothing."),
-    quiet: bool = typer.Option(False, "--quiet", "-q",
-                               help="Print nothing but errors (no progress bars, no summary)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
+    quiet: bool = quiet_option(),
+    as_json: bool = json_option(),
 ) -> None:
     """Cut the selected corner-case events of OUT into clips and a manifest in DEST.
 

@@ -51,6 +51,16 @@ def given(ctx: typer.Context, name: str) -> bool:
                                                   ParameterSource.DEFAULT_MAP)
 
 
+def quiet_option(what: str = "no progress bars, no summary") -> Any:
+    """``--quiet``/``-q``: print nothing but errors."""
+    return typer.Option(False, "--quiet", "-q", help=f"Print nothing but errors ({what}).")
+
+
+def json_option() -> Any:
+    """``--json``: the summary as one JSON object on stdout."""
+    return typer.Option(False, "--json", help="Print the summary as one JSON object.")
+
+
 def deprecated_alias(*names: str, instead: str) -> Any:
     """A hidden option for an old spelling; :func:`prefer` folds it into the new one."""
     return typer.Option(None, *names, hidden=True, help=f"Deprecated: use {instead}.")

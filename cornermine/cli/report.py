@@ -10,7 +10,7 @@ import typer
 
 from ..report import ReportConfig, build_report
 from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import field_default
+from .options import field_default, json_option, quiet_option
 
 
 _R = ReportConfig
@@ -34,9 +34,8 @@ def report_cli(
     export_dir: Optional[Path] = typer.Option(
         field_default(_R, "export_dir"), "--export", metavar="DIR",
         help="Reuse this export's manifest and clips instead of exporting."),
-    quiet: bool = typer.Option(False, "--quiet", "-q",
-                               help="Print nothing but errors (no progress bars, no summary)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
+    quiet: bool = quiet_option(),
+    as_json: bool = json_option(),
 ) -> None:
     """Write DEST/index.html: corpus statistics, score distribution, top events, timelines.
 

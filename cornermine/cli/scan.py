@@ -18,7 +18,7 @@ from ..api import ScanSummary, scan, wait_seconds
 from ..config import ScanConfig
 from ..errors import EXIT_OK, EXIT_PARTIAL, UsageError
 from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import given
+from .options import given, json_option, quiet_option
 
 
 def config_from_flags(**flags) -> ScanConfig:
@@ -144,9 +144,8 @@ def scan_cli(
                         "and not empty)"),
     retry_failed: bool = _flag("retry_failed", "--retry-failed/--no-retry-failed",
                                "Retry unchanged videos that failed to open or decode before"),
-    quiet: bool = typer.Option(False, "--quiet", "-q",
-                               help="Print nothing but errors (no progress bars, no summary)."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
+    quiet: bool = quiet_option(),
+    as_json: bool = json_option(),
 ) -> None:
     """Score every frame of every video below ROOTS; write OUT/scores/ and OUT/corpus.parquet.
 

@@ -20,7 +20,7 @@ from ..store import atomic_file
 from ..video import IMAGE_EXTS, discover, iter_chunks, read_image
 from ..settings import format_value
 from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import arg_default, deprecated_alias, field_default, prefer
+from .options import arg_default, deprecated_alias, field_default, prefer, quiet_option
 
 
 def _write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
@@ -121,8 +121,7 @@ def segment_cli(
                                    help="At most this many frames."),
     alpha: float = typer.Option(_media_default("alpha"), metavar="ALPHA",
                                 help="Colour weight in the overlay, 0..1."),
-    quiet: bool = typer.Option(False, "--quiet", "-q",
-                               help="Print nothing but errors (no progress bars, no file list)."),
+    quiet: bool = quiet_option("no progress bars, no file list"),
 ) -> None:
     """Write colour-coded Cityscapes overlays (and trainId label PNGs) of SOURCE into DEST.
 

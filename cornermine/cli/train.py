@@ -11,7 +11,7 @@ from ..config import parse_size
 from ..errors import UsageError
 from ..settings import format_value
 from .common import emit_summary, handle_errors, log, set_quiet, show_progress
-from .options import deprecated_alias, field_default, prefer
+from .options import deprecated_alias, field_default, prefer, quiet_option
 
 
 def set_threads(threads: int | None) -> None:
@@ -86,7 +86,7 @@ def train_cli(
     device: str = _O(_d("device"), metavar="DEVICE", help="auto, cpu or cuda."),
     threads: Optional[int] = _O(None, metavar="N",
                                 help="torch CPU threads; 1 is fastest on a busy machine."),
-    quiet: bool = _O(False, "--quiet", "-q", help="Print nothing but errors (no progress bars, no summary)."),
+    quiet: bool = quiet_option(),
 ) -> None:
     """Train a predictor (the predictive autoencoder or PredNet) on VIDEOS, write it to --model.
 
