@@ -110,10 +110,13 @@ def test_models_list_and_import(tmp_path, env_shared, env_empty):
     assert r.exit_code == 5 and "matches no known model" in r.output
 
 
+OUT_FLAG = {"scan": "--out", "segment": "--dest"}
+
+
 @pytest.mark.parametrize("command", ["scan", "segment"])
 def test_offline_without_weights_fails_first_with_one_line(tmp_path, env_empty, command):
     src = _need(VIDEOS / "vd_test_video.mp4")
-    r = _invoke([command, src, "--out", tmp_path / "out"], env_empty)
+    r = _invoke([command, src, OUT_FLAG[command], tmp_path / "out"], env_empty)
     assert r.exit_code == 5
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "cornermine models import" in lines[0]
@@ -192,7 +195,7 @@ def test_missing_models_folder_or_weights_file_is_one_line_naming_it(tmp_path, e
     missing = tmp_path / "not-there"
     env = {**env_empty, "CORNERMINE_MODELS": str(missing)} if how == "env" else env_empty
     extra = ["--seg-weights", missing / "w.pth"] if how == "flag" else []
-    r = _invoke([command, src, "--out", tmp_path / "out", *extra], env)
+    r = _invoke([command, src, OUT_FLAG[command], tmp_path / "out", *extra], env)
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert r.exit_code == 5 and len(lines) == 1, r.output
     assert str(missing) in lines[0] and not (tmp_path / "out").exists()
