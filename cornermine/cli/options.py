@@ -19,8 +19,10 @@ from typer.core import TyperCommand, TyperGroup
 
 try:  # recent Typer vendors its own click
     from typer._click.core import ParameterSource
+    from typer._click.exceptions import UsageError as ClickUsageError
 except ImportError:  # pragma: no cover - Typer on the external click
     from click.core import ParameterSource
+    from click.exceptions import UsageError as ClickUsageError
 
 log = logging.getLogger("cornermine")
 
@@ -119,4 +121,20 @@ class Command(_Placeholders, TyperCommand):
 
 
 class Group(_Placeholders, TyperGroup):
-    """The same placeholders for a group's own options (``cornermine --log-format``)."""
+    """The same placeholders for a group's own options (``cornermine --log-format``).
+
+    Under ``--log-format json`` a bad flag or command is reported as one JSON line too.
+    """
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except ClickUsageError as exc:
+            fmt = ctx.params.get("log_format")
+            if getattr(fmt, "value", fmt) != "json":
+                raise
+            from .logfmt import json_record
+
+            typer.echo(json_record("error", exc.format_message(), event="usage_error",
+                                   exit_code=exc.exit_code), err=True)
+            raise typer.Exit(exc.exit_code) from None

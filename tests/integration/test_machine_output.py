@@ -107,3 +107,10 @@ def test_without_a_terminal_each_video_and_event_is_logged_as_it_finishes(videos
     assert len(events) == n and events[-1].split("events ")[1].startswith(f"{n}/{n}:")
     # Fewer events exist than --top asks for: said, not silently fewer.
     assert f"only {n} event(s) exist, fewer than --top 50" in r.stdout
+
+
+def test_json_logs_report_a_bad_flag_as_one_json_line(tmp_path):
+    r = cm("--log-format", "json", "scan", tmp_path, "--out", tmp_path / "o", "--no-such-flag")
+    (error,) = json_lines(r.stderr)
+    assert r.returncode == 2 and r.stdout == ""
+    assert error["event"] == "usage_error" and "--no-such-flag" in error["message"]
