@@ -8,8 +8,9 @@ console script of that install runs the README's ``cornermine`` commands literal
 One thing differs from a user's run, for the suite's time only: ``CORNERMINE_SEG_SIZE`` and
 ``CORNERMINE_SIZE`` (the same layered settings as ``--seg-size`` and ``--size``) run the
 segmenter at 256x128 instead of 1024x512 and score at 256x128 instead of 512x256, about 16x
-less network work on a 2-core machine. Model, packaged weights, lookup, install and every
-command are the user's.
+less network work on a 2-core machine, and ``OMP_NUM_THREADS=1``, because on a shared 2-core
+box torch's spinning worker threads cost several times what they gain. Model, packaged
+weights, lookup, install and every command are the user's.
 """
 
 from __future__ import annotations
@@ -75,7 +76,8 @@ def test_readme_quick_start_runs_from_a_fresh_clone_offline(clone, tmp_path):
            if not k.startswith("CORNERMINE_") and k != "PYTHONPATH"}
     env.update(PATH=f"{site / 'bin'}{os.pathsep}{env.get('PATH', '')}", PYTHONPATH=str(site),
                HOME=str(tmp_path / "home"), XDG_CACHE_HOME=str(tmp_path / "cache"),
-               CORNERMINE_OFFLINE="1", CORNERMINE_SEG_SIZE="256x128", CORNERMINE_SIZE="256x128")
+               CORNERMINE_OFFLINE="1", CORNERMINE_SEG_SIZE="256x128", CORNERMINE_SIZE="256x128",
+               OMP_NUM_THREADS="1")
     where = _run([sys.executable, "-c", "import cornermine; print(cornermine.__file__)"],
                  env=env, cwd=tmp_path)
     assert Path(where.stdout.strip()).is_relative_to(site), where  # the install, not this repo
