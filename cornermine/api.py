@@ -258,8 +258,8 @@ def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Ou
     planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, chash)
     # Whatever table the video had describes a config that is gone.
     video_table_path(out, vid).unlink(missing_ok=True)
-    log.warning("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
-                extra={"event": "video_failed", "video_id": vid, "stage": o.stage})
+    log.error("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
+              extra={"event": "video_failed", "video_id": vid, "stage": o.stage})
 
 
 def _save_state(out: Path, planner: Planner, fate: TableFate, found: Discovery, prune: bool,

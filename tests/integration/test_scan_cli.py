@@ -20,7 +20,7 @@ runner = CliRunner()
 
 
 def scan(*args):
-    result = runner.invoke(app, ["scan", *map(str, args), "--quiet"])
+    result = runner.invoke(app, ["scan", *map(str, args)])
     return result
 
 
@@ -241,7 +241,8 @@ def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 3, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 2 and all(ln.startswith("cornermine: WARNING: video failed") for ln in lines)
+    # --quiet leaves errors only: one line per failed video, nothing else.
+    assert len(lines) == 2 and all(ln.startswith("cornermine: ERROR: video failed") for ln in lines)
 
 
 def test_renormalising_reads_only_new_tables(make_video, tmp_path, monkeypatch):

@@ -126,7 +126,7 @@ def test_eval_predictor_json_has_every_metric_for_ae_and_the_baselines(videos, m
 
 def test_leave_one_out_trains_one_model_per_video(videos, tmp_path):
     res = invoke("eval-predictor", videos, "--leave-one-out", "--preset", "tiny", "--epochs", "1",
-                 *SIZE, "--work-dir", tmp_path, "--quiet")
+                 *SIZE, "--work-dir", tmp_path)
     assert res.exit_code == 0, res.output
     assert "mean (leave-one-out)" in res.stdout and "ae" in res.stdout
     assert "prednet" in res.stdout  # --arch ae,prednet by default
