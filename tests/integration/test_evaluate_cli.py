@@ -60,7 +60,7 @@ def test_intervals_json_report(scanned):
                             "b.mp4,1.6,1.84,seconds\n")
     r = evaluate(out, "--labels", lab, "--json", "--theta", "0.2", "--top", "2", "--min-gap", "0.5")
     assert r.exit_code == 0, r.output
-    rep = json.loads(r.output)
+    rep = json.loads(r.stdout)
     assert {"auc", "ap", "n_frames", "n_positive", "normalize"} <= set(rep)
     assert rep["normalize"] == "corpus" and rep["score"] == "eps"
     assert rep["n_frames"] == 2 * (56 - 8) and rep["n_excluded_null"] == 16
@@ -158,7 +158,7 @@ def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned, tmp_pa
         lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1]},frames\n")
         r = evaluate(out, "--labels", lab, "--json", "--normalize", "video-quantile", "--clip", "95")
         assert r.exit_code == 0, r.output
-        assert json.loads(r.output)["normalize"] == "video-quantile (95th percentile)"
+        assert json.loads(r.stdout)["normalize"] == "video-quantile (95th percentile)"
         r = runner.invoke(app, ["normalize", str(out), "--normalize", "video-quantile"])
         assert r.exit_code == 0 and "90th percentile" in r.output  # --clip kept from last time
         videos = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])["videos"]
@@ -180,6 +180,6 @@ def test_evaluate_reads_the_reports_review_csv(scanned):
                          "review.csv")
     r = evaluate(out, "--labels", review, "--json")
     assert r.exit_code == 0, r.output
-    rep = json.loads(r.output)
+    rep = json.loads(r.stdout)
     assert rep["labels"]["form"] == "intervals" and rep["n_positive"] == EVENT[1] - EVENT[0] + 1
     assert rep["auc"] > 0.5

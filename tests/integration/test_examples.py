@@ -38,5 +38,5 @@ def test_sample_labels_csv_evaluates_on_the_shared_clips(tmp_path):
     shutil.copytree(SHARED_VIDEOS, src)
     out = scan(src, tmp_path / "out")
     res = cli("evaluate", out, "--labels", EXAMPLES / "labels_example.csv", "--json")
-    rep = json.loads(res.output)
+    rep = json.loads(res.stdout)
     assert rep["n_events"] == 2 and rep["n_positive"] > 0
