@@ -304,9 +304,11 @@ def _log_end(out: Path, s: ScanSummary, status: str) -> None:
               "videos_pending": s.videos_pending, "videos_pruned": s.videos_pruned,
               "videos_duplicate": s.videos_duplicate, "videos_moved": s.videos_moved,
               "frames_scanned": s.frames_scanned, "fps": round(s.fps, 3)}
-    log.info("scan %s: %d scanned, %d unchanged, %d failed, %d frames in %.1f s", status,
-             s.videos_scanned, s.videos_skipped, s.videos_failed, s.frames_scanned, s.seconds,
-             extra={"event": "scan_finished", **record})
+    # A run that stopped on an error says so in that error's one line; this is for the log.
+    level = logging.DEBUG if status == "error" else logging.INFO
+    log.log(level, "scan %s: %d scanned, %d unchanged, %d failed, %d frames in %.1f s", status,
+            s.videos_scanned, s.videos_skipped, s.videos_failed, s.frames_scanned, s.seconds,
+            extra={"event": "scan_finished", **record})
     try:
         append_run(out, record)
     except DiskFullError:
