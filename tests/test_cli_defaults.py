@@ -107,9 +107,9 @@ def test_scan_help_defaults_are_the_settings_defaults():
     (("report",), {**_fields(ReportConfig, {"export_dir": "export"})}, ()),
     (("evaluate",), _fields(EvalConfig), ()),
     (("train",), _fields(TrainConfig, {"batch": "batch_size"}), ("--residual",)),
-    (("eval-predictor",),  # its --predictor is a list of ae:PATH, not ScanConfig.predictor
+    (("eval-predictor",),  # its --predictor and --arch are lists, not the configs' single values
      {k: v for k, v in {**_fields(TrainConfig), **_fields(ScanConfig)}.items()
-      if k != "--predictor"}, ("--residual",)),
+      if k not in ("--predictor", "--arch")}, ("--residual",)),
 ])
 def test_help_defaults_are_the_dataclass_defaults(command, defaults, negatable):
     _check(command, _expect(defaults, negatable))
