@@ -34,8 +34,8 @@ def videos(tmp_path_factory):
 @pytest.fixture(scope="module")
 def model(videos, tmp_path_factory):
     out = tmp_path_factory.mktemp("prednet") / "p.pt"
-    res = invoke(["train", videos, "--arch", "prednet", "--out", out, "--preset", "tiny",
-                  "--epochs", "1", *SIZE, "--quiet", "--device", "cpu"])
+    res = invoke(["train", videos, "--arch", "prednet", "--model", out, "--preset", "tiny",
+                  "--epochs", "1", *SIZE, "--device", "cpu"])
     assert res.exit_code == 0, res.output
     assert "prednet preset tiny: 11,498 parameters" in res.output
     return out
