@@ -123,6 +123,29 @@ def _abort_all(jobs: list[Job]) -> None:
         j._writers.clear()
 
 
+def _wants_mask(job: Job, f: int) -> bool:
+    """Whether frame ``f`` is drawn with a mask outline for ``job``: every frame of an
+    overlay clip, else only the peak frame of a peak still."""
+    if job.overlay is not None and job.clip_start <= f <= job.clip_end:
+        return True
+    return job.peak_still is not None and f == job.peak_frame
+
+
+def _masks(chunk, active: list[Job], segmenter, relevant_ids: tuple[int, ...],
+           out_hw: tuple[int, int]) -> dict[int, np.ndarray]:
+    """Relevant-class masks, (h, w) bool, keyed by position in the chunk, for only the
+    frames some job draws an outline on (a report of stills segments one frame per event)."""
+    if segmenter is None:
+        return {}
+    need = [k for k, f in enumerate(chunk.frame.tolist()) if any(_wants_mask(j, f) for j in active)]
+    if not need:
+        return {}
+    maps = segmenter.segment(chunk.rgb[need], out_hw)
+    if maps is None:
+        return {}
+    return dict(zip(need, relevant_mask(maps, relevant_ids, maps.shape)))
+
+
 def render_video(ref: VideoRef, jobs: list[Job], *, fps: float, image_fps: float, encoder: str,
                  geo: Geometry, segmenter=None, relevant_ids: tuple[int, ...] = (),
                  batch: int = 16) -> None:
@@ -141,15 +164,11 @@ def render_video(ref: VideoRef, jobs: list[Job], *, fps: float, image_fps: float
                 continue
             active = [j for j in pending if j.error is None and j.clip_start <= chunk.frame[-1]
                       and j.clip_end >= chunk.frame[0]]
-            masks = None
-            if segmenter is not None and any(_needs_overlay(j) for j in active):
-                maps = segmenter.segment(chunk.rgb, (ah, aw))
-                masks = None if maps is None else relevant_mask(maps, relevant_ids, maps.shape)
+            masks = _masks(chunk, active, segmenter, relevant_ids, (ah, aw))
             for k, f in enumerate(chunk.frame.tolist()):
                 for j in active:
                     if j.clip_start <= f <= j.clip_end:
-                        _feed(j, chunk.rgb[k], f, None if masks is None else masks[k], geo, fps,
-                              encoder)
+                        _feed(j, chunk.rgb[k], f, masks.get(k), geo, fps, encoder)
             for j in [j for j in pending if j.last_frame >= j.clip_end]:
                 _finish(j)
                 pending.remove(j)

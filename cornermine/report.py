@@ -2,10 +2,12 @@
 
 ``DEST/index.html`` embeds every picture as a base64 data URI (plots as PNG,
 thumbnails as JPEG) and loads nothing from the network; only the clip links point
-to files. By default the report runs the export itself (``--top`` events with
-overlays) into ``DEST/clips``; with ``export_dir`` it reads that export's
-manifest instead and links to its clips (thumbnails are then rendered into
-``DEST/thumbs`` if that export has no overlays). Plots use matplotlib's Agg backend.
+to files. By default the report runs the export itself (``--top`` events, clips
+only) into ``DEST/clips``; with ``export_dir`` it reads that export's manifest
+instead and links to its clips. Thumbnails are that export's overlay stills when it
+has them, else rendered into ``DEST/thumbs`` from the stored patch scores, with the
+segmenter run on the peak frame of each shown event only (never on every clip frame).
+Plots use matplotlib's Agg backend.
 """
 
 from __future__ import annotations
@@ -213,7 +215,9 @@ def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig,
     base = dest / "clips"
     sel = Selection(top=cfg.top, min_gap=cfg.min_gap, per_video_max=cfg.per_video_max,
                     score=cfg.score)
-    summary = export(out, base, ExportConfig(sel, overlay=True), progress=progress)
+    # Clips only: overlay videos would segment every clip frame; the stills below
+    # segment one frame per event. Overlay videos are ``export --overlay``'s job.
+    summary = export(out, base, ExportConfig(sel, overlay=False), progress=progress)
     for f in summary.failures:
         log.warning("report: event at frame %d of %s left out: %s", f["peak_frame"], f["path"],
                     f["reason"])
