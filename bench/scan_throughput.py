@@ -1,10 +1,19 @@
-"""End-to-end scan throughput vs decoding alone, on the shared real clips.
+"""End-to-end scan throughput: eager torch (before runtimes) vs ``--runtime auto``, keyframes
+``--seg-every K`` for K = 1, 2, 3, the fast preset, and each scan against its models alone.
 
-Usage: python bench/scan_throughput.py [VIDEO_DIR] [--segmenter none|espnetv2]
+Usage: CORNERMINE_MODELS=../shared/models python bench/scan_throughput.py [VIDEO]
+       [--frames 48] [--seg-size 1024x512] [--segmenter espnetv2]
 
-Prints frames/s for: decoding alone (decode + resize to the analysis size),
-and full scans with the `last` and `flow` predictors (and ESPNetv2 when asked),
-with peak memory and the machine. Every figure comes from this one process.
+The first ``--frames`` frames of VIDEO (default: solidWhiteRight of the shared clips) are
+copied to a temporary clip, so that one run stays short on a loaded machine. Every row is
+measured in this one process, on the same frames, one after the other:
+
+* ``scan fps``: ``cornermine.api.scan`` frames/s (model loading excluded: the models are
+  built, and any export cached, by a warm-up scan first);
+* ``models fps``: the same segmentation (keyframes and flow carry included) and prediction
+  on the same decoded frames, with no decoding, scoring or storing;
+* ``vs torch``: scan fps over the eager-torch K = 1 scan (today's default before runtimes);
+* ``scan/models``: 1.0 means decode, scoring and I/O cost nothing (they overlap the models).
 """
 
 from __future__ import annotations
@@ -19,47 +28,95 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from machine import machine_line, peak_rss_mib  # noqa: E402
 
+import cv2  # noqa: E402
+
 from cornermine import ScanConfig, scan  # noqa: E402
+from cornermine.config import parse_size  # noqa: E402
+from cornermine.keyframes import Keyframes  # noqa: E402
+from cornermine.predict import HistoryWindows, build_predictor  # noqa: E402
+from cornermine.segment import build_segmenter  # noqa: E402
+from cornermine.settings import PRESETS  # noqa: E402
 from cornermine.video import discover, iter_chunks, to_analysis_grey  # noqa: E402
 
-DEFAULT_VIDEOS = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos"
+DEFAULT_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos" / "solidWhiteRight.mp4"
 
 
-def decode_fps(videos: Path, cfg: ScanConfig) -> tuple[float, int]:
-    t0, n = time.perf_counter(), 0
-    for ref in discover([videos]):
-        for chunk in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps):
-            to_analysis_grey(chunk.rgb, cfg.size)
-            n += len(chunk.frame)
-    return n / (time.perf_counter() - t0), n
+def cut(video: Path, frames: int, dest: Path) -> Path:
+    """The first ``frames`` frames of ``video`` as an mp4v clip at ``dest``."""
+    cap = cv2.VideoCapture(str(video))
+    fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
+    writer = None
+    for _ in range(frames):
+        ok, f = cap.read()
+        if not ok:
+            break
+        if writer is None:
+            writer = cv2.VideoWriter(str(dest), cv2.VideoWriter_fourcc(*"mp4v"), fps,
+                                     (f.shape[1], f.shape[0]))
+        writer.write(f)
+    cap.release()
+    writer.release()
+    return dest
 
 
-def scan_fps(videos: Path, cfg: ScanConfig) -> float:
+def scan_fps(video: Path, cfg: ScanConfig) -> float:
     with tempfile.TemporaryDirectory() as out:
-        s = scan([videos], out, cfg, progress=False)
-    return s.fps
+        t0 = time.perf_counter()
+        s = scan([video], out, cfg, progress=False)
+        return s.frames_scanned / (time.perf_counter() - t0)
+
+
+def models_fps(video: Path, cfg: ScanConfig) -> float:
+    """Segmentation (with keyframes) + prediction alone on the decoded frames."""
+    seg, pred = build_segmenter(cfg), build_predictor(cfg)
+    history, keys, work, n = HistoryWindows(cfg.history), Keyframes(cfg.seg_every), [], 0
+    for c in iter_chunks(discover([video])[0], cfg.batch, cfg.fps, cfg.image_fps):
+        grey = to_analysis_grey(c.rgb, cfg.size)
+        win, pos = history.push(grey)
+        work.append((c.rgb, grey, win, pos))
+        n += len(c.frame)
+    w, h = cfg.size
+    t0 = time.perf_counter()
+    for rgb, grey, win, pos in work:
+        if len(pos):
+            pred.predict(win)
+            keys.maps(seg, rgb, grey, pos, (h, w), getattr(pred, "flows", None))
+    return n / (time.perf_counter() - t0)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("videos", nargs="?", type=Path, default=DEFAULT_VIDEOS)
-    ap.add_argument("--segmenter", default="none")
+    ap.add_argument("video", nargs="?", type=Path, default=DEFAULT_VIDEO)
+    ap.add_argument("--frames", type=int, default=48)
+    ap.add_argument("--segmenter", default="espnetv2")
     ap.add_argument("--seg-size", default="1024x512")
-    ap.add_argument("--repeat", type=int, default=2, help="runs per figure; the best is shown")
     args = ap.parse_args()
-    w, h = map(int, args.seg_size.split("x"))
     print(machine_line())
-    base = ScanConfig(segmenter=args.segmenter, seg_size=(w, h))
-    dec, n = max(decode_fps(args.videos, base) for _ in range(args.repeat))
-    print(f"videos: {args.videos} ({n} frames), analysis size {base.size[0]}x{base.size[1]}, "
-          f"segmenter {args.segmenter}")
-    print(f"{'stage':<28} {'frames/s':>9} {'vs decode':>10}")
-    print(f"{'decode + resize':<28} {dec:9.1f} {1.0:10.2f}")
-    for predictor in ("last", "flow"):
-        fps = max(scan_fps(args.videos, base.replace(predictor=predictor))
-                  for _ in range(args.repeat))
-        print(f"{'scan, predictor ' + predictor:<28} {fps:9.1f} {fps / dec:10.2f}")
-    print(f"peak RSS: {peak_rss_mib():.0f} MiB")
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = cut(args.video, args.frames, Path(tmp) / "clip.mp4")
+        base = ScanConfig(segmenter=args.segmenter, seg_size=parse_size(args.seg_size))
+        fast = PRESETS["fast"]
+        rows = [("eager torch, K=1 (before)", base.replace(runtime="torch")),
+                ("auto, K=1 (default)", base),
+                ("auto, K=2", base.replace(seg_every=2)),
+                ("auto, K=3", base.replace(seg_every=3)),
+                ("--preset fast", base.replace(seg_every=int(fast["seg_every"]), runtime="auto",
+                                               seg_size=parse_size(fast["seg_size"])))]
+        print(f"clip: first {args.frames} frames of {args.video.name}; analysis "
+              f"{base.size[0]}x{base.size[1]}, seg {args.seg_size} (fast: {fast['seg_size']}), "
+              f"segmenter {args.segmenter}, predictor {base.predictor}")
+        print(f"{'scan':<28} {'fingerprint':<44} {'scan fps':>8} {'models fps':>10} "
+              f"{'vs torch':>8} {'scan/models':>11}")
+        before = None
+        for label, cfg in rows:
+            scan_fps(clip, cfg)  # warm-up: builds the models, exports and caches a runtime
+            fps = scan_fps(clip, cfg)
+            alone = models_fps(clip, cfg)
+            before = before or fps
+            fp = build_segmenter(cfg).fingerprint.split(":", 1)[-1]
+            print(f"{label:<28} {fp:<44} {fps:8.2f} {alone:10.2f} {fps / before:8.2f} "
+                  f"{fps / alone:11.2f}", flush=True)
+        print(f"peak RSS: {peak_rss_mib():.0f} MiB; " + machine_line().split("; ")[-1])
 
 
 if __name__ == "__main__":

@@ -1,125 +1,91 @@
-"""Segmentation throughput, and how much of a full scan is segmentation + prediction.
+"""Segmenter throughput and agreement for every installed runtime and precision.
 
-Prints, with the machine it ran on:
-
-1. ESPNetv2 frames/s through ``Segmenter.segment`` (resize + normalise + network + logit
-   resize to the 512x256 analysis grid + argmax) at seg sizes 512x256 and 1024x512, for
-   batch sizes 1 and 8, on real 1280x720 frames;
-2. end-to-end ``cornermine.api.scan`` frames/s of one clip with ESPNetv2, and, measured in
-   the same process on the same decoded frames, segmentation alone and prediction alone.
-   ratio = scan fps / (1 / (1/seg fps + 1/pred fps)); 1.0 means decode, scoring and I/O
-   cost nothing, 0.9 means they add about 10 %.
+Prints, with the machine it ran on, for seg sizes 1024x512 and 512x256: frames/s through
+``Segmenter.segment`` (resize + normalise + network + logit resize to the 512x256 analysis
+grid + argmax, batch 1) and the fraction of pixels whose class equals eager torch float32's,
+on the same real frames: ``--frames`` frames spread over each shared clip. A combination
+that cannot run here (e.g. fp16 on CPU) is printed with the reason. ``--runtime auto``
+(cornermine.models.runtimes.AUTO_ORDER) takes the fastest entry with agreement >= 99.5 %.
 
 Usage: CORNERMINE_MODELS=../shared/models python bench/segment_throughput.py
-       [--video ../shared/data/videos/vd_test_video.mp4] [--device cpu] [--threads N]
+       [--videos ../shared/data/videos] [--frames 4] [--device cpu]
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_line  # noqa: E402
 
-import numpy as np
-import torch
+import numpy as np  # noqa: E402
 
-from cornermine.api import scan
-from cornermine.config import ScanConfig
-from cornermine.models.registry import default_locations
-from cornermine.predict import HistoryWindows, build_predictor
-from cornermine.segment import build_segmenter
-from cornermine.video import discover, iter_chunks, to_analysis_grey
+from cornermine.config import ScanConfig  # noqa: E402
+from cornermine.errors import CornermineError  # noqa: E402
+from cornermine.models import runtimes  # noqa: E402
+from cornermine.segment import build_segmenter  # noqa: E402
+from cornermine.video import discover, iter_chunks  # noqa: E402
 
-DEFAULT_VIDEO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "videos" / "vd_test_video.mp4"
-
-
-def machine() -> str:
-    return machine_line().removeprefix("machine: ")
+DEFAULT_VIDEOS = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos"
+OUT_HW = (256, 512)
 
 
-def decode(video: Path, batch: int = 16, fps: float | None = None) -> list:
-    return list(iter_chunks(discover([video])[0], batch=batch, fps=fps))
+def real_frames(videos: Path, per_video: int) -> list[np.ndarray]:
+    """``per_video`` frames spread evenly over each clip, (H, W, 3) uint8 RGB."""
+    out = []
+    for ref in discover([videos]):
+        frames = [f for c in iter_chunks(ref, 16) for f in c.rgb]
+        out += [frames[i] for i in np.linspace(0, len(frames) - 1, per_video).astype(int)]
+    return out
 
 
-def timed(fn, min_s: float = 3.0, min_reps: int = 2) -> tuple[float, int]:
-    """(seconds per call, calls) after one warm-up call."""
-    fn()
-    reps, t0 = 0, time.perf_counter()
-    while reps < min_reps or time.perf_counter() - t0 < min_s:
-        fn()
-        reps += 1
-    return (time.perf_counter() - t0) / reps, reps
-
-
-def seg_throughput(frames: np.ndarray, device: str, out_hw=(256, 512)) -> None:
-    print("segment() frames/s, ESPNetv2 s=2.0, float32 on CPU / float16 on CUDA, "
-          f"source {frames.shape[2]}x{frames.shape[1]}, output {out_hw[1]}x{out_hw[0]}")
-    for seg_size in ((512, 256), (1024, 512)):
-        for batch in (1, 8):
-            cfg = ScanConfig(seg_size=seg_size, device=device)
-            seg = build_segmenter(cfg, locations=default_locations(), max_batch=batch)
-            chunk = np.ascontiguousarray(frames[np.arange(batch) % len(frames)])
-            per_call, reps = timed(lambda: seg.segment(chunk, out_hw))
-            print(f"  seg {seg_size[0]}x{seg_size[1]}  batch {batch}: {batch / per_call:7.2f} frames/s"
-                  f"  ({per_call * 1000 / batch:.0f} ms/frame, {reps} reps)")
-
-
-def end_to_end(video: Path, cfg: ScanConfig) -> None:
-    print(f"end to end: {video.name}, seg {cfg.seg_size[0]}x{cfg.seg_size[1]}, analysis "
-          f"{cfg.size[0]}x{cfg.size[1]}, predictor {cfg.predictor}, batch {cfg.batch}")
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        summary = scan([video], Path(tmp) / "out", cfg, progress=False)
-        scan_s = time.perf_counter() - t0
-    n = summary.frames_scanned
-    chunks = decode(video, cfg.batch, cfg.fps)
-    # The scan segments and predicts only frames that have n predecessors; so do we.
-    history, work = HistoryWindows(cfg.history), []
-    for c in chunks:
-        win, pos = history.push(to_analysis_grey(c.rgb, cfg.size))
-        if len(pos):
-            work.append((c.rgb[pos], win))
-    seg = build_segmenter(cfg, locations=default_locations())
-    w, h = cfg.size
-    t0 = time.perf_counter()
-    for rgb, _ in work:
-        seg.segment(rgb, (h, w))
-    seg_s = time.perf_counter() - t0
-    predictor = build_predictor(cfg)
-    t0 = time.perf_counter()
-    for _, win in work:
-        predictor.predict(win)
-    pred_s = time.perf_counter() - t0
-    # all rates per frame of the video, so that the three are comparable
-    scan_fps, seg_fps, pred_fps = n / scan_s, n / seg_s, n / pred_s
-    both = 1 / (1 / seg_fps + 1 / pred_fps)
-    print(f"  scan {scan_fps:6.2f} frames/s ({n} frames in {scan_s:.1f} s, model loading included)")
-    print(f"  segmentation alone {seg_fps:6.2f} frames/s; prediction alone {pred_fps:6.2f} frames/s; "
-          f"both {both:6.2f} frames/s")
-    print(f"  ratio scan / (seg + pred) = {scan_fps / both:.3f}  "
-          f"(overhead of decode, scoring and I/O: {100 * (1 - scan_fps / both):.1f} %)")
+def measure(seg, frames: list[np.ndarray], min_s: float = 3.0) -> tuple[float, np.ndarray]:
+    """(frames/s, class maps) over ``frames``, after one warm-up frame."""
+    seg.segment(frames[0][None], OUT_HW)
+    maps, t0 = [], time.perf_counter()
+    for f in frames:
+        maps.append(seg.segment(f[None], OUT_HW)[0])
+    n = len(frames)
+    while time.perf_counter() - t0 < min_s:
+        seg.segment(frames[n % len(frames)][None], OUT_HW)
+        n += 1
+    return n / (time.perf_counter() - t0), np.stack(maps)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--video", type=Path, default=DEFAULT_VIDEO)
-    ap.add_argument("--device", default="auto")
-    ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--skip-scan", action="store_true")
+    ap.add_argument("--videos", type=Path, default=DEFAULT_VIDEOS)
+    ap.add_argument("--frames", type=int, default=4, help="frames per clip")
+    ap.add_argument("--device", default="cpu")
     args = ap.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    print(machine())
-    chunks = decode(args.video, batch=8)
-    seg_throughput(chunks[0].rgb, args.device)
-    if not args.skip_scan:
-        for seg_size in ((512, 256), (1024, 512)):
-            end_to_end(args.video, ScanConfig(seg_size=seg_size, device=args.device))
+    print(machine_line())
+    frames = real_frames(args.videos, args.frames)
+    have = [rt for rt in runtimes.RUNTIMES if rt != "auto" and runtimes.installed(rt)]
+    print(f"{len(frames)} real frames of {args.videos}; installed runtimes: {', '.join(have)} "
+          f"({', '.join(f'{rt} {runtimes.runtime_version(rt)}' for rt in have)})")
+    print(f"{'seg size':<9} {'runtime':<12} {'precision':<9} {'frames/s':>8} {'vs torch':>8} "
+          f"{'agreement':>9}  fingerprint tail")
+    for size in ((1024, 512), (512, 256)):
+        ref_maps = ref_fps = None
+        for rt in have:
+            for prec in runtimes.PRECISIONS:
+                cfg = ScanConfig(seg_size=size, device=args.device, runtime=rt, precision=prec)
+                label = f"{size[0]}x{size[1]:<4} {rt:<12} {prec:<9}"
+                try:
+                    seg = build_segmenter(cfg)
+                except CornermineError as e:
+                    print(f"{label} {'-':>8} {'-':>8} {'-':>9}  not here: {e}")
+                    continue
+                fps, maps = measure(seg, frames)
+                if ref_maps is None:  # torch fp32 comes first
+                    ref_maps, ref_fps = maps, fps
+                agree = float((maps == ref_maps).mean())
+                print(f"{label} {fps:8.2f} {fps / ref_fps:8.2f} {100 * agree:8.2f}%  "
+                      f"{seg.fingerprint.rsplit(':', 1)[-1]}", flush=True)
+    print(machine_line().split("; ")[-1])
 
 
 if __name__ == "__main__":

@@ -372,7 +372,8 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
                   predictor: str = "flow", frames: int = 64, clips_per_video: int = 2,
                   size: tuple[int, int] = (512, 256), seg_size: tuple[int, int] = (512, 256),
                   smooth: float = 0.2, top: int | None = None, min_gap: float = 0.4,
-                  cutout=DEFAULT_CUTOUT, progress: bool = False) -> BenchResult:
+                  cutout=DEFAULT_CUTOUT, progress: bool = False, seg_every: int = 1,
+                  runtime: str = "auto") -> BenchResult:
     """Make the clips and labels in ``work``, scan them, evaluate; returns the numbers."""
     from cornermine.api import scan
     from cornermine.evaluate import EvalConfig, evaluate
@@ -380,7 +381,7 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
     work = Path(work)
     segmenter = pick_segmenter(segmenter)
     cfg = ScanConfig(predictor=predictor, segmenter=segmenter, size=size, seg_size=seg_size,
-                     smooth=smooth)
+                     smooth=smooth, seg_every=seg_every, runtime=runtime)
     load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
     events, checks, sprite_name = make_clips(videos, work / "clips", seed, frames, clips_per_video,
@@ -487,6 +488,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--top", type=int, default=None, help="event budget (default: number of relevant events)")
     ap.add_argument("--min-gap", type=float, default=0.4, help="seconds between selected events")
     ap.add_argument("--drawn", action="store_true", help="insert the drawn car instead of the cut-out")
+    ap.add_argument("--seg-every", type=int, default=1, help="keyframe segmentation every K frames")
+    ap.add_argument("--runtime", default="auto", help="segmenter runtime (auto | torch | openvino ...)")
     args = ap.parse_args(argv)
     import tempfile
 
@@ -500,7 +503,8 @@ def main(argv: list[str] | None = None) -> int:
                         frames=args.frames, clips_per_video=args.clips_per_video,
                         size=parse_size(args.size), seg_size=parse_size(args.seg_size),
                         smooth=args.smooth, top=args.top, min_gap=args.min_gap,
-                        cutout=None if args.drawn else DEFAULT_CUTOUT)
+                        cutout=None if args.drawn else DEFAULT_CUTOUT, seg_every=args.seg_every,
+                        runtime=args.runtime)
     print(format_result(res))
     return 0
 

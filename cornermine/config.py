@@ -26,7 +26,12 @@ VOID_ID = 255
 # Fields that do not change any stored score; everything else goes into the hash.
 # ``smooth`` only changes the corpus column eps_smooth, which is recomputed from
 # stored eps' without a model, so changing it must not force a rescan.
-NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet", "smooth"})
+# ``runtime`` and ``precision`` are resolved per machine (``auto``); the segmenter
+# fingerprint in ``model_fingerprints`` records the runtime and precision that really ran.
+NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet", "smooth", "runtime",
+                                 "precision"})
+RUNTIME_NAMES = ("auto", "torch", "openvino", "onnxruntime")
+PRECISION_NAMES = ("fp32", "bf16", "fp16")
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -89,6 +94,9 @@ class ScanConfig:
     seg_weights: str | None = None
     class_map: str | None = None
     device: str = "auto"
+    runtime: str = "auto"
+    precision: str | None = None
+    seg_every: int = 1
     # Fingerprints of the models actually used, filled in by the pipeline.
     model_fingerprints: tuple[tuple[str, str], ...] = field(default=())
 
@@ -112,6 +120,13 @@ class ScanConfig:
             raise UsageError(f"--smooth must be >= 0 seconds, got {self.smooth}")
         if not self.relevant:
             raise UsageError("--relevant needs at least one class")
+        if self.runtime not in RUNTIME_NAMES:
+            raise UsageError(f"--runtime must be one of {', '.join(RUNTIME_NAMES)}, got {self.runtime!r}")
+        if self.precision is not None and self.precision not in PRECISION_NAMES:
+            raise UsageError(f"--precision must be one of {', '.join(PRECISION_NAMES)}, "
+                             f"got {self.precision!r}")
+        if not (1 <= self.seg_every <= 64):
+            raise UsageError(f"--seg-every must lie in 1..64 frames, got {self.seg_every}")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
             raise UsageError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
@@ -130,7 +145,12 @@ class ScanConfig:
 
     def scoring_dict(self) -> dict:
         """The fields that change scores; the input of :func:`config_hash`."""
-        return {k: v for k, v in self.to_dict().items() if k not in NON_SCORING_FIELDS}
+        d = {k: v for k, v in self.to_dict().items() if k not in NON_SCORING_FIELDS}
+        if self.seg_every > 1:  # keyframes restart at every chunk (keyframes.py)
+            d["batch"] = self.batch
+        else:
+            del d["seg_every"]  # tables scanned before --seg-every existed keep their hash
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "ScanConfig":

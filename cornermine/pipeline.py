@@ -35,7 +35,9 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import ScanConfig
 from .errors import CornermineError, DiskFullError, ModelError
+from .keyframes import Keyframes
 from .predict import Predictor
+from .prefetch import prefetch
 from .score import patch_grid, score_frames
 from .segment import Segmenter, relevant_mask
 from .store import (
@@ -47,6 +49,7 @@ from .video import VideoInfo, VideoRef, iter_chunks, probe, to_analysis_grey
 log = logging.getLogger(__name__)
 
 FLUSH_FRAMES = 512  # frames per committed part: the resume granularity
+PREFETCH = 2  # decoded chunks the decode thread may hold ready
 
 # Stages whose failures depend only on the file's bytes and the config: an
 # unchanged file that failed there is not retried (unless --retry-failed).
@@ -134,8 +137,11 @@ def _resume_point(out: Path, ref: VideoRef, chash: str, fingerprint: dict) -> tu
 
 
 def _rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarray,
-          scores, grid: tuple[int, int]) -> pa.Table:
-    """Arrow rows for one chunk; frames without a prediction get null scores."""
+          scores, grid: tuple[int, int], computed: np.ndarray | None = None) -> pa.Table:
+    """Arrow rows for one chunk; frames without a prediction get null scores.
+
+    computed: (len(scored),) bool, whether the segmenter ran on each scored frame (None:
+    no segmenter, so ``seg_keyframe`` stays null)."""
     n = len(frames)
     cols: dict[str, pa.Array] = {
         "video_id": pa.array([ref.video_id] * n, pa.string()),
@@ -155,6 +161,11 @@ def _rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarr
     offsets = pa.array(np.arange(n + 1, dtype=np.int32) * cells)
     null = pa.array(~np.isin(np.arange(n), scored))
     cols["patch_eps_prime"] = pa.ListArray.from_arrays(offsets, pa.array(flat.ravel()), mask=null)
+    key = np.zeros(n, dtype=bool)
+    if computed is not None:
+        key[scored] = computed
+    unscored = ~np.isin(np.arange(n), scored) if computed is not None else np.ones(n, bool)
+    cols["seg_keyframe"] = pa.array(key, pa.bool_(), mask=unscored)
     return pa.Table.from_pydict(cols, schema=VIDEO_SCHEMA)
 
 
@@ -192,13 +203,16 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     pending: list[pa.Table] = []
     pending_rows = frames_seen = scored_total = 0
     last_src = -1
-    chunks = iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)
+    keyframes = Keyframes(cfg.seg_every)
+    # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks).
+    chunks = prefetch(((c, to_analysis_grey(c.rgb, cfg.size))
+                       for c in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)), PREFETCH)
     while True:
         with stage("decode"):
-            chunk = next(chunks, None)
-            if chunk is None:
+            item = next(chunks, None)
+            if item is None:
                 break
-            grey = to_analysis_grey(chunk.rgb, cfg.size)
+            chunk, grey = item
         frames_seen += len(chunk.frame)
         last_src = int(chunk.frame[-1])
         new = chunk.frame > last_done  # frames not yet committed
@@ -208,10 +222,12 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             pos, pred = stream.push(grey, new)
         if not new.any():
             continue
-        scores = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter)
+        scores, computed = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter, keyframes,
+                                        getattr(predictor, "flows", None))
         sel = np.flatnonzero(new)
         scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
-        pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid))
+        pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid,
+                             computed))
         pending_rows += len(sel)
         scored_total += len(pos)
         if pending_rows >= flush_frames:
@@ -228,16 +244,20 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     return VideoResult(ref, path, frames_seen, scored_total, time.perf_counter() - t0)
 
 
-def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter):
-    """Scores of the frames at ``pos`` of one chunk (``pred`` their x_hat), or None if none."""
+def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter, keyframes: Keyframes,
+                 flows: np.ndarray | None):
+    """(scores of the frames at ``pos`` of one chunk (``pred`` their x_hat) or None if none,
+    (M,) bool "segmenter ran" per scored frame or None without a segmenter).
+    flows: the flow predictor's flows for these frames, which --seg-every reuses."""
     if not len(pos):
-        return None
+        return None, None
     w, h = cfg.size
     with stage("segment"):
-        maps = segmenter.segment(rgb[pos], (h, w))
+        maps, computed = keyframes.maps(segmenter, rgb, grey, pos, (h, w), flows)
         mask = relevant_mask(maps, cfg.relevant_ids, (len(pos), h, w))
     with stage("score"):
-        return score_frames(pred, grey[pos], mask, cfg.blur, cfg.patch)
+        return (score_frames(pred, grey[pos], mask, cfg.blur, cfg.patch),
+                None if maps is None else computed)
 
 
 def check_complete(ref: VideoRef, info: VideoInfo, cfg: ScanConfig, frames_seen: int,

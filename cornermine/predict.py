@@ -98,6 +98,9 @@ class FlowPredictor(WindowPredictor):
     def __init__(self) -> None:
         self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
         self._grid: tuple[np.ndarray, np.ndarray] | None = None
+        # (B, H, W, 2) float32 flows of the last predict call, flows[k] from x_{t-1} back
+        # to x_{t-2} of window k; --seg-every reuses them to carry class maps (keyframes.py).
+        self.flows: np.ndarray | None = None
 
     def _base_grid(self, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
         if self._grid is None or self._grid[0].shape != (h, w):
@@ -111,10 +114,11 @@ class FlowPredictor(WindowPredictor):
         b, _, h, w = windows.shape
         xs, ys = self._base_grid(h, w)
         out = np.empty((b, h, w), dtype=np.float32)
+        self.flows = np.empty((b, h, w, 2), dtype=np.float32)
         for k in range(b):
             prev2 = np.ascontiguousarray(windows[k, -2], dtype=np.uint8)
             prev1 = np.ascontiguousarray(windows[k, -1], dtype=np.uint8)
-            back = self._dis.calc(prev1, prev2, None)  # flow t-1 -> t-2
+            back = self.flows[k] = self._dis.calc(prev1, prev2, None)  # flow t-1 -> t-2
             warped = cv2.remap(prev1, xs + back[..., 0], ys + back[..., 1],
                                interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             out[k] = warped

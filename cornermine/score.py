@@ -71,12 +71,13 @@ def patch_grid(height: int, width: int, patch: int) -> tuple[int, int]:
 
 
 def patch_sums(values: np.ndarray, patch: int) -> np.ndarray:
-    """Sum (N, H, W) values over P x P tiles -> (N, ceil(H/P), ceil(W/P)) float64."""
+    """Sum (N, H, W) values over P x P tiles -> (N, ceil(H/P), ceil(W/P)) float64
+    (accumulated in float64 whatever the input dtype)."""
     n, h, w = values.shape
     gh, gw = patch_grid(h, w, patch)
-    padded = np.zeros((n, gh * patch, gw * patch), dtype=np.float64)
+    padded = np.zeros((n, gh * patch, gw * patch), dtype=values.dtype)
     padded[:, :h, :w] = values
-    return padded.reshape(n, gh, patch, gw, patch).sum(axis=(2, 4))
+    return padded.reshape(n, gh, patch, gw, patch).sum(axis=(2, 4), dtype=np.float64)
 
 
 def psnr(mse: np.ndarray) -> np.ndarray:
@@ -163,26 +164,30 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     if pred.shape != act.shape or relevant.shape != act.shape:
         raise ValueError(f"shape mismatch: {pred.shape}, {act.shape}, {relevant.shape}")
     n, h, w = act.shape
-    weights = row_weights(h)[None, :, None]
-    err = (pred - act).astype(np.float64)  # eq. 2
+    weights = row_weights(h)
+    # Per-pixel maps are float32 (half the memory traffic of float64; a squared error of
+    # at most 255^2 keeps 24 bits), every sum is accumulated in float64. Row weights are
+    # applied to per-row float64 sums, so eps' itself carries no float32 weight rounding.
+    err = pred - act  # eq. 2
     pred_blur, act_blur = blur(pred, blur_kernel), blur(act, blur_kernel)
-    err_blur = (pred_blur - act_blur).astype(np.float64)
+    err_blur = pred_blur - act_blur
     err_exposure = exposure_corrected_error(pred_blur, act_blur)
     sq, sq_blur = err * err, err_blur * err_blur
     rel_sq, rel_sq_blur = sq * relevant, sq_blur * relevant  # eq. 5, squared
-    weighted = rel_sq_blur * weights
-    mse = sq.mean(axis=(1, 2))
+    rows_blur = rel_sq_blur.sum(axis=2, dtype=np.float64)  # (N, H)
+    rows_noblur = rel_sq.sum(axis=2, dtype=np.float64)
+    mse = sq.mean(axis=(1, 2), dtype=np.float64)
     return FrameScores(
-        eps_prime=weighted.sum(axis=(1, 2)),
-        patch_eps_prime=patch_sums(weighted, patch),
+        eps_prime=rows_blur @ weights,
+        patch_eps_prime=patch_sums(rel_sq_blur * weights.astype(np.float32)[None, :, None], patch),
         mse=mse,
-        mse_blur=sq_blur.mean(axis=(1, 2)),
+        mse_blur=sq_blur.mean(axis=(1, 2), dtype=np.float64),
         psnr=psnr(mse),
         rel_frac=relevant.mean(axis=(1, 2), dtype=np.float64),
-        sse_rel=rel_sq.sum(axis=(1, 2)),
-        sse_rel_blur=rel_sq_blur.sum(axis=(1, 2)),
-        eps_prime_noblur=(rel_sq * weights).sum(axis=(1, 2)),
-        eps_prime_exposure=(err_exposure * err_exposure * relevant * weights).sum(axis=(1, 2)),
+        sse_rel=rows_noblur.sum(axis=1),
+        sse_rel_blur=rows_blur.sum(axis=1),
+        eps_prime_noblur=rows_noblur @ weights,
+        eps_prime_exposure=(err_exposure * err_exposure * relevant).sum(axis=2) @ weights,
     )
 
 

@@ -38,6 +38,7 @@ import torch.nn.functional as F
 
 from .config import CITYSCAPES_CLASSES, VOID_ID, ScanConfig
 from .errors import ModelError, UsageError
+from .models import runtimes
 from .models.loading import pick_device
 
 log = logging.getLogger(__name__)
@@ -256,16 +257,29 @@ def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
         log.warning("--seg-weights %s is not the published %s (sha256 %s)", weights, card.name, sha[:12])
     # BN folding and NHWC layout are exact up to float rounding (<= 2e-5 on the logits).
     model = loading.fuse_conv_bn(loading.load_strict(card.build(), weights))
-    half = device.type == "cuda"
     class_ids = card.class_map
     if cfg.class_map:
         class_ids = load_class_map(cfg.class_map, len(card.class_map))
-    run = loading.module_runner(model, device, half, channels_last=True)
-    fp = _fingerprint(f"{card.name}@{sha[:16]}", cfg, half)
-    log.info("segmenter %s from %s on %s%s", card.name, weights, device, " (float16)" if half else "")
-    return NetSegmenter(run, name=card.name, fingerprint=fp, class_ids=class_ids,
-                        seg_size=cfg.seg_size, scales=cfg.seg_scales, mean=card.mean,
-                        std=card.std, device=device, max_batch=batch)
+    runtime, precision = runtimes.resolve(cfg.runtime, cfg.precision, device)
+    if runtime == "torch":
+        run = loading.module_runner(model, device, precision == "fp16", channels_last=True,
+                                    dtype=torch.bfloat16 if precision == "bf16" else None)
+    else:
+        run = runtimes.ExportedRunner(model, f"{card.name}-{sha[:16]}", runtime, precision,
+                                      locations.cache_dir, device, torch.get_num_threads())
+    seg = NetSegmenter(run, name=card.name, fingerprint="", class_ids=class_ids,
+                       seg_size=cfg.seg_size, scales=cfg.seg_scales, mean=card.mean,
+                       std=card.std, device=device, max_batch=batch)
+    if runtime != "torch":  # export/compile now: a broken runtime fails before any video
+        for size in seg.input_sizes():
+            run.runner(size)
+        if run.effective_precision != precision:
+            log.warning("--precision %s: this CPU has no native %s, so %s runs %s", precision,
+                        precision, runtime, run.effective_precision)
+            precision = run.effective_precision
+    seg.fingerprint = _fingerprint(f"{card.name}@{sha[:16]}", cfg, runtime, precision)
+    log.info("segmenter %s from %s on %s (%s, %s)", card.name, weights, device, runtime, precision)
+    return seg
 
 
 def _build_user_model(cfg: ScanConfig, kind: str, path: str, device: torch.device,
@@ -304,7 +318,7 @@ def _build_user_model(cfg: ScanConfig, kind: str, path: str, device: torch.devic
     else:
         raise UsageError(f"{p} has {c} outputs, not Cityscapes' 19 (or 20 with void); pass --class-map FILE")
     sha = registry.sha256_file(p)
-    fp = _fingerprint(f"{kind}@{sha[:16]}", cfg, False)
+    fp = _fingerprint(f"{kind}@{sha[:16]}", cfg, "torch", "fp32")
     return NetSegmenter(run, name=f"{kind}:{p.name}", fingerprint=fp, class_ids=class_ids,
                         seg_size=cfg.seg_size, scales=cfg.seg_scales, device=device, max_batch=batch)
 
@@ -315,15 +329,19 @@ def _check_sizes(seg_size: tuple[int, int], name: str) -> None:
         raise UsageError(f"--seg-size {w}x{h}: {name} needs sides that are multiples of 16")
 
 
-def _fingerprint(model: str, cfg: ScanConfig, half: bool) -> str:
-    """Everything that changes the class maps: weights, input size, scales, class map, precision."""
+def _fingerprint(model: str, cfg: ScanConfig, runtime: str, precision: str) -> str:
+    """Everything that changes the class maps: weights, input size, scales, class map,
+    runtime and precision (eager torch keeps its earlier bare ``fp32``/``fp16`` tag, so
+    tables scanned before runtimes existed still match), and keyframes (``--seg-every``)."""
     w, h = cfg.seg_size
     parts = [model, f"{w}x{h}", "s" + ",".join(f"{s:g}" for s in cfg.seg_scales)]
     if cfg.class_map:
         from .models.registry import sha256_file
 
         parts.append("map@" + sha256_file(cfg.class_map)[:8])
-    parts.append("fp16" if half else "fp32")
+    parts.append(precision if runtime == "torch" else f"{runtime}-{precision}")
+    if cfg.seg_every > 1:
+        parts.append(f"every{cfg.seg_every}-dis-medium")
     return ":".join(parts)
 
 

@@ -129,6 +129,9 @@ KEYS: dict[str, Key] = {
     "seg_weights": Key(_opt_str, _D.seg_weights),
     "class_map": Key(_opt_str, _D.class_map),
     "device": Key(_str, _D.device),
+    "runtime": Key(_str, _D.runtime),
+    "precision": Key(_opt_str, _D.precision),
+    "seg_every": Key(_int, _D.seg_every),
     # How the run is carried out; none of these change a score.
     "roots": Key(_paths, None, False),
     "out": Key(_opt_str, None, False),
@@ -149,6 +152,27 @@ _RANGES: dict[str, tuple[float, float]] = {
     "min_age": (0, math.inf),
 }
 EXECUTOR_NAMES = ("local", "ray")
+
+
+# ``--preset NAME``: flag values it stands for; flags the user gives still win.
+# fast: keyframes every 3rd frame, half-size segmentation, the auto runtime (README, Speed,
+# gives its measured speed-up and detection cost).
+PRESETS: dict[str, dict[str, str]] = {
+    "fast": {"seg_every": "3", "seg_size": "512x256", "runtime": "auto"},
+}
+
+
+def apply_preset(name: str | None, flags: Mapping[str, Any]) -> dict[str, Any]:
+    """``flags`` with the preset's values filled in where the user gave none."""
+    out = dict(flags)
+    if name is None:
+        return out
+    if name not in PRESETS:
+        raise UsageError(f"--preset must be one of {', '.join(PRESETS)}, got {name!r}")
+    for k, v in PRESETS[name].items():
+        if out.get(k) is None:
+            out[k] = v
+    return out
 
 
 def flag_name(key: str) -> str:

@@ -67,6 +67,9 @@ VIDEO_SCHEMA = pa.schema(
         ("time_s", pa.float64()),
         *[(c, pa.float64()) for c in FLOAT_SCORE_COLUMNS],
         ("patch_eps_prime", pa.list_(pa.float32())),
+        # True: the segmenter ran on this frame; False: its class map was carried from the
+        # previous frame by optical flow (--seg-every); null: not scored, or no segmenter.
+        ("seg_keyframe", pa.bool_()),
     ]
 )
 

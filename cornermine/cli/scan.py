@@ -125,6 +125,15 @@ def scan_cli(
                                     "JSON file mapping model outputs to Cityscapes trainIds.",
                                     "PATH"),
     device: str = _opt("device", "auto | cpu | cuda", "DEVICE"),
+    runtime: str = _opt("runtime", "Segmenter runtime: auto | torch | openvino | onnxruntime "
+                        "(auto: the fastest installed one that matches torch float32)", "NAME"),
+    precision: Optional[str] = _opt("precision", "Segmenter arithmetic: fp32 | bf16 | fp16; "
+                                    "default: the runtime's, fp32 on CPU", "NAME"),
+    seg_every: str = _opt("seg_every", "Segment every K-th frame, carry the class map to the "
+                          "others by optical flow", "K"),
+    preset: Optional[str] = typer.Option(
+        None, "--preset", metavar="NAME", show_default=False,
+        help="fast: --seg-every 3 --seg-size 512x256 --runtime auto (flags given still win)"),
     executor: str = _opt("executor", "local | ray", "NAME"),
     address: Optional[str] = _opt(
         "address", "Ray cluster to join (auto, HOST:6379, ray://HOST:10001); default: start a "
@@ -159,6 +168,7 @@ def scan_cli(
         segmenter=segmenter, relevant=relevant, size=size, fps=fps, image_fps=image_fps,
         batch=batch, history=history, blur=blur, patch=patch, smooth=smooth, seg_size=seg_size,
         seg_scales=seg_scales, seg_weights=seg_weights, class_map=class_map, device=device,
+        runtime=runtime, precision=precision, seg_every=seg_every,
         executor=executor, address=address, workers=workers,
         checkpoint_frames=checkpoint_frames, min_age=min_age, wait=wait,
         wait_timeout=wait_timeout, prune=prune, retry_failed=retry_failed,
@@ -166,6 +176,7 @@ def scan_cli(
     # Only typed flags override env and file; a default shown in --help is not "typed".
     flags = {k: (v if given(ctx, k) else None) for k, v in typed.items()}
     flags["roots"] = [str(r) for r in roots] if roots else None
+    flags = settings_mod.apply_preset(preset, flags)
     st = settings_mod.resolve(flags, env=os.environ, config=config)
     if not st["roots"]:
         raise UsageError("no ROOTS given: pass video files or folders, or set roots in the "

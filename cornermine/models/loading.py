@@ -58,20 +58,22 @@ def load_strict(model: nn.Module, path: str | Path) -> nn.Module:
 
 
 class TorchRunner:
-    """Runs an ``nn.Module``/ScriptModule/exported module; optional float16 (CUDA only)."""
+    """Runs an ``nn.Module``/ScriptModule/exported module; optional float16 (CUDA only)
+    or bfloat16 (``dtype``): the input is cast to it, the logits come back float32."""
 
     def __init__(self, module: Callable, device: torch.device, half: bool = False,
                  static_shape: tuple[int | None, int | None, int | None] = (None, None, None),
-                 channels_last: bool = False) -> None:
+                 channels_last: bool = False, dtype: torch.dtype | None = None) -> None:
         self.module = module
         self.device = device
         self.half = half
+        self.dtype = torch.float16 if half else dtype
         self.static_shape = static_shape
         self.channels_last = channels_last
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        if self.half:
-            x = x.half()
+        if self.dtype is not None:
+            x = x.to(self.dtype)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         y = self.module(x)
@@ -103,15 +105,17 @@ def fuse_conv_bn(model: nn.Module) -> nn.Module:
 
 
 def module_runner(model: nn.Module, device: torch.device, half: bool,
-                  channels_last: bool = False) -> TorchRunner:
-    """A runner for an eager model, moved to ``device`` (float16 when ``half``; NHWC memory
-    layout when ``channels_last``, which is faster for ESPNetv2's depthwise convs)."""
+                  channels_last: bool = False, dtype: torch.dtype | None = None) -> TorchRunner:
+    """A runner for an eager model, moved to ``device`` (float16 when ``half``, else
+    ``dtype`` such as bfloat16 if given; NHWC memory layout when ``channels_last``, which
+    is faster for ESPNetv2's depthwise convs)."""
     model = model.eval().to(device)
-    if half:
-        model = model.half()
+    dtype = torch.float16 if half else dtype
+    if dtype is not None:
+        model = model.to(dtype)
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
-    return TorchRunner(model, device, half, channels_last=channels_last)
+    return TorchRunner(model, device, half, channels_last=channels_last, dtype=dtype)
 
 
 def load_torchscript(path: str | Path, device: torch.device) -> TorchRunner:

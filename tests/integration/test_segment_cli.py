@@ -33,10 +33,16 @@ def _invoke(args, env):
     return result
 
 
+@pytest.fixture(scope="module")
+def shared_cache(tmp_path_factory):
+    """One user cache for the module: the exported runtime models (OpenVINO) are built once."""
+    return tmp_path_factory.mktemp("xdg")
+
+
 @pytest.fixture
-def env_shared(tmp_path):
+def env_shared(shared_cache):
     _need(CHECKPOINT)
-    return {"CORNERMINE_MODELS": str(MODELS), "XDG_CACHE_HOME": str(tmp_path / "xdg"),
+    return {"CORNERMINE_MODELS": str(MODELS), "XDG_CACHE_HOME": str(shared_cache),
             "CORNERMINE_OFFLINE": "1"}
 
 

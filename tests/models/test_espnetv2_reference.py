@@ -82,7 +82,9 @@ def test_segmenter_pipeline_matches_reference(reference, checkpoint, case):
     rgb = np.rint((x * std + mean) * 255).astype(np.uint8).transpose(1, 2, 0)
     h, w = rgb.shape[:2]
     locations = ModelLocations(checkpoint.parent, checkpoint.parent / "no-cache", allow_download=False)
-    seg = build_segmenter(ScanConfig(seg_size=(w, h), device="cpu"), locations=locations)
+    # the reference logits are eager torch float32's; other runtimes: test_runtimes.py
+    seg = build_segmenter(ScanConfig(seg_size=(w, h), device="cpu", runtime="torch"),
+                          locations=locations)
     assert seg.fingerprint.startswith("espnetv2_s2.city@a72d59699801c7ce:")
     with torch.inference_mode():
         logits = seg.scores(rgb[None], (h, w))[0].numpy()

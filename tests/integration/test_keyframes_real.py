@@ -1,0 +1,56 @@
+"""--seg-every on a shared real clip: carried class maps against per-frame segmentation,
+and keyframe scans through the CLI (stored flags, hash, identical resumed output)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from scipy.stats import spearmanr
+
+from cornermine.config import ScanConfig, config_hash
+from cornermine.keyframes import Keyframes
+from cornermine.predict import FlowPredictor, HistoryWindows
+from cornermine.score import score_frames
+from cornermine.segment import build_segmenter, relevant_mask
+from cornermine.video import discover, iter_chunks, to_analysis_grey
+
+from ..conftest import SHARED, SHARED_VIDEOS, needs_shared_videos
+
+MODELS = SHARED / "models"
+
+
+@needs_shared_videos
+@pytest.mark.skipif(not (MODELS / "espnetv2_s_2.0_city_1024x512.pth").exists(),
+                    reason="ESPNetv2 weights not in ../shared/models")
+def test_carried_masks_track_per_frame_segmentation(monkeypatch):
+    monkeypatch.setenv("CORNERMINE_MODELS", str(MODELS))
+    cfg = ScanConfig(size=(256, 128), seg_size=(256, 128), history=2, runtime="torch")
+    seg = build_segmenter(cfg)
+    ref = discover([SHARED_VIDEOS / "solidWhiteRight.mp4"])[0]
+    chunk = next(iter_chunks(ref, 24))
+    grey = to_analysis_grey(chunk.rgb, cfg.size)
+    windows, pos = HistoryWindows(cfg.history).push(grey)
+    pred = FlowPredictor()
+    x_hat = pred.predict(windows)
+    masks, eps = {}, {}
+    for k in (1, 2):
+        maps, computed = Keyframes(k).maps(seg, chunk.rgb, grey, pos, (128, 256), pred.flows)
+        assert computed.sum() == -(-len(pos) // k)
+        masks[k] = relevant_mask(maps, cfg.relevant_ids, maps.shape)
+        eps[k] = score_frames(x_hat, grey[pos], masks[k], cfg.blur, cfg.patch).eps_prime
+    inter = (masks[1] & masks[2]).sum()
+    iou = inter / (masks[1] | masks[2]).sum()
+    assert iou > 0.8  # the issue measured 0.885 at K = 2 on this clip (1024x512)
+    # 22 frames at 256x128 gave 0.81 here (the issue: 0.977 over 120 frames at 1024x512)
+    assert spearmanr(eps[1], eps[2]).statistic > 0.75
+
+
+def test_seg_every_enters_the_hash_and_with_it_the_batch():
+    a, b = ScanConfig(), ScanConfig(seg_every=2)
+    assert config_hash(a) != config_hash(b)
+    assert config_hash(a) == config_hash(a.replace(batch=8))  # K = 1: batch changes nothing
+    assert config_hash(b) != config_hash(b.replace(batch=8))  # K > 1: keyframes restart per chunk
+    assert "seg_every" not in a.scoring_dict()  # older tables keep their hash

@@ -1,0 +1,98 @@
+"""--runtime / --precision: choice rules, the export cache, and agreement with torch float32."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from cornermine.errors import UsageError
+from cornermine.models import runtimes
+from cornermine.segment import IMAGENET_MEAN, IMAGENET_STD
+
+CPU, CUDA = torch.device("cpu"), torch.device("cuda")
+
+
+def test_auto_picks_openvino_fp32_on_cpu_when_installed(monkeypatch):
+    monkeypatch.setattr(runtimes, "installed", lambda rt: True)
+    assert runtimes.resolve("auto", None, CPU) == ("openvino", "fp32")
+    assert runtimes.resolve("auto", None, CUDA) == ("torch", "fp16")
+    monkeypatch.setattr(runtimes, "installed", lambda rt: rt == "torch")
+    assert runtimes.resolve("auto", None, CPU) == ("torch", "fp32")
+    assert runtimes.resolve("auto", "bf16", CPU) == ("torch", "bf16")
+
+
+def test_bad_combinations_are_usage_errors(monkeypatch):
+    monkeypatch.setattr(runtimes, "installed", lambda rt: rt != "onnxruntime")
+    with pytest.raises(UsageError, match="not installed"):
+        runtimes.resolve("onnxruntime", None, CPU)
+    with pytest.raises(UsageError, match="not --precision fp16"):
+        runtimes.resolve("torch", "fp16", CPU)
+    with pytest.raises(UsageError, match="does not run on --device cuda"):
+        runtimes.resolve("openvino", None, CUDA)
+    with pytest.raises(UsageError, match="--runtime must be one of"):
+        runtimes.resolve("tensorrt", None, CPU)
+
+
+class Tiny(nn.Module):
+    """Conv + adaptive pooling (which the legacy ONNX exporter cannot export)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        torch.manual_seed(0)
+        self.conv = nn.Conv2d(3, 5, 3, padding=1)
+
+    def forward(self, x):
+        y = self.conv(x)
+        return y + nn.functional.adaptive_avg_pool2d(y, (4, 4)).mean(dim=(2, 3), keepdim=True)
+
+
+@pytest.mark.parametrize("runtime", ["openvino", "onnxruntime"])
+def test_export_is_cached_and_matches_torch(runtime, tmp_path, monkeypatch):
+    if not runtimes.installed(runtime):
+        pytest.skip(f"{runtime} is not installed")
+    model = Tiny().eval()
+    x = torch.randn(2, 3, 32, 48)
+    run = runtimes.ExportedRunner(model, "tiny-0", runtime, "fp32", tmp_path, CPU, 1)
+    with torch.inference_mode():
+        want, got = model(x), run(x)
+    assert torch.allclose(got, want, atol=1e-4)
+    path = runtimes.cache_path(tmp_path, "tiny-0", (48, 32), runtime, "fp32")
+    assert path.is_file() and not list(path.parent.glob(".*tmp*"))
+    assert runtimes.runtime_version(runtime) in path.name
+    # a second runner loads the cache instead of exporting again
+    monkeypatch.setitem(runtimes._EXPORTERS, runtime, lambda *a: pytest.fail("exported again"))
+    again = runtimes.ExportedRunner(model, "tiny-0", runtime, "fp32", tmp_path, CPU, 1)
+    assert torch.allclose(again(x), want, atol=1e-4)
+
+
+def test_a_damaged_cache_is_rebuilt(tmp_path):
+    if not runtimes.installed("openvino"):
+        pytest.skip("openvino is not installed")
+    path = runtimes.cache_path(tmp_path, "tiny-0", (48, 32), "openvino", "fp32")
+    path.parent.mkdir(parents=True)
+    path.write_text("not an IR")
+    run = runtimes.ExportedRunner(Tiny().eval(), "tiny-0", "openvino", "fp32", tmp_path, CPU, 1)
+    assert run(torch.zeros(1, 3, 32, 48)).shape == (1, 5, 32, 48)
+
+
+@pytest.mark.skipif(not runtimes.installed("openvino"), reason="openvino is not installed")
+def test_openvino_agrees_with_torch_on_real_frames(reference, checkpoint, tmp_path):
+    """The auto choice on CPU: >= 99.5 % of the pixels of the reference frames get torch
+    float32's class (the shared clips' frames 20 and 100 at 512x256)."""
+    from cornermine.config import ScanConfig
+    from cornermine.models.registry import ModelLocations
+    from cornermine.segment import build_segmenter
+
+    locations = ModelLocations(checkpoint.parent, tmp_path, allow_download=False)
+    segs = {rt: build_segmenter(ScanConfig(seg_size=(512, 256), device="cpu", runtime=rt),
+                                locations=locations) for rt in ("torch", "openvino")}
+    assert segs["openvino"].fingerprint.endswith(":openvino-fp32")
+    assert segs["torch"].fingerprint.endswith(":fp32")
+    mean, std = np.array(IMAGENET_MEAN)[:, None, None], np.array(IMAGENET_STD)[:, None, None]
+    for case in ("vd_f20_512x256", "swr_f100_512x256"):
+        x = reference[f"{case}_input"][0]
+        rgb = np.rint((x * std + mean) * 255).astype(np.uint8).transpose(1, 2, 0)[None]
+        maps = {rt: s.segment(rgb, (256, 512)) for rt, s in segs.items()}
+        assert (maps["openvino"] == maps["torch"]).mean() >= runtimes.MIN_AGREEMENT

@@ -1,0 +1,44 @@
+"""The decode-ahead thread: same items in order, errors where they happened, bounded."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from cornermine.prefetch import prefetch
+
+
+def test_yields_every_item_in_order():
+    assert list(prefetch(iter(range(50)), depth=2)) == list(range(50))
+
+
+def test_an_error_is_raised_at_its_position():
+    def items():
+        yield 1
+        yield 2
+        raise ValueError("corrupt packet")
+
+    got = []
+    with pytest.raises(ValueError, match="corrupt packet"):
+        for x in prefetch(items()):
+            got.append(x)
+    assert got == [1, 2]
+
+
+def test_runs_at_most_depth_items_ahead_and_stops_when_closed():
+    made = []
+
+    def items():
+        for i in range(1000):
+            made.append(i)
+            yield i
+
+    gen = prefetch(items(), depth=2)
+    assert next(gen) == 0
+    time.sleep(0.3)
+    assert len(made) <= 1 + 2 + 1  # the one taken, the queue, the one waiting to be put
+    gen.close()
+    time.sleep(0.3)
+    assert not any(t.name == "cornermine-prefetch" and t.is_alive() for t in threading.enumerate())
