@@ -8,8 +8,8 @@ The first ``--frames`` frames of VIDEO (default: solidWhiteRight of the shared c
 copied to a temporary clip, so that one run stays short on a loaded machine. Every row is
 measured in this one process, on the same frames, one after the other:
 
-* ``scan fps``: ``cornermine.api.scan`` frames/s (model loading excluded: the models are
-  built, and any export cached, by a warm-up scan first);
+* ``scan fps``: ``cornermine.api.scan`` frames/s (model loading included, but any runtime
+  export is cached by a warm-up scan of a 12-frame clip first);
 * ``models fps``: the same segmentation (keyframes and flow carry included) and prediction
   on the same decoded frames, with no decoding, scoring or storing;
 * ``vs torch``: scan fps over the eager-torch K = 1 scan (today's default before runtimes);
@@ -94,6 +94,7 @@ def main() -> None:
     print(machine_line())
     with tempfile.TemporaryDirectory() as tmp:
         clip = cut(args.video, args.frames, Path(tmp) / "clip.mp4")
+        warm = cut(args.video, 12, Path(tmp) / "warm.mp4")
         base = ScanConfig(segmenter=args.segmenter, seg_size=parse_size(args.seg_size))
         fast = PRESETS["fast"]
         rows = [("eager torch, K=1 (before)", base.replace(runtime="torch")),
@@ -109,7 +110,7 @@ def main() -> None:
               f"{'vs torch':>8} {'scan/models':>11}")
         before = None
         for label, cfg in rows:
-            scan_fps(clip, cfg)  # warm-up: builds the models, exports and caches a runtime
+            scan_fps(warm, cfg)  # warm-up: exports and caches a runtime, warms the caches
             fps = scan_fps(clip, cfg)
             alone = models_fps(clip, cfg)
             before = before or fps
