@@ -168,6 +168,7 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     # Per-pixel maps are float32 (half the memory traffic of float64; a squared error of
     # at most 255^2 keeps 24 bits), every sum is accumulated in float64. Row weights are
     # applied to per-row float64 sums, so eps' itself carries no float32 weight rounding.
+    # (Elementwise, not a matrix product: BLAS may sum in a batch-size-dependent order.)
     err = pred - act  # eq. 2
     pred_blur, act_blur = blur(pred, blur_kernel), blur(act, blur_kernel)
     err_blur = pred_blur - act_blur
@@ -178,7 +179,7 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     rows_noblur = rel_sq.sum(axis=2, dtype=np.float64)
     mse = sq.mean(axis=(1, 2), dtype=np.float64)
     return FrameScores(
-        eps_prime=rows_blur @ weights,
+        eps_prime=(rows_blur * weights).sum(axis=1),
         patch_eps_prime=patch_sums(rel_sq_blur * weights.astype(np.float32)[None, :, None], patch),
         mse=mse,
         mse_blur=sq_blur.mean(axis=(1, 2), dtype=np.float64),
@@ -186,8 +187,8 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
         rel_frac=relevant.mean(axis=(1, 2), dtype=np.float64),
         sse_rel=rows_noblur.sum(axis=1),
         sse_rel_blur=rows_blur.sum(axis=1),
-        eps_prime_noblur=rows_noblur @ weights,
-        eps_prime_exposure=(err_exposure * err_exposure * relevant).sum(axis=2) @ weights,
+        eps_prime_noblur=(rows_noblur * weights).sum(axis=1),
+        eps_prime_exposure=((err_exposure * err_exposure * relevant).sum(axis=2) * weights).sum(axis=1),
     )
 
 
