@@ -97,4 +97,7 @@ def test_readme_quick_start_runs_from_a_fresh_clone_offline(clone, tmp_path):
     assert "espnetv2_s2.city" in config["model_fingerprints"]["segmenter"]
     assert (out / "export" / "manifest.csv").is_file()
     assert "<html" in (out / "report" / "index.html").read_text()[:500].lower()
-    assert not (tmp_path / "cache" / "cornermine").exists()  # nothing downloaded or cached
+    # Nothing downloaded: the only thing the cache may hold is the segmenter compiled for the
+    # fast runtime (OpenVINO), derived from the packaged weights.
+    cached = tmp_path / "cache" / "cornermine"
+    assert not cached.exists() or {p.name for p in cached.iterdir()} <= {"runtimes"}
