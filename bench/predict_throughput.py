@@ -8,7 +8,7 @@ Inference pushes a chunk of random frames through the predictor's per-video
 stream (``open_stream(n).push``, as a scan calls it: the AE and flow map
 windows of n frames, PredNet advances its recurrent state frame by frame).
 A training step is, for the AE, one discriminator and one generator update
-(``cornermine.train.train_step``) at the fast schedule's batch 4; for PredNet
+(``cornermine.training.run.train_step``) at the fast schedule's batch 4; for PredNet
 one Adam update on 4 sequences of n + 1 frames (``PredNetRecipe.step``).
 ``flow`` (DIS optical flow) is printed as the training-free reference. Each
 figure is the median of timed repetitions after one warm-up, and is printed
@@ -32,8 +32,8 @@ from machine import machine_line  # noqa: E402
 from cornermine.config import parse_size
 from cornermine.models import predae, prednet
 from cornermine.predict import FlowPredictor
-from cornermine.train import TrainConfig, make_optimizers, train_step
-from cornermine.train_prednet import PredNetRecipe
+from cornermine.training.run import TrainConfig, make_optimizers, train_step
+from cornermine.training.prednet import PredNetRecipe
 
 
 def machine() -> str:

@@ -35,7 +35,7 @@ from cornermine.config import parse_size  # noqa: E402
 from cornermine.keyframes import Keyframes  # noqa: E402
 from cornermine.predict import HistoryWindows, build_predictor  # noqa: E402
 from cornermine.segment import build_segmenter  # noqa: E402
-from cornermine.settings import PRESETS  # noqa: E402
+from cornermine.config_file import PRESETS  # noqa: E402
 from cornermine.video import discover, iter_chunks, to_analysis_grey  # noqa: E402
 
 DEFAULT_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos" / "solidWhiteRight.mp4"

@@ -13,7 +13,7 @@ cuts clips out of them and inserts controlled events:
 
 It writes the clips and ``labels.csv`` (intervals, unit frames; relevant events
 only) plus ``inserted.csv`` (every event), runs ``cornermine.api.scan`` and
-``cornermine.evaluate.evaluate --ablate``, asks the segmenter what it sees on the
+``cornermine.evaluation.detection.evaluate --ablate``, asks the segmenter what it sees on the
 inserted object, and prints the AUC table with the machine it ran on. Every
 random choice comes from ``--seed``: the same seed writes the same clips and labels.
 
@@ -350,7 +350,7 @@ def auc_by_kind(out: Path, events: list[Inserted], cfg) -> list[dict]:
     """Per score row: AUC of relevant frames against background, sky and flash frames alone."""
     import pyarrow.parquet as pq
 
-    from cornermine.evaluate import load_frames, roc_auc, score_rows
+    from cornermine.evaluation.detection import load_frames, roc_auc, score_rows
 
     df, meta = load_frames(out)
     paths = pq.read_table(out / "corpus.parquet", columns=["video_id", "path"]).to_pandas()
@@ -376,7 +376,7 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
                   runtime: str = "auto") -> BenchResult:
     """Make the clips and labels in ``work``, scan them, evaluate; returns the numbers."""
     from cornermine.api import scan
-    from cornermine.evaluate import EvalConfig, evaluate
+    from cornermine.evaluation.detection import EvalConfig, evaluate
 
     work = Path(work)
     segmenter = pick_segmenter(segmenter)

@@ -31,7 +31,7 @@ from .config import ScanConfig, config_hash
 from .incremental import Planner, TableFate, below_roots, error_row, plan
 from .errors import DiskFullError, StoreError, UsageError
 from .lock import OutLock, holder_alive, read_holder
-from .normalize import build_corpus, check_mode, config_diff, inventory
+from .normalization import build_corpus, check_mode, config_diff, inventory
 from .pipeline import FLUSH_FRAMES, Job, Outcome, Task
 from .predict import build_predictor
 from .segment import build_segmenter

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .lock import OutLock
-from .normalize import build_corpus
+from .normalization import build_corpus
 from .store import (
     INDEX_FILE, check_video_table, drop_parts, mark_tool_folder, rewrite_table,
     sweep_temporaries, video_table_path, video_tables, videos_in_progress,

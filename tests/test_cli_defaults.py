@@ -18,11 +18,11 @@ from cornermine import settings
 from cornermine.cli.main import app
 from cornermine.cli.segment import segment_media
 from cornermine.config import ScanConfig
-from cornermine.evaluate import EvalConfig
+from cornermine.evaluation.detection import EvalConfig
 from cornermine.events import Selection
-from cornermine.export import ExportConfig
-from cornermine.report import ReportConfig
-from cornermine.train import TrainConfig
+from cornermine.export.run import ExportConfig
+from cornermine.report.build import ReportConfig
+from cornermine.training.run import TrainConfig
 
 ROW = re.compile(r"^\W*(?P<opt>--[a-z][\w-]*)(?P<rest>.*)$")
 DEFAULT = re.compile(r"\[default: (?P<value>[^\]]*)\]")

@@ -17,7 +17,7 @@ except ImportError:  # pragma: no cover - Typer on the external click
     from click import get_current_context
 
 from ..errors import CornermineError
-from ..normalize import NORMALIZE_MODES
+from ..normalization import NORMALIZE_MODES
 
 # One choice type for every command's --normalize, generated from the library's modes.
 NormalizeMode = Enum("NormalizeMode", {m.replace("-", "_"): m for m in NORMALIZE_MODES}, type=str)

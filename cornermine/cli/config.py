@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from .. import settings as settings_mod
+from .. import config_file
 from .common import handle_errors
 from .options import Command, Group
 
@@ -31,14 +31,14 @@ def show_cli(
 
     Example: CORNERMINE_BATCH=32 cornermine config show --out /data/cm
     """
-    st = settings_mod.resolve({"out": out}, env=os.environ, config=config)
+    st = config_file.resolve({"out": out}, env=os.environ, config=config)
     if as_json:
         doc = {"config_file": str(st.config_file) if st.config_file else None,
-               "settings": {k: {"value": settings_mod.to_jsonable(v), "source": src}
+               "settings": {k: {"value": config_file.to_jsonable(v), "source": src}
                             for k, v, src in st.as_rows()}}
         typer.echo(json.dumps(doc, indent=2))
         return
     typer.echo(f"# config file: {st.config_file or 'none'}")
-    width = max(len(k) for k in settings_mod.KEYS)
+    width = max(len(k) for k in config_file.KEYS)
     for k, v, src in st.as_rows():
-        typer.echo(f"{k:<{width}}  {settings_mod.format_value(v):<24}  {src}")
+        typer.echo(f"{k:<{width}}  {config_file.format_value(v):<24}  {src}")

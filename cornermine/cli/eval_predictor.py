@@ -9,7 +9,7 @@ from typing import List, Optional
 import typer
 
 from ..config import ScanConfig, parse_size
-from ..settings import format_value
+from ..config_file import format_value
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import field_default, quiet_option
 
@@ -19,7 +19,7 @@ def _scan(name: str):
 
 
 def _train(name: str):
-    from ..train import TrainConfig
+    from ..training.run import TrainConfig
 
     return field_default(TrainConfig, name)
 from .train import set_threads
@@ -57,7 +57,7 @@ def eval_predictor_cli(
 
     Example: cornermine eval-predictor videos/ --leave-one-out --preset small --epochs 2
     """
-    from ..evalpred import evaluate_predictors, format_table
+    from ..evaluation.predictors import evaluate_predictors, format_table
 
     set_quiet(quiet)
     set_threads(threads)
@@ -65,7 +65,7 @@ def eval_predictor_cli(
                      batch=batch, device=device)
     loo = None
     if leave_one_out:
-        from ..train import TrainConfig
+        from ..training.run import TrainConfig
 
         loo = [TrainConfig(size=cfg.size, history=history, fps=fps, image_fps=image_fps,
                            preset=preset, schedule=schedule, epochs=epochs, residual=residual,

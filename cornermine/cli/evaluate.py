@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from ..evaluate import EvalConfig, EvalReport, evaluate
+from ..evaluation.detection import EvalConfig, EvalReport, evaluate
 from .common import NormalizeMode, emit_summary, handle_errors, set_quiet, show_progress
 from .options import field_default, quiet_option
 

@@ -11,7 +11,7 @@ import typer
 
 from ..errors import EXIT_OK, EXIT_PARTIAL
 from ..events import Selection
-from ..export import ExportConfig, ExportSummary, export
+from ..export.run import ExportConfig, ExportSummary, export
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import field_default, json_option, quiet_option
 

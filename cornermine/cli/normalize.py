@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from ..api import normalize as api_normalize
-from ..normalize import DEFAULT_CLIP
+from ..normalization import DEFAULT_CLIP
 from .common import NormalizeMode, emit_summary, handle_errors
 
 

@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ..report import ReportConfig, build_report
+from ..report.build import ReportConfig, build_report
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import field_default, json_option, quiet_option
 

@@ -1,6 +1,6 @@
 """``cornermine scan``: videos in, per-frame corner-case scores out.
 
-Every value option is taken as text and parsed by :mod:`cornermine.settings`,
+Every value option is taken as text and parsed by :mod:`cornermine.config_file`,
 so a flag, a ``CORNERMINE_*`` variable and a ``cornermine.toml`` key share
 one parser and one-line error messages (precedence: flags > env > file > defaults).
 """
@@ -13,7 +13,7 @@ from typing import List, Optional
 
 import typer
 
-from .. import settings as settings_mod
+from .. import config_file
 from ..api import ScanSummary, scan, wait_seconds
 from ..config import ScanConfig
 from ..errors import EXIT_OK, EXIT_PARTIAL, UsageError
@@ -23,7 +23,7 @@ from .options import given, json_option, quiet_option
 
 def config_from_flags(**flags) -> ScanConfig:
     """A ScanConfig from the flags the user gave (None = not given), no env or file."""
-    return settings_mod.resolve(flags, env={}).scan_config()
+    return config_file.resolve(flags, env={}).scan_config()
 
 
 def format_summary(s: ScanSummary) -> str:
@@ -81,8 +81,8 @@ _NONE_WORDS = {"fps": "native"}
 
 def shown_default(key: str) -> str | None:
     """The default of a scan setting as typed on the command line; None if it has none."""
-    value = settings_mod.KEYS[key].default
-    return _NONE_WORDS.get(key) if value is None else settings_mod.format_value(value)
+    value = config_file.KEYS[key].default
+    return _NONE_WORDS.get(key) if value is None else config_file.format_value(value)
 
 
 def _opt(key: str, help: str, metavar: str, *names: str):
@@ -93,7 +93,7 @@ def _opt(key: str, help: str, metavar: str, *names: str):
 
 
 def _flag(key: str, names: str, help: str):
-    return typer.Option(settings_mod.KEYS[key].default, names, help=help)
+    return typer.Option(config_file.KEYS[key].default, names, help=help)
 
 
 @handle_errors
@@ -176,8 +176,8 @@ def scan_cli(
     # Only typed flags override env and file; a default shown in --help is not "typed".
     flags = {k: (v if given(ctx, k) else None) for k, v in typed.items()}
     flags["roots"] = [str(r) for r in roots] if roots else None
-    flags = settings_mod.apply_preset(preset, flags)
-    st = settings_mod.resolve(flags, env=os.environ, config=config)
+    flags = config_file.apply_preset(preset, flags)
+    st = config_file.resolve(flags, env=os.environ, config=config)
     if not st["roots"]:
         raise UsageError("no ROOTS given: pass video files or folders, or set roots in the "
                          "[scan] table of cornermine.toml")

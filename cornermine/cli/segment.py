@@ -18,7 +18,7 @@ from ..segment import build_segmenter, overlay
 from ..progress import Progress
 from ..store import atomic_file
 from ..video import IMAGE_EXTS, discover, iter_chunks, read_image
-from ..settings import format_value
+from ..config_file import format_value
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import arg_default, deprecated_alias, field_default, prefer, quiet_option
 

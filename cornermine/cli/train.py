@@ -1,4 +1,4 @@
-"""``cornermine train``: a thin layer over :func:`cornermine.train.train`."""
+"""``cornermine train``: a thin layer over :func:`cornermine.training.run.train`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import typer
 
 from ..config import parse_size
 from ..errors import UsageError
-from ..settings import format_value
+from ..config_file import format_value
 from .common import emit_summary, handle_errors, log, set_quiet, show_progress
 from .options import deprecated_alias, field_default, prefer, quiet_option
 
@@ -39,7 +39,7 @@ _O = typer.Option
 
 
 def _d(name: str):
-    from ..train import TrainConfig
+    from ..training.run import TrainConfig
 
     return field_default(TrainConfig, name)
 
@@ -92,7 +92,7 @@ def train_cli(
 
     Example: cornermine train videos/ --model model.pt --preset small --epochs 2
     """
-    from ..train import TrainConfig, train
+    from ..training.run import TrainConfig, train
 
     model = prefer(model, old_out, "--out", "--model")
     batch = prefer(batch_size, old_batch, "--batch", "--batch-size")

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from cornermine.errors import EXIT_MODEL
-from cornermine.train import TrainConfig, train
+from cornermine.training.run import TrainConfig, train
 
 from .test_ops_common import REPO, assert_same_tables, cli_env, invoke, make_video, popen_scan
 from .test_ops_crash import _kill_when, _parts

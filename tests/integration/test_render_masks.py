@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cornermine.render import Geometry, Job, render_video
+from cornermine.export.render import Geometry, Job, render_video
 from cornermine.video import discover
 
 from .test_export_cli import make_video

@@ -248,7 +248,7 @@ def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
 def test_renormalising_reads_only_new_tables(make_video, tmp_path, monkeypatch):
     import importlib
 
-    norm = importlib.import_module("cornermine.normalize")  # the package exports a function of that name
+    norm = importlib.import_module("cornermine.normalization")  # the package exports a function of that name
     for i in range(2):
         make_video(f"a/v{i}.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=6 + i))
     out = tmp_path / "out"

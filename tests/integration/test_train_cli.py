@@ -20,7 +20,7 @@ from cornermine.config import ScanConfig
 from cornermine.errors import EXIT_MODEL
 from cornermine.models import predae
 from cornermine.store import read_meta
-from cornermine.train import TrainConfig, train
+from cornermine.training.run import TrainConfig, train
 
 SIZE = ["--size", "64x32", "--history", "2"]
 SHARED_VIDEOS = Path(__file__).resolve().parents[3] / "shared" / "data" / "videos"

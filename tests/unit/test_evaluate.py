@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cornermine.errors import UsageError
-from cornermine.evaluate import (
+from cornermine.evaluation.detection import (
     EvalConfig, average_precision, event_hits, far_frr, minmax_by_video, roc_auc, theta_at_far,
 )
 

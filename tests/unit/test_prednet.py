@@ -10,8 +10,8 @@ from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
 from cornermine.models import predae, prednet
 from cornermine.predict import build_predictor
-from cornermine.train import TrainConfig
-from cornermine.train_prednet import prednet_lr, sequence_loss
+from cornermine.training.run import TrainConfig
+from cornermine.training.prednet import prednet_lr, sequence_loss
 
 SIZE = (64, 32)  # (W, H)
 

@@ -5,7 +5,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from cornermine.normalize import build_corpus, smooth_eps_prime, smooth_window
+from cornermine.normalization import build_corpus, smooth_eps_prime, smooth_window
 from cornermine.video import content_id
 from cornermine.store import FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, read_meta, video_table_path, with_meta, write_table_atomic
 

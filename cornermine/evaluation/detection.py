@@ -27,15 +27,15 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
-from .errors import StoreError, UsageError
-from .events import Selection, select, video_events
+from ..errors import StoreError, UsageError
+from ..events import Selection, select, video_events
 from .labels import Labels, load_labels, video_truth, videos_from_meta
-from .normalize import (
+from ..normalization import (
     DEFAULT_CLIP, QUANTILE_MODES, check_mode, corpus_meta, normalize_name, smooth_eps_prime,
 )
-from .progress import Progress
-from .score import minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize
-from .store import CORPUS_FILE
+from ..progress import Progress
+from ..score import minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize
+from ..store import CORPUS_FILE
 
 log = logging.getLogger(__name__)
 
@@ -411,7 +411,7 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         ablation=ablation,
     )
     if plot_dir is not None:
-        from .evalplot import write_plots
+        from .plots import write_plots
 
         plots = write_plots(Path(plot_dir), df, y, keep, rows, events, peaks, report, meta)
         report.plots = [str(p) for p in plots]

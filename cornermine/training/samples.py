@@ -15,9 +15,9 @@ from typing import Iterator, Sequence
 import numpy as np
 import torch
 
-from .errors import InputError, UsageError
-from .predict import HistoryWindows
-from .video import VideoRef, iter_chunks, keep_frame, probe, to_analysis_grey
+from ..errors import InputError, UsageError
+from ..predict import HistoryWindows
+from ..video import VideoRef, iter_chunks, keep_frame, probe, to_analysis_grey
 
 log = logging.getLogger(__name__)
 

@@ -23,20 +23,20 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 
-from . import __version__
-from .clips import resolve_codec, thumbnail
-from .errors import UsageError
-from .events import Selection
-from .export import (
+from .. import __version__
+from ..export.media import resolve_codec, thumbnail
+from ..errors import UsageError
+from ..events import Selection
+from ..export.run import (
     ExportConfig, overlay_segmenter, check_dest, collect_patches, corpus_meta, export, iter_video_columns,
 )
-from .manifest import read_manifest
-from .normalize import QUANTILE_MODES, normalize_name
-from .render import Geometry, Job, render_video
-from .report_html import render_page
-from .score import minmax_normalize
-from .store import CORPUS_FILE, read_errors
-from .video import VideoRef
+from ..export.manifest import read_manifest
+from ..normalization import QUANTILE_MODES, normalize_name
+from ..export.render import Geometry, Job, render_video
+from .html import render_page
+from ..score import minmax_normalize
+from ..store import CORPUS_FILE, read_errors
+from ..video import VideoRef
 
 log = logging.getLogger(__name__)
 
@@ -181,7 +181,7 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
     scfg = meta["config"]
     relevant = ()
     if seg is not None:
-        from .config import ScanConfig
+        from ..config import ScanConfig
         relevant = ScanConfig.from_dict(scfg).relevant_ids
     videos = {v["video_id"]: v for v in meta["videos"]}
     stills: dict[str, Path] = {}

@@ -15,8 +15,8 @@ from pathlib import Path, PurePosixPath
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import StoreError
-from .store import META_KEY, atomic_file, read_meta, with_meta, write_table_atomic
+from ..errors import StoreError
+from ..store import META_KEY, atomic_file, read_meta, with_meta, write_table_atomic
 
 log = logging.getLogger(__name__)
 

@@ -24,8 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import UsageError
-from .store import atomic_file
+from ..errors import UsageError
+from ..store import atomic_file
 
 log = logging.getLogger(__name__)
 

@@ -8,7 +8,7 @@ for each video, train a model (an AE, a PredNet or both) on all the others,
 test on it, and average.
 
 Per video, each metric is the mean over its predicted frames (PSNR per frame,
-capped at ``metrics.PSNR_CAP_DB`` for exact predictions); the summary is the
+capped at ``image_metrics.PSNR_CAP_DB`` for exact predictions); the summary is the
 unweighted mean over videos, as the paper averages its three test videos.
 """
 
@@ -23,11 +23,11 @@ from typing import Sequence
 
 import numpy as np
 
-from . import metrics
-from .config import ScanConfig
-from .errors import UsageError
-from .predict import Predictor, build_predictor
-from .video import VideoRef, discover, iter_chunks, to_analysis_grey
+from . import image_metrics
+from ..config import ScanConfig
+from ..errors import UsageError
+from ..predict import Predictor, build_predictor
+from ..video import VideoRef, discover, iter_chunks, to_analysis_grey
 
 log = logging.getLogger(__name__)
 
@@ -50,10 +50,10 @@ def evaluate_video(ref: VideoRef, predictors: dict[str, Predictor], cfg: ScanCon
             if not len(pos):
                 continue
             actual = grey[pos]
-            m = metrics.mse(x_hat, actual)
+            m = image_metrics.mse(x_hat, actual)
             sums[name]["mse"] += float(m.sum())
-            sums[name]["psnr"] += float(metrics.psnr_capped(m).sum())
-            sums[name]["ssim"] += float(metrics.ssim(x_hat, actual).sum())
+            sums[name]["psnr"] += float(image_metrics.psnr_capped(m).sum())
+            sums[name]["ssim"] += float(image_metrics.ssim(x_hat, actual).sum())
         frames += len(pos)  # the same for every stream
     out = {}
     for name, s in sums.items():
@@ -157,7 +157,7 @@ def evaluate_predictors(videos: Sequence[str | Path], specs: Sequence[str] = (),
 def _train_fold(refs: list[VideoRef], k: int, tcfg, cfg: ScanConfig, folder: Path,
                 progress: bool) -> Path:
     """Train ``tcfg.arch`` on every video but ``refs[k]``; returns the checkpoint path."""
-    from .train import train  # torch loads only when a model is trained
+    from ..training.run import train  # torch loads only when a model is trained
 
     tcfg = dataclasses.replace(tcfg, size=cfg.size, history=cfg.history, fps=cfg.fps,
                                image_fps=cfg.image_fps, device=cfg.device)

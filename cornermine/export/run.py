@@ -31,23 +31,23 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
-from . import __version__
-from .clips import CODECS, resolve_codec
-from .errors import StoreError, UsageError
-from .events import (
+from .. import __version__
+from .media import CODECS, resolve_codec
+from ..errors import StoreError, UsageError
+from ..events import (
     DEFAULT_MAX_WEIGHT, WEIGHTINGS, Event, Selection, bound_weights, patch_box, peak_patch, sample_weights,
     select, video_events,
 )
 from .formats import check_formats, write_formats
 from .manifest import MANIFEST, manifest_meta, read_manifest, remove_stale, write_manifest
-from .normalize import normalize_name
-from .progress import Progress
+from ..normalization import normalize_name
+from ..progress import Progress
 from .render import Geometry, Job, frame_path, render_video
-from .normalize import corpus_meta
-from .store import (
+from ..normalization import corpus_meta
+from ..store import (
     CORPUS_FILE, SCORES_DIR, mark_tool_folder, read_meta, sweep_dead_temporaries, video_table_path,
 )
-from .video import VideoRef, file_fingerprint, same_content
+from ..video import VideoRef, file_fingerprint, same_content
 
 log = logging.getLogger(__name__)
 
@@ -273,8 +273,8 @@ def overlay_segmenter(meta: dict, cfg: ExportConfig):
     """The scan's segmenter for overlay masks; None for ``--segmenter none`` or no overlay."""
     if not cfg.overlay or meta["config"].get("segmenter", "none") == "none":
         return None, "none"
-    from .config import ScanConfig
-    from .segment import build_segmenter
+    from ..config import ScanConfig
+    from ..segment import build_segmenter
 
     scfg = ScanConfig.from_dict(meta["config"])
     seg = build_segmenter(scfg)
@@ -376,7 +376,7 @@ def _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finis
     videos = {v["video_id"]: v for v in meta["videos"]}
     relevant = ()
     if segmenter is not None:
-        from .config import ScanConfig
+        from ..config import ScanConfig
         relevant = ScanConfig.from_dict(meta["config"]).relevant_ids
     image_fps = float(meta["config"].get("image_fps", 10.0))
     for vid, items in todo.items():

@@ -26,10 +26,10 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from .errors import UsageError
-from .models import predae, prednet
+from ..errors import UsageError
+from ..models import predae, prednet
 from .samples import readable_videos, sample_stream, shuffle_buffer  # noqa: F401
-from .video import discover
+from ..video import discover
 
 log = logging.getLogger(__name__)
 
@@ -255,7 +255,7 @@ class AERecipe:
 
 def _recipe(cfg: TrainConfig, device: torch.device):
     if cfg.arch == "prednet":
-        from .train_prednet import PredNetRecipe
+        from .prednet import PredNetRecipe
 
         return PredNetRecipe(cfg, device)
     return AERecipe(cfg, device)

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .clips import ClipWriter, draw_overlay, heat_image, write_image
-from .errors import DiskFullError
-from .segment import relevant_mask
-from .video import VideoRef, iter_chunks
+from .media import ClipWriter, draw_overlay, heat_image, write_image
+from ..errors import DiskFullError
+from ..segment import relevant_mask
+from ..video import VideoRef, iter_chunks
 
 log = logging.getLogger(__name__)
 

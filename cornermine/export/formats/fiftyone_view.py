@@ -30,7 +30,7 @@ import importlib.util
 import os
 from pathlib import Path
 
-from ..errors import UsageError
+from ...errors import UsageError
 from .common import LABEL, ClipEvent, score_fields, write_text
 
 FOLDER = "fiftyone"

@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-from ..errors import UsageError
+from ...errors import UsageError
 from . import cvat, fiftyone_view, labelstudio
 
 Writer = Callable[[Path, list, dict], list]

@@ -2,7 +2,7 @@
 
 Each event is a card with an inline ``<video>`` player of its clip (the
 heat-map still as poster, at least 480 px wide), a caption in page text, and
-accept/reject controls (:mod:`cornermine.report_review`).
+accept/reject controls (:mod:`cornermine.report.review`).
 
 Every string that comes from the data (paths, names, ids) goes through
 :func:`esc`, and every link through :func:`href` (percent-encoded, then escaped).
@@ -16,7 +16,7 @@ import time
 import urllib.parse
 from pathlib import Path
 
-from .report_review import REVIEW_CSS, REVIEW_JS, events_json, toolbar, verdict_controls
+from .review import REVIEW_CSS, REVIEW_JS, events_json, toolbar, verdict_controls
 
 CSS = """
 :root { --ink:#1d2330; --mute:#667085; --line:#e4e7ec; --bg:#f6f7f9; --card:#fff;

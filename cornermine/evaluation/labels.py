@@ -34,7 +34,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import pandas as pd
 
-from .errors import EXIT_USAGE, InputError, UsageError
+from ..errors import EXIT_USAGE, InputError, UsageError
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,7 @@ card carries ``data-idx`` into that list. Verdicts and notes live in the page
 (and in ``localStorage`` under the report's id, so a reload keeps them);
 *Save review.csv* downloads them as a CSV with the columns of
 :data:`REVIEW_COLUMNS`, which ``cornermine evaluate --labels review.csv`` reads
-(accepted events become labelled intervals, see :mod:`cornermine.labels`).
+(accepted events become labelled intervals, see :mod:`cornermine.evaluation.labels`).
 """
 
 from __future__ import annotations

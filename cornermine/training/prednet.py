@@ -17,8 +17,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from .models import prednet
-from .train import TrainConfig, validate
+from ..models import prednet
+from .run import TrainConfig, validate
 
 LR = 1e-3  # Adam, Lotter et al.
 

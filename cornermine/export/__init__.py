@@ -1,0 +1,10 @@
+"""``cornermine export``: from scored frames to clips, stills and labelling-tool files.
+
+Rooms: ``run`` (the API: plan and render an export), ``render`` (one pass over a
+source video feeding every clip cut from it), ``media`` (video and image writers),
+``manifest`` (the record of what DEST holds), ``formats`` (Label Studio, CVAT, FiftyOne).
+"""
+
+from .run import ExportConfig, ExportSummary, export
+
+__all__ = ["ExportConfig", "ExportSummary", "export"]

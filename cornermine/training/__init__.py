@@ -1,0 +1,5 @@
+"""``cornermine train``: self-supervised training of the learned predictors.
+
+Rooms: ``run`` (the API and the paper's autoencoder recipe), ``prednet`` (the PredNet
+recipe), ``samples`` (streaming training windows out of an archive).
+"""
