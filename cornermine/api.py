@@ -32,7 +32,7 @@ from .incremental import Planner, TableFate, below_roots, error_row, plan
 from .errors import DiskFullError, StoreError, UsageError
 from .lock import OutLock, holder_alive, read_holder
 from .normalization import build_corpus, check_mode, config_diff, inventory
-from .pipeline import FLUSH_FRAMES, Job, Outcome, Task
+from .pipeline import FLUSH_FRAMES, Job, Outcome, Task, scan_fingerprints
 from .predict import build_predictor
 from .segment import build_segmenter
 from .store import (
@@ -85,8 +85,8 @@ def resolve_models(cfg: ScanConfig):
     the config with their fingerprints filled in."""
     segmenter = build_segmenter(cfg)
     predictor = build_predictor(cfg)
-    fps = (("predictor", predictor.fingerprint), ("segmenter", segmenter.fingerprint))
-    return cfg.replace(model_fingerprints=fps), predictor, segmenter
+    return cfg.replace(model_fingerprints=scan_fingerprints(cfg, predictor, segmenter)), \
+        predictor, segmenter
 
 
 def check_out(out: str | Path) -> Path:

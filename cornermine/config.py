@@ -28,8 +28,10 @@ VOID_ID = 255
 # stored eps' without a model, so changing it must not force a rescan.
 # ``runtime`` and ``precision`` are resolved per machine (``auto``); the segmenter
 # fingerprint in ``model_fingerprints`` records the runtime and precision that really ran.
+# ``ignore_mask`` is a path: the file's content hash goes into ``model_fingerprints`` instead,
+# so a moved mask file changes nothing and an edited one changes the hash.
 NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet", "smooth", "runtime",
-                                 "precision"})
+                                 "precision", "ignore_mask"})
 RUNTIME_NAMES = ("auto", "torch", "openvino", "onnxruntime")
 PRECISION_NAMES = ("fp32", "bf16", "fp16")
 
@@ -97,6 +99,8 @@ class ScanConfig:
     runtime: str = "auto"
     precision: str | None = None
     seg_every: int = 1
+    ignore_mask: str | None = None
+    auto_mask: bool = True
     # Fingerprints of the models actually used, filled in by the pipeline.
     model_fingerprints: tuple[tuple[str, str], ...] = field(default=())
 
@@ -150,6 +154,8 @@ class ScanConfig:
             d["batch"] = self.batch
         else:
             del d["seg_every"]  # tables scanned before --seg-every existed keep their hash
+        if self.auto_mask:  # the default: tables scanned before --auto-mask keep their hash
+            del d["auto_mask"]
         return d
 
     @classmethod

@@ -132,6 +132,8 @@ KEYS: dict[str, Key] = {
     "runtime": Key(_str, _D.runtime),
     "precision": Key(_opt_str, _D.precision),
     "seg_every": Key(_int, _D.seg_every),
+    "ignore_mask": Key(_opt_str, _D.ignore_mask),
+    "auto_mask": Key(_bool, _D.auto_mask),
     # How the run is carried out; none of these change a score.
     "roots": Key(_paths, None, False),
     "out": Key(_opt_str, None, False),
@@ -259,7 +261,7 @@ def read_config_file(path: Path) -> dict[str, Any]:
     return out
 
 
-PATH_KEYS = ("roots", "out", "seg_weights", "class_map")
+PATH_KEYS = ("roots", "out", "seg_weights", "class_map", "ignore_mask")
 
 
 def _relative_to(vals: dict[str, Any], base: Path) -> dict[str, Any]:

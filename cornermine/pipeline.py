@@ -35,11 +35,11 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import ScanConfig
 from .errors import CornermineError, DiskFullError, ModelError
-from .keyframes import Keyframes
 from .predict import Predictor
 from .prefetch import prefetch
+from .relevance_stream import VideoRelevance, ignore_mask_fingerprint, load_ignore_mask
 from .score import patch_grid, score_frames
-from .segment import Segmenter, relevant_mask
+from .segment import Segmenter
 from .store import (
     FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, _disk_full, disk_full_error, drop_parts, finalize_video,
     part_files, read_meta, write_part,
@@ -203,7 +203,10 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     pending: list[pa.Table] = []
     pending_rows = frames_seen = scored_total = 0
     last_src = -1
-    keyframes = Keyframes(cfg.seg_every)
+    with stage("open"):
+        ignore = load_ignore_mask(cfg.ignore_mask, cfg.size) if cfg.ignore_mask else None
+    relevance = VideoRelevance(cfg, ignore)
+    skipped = None  # the last committed chunk, while resuming: (rgb, grey, scoreable positions)
     # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks).
     chunks = prefetch(((c, to_analysis_grey(c.rgb, cfg.size))
                        for c in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)), PREFETCH)
@@ -213,16 +216,24 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             if item is None:
                 break
             chunk, grey = item
+        new = chunk.frame > last_done  # frames not yet committed
+        if new.any() and skipped is not None:  # resumed: the maps of the frame before
+            with stage("segment"):
+                relevance.replay(segmenter, *skipped)
+            skipped = None
+        with stage("score"):
+            relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
+        scoreable = np.arange(max(0, cfg.history - frames_seen), len(grey))  # as the predictor's
         frames_seen += len(chunk.frame)
         last_src = int(chunk.frame[-1])
-        new = chunk.frame > last_done  # frames not yet committed
         if on_frames:
             on_frames(len(chunk.frame))
         with stage("predict"):  # always: a recurrent predictor replays committed frames
             pos, pred = stream.push(grey, new)
         if not new.any():
+            skipped = (chunk.rgb, grey, scoreable)
             continue
-        scores, computed = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter, keyframes,
+        scores, computed = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter, relevance,
                                         getattr(predictor, "flows", None))
         sel = np.flatnonzero(new)
         scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
@@ -244,20 +255,30 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     return VideoResult(ref, path, frames_seen, scored_total, time.perf_counter() - t0)
 
 
-def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter, keyframes: Keyframes,
+def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter, relevance: VideoRelevance,
                  flows: np.ndarray | None):
     """(scores of the frames at ``pos`` of one chunk (``pred`` their x_hat) or None if none,
     (M,) bool "segmenter ran" per scored frame or None without a segmenter).
-    flows: the flow predictor's flows for these frames, which --seg-every reuses."""
+    flows: the flow predictor's flows for these frames, which --seg-every and temporal
+    consistency reuse."""
     if not len(pos):
         return None, None
-    w, h = cfg.size
     with stage("segment"):
-        maps, computed = keyframes.maps(segmenter, rgb, grey, pos, (h, w), flows)
-        mask = relevant_mask(maps, cfg.relevant_ids, (len(pos), h, w))
+        rel = relevance.chunk(segmenter, rgb, grey, pos, flows)
     with stage("score"):
-        return (score_frames(pred, grey[pos], mask, cfg.blur, cfg.patch),
-                None if maps is None else computed)
+        return (score_frames(pred, grey[pos], rel.mask, cfg.blur, cfg.patch, rel.maps),
+                rel.computed)
+
+
+def scan_fingerprints(cfg: ScanConfig, predictor: Predictor, segmenter: Segmenter
+                      ) -> tuple[tuple[str, str], ...]:
+    """What the scores depend on beyond the config's values: the models' fingerprints and the
+    content hash of the ``--ignore-mask`` file (checked here, so a bad one fails first)."""
+    got = [("predictor", predictor.fingerprint), ("segmenter", segmenter.fingerprint)]
+    if cfg.ignore_mask:
+        load_ignore_mask(cfg.ignore_mask, cfg.size)
+        got.append(("ignore_mask", ignore_mask_fingerprint(cfg.ignore_mask)))
+    return tuple(sorted(got))  # the order ScanConfig.from_dict gives
 
 
 def check_complete(ref: VideoRef, info: VideoInfo, cfg: ScanConfig, frames_seen: int,
@@ -335,7 +356,7 @@ class VideoWorker:
         if models is None:
             segmenter = build_segmenter(job.cfg, threads=threads)
             predictor = build_predictor(job.cfg)
-            got = (("predictor", predictor.fingerprint), ("segmenter", segmenter.fingerprint))
+            got = scan_fingerprints(job.cfg, predictor, segmenter)
             if got != tuple(job.cfg.model_fingerprints):
                 raise ModelError(f"worker {name} loaded different models than the driver: "
                                  f"{dict(got)} != {dict(job.cfg.model_fingerprints)}")

@@ -101,7 +101,16 @@ class FrameScores:
     eps_prime_noblur: (N,) eq. 6 without blur (mask and row weight).
     eps_prime_exposure: (N,) eq. 6 after removing a global gain and offset between
     the blurred prediction and frame (:func:`exposure_corrected_error`).
-    The last four exist so that ablations can be recomputed without a model.
+    eps_prime_soft: (N,) eq. 6 with e^2 weighted by the probability of a relevant class
+    instead of the hard mask.
+    eps_prime_consistent: (N,) eq. 6 on pixels relevant now and in the flow-carried
+    previous frame.
+    eps_prime_ignore: (N,) eq. 6 without the pixels of the user's ignore mask.
+    eps_prime_auto_ignore: (N,) eq. 6 without those and the automatically found static pixels.
+    eps_prime_combined: (N,) all of them: exposure-corrected e^2, consistent soft relevance,
+    ignored pixels removed (the automatic ones only where ``auto_in_combined``).
+    ignore_frac: (N,) fraction of pixels ignored (user mask or automatic estimate).
+    The ablation columns exist so that ablations can be recomputed without a model.
     """
 
     eps_prime: np.ndarray
@@ -114,6 +123,47 @@ class FrameScores:
     sse_rel_blur: np.ndarray
     eps_prime_noblur: np.ndarray
     eps_prime_exposure: np.ndarray
+    eps_prime_soft: np.ndarray
+    eps_prime_consistent: np.ndarray
+    eps_prime_ignore: np.ndarray
+    eps_prime_auto_ignore: np.ndarray
+    eps_prime_combined: np.ndarray
+    ignore_frac: np.ndarray
+
+
+@dataclass(frozen=True)
+class RelevanceMaps:
+    """Relevance beyond the hard mask, for a batch of N frames (see :mod:`cornermine.relevance`).
+
+    soft: (N, H, W) float32 probability of a relevant class (the hard mask as 0/1 where the
+    segmenter gives labels only). consistent: (N, H, W) bool, relevant now and in the
+    flow-carried previous frame; consistent_soft: the same for ``soft`` (elementwise min).
+    ignore_user: (H, W) or (N, H, W) bool, the ``--ignore-mask`` region, or None.
+    ignore_auto: (N, H, W) bool, pixels found static relative to the camera, or None.
+    auto_in_combined: whether eps_prime_combined leaves out ``ignore_auto`` (``--auto-mask``).
+    """
+
+    soft: np.ndarray
+    consistent: np.ndarray
+    consistent_soft: np.ndarray
+    ignore_user: np.ndarray | None = None
+    ignore_auto: np.ndarray | None = None
+    auto_in_combined: bool = True
+
+    @classmethod
+    def hard(cls, relevant: np.ndarray) -> "RelevanceMaps":
+        """The paper's hard mask in every role: no soft, consistency or ignore information."""
+        soft = relevant.astype(np.float32)
+        return cls(soft=soft, consistent=relevant, consistent_soft=soft)
+
+
+def weighted_eps(sq: np.ndarray, weight: np.ndarray, row_w: np.ndarray) -> np.ndarray:
+    """(N,) eq. 6 with a per-pixel relevance weight: sum over rows of row_w * sum_x sq * weight.
+
+    sq: (N, H, W) squared errors; weight: (N, H, W) or (H, W), bool or float in [0, 1];
+    row_w: (H,) :func:`row_weights`. Sums run in float64.
+    """
+    return ((sq * weight).sum(axis=2, dtype=np.float64) * row_w).sum(axis=1)
 
 
 GAIN_LIMITS = (1 / 3, 3.0)  # a fitted gain outside this range is not an exposure change
@@ -152,12 +202,15 @@ def exposure_corrected_error(predicted: np.ndarray, actual: np.ndarray) -> np.nd
 
 
 def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray,
-                 blur_kernel: int, patch: int) -> FrameScores:
+                 blur_kernel: int, patch: int, maps: RelevanceMaps | None = None) -> FrameScores:
     """Score predictions x_hat_t against frames x_t.
 
     predicted, actual: (N, H, W) grey values, 0-255 (any real dtype).
-    relevant: (N, H, W) bool, True where the class is relevant.
+    relevant: (N, H, W) bool, True where the class is relevant (the paper's mask).
     blur_kernel: Gaussian size in pixels (0 or 1 = no blur). patch: P in pixels.
+    maps: soft, consistent and ignore maps for the ablation columns; None uses the hard
+    mask for each of them (their columns then equal eps_prime, or eps_prime_exposure for
+    the combined one). eps_prime, its patches and the paper's other columns never use them.
     """
     pred = np.asarray(predicted, dtype=np.float32)
     act = np.asarray(actual, dtype=np.float32)
@@ -173,11 +226,18 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     pred_blur, act_blur = blur(pred, blur_kernel), blur(act, blur_kernel)
     err_blur = pred_blur - act_blur
     err_exposure = exposure_corrected_error(pred_blur, act_blur)
+    sq_exposure = err_exposure * err_exposure
     sq, sq_blur = err * err, err_blur * err_blur
     rel_sq, rel_sq_blur = sq * relevant, sq_blur * relevant  # eq. 5, squared
     rows_blur = rel_sq_blur.sum(axis=2, dtype=np.float64)  # (N, H)
     rows_noblur = rel_sq.sum(axis=2, dtype=np.float64)
     mse = sq.mean(axis=(1, 2), dtype=np.float64)
+    maps = maps or RelevanceMaps.hard(relevant)
+    keep_user = ~maps.ignore_user if maps.ignore_user is not None else True
+    keep_auto = ~maps.ignore_auto if maps.ignore_auto is not None else True
+    keep_all = keep_user & keep_auto
+    keep_combined = keep_all if maps.auto_in_combined else keep_user
+    ignored = ~np.broadcast_to(keep_all, act.shape)
     return FrameScores(
         eps_prime=(rows_blur * weights).sum(axis=1),
         patch_eps_prime=patch_sums(rel_sq_blur * weights.astype(np.float32)[None, :, None], patch),
@@ -188,7 +248,13 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
         sse_rel=rows_noblur.sum(axis=1),
         sse_rel_blur=rows_blur.sum(axis=1),
         eps_prime_noblur=(rows_noblur * weights).sum(axis=1),
-        eps_prime_exposure=((err_exposure * err_exposure * relevant).sum(axis=2) * weights).sum(axis=1),
+        eps_prime_exposure=weighted_eps(sq_exposure, relevant, weights),
+        eps_prime_soft=weighted_eps(sq_blur, maps.soft, weights),
+        eps_prime_consistent=weighted_eps(sq_blur, maps.consistent, weights),
+        eps_prime_ignore=weighted_eps(sq_blur, relevant & keep_user, weights),
+        eps_prime_auto_ignore=weighted_eps(sq_blur, relevant & keep_all, weights),
+        eps_prime_combined=weighted_eps(sq_exposure, maps.consistent_soft * keep_combined, weights),
+        ignore_frac=ignored.mean(axis=(1, 2), dtype=np.float64),
     )
 
 

@@ -40,6 +40,7 @@ from .config import CITYSCAPES_CLASSES, VOID_ID, ScanConfig
 from .errors import ModelError, UsageError
 from .models import runtimes
 from .models.loading import pick_device
+from .relevance import relevant_probability
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +93,24 @@ def relevant_mask(class_map: np.ndarray | None, relevant_ids: tuple[int, ...],
     lut = np.zeros(256, dtype=bool)
     lut[list(relevant_ids)] = True
     return lut[class_map]
+
+
+def segment_with_probability(segmenter: Segmenter, frames_rgb: np.ndarray,
+                             out_hw: tuple[int, int], relevant_ids: tuple[int, ...]
+                             ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(class maps, (N, h, w) float32 probability of a relevant class) for any segmenter.
+
+    Network segmenters give the softmax mass (:meth:`NetSegmenter.segment_soft`); a segmenter
+    that gives labels only (a user object with just ``segment``) falls back to the hard mask
+    as 0/1; ``none`` gives (None, None): every pixel is relevant with probability 1.
+    """
+    soft = getattr(segmenter, "segment_soft", None)
+    if soft is not None:
+        return soft(frames_rgb, out_hw, relevant_ids)
+    labels = segmenter.segment(frames_rgb, out_hw)
+    if labels is None:
+        return None, None
+    return labels, relevant_mask(labels, relevant_ids, labels.shape).astype(np.float32)
 
 
 def colorize(labels: np.ndarray) -> np.ndarray:
@@ -202,12 +221,29 @@ class NetSegmenter:
 
     def segment(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]) -> np.ndarray:
         """(N, H, W, 3) uint8 RGB -> (N, out_h, out_w) uint8 trainIds, 255 = void."""
+        return self.segment_soft(frames_rgb, out_hw, None)[0]
+
+    def segment_soft(self, frames_rgb: np.ndarray, out_hw: tuple[int, int],
+                     relevant_ids: Sequence[int] | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(trainIds as :meth:`segment`, (N, out_h, out_w) float32 probability that the pixel
+        is of one of ``relevant_ids``, from the same scores; None when relevant_ids is None).
+
+        The probability is the softmax over all outputs of the logits at the analysis size
+        (for several scales: the mean of their softmax maps), summed over the relevant outputs.
+        """
         n = len(frames_rgb)
         out = np.empty((n, *out_hw), dtype=np.uint8)
+        prob = None if relevant_ids is None else np.empty((n, *out_hw), dtype=np.float32)
+        rel = np.isin(self.lut, list(relevant_ids or ()))
         for i in range(0, n, self.max_batch):
-            idx = self.scores(frames_rgb[i:i + self.max_batch], out_hw).argmax(dim=1)
+            scores = self.scores(frames_rgb[i:i + self.max_batch], out_hw)
+            idx = scores.argmax(dim=1)
             out[i:i + len(idx)] = self.lut[idx.cpu().numpy()]
-        return out
+            if prob is not None:
+                prob[i:i + len(idx)] = relevant_probability(
+                    scores.float().cpu().numpy(), rel, logits=len(self.scales) == 1,
+                    n_summed=len(self.scales))
+        return out, prob
 
 
 
@@ -346,4 +382,5 @@ def _fingerprint(model: str, cfg: ScanConfig, runtime: str, precision: str) -> s
 
 
 __all__ = ["Segmenter", "NoSegmenter", "NetSegmenter", "build_segmenter", "relevant_mask",
+           "segment_with_probability",
            "colorize", "overlay", "preprocess", "load_class_map", "pick_device", "PALETTE"]

@@ -131,6 +131,12 @@ def scan_cli(
                                     "default: the runtime's, fp32 on CPU", "NAME"),
     seg_every: str = _opt("seg_every", "Segment every K-th frame, carry the class map to the "
                           "others by optical flow", "K"),
+    ignore_mask: Optional[str] = _opt(
+        "ignore_mask", "PNG, non-zero where pixels are never relevant (hood, dashboard, "
+        "overlays of this camera); resized to --size", "PNG"),
+    auto_mask: bool = _flag("auto_mask", "--auto-mask/--no-auto-mask",
+                            "Find pixels that stay put while the scene moves (hood, wiper at "
+                            "rest, burned-in text) and leave them out of eps_prime_combined"),
     preset: Optional[str] = typer.Option(
         None, "--preset", metavar="NAME", show_default=False,
         help="fast: --seg-every 3 --seg-size 512x256 --runtime auto (flags given still win)"),
@@ -168,7 +174,8 @@ def scan_cli(
         segmenter=segmenter, relevant=relevant, size=size, fps=fps, image_fps=image_fps,
         batch=batch, history=history, blur=blur, patch=patch, smooth=smooth, seg_size=seg_size,
         seg_scales=seg_scales, seg_weights=seg_weights, class_map=class_map, device=device,
-        runtime=runtime, precision=precision, seg_every=seg_every,
+        runtime=runtime, precision=precision, seg_every=seg_every, ignore_mask=ignore_mask,
+        auto_mask=auto_mask,
         executor=executor, address=address, workers=workers,
         checkpoint_frames=checkpoint_frames, min_age=min_age, wait=wait,
         wait_timeout=wait_timeout, prune=prune, retry_failed=retry_failed,

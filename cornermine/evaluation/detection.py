@@ -48,6 +48,11 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("mask + row weight", "eps_prime_noblur"),
     ("full eps (mask + row weight + blur)", "eps_prime"),
     ("full eps, exposure change removed", "eps_prime_exposure"),
+    ("full eps, soft relevance", "eps_prime_soft"),
+    ("full eps, temporally consistent relevance", "eps_prime_consistent"),
+    ("full eps, --ignore-mask removed", "eps_prime_ignore"),
+    ("full eps, ignore mask + automatic static pixels removed", "eps_prime_auto_ignore"),
+    ("combined: exposure + soft consistent relevance + ignored", "eps_prime_combined"),
 )
 ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is configured
 

@@ -96,3 +96,8 @@ def test_openvino_agrees_with_torch_on_real_frames(reference, checkpoint, tmp_pa
         rgb = np.rint((x * std + mean) * 255).astype(np.uint8).transpose(1, 2, 0)[None]
         maps = {rt: s.segment(rgb, (256, 512)) for rt, s in segs.items()}
         assert (maps["openvino"] == maps["torch"]).mean() >= runtimes.MIN_AGREEMENT
+        # soft relevance comes from the same logits, whatever runtime gave them
+        soft = {rt: s.segment_soft(rgb, (256, 512), tuple(range(11, 19))) for rt, s in segs.items()}
+        assert np.array_equal(soft["torch"][0], maps["torch"])
+        assert np.abs(soft["openvino"][1] - soft["torch"][1]).mean() < 1e-3
+        assert 0 < soft["torch"][1].mean() < 1
