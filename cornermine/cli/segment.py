@@ -14,10 +14,11 @@ import typer
 from ..config import ScanConfig, parse_scales, parse_size
 from ..errors import InputError, UsageError
 from ..models.registry import ModelLocations, default_locations
-from ..segment import build_segmenter, overlay
+from ..relevance_stream import StaticPixelEstimator, load_ignore_mask
+from ..segment import build_segmenter, overlay, show_ignored
 from ..progress import Progress
 from ..store import atomic_file
-from ..video import IMAGE_EXTS, discover, iter_chunks, read_image
+from ..video import IMAGE_EXTS, discover, iter_chunks, read_image, to_analysis_grey
 from ..config_file import format_value
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import arg_default, deprecated_alias, field_default, prefer, quiet_option
@@ -32,10 +33,12 @@ def _write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
         tmp.write_bytes(buf.tobytes())
 
 
-def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int):
-    """(frame index, (H, W, 3) uint8 RGB) pairs of the selected frames."""
+def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int,
+            static: StaticPixelEstimator | None = None, size: tuple[int, int] = (512, 256)):
+    """(frame index, (H, W, 3) uint8 RGB, (h, w) bool automatically ignored pixels or None)
+    of the selected frames; every decoded frame feeds ``static`` (at the analysis ``size``)."""
     if source.suffix.lower() in IMAGE_EXTS:
-        yield 0, cv2.cvtColor(read_image(source), cv2.COLOR_BGR2RGB)
+        yield 0, cv2.cvtColor(read_image(source), cv2.COLOR_BGR2RGB), None
         return
     refs = discover([source])
     if len(refs) != 1 or refs[0].kind != "file":
@@ -43,9 +46,10 @@ def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int)
     wanted = set(frames) if frames else None
     done = 0
     for chunk in iter_chunks(refs[0], batch=8):
-        for idx, rgb in zip(chunk.frame.tolist(), chunk.rgb):
+        auto = static.push(to_analysis_grey(chunk.rgb, size)) if static else [None] * len(chunk.rgb)
+        for idx, rgb, ign in zip(chunk.frame.tolist(), chunk.rgb, auto):
             if (idx in wanted) if wanted is not None else idx % every == 0:
-                yield idx, rgb
+                yield idx, rgb, ign
                 done += 1
                 if done >= max_frames or (wanted is not None and done == len(wanted)):
                     return
@@ -54,7 +58,7 @@ def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int)
 def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
                   frames: list[int] | None = None, every: int = 25, max_frames: int = 20,
                   alpha: float = 0.5, locations: ModelLocations | None = None,
-                  progress: bool = False) -> list[Path]:
+                  progress: bool = False, show_auto: bool = True) -> list[Path]:
     """Segment selected frames of ``source`` and write, per frame, ``<stem>_f<frame>.png``
     (overlay at source resolution) and ``<stem>_f<frame>_labels.png`` (uint8 trainIds,
     255 = void). Returns the written paths.
@@ -69,16 +73,22 @@ def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
     if not (0.0 <= alpha <= 1.0) or every < 1 or max_frames < 1:
         raise UsageError("--alpha must lie in 0..1, --every and --max-frames must be >= 1")
     segmenter = build_segmenter(cfg, locations=locations)  # fails before decoding anything
+    user = load_ignore_mask(cfg.ignore_mask, cfg.size) if cfg.ignore_mask else None
+    static = StaticPixelEstimator() if show_auto else None
     if segmenter.name == "none":
         raise UsageError("cornermine segment needs a segmentation model, not --segmenter none")
     out.mkdir(parents=True, exist_ok=True)
     written = []
     total = len(set(frames)) if frames else max_frames  # an upper bound without --frames
     with Progress(total, "frames", "frame", bar=progress, event="frame_segmented") as tracker:
-        for idx, rgb in _frames(source, frames, every, max_frames):
+        for idx, rgb, auto in _frames(source, frames, every, max_frames, static, cfg.size):
             labels = segmenter.segment(rgb[None], rgb.shape[:2])[0]
             base = out / f"{source.stem}_f{idx:06d}"
-            _write_png(base.with_name(base.name + ".png"), overlay(rgb, labels, alpha))
+            shown = overlay(rgb, labels, alpha)
+            ignored = [m for m in (user, auto) if m is not None]
+            if ignored:
+                shown = show_ignored(shown, np.logical_or.reduce(ignored))
+            _write_png(base.with_name(base.name + ".png"), shown)
             _write_png(base.with_name(base.name + "_labels.png"), labels)
             written += [base.with_name(base.name + ".png"),
                         base.with_name(base.name + "_labels.png")]
@@ -121,6 +131,13 @@ def segment_cli(
                                    help="At most this many frames."),
     alpha: float = typer.Option(_media_default("alpha"), metavar="ALPHA",
                                 help="Colour weight in the overlay, 0..1."),
+    ignore_mask: Optional[Path] = typer.Option(
+        None, metavar="PNG", help="Show this --ignore-mask (non-zero = ignored) in the overlays."),
+    auto_mask: bool = typer.Option(
+        True, "--auto-mask/--no-auto-mask",
+        help="Show the pixels a scan finds static relative to the camera (videos only)."),
+    size: str = typer.Option(_scan_default("size"), metavar="WxH",
+                             help="Analysis size of the scan whose ignored pixels are shown."),
     quiet: bool = quiet_option("no progress bars, no file list"),
 ) -> None:
     """Write colour-coded Cityscapes overlays (and trainId label PNGs) of SOURCE into DEST.
@@ -136,11 +153,12 @@ def segment_cli(
         raise UsageError(f"--frames must be comma-separated integers, got {frames!r}") from None
     cfg = ScanConfig(segmenter=segmenter, seg_size=parse_size(seg_size), seg_scales=parse_scales(seg_scales),
                      seg_weights=str(seg_weights) if seg_weights else None,
-                     class_map=str(class_map) if class_map else None, device=device)
+                     class_map=str(class_map) if class_map else None, device=device,
+                     ignore_mask=str(ignore_mask) if ignore_mask else None, size=parse_size(size))
     set_quiet(quiet)
     paths = segment_media(source, dest, cfg, frames=picked, every=every, max_frames=max_frames,
                           alpha=alpha, locations=default_locations(os.environ),
-                          progress=show_progress(quiet))
+                          progress=show_progress(quiet), show_auto=auto_mask)
     emit_summary("segment_summary", "\n".join(map(str, paths)),
                  {"source": str(source), "dest": str(dest), "files": [str(p) for p in paths]},
                  quiet=quiet)

@@ -131,3 +131,27 @@ def test_soft_and_consistent_relevance_on_a_real_clip(tmp_path, monkeypatch, seg
     assert not np.allclose(s["eps_prime_soft"], s["eps_prime"])
     assert np.corrcoef(s["eps_prime_soft"], s["eps_prime"])[0, 1] > 0.8
     assert ((s["eps_prime_combined"] >= 0) & (s["ignore_frac"] < 0.5)).all()
+
+
+@needs_model
+def test_segment_overlays_show_the_ignored_region(tmp_path, monkeypatch):
+    monkeypatch.setenv("CORNERMINE_MODELS", str(MODELS))
+    vid = hood_video(tmp_path / "v" / "hood.mp4", n=50)
+    top = np.zeros((96, 160), np.uint8)
+    top[:12] = 255  # the user ignores the top eighth; the estimate finds the hood
+    cv2.imwrite(str(tmp_path / "top.png"), top)
+    res = runner.invoke(app, ["segment", str(vid), "--dest", str(tmp_path / "seg"), "--frames",
+                              "2,45", "--seg-size", "256x128", "--size", "128x64",
+                              "--ignore-mask", str(tmp_path / "top.png"), "--quiet"])
+    assert res.exit_code == 0, res.output
+    plain = runner.invoke(app, ["segment", str(vid), "--dest", str(tmp_path / "plain"),
+                                "--frames", "45", "--seg-size", "256x128", "--quiet",
+                                "--no-auto-mask"])
+    assert plain.exit_code == 0, plain.output
+    early = cv2.imread(str(tmp_path / "seg" / "hood_f000002.png"))
+    late = cv2.imread(str(tmp_path / "seg" / "hood_f000045.png"))
+    ref = cv2.imread(str(tmp_path / "plain" / "hood_f000045.png")).astype(int)
+    magenta = (early[..., 0] > 200) & (early[..., 1] < 60) & (early[..., 2] > 200)
+    assert magenta[:16].any() and not magenta[40:].any()  # frame 2: the user's mask only
+    assert late[80:, 80:].mean() < 0.6 * ref[80:, 80:].mean()  # frame 45: the hood is darkened
+    assert np.abs(late[30:60].astype(int) - ref[30:60]).mean() < 1  # the scene is not
