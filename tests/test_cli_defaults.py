@@ -14,7 +14,7 @@ import re
 import pytest
 from typer.testing import CliRunner
 
-from cornermine import settings
+from cornermine import config_file as settings
 from cornermine.cli.main import app
 from cornermine.cli.segment import segment_media
 from cornermine.config import ScanConfig

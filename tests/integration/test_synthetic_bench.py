@@ -58,7 +58,9 @@ def test_tiny_benchmark_is_complete_and_deterministic(sources, tmp_path):
     rows = a.report["ablation"]
     assert [r["column"] for r in rows] == ["mse", "mse_blur", "sse_rel", "sse_rel_blur",
                                            "eps_prime_noblur", "eps_prime", "eps_prime_exposure",
-                                           "eps_prime"]
+                                           "eps_prime_soft", "eps_prime_consistent",
+                                           "eps_prime_ignore", "eps_prime_auto_ignore",
+                                           "eps_prime_combined", "eps_prime"]
     assert all(0.0 <= r["auc"] <= 1.0 for r in rows)
     assert a.n_clips == 2 and a.report["normalize"] == "corpus"
     inserted = list(csv.DictReader(open(tmp_path / "a" / "inserted.csv")))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornermine import metrics
+from cornermine.evaluation import image_metrics as metrics
 
 C1 = (0.01 * 255) ** 2  # 6.5025
 C2 = (0.03 * 255) ** 2  # 58.5225
