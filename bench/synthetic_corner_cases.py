@@ -1,28 +1,32 @@
-"""Synthetic corner cases on real footage: does the scan find what it should, and ignore
-what it should?
+"""Synthetic corner cases on mixed footage: does the scan find what it should, and
+ignore the distractors that real dashcam video has?
 
-Takes real driving videos (default ``../shared/data/videos`` relative to the repo),
-cuts clips out of them and inserts controlled events:
+Clips are cut from real driving videos (default ``../shared/data/videos``) and
+rendered from five procedural road cameras of different brightness, texture,
+sensor noise and speed (``corner_scenes.CAMERAS``), so their baseline error
+differs a lot, as in a mixed archive. One real clip and one synthetic camera
+are seen past a hood with a wiper. Every clip has a car ahead for its whole
+length and one inserted event of each kind, in random order:
 
-* **relevant**: an object (by default a car cut out of a real frame) suddenly
-  appears in the lower, near part of the image and moves erratically; it
-  vanishes as suddenly. Labelled positive, from the first frame that shows it
-  to the first frame after it vanished.
-* **sky**: the same object, same size and motion, high in the sky. Negative.
-* **flash**: a sudden global brightness change over 2-3 frames. Negative.
+* ``relevant`` (positive): a car cut out of a real frame appears suddenly low in
+  the image, moves erratically and vanishes;
+* negatives: ``constvel`` (a car entering and crossing at constant velocity),
+  ``occlusion`` (a large vehicle passing close at constant speed), ``shake``
+  (camera jitter over 3-5 frames), ``shadow`` (a dark road-coloured blob
+  flickering on the road), ``exposure`` (brightness ramping over 2-4 frames,
+  with the car ahead in view), ``wiper`` (hood clips: the wiper sweeps).
 
-It writes the clips and ``labels.csv`` (intervals, unit frames; relevant events
-only) plus ``inserted.csv`` (every event), runs ``cornermine.api.scan`` and
-``cornermine.evaluation.detection.evaluate --ablate``, asks the segmenter what it sees on the
-inserted object, and prints the AUC table with the machine it ran on. Every
-random choice comes from ``--seed``: the same seed writes the same clips and labels.
+Per seed it writes the clips, ``labels.csv`` (relevant events) and
+``inserted.csv`` (every event), scans them (``cornermine.api.scan``), and
+computes the AUC of every stored ablation score, raw and causally smoothed,
+under corpus, per-video and robust normalisation, against each negative kind
+alone (``corner_tables``). Over several seeds it prints mean±sd and the machine.
 
-    python bench/synthetic_corner_cases.py                       # ESPNetv2 if found, else none
-    python bench/synthetic_corner_cases.py --segmenter none --frames 40 --seed 3
-    CORNERMINE_MODELS=/opt/models python bench/synthetic_corner_cases.py --videos my_drives/
+    python bench/synthetic_corner_cases.py --seeds 0,1,2          # ESPNetv2 at 512x256
+    python bench/synthetic_corner_cases.py --segmenter none --seeds 0 --synth-size 320x180
 
-Use it on your own recordings and models: if the full method does not beat D_MSE
-here, where the answer is known, it will not on real incidents either.
+Use it on your own recordings and models (``--videos``): if a score does not
+beat D_MSE here, where the answer is known, it will not on real incidents.
 """
 
 from __future__ import annotations
@@ -31,8 +35,8 @@ import argparse
 import csv
 import json
 import os
-import resource
 import sys
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -41,6 +45,8 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import corner_scenes as cs  # noqa: E402
+import corner_tables as ct  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig, parse_size
@@ -49,251 +55,132 @@ from cornermine.video import discover, iter_chunks, probe
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_VIDEOS = REPO.parent / "shared" / "data" / "videos"
 # The dark sedan in frame 20 of the MIT clip vd_test_video.mp4 (1280x720), x0, y0, x1, y1.
-# (ESPNetv2 at 512x256 calls 75-99 % of it "car" when pasted low in solidWhiteRight; the
-# white car beside it, pasted there, is mostly "road": too little contrast with the asphalt.)
+# (ESPNetv2 at 512x256 calls 75-99 % of it "car" when pasted low in solidWhiteRight.)
 DEFAULT_CUTOUT = ("vd_test_video.mp4", 20, (805, 402, 948, 500))
-KINDS = ("relevant", "sky", "flash")
+FPS = 25.0  # of the synthetic cameras
+CHECKED_KINDS = ("relevant", "constvel", "occlusion", "shadow")
+Inserted = cs.Inserted
+plan_events = cs.plan_events
 
 
 @dataclass(frozen=True)
-class Inserted:
-    """One inserted event: frames ``start..end`` (clip frames, both included) show it."""
+class ClipSpec:
+    """One clip to render: from a real video (frames first .. first+n-1) or a camera."""
 
-    clip: str
-    kind: str
-    start: int
-    end: int
+    name: str
+    group: str  # "real" or "synthetic"
+    video: Path | None
+    camera: cs.Camera | None
+    first: int
+    n_frames: int
+    hood: bool
+    events: tuple[Inserted, ...]
 
 
 @dataclass
 class BenchResult:
-    """What a run produced; ``rows`` are the evaluate ablation rows as dicts."""
+    """One seed's run: the clips, events, AUC records (``corner_tables``) and timings."""
 
     work: str
     segmenter: str
     predictor: str
     seed: int
-    n_clips: int
+    clips: list[dict]
     n_frames: int
     events: list[dict]
-    report: dict
-    by_kind: list[dict]
+    records: list[dict]
     object_check: list[dict]
+    sprite: str
+    seg_size: tuple[int, int]
     seconds: dict = field(default_factory=dict)
     load: tuple[float, float] = (0.0, 0.0)  # 1-minute load average at the start and end
 
 
-# --- the inserted object --------------------------------------------------------
-
-def cutout_sprite(video: Path, frame: int, box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """(rgb (h, w, 3) uint8, alpha (h, w) float32) of the object in ``box`` of one frame.
-
-    The object's outline comes from GrabCut initialised with the box (OpenCV's
-    RNG seeded, so it is the same every time), softened by a 3-pixel blur.
-    """
-    ref = discover([video])[0]
-    rgb = next(c.rgb[frame - c.frame[0]] for c in iter_chunks(ref, batch=32) if frame in c.frame)
-    x0, y0, x1, y1 = box
-    pad = 12
-    X0, Y0 = max(0, x0 - pad), max(0, y0 - pad)
-    crop = np.ascontiguousarray(rgb[Y0:y1 + pad, X0:x1 + pad])
-    mask = np.zeros(crop.shape[:2], np.uint8)
-    cv2.setRNGSeed(0)
-    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
-    cv2.grabCut(cv2.cvtColor(crop, cv2.COLOR_RGB2BGR), mask, (x0 - X0, y0 - Y0, x1 - x0, y1 - y0),
-                bgd, fgd, 5, cv2.GC_INIT_WITH_RECT)
-    alpha = np.isin(mask, (cv2.GC_FGD, cv2.GC_PR_FGD)).astype(np.float32)
-    alpha = cv2.GaussianBlur(alpha, (0, 0), 1.0)
-    ys, xs = np.nonzero(alpha > 0.5)
-    sl = np.s_[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
-    return crop[sl], alpha[sl]
+def fit_kinds(name: str, kinds: list[str], available: int, history: int, rng) -> tuple[list[Inserted], int]:
+    """Plan every kind; while the clip would need more than ``available`` frames, drop a
+    random negative kind (the positive stays)."""
+    kinds = list(kinds)
+    while True:
+        events, need = plan_events(name, kinds, history, rng)
+        if need <= available or len(kinds) == 1:
+            return events, need
+        kinds.pop(int(rng.integers(1, len(kinds))))
 
 
-def drawn_sprite(width: int = 200) -> tuple[np.ndarray, np.ndarray]:
-    """A car-like shape seen from behind, drawn with OpenCV: body, rear window,
-    tail lights, plate, tyres. Used when no cut-out source video is available."""
-    h = int(width * 0.55)
-    img = np.zeros((h, width, 3), np.uint8)
-    a = np.zeros((h, width), np.uint8)
-    body = np.array([[0.03, 0.45], [0.15, 0.08], [0.85, 0.08], [0.97, 0.45], [0.97, 0.88],
-                     [0.03, 0.88]]) * [width, h]
-    cv2.fillPoly(img, [body.astype(np.int32)], (150, 20, 25))
-    cv2.fillPoly(a, [body.astype(np.int32)], 255)
-    cv2.fillPoly(img, [(np.array([[0.2, 0.14], [0.8, 0.14], [0.88, 0.42], [0.12, 0.42]]) * [width, h]).astype(np.int32)],
-                 (40, 45, 55))
-    for x in (0.06, 0.78):
-        cv2.rectangle(img, (int(x * width), int(0.5 * h)), (int((x + 0.16) * width), int(0.62 * h)), (230, 30, 20), -1)
-    cv2.rectangle(img, (int(0.4 * width), int(0.62 * h)), (int(0.6 * width), int(0.74 * h)), (235, 235, 235), -1)
-    for x in (0.06, 0.76):
-        cv2.rectangle(img, (int(x * width), int(0.84 * h)), (int((x + 0.18) * width), h - 1), (20, 20, 20), -1)
-        cv2.rectangle(a, (int(x * width), int(0.84 * h)), (int((x + 0.18) * width), h - 1), 255, -1)
-    return img, a.astype(np.float32) / 255.0
+def plan_clips(videos: list[Path], seed: int, history: int, cameras=cs.CAMERAS,
+               real_clips_per_video: int = 2) -> list[ClipSpec]:
+    """The clips of one seed: ``real_clips_per_video`` stretches of each real video (the
+    second of each seen past a hood) and one clip per camera."""
+    rng = np.random.default_rng(seed)
+    base = ["relevant", "constvel", "occlusion", "shake", "shadow", "exposure"]
+    specs = []
+    for v in videos:
+        n_src = probe(discover([v])[0]).frame_count or 0
+        k = max(1, min(real_clips_per_video, n_src // 70))
+        for c in range(k):
+            hood = c % 2 == 1
+            lo, hi = c * n_src // k, (c + 1) * n_src // k
+            name = f"{v.stem}_c{c}.mp4"
+            events, need = fit_kinds(name, base + (["wiper"] if hood else []), hi - lo, history, rng)
+            if need > hi - lo:
+                continue  # too short even for the positive alone
+            first = lo + int(rng.integers(0, hi - lo - need + 1))
+            specs.append(ClipSpec(name, "real", v, None, first, need, hood, tuple(events)))
+    for cam in cameras:
+        name = f"{cam.name}.mp4"
+        events, need = plan_events(name, base + (["wiper"] if cam.hood else []), history, rng)
+        specs.append(ClipSpec(name, "synthetic", None, cam, 0, need, cam.hood, tuple(events)))
+    return specs
 
 
-def paste(frame: np.ndarray, sprite: np.ndarray, alpha: np.ndarray, cx: float, cy: float) -> np.ndarray:
-    """Alpha-blend ``sprite`` centred at (cx, cy) pixels into a copy of ``frame`` (clipped)."""
-    out = frame.astype(np.float32)
-    h, w = alpha.shape
-    x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
-    fx0, fy0 = max(0, x0), max(0, y0)
-    fx1, fy1 = min(frame.shape[1], x0 + w), min(frame.shape[0], y0 + h)
-    if fx1 <= fx0 or fy1 <= fy0:
-        return frame
-    a = alpha[fy0 - y0:fy1 - y0, fx0 - x0:fx1 - x0, None]
-    s = sprite[fy0 - y0:fy1 - y0, fx0 - x0:fx1 - x0].astype(np.float32)
-    out[fy0:fy1, fx0:fx1] = a * s + (1 - a) * out[fy0:fy1, fx0:fx1]
-    return out.round().astype(np.uint8)
-
-
-# --- where and when events happen -------------------------------------------------
-
-def plan_events(clip: str, n_frames: int, history: int, rng: np.random.Generator) -> list[Inserted]:
-    """One event of each kind, in random order, in three equal slots after the history.
-
-    Each event is followed by at least two event-free frames, so the frame after
-    it vanished belongs to no other event.
-    """
-    lo, hi = history + 2, n_frames - 2
-    slot = (hi - lo) // 3
-    if slot < 5:
-        raise SystemExit(f"{clip}: {n_frames} frames are too few for three events after a "
-                         f"history of {history}; use --frames {history + 2 + 15 + 2} or more")
-    events = []
-    for i, kind in enumerate(rng.permutation(KINDS)):
-        dur = int(rng.integers(2, 4)) if kind == "flash" else min(int(rng.integers(6, 11)), slot - 3)
-        start = lo + i * slot + int(rng.integers(0, max(1, slot - dur - 2)))
-        events.append(Inserted(clip, str(kind), start, start + dur - 1))
-    return events
-
-
-def trajectory(kind: str, n: int, frame_wh: tuple[int, int], sprite_wh: tuple[int, int],
-               rng: np.random.Generator) -> np.ndarray:
-    """(n, 2) sprite centres in pixels: a random start in the kind's band, then
-    erratic steps (about 5 % of the width per frame), kept inside the band.
-
-    relevant: the sprite's bottom edge in the lowest 22 % of the frame;
-    sky: its top edge in the top 8 %, horizontally in the middle third.
-    """
-    W, H = frame_wh
-    w, h = sprite_wh
-    if kind == "relevant":
-        xlo, xhi, ylo, yhi = 0.22 * W, 0.78 * W, 0.78 * H - h / 2, 0.98 * H - h / 2
+def render_clip(spec: ClipSpec, dest: Path, sprite, alpha, synth_wh: tuple[int, int], seed: int,
+                index: int) -> dict:
+    """Write one clip as MP4 (mp4v). Returns {event index: (composite rgb, object mask)}
+    for the middle frame of each checked event."""
+    rng = np.random.default_rng([seed, index, 1])
+    noise_rng = np.random.default_rng([seed, index, 2])
+    if spec.video is not None:
+        frames = cs.real_frames(spec.video, spec.first, spec.n_frames)
+        fps = cv2.VideoCapture(str(spec.video)).get(cv2.CAP_PROP_FPS) or FPS
+        info = probe(discover([spec.video])[0])
+        wh, noise = (info.width, info.height), 0.0
     else:
-        xlo, xhi, ylo, yhi = 0.3 * W + w / 2, 0.7 * W - w / 2, 0.02 * H + h / 2, 0.08 * H + h / 2
-    xlo, xhi = min(xlo, xhi), max(xlo, xhi)
-    pts = np.empty((n, 2))
-    pts[0] = rng.uniform(xlo, xhi), rng.uniform(ylo, yhi)
-    for i in range(1, n):
-        step = rng.normal(0.0, [0.05 * W, 0.015 * H])
-        pts[i] = np.clip(pts[i - 1] + step, [xlo, ylo], [xhi, yhi])
-    return pts
-
-
-def scaled_sprite(sprite, alpha, frame_w: int, rng: np.random.Generator):
-    """The sprite resized to 20-28 % of the frame width (aspect kept)."""
-    w = int(round(frame_w * rng.uniform(0.20, 0.28)))
-    h = max(2, int(round(w * alpha.shape[0] / alpha.shape[1])))
-    return (cv2.resize(sprite, (w, h), interpolation=cv2.INTER_AREA),
-            cv2.resize(alpha, (w, h), interpolation=cv2.INTER_AREA))
-
-
-# --- rendering clips --------------------------------------------------------------
-
-@dataclass
-class _Plan:
-    """How one clip's frames are altered: per clip frame, what to paste or brighten."""
-
-    pastes: dict = field(default_factory=dict)  # frame -> (sprite, alpha, cx, cy, event index)
-    gains: dict = field(default_factory=dict)  # frame -> (gain, offset)
-
-
-def clip_plan(events: list[Inserted], frame_wh, sprite, alpha, rng) -> _Plan:
-    plan = _Plan()
-    for k, ev in enumerate(events):
-        n = ev.end - ev.start + 1
-        if ev.kind == "flash":
-            gain, offset = rng.uniform(1.4, 1.7), rng.uniform(15, 35)
-            plan.gains.update({f: (gain, offset) for f in range(ev.start, ev.end + 1)})
-            continue
-        spr, alp = scaled_sprite(sprite, alpha, frame_wh[0], rng)
-        pts = trajectory(ev.kind, n, frame_wh, alp.shape[::-1], rng)
-        for i, f in enumerate(range(ev.start, ev.end + 1)):
-            plan.pastes[f] = (spr, alp, pts[i][0], pts[i][1], k)
-    return plan
-
-
-def render_clip(src: Path, first: int, n_frames: int, dest: Path, plan: _Plan,
-                check_frames: dict[int, int]) -> tuple[int, dict]:
-    """Write source frames first..first+n_frames-1, altered by ``plan``, as MP4 (mp4v).
-
-    Returns (frames written, {event index: (composite rgb, object mask)}) for the
-    frames listed in ``check_frames`` (clip frame -> event index).
-    """
-    ref = discover([src])[0]
-    fps = cv2.VideoCapture(str(src)).get(cv2.CAP_PROP_FPS)
-    writer, written, checks = None, 0, {}
+        scene = cs.RoadScene(spec.camera, rng, *synth_wh)
+        frames = (scene.frame(t, noise_rng) for t in range(spec.n_frames))
+        fps, wh, noise = FPS, synth_wh, spec.camera.noise
+    hood = cs.hood_overlay(*wh, rng) if spec.hood else None
+    floor = (hood[2] / wh[1] - 0.02) if hood else 0.98
+    plan = cs.plan_frames(list(spec.events), wh, sprite, alpha, floor, rng)
+    ahead = cs.traffic(spec.n_frames, wh, sprite, alpha, rng)
     tmp = dest.with_name(f".{dest.stem}.tmp.mp4")
-    for chunk in iter_chunks(ref, batch=16):
-        for f_src, rgb in zip(chunk.frame.tolist(), chunk.rgb):
-            f = f_src - first
-            if f < 0:
-                continue
-            if f >= n_frames:
-                break
-            if writer is None:
-                h, w = rgb.shape[:2]
-                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-            if f in plan.gains:
-                g, o = plan.gains[f]
-                rgb = np.clip(rgb.astype(np.float32) * g + o, 0, 255).astype(np.uint8)
-            if f in plan.pastes:
-                spr, alp, cx, cy, k = plan.pastes[f]
-                if f in check_frames:
-                    mask = paste(np.zeros(rgb.shape[:2] + (3,), np.uint8), np.full_like(spr, 255), alp, cx, cy)
-                    checks[k] = (None, mask[..., 0] > 127)
-                rgb = paste(rgb, spr, alp, cx, cy)
-                if f in check_frames:
-                    checks[k] = (rgb.copy(), checks[k][1])
-            writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-            written += 1
-        if written >= n_frames:
-            break
+    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, wh)
+    checks = {}
+    for f, rgb in enumerate(frames):
+        out = cs.compose(rgb, f, plan, ahead[f], hood, noise, noise_rng)
+        if f in plan.checks and plan.checks[f][1] in CHECKED_KINDS:
+            k = plan.checks[f][0]
+            mask = np.zeros(out.shape[:2], bool)
+            for kk, spr, alp, cx, cy in plan.pastes.get(f, []):
+                if kk == k:
+                    mask |= cs.paste(np.zeros_like(out), np.full_like(spr, 255), alp, cx, cy)[..., 0] > 127
+            for kk, m, _ in plan.shadows.get(f, []):
+                if kk == k:
+                    mask |= m > 0.5
+            checks[k] = (out, mask)
+        writer.write(cv2.cvtColor(out, cv2.COLOR_RGB2BGR))
     writer.release()
     os.replace(tmp, dest)
-    return written, checks
+    return checks
 
 
-def load_sprite(cutout: tuple[str, int, tuple[int, int, int, int]] | None, videos: list[Path]):
+def load_sprite(cutout, videos: list[Path]):
     """The cut-out object when its source video is among ``videos``, else the drawn car."""
     if cutout is not None:
         name, frame, box = cutout
         src = next((v for v in videos if v.name == name), None)
         if src is not None:
-            return (*cutout_sprite(src, frame, box), f"cut-out from {name} frame {frame}")
-    return (*drawn_sprite(), "drawn car")
-
-
-def make_clips(videos: list[Path], clips_dir: Path, seed: int, frames: int, clips_per_video: int,
-               history: int, cutout=DEFAULT_CUTOUT):
-    """Write the clips; returns (events, object checks {clip: {event index: (rgb, mask)}}, sprite name)."""
-    rng = np.random.default_rng(seed)
-    sprite, alpha, sprite_name = load_sprite(cutout, videos)
-    clips_dir.mkdir(parents=True, exist_ok=True)
-    events, checks = [], {}
-    for src in videos:
-        ref = discover([src])[0]
-        info = probe(ref)
-        n_src = info.frame_count or sum(len(c.frame) for c in iter_chunks(ref, batch=64))
-        n = min(frames, n_src)
-        for c in range(clips_per_video):
-            first = int(rng.integers(0, n_src - n + 1))
-            name = f"{src.stem}_c{c}.mp4"
-            evs = plan_events(name, n, history, rng)
-            plan = clip_plan(evs, (info.width, info.height), sprite, alpha, rng)
-            mid = {(e.start + e.end) // 2: k for k, e in enumerate(evs) if e.kind != "flash"}
-            _, checks[name] = render_clip(src, first, n, clips_dir / name, plan, mid)
-            events += evs
-    return events, checks, sprite_name
+            return (*cs.cutout_sprite(src, frame, box), f"cut-out from {name} frame {frame}")
+    return (*cs.drawn_sprite(), "drawn car")
 
 
 def write_labels(events: list[Inserted], work: Path) -> Path:
@@ -311,9 +198,18 @@ def write_labels(events: list[Inserted], work: Path) -> Path:
     return path
 
 
+def frame_kinds(clips: np.ndarray, frames: np.ndarray, events: list[Inserted]) -> np.ndarray:
+    """(N,) kind of each frame (clip file name, frame index): the event it belongs to
+    (first visible frame .. first frame after it vanished), else ``background``."""
+    kinds = np.full(len(frames), "background", dtype=object)
+    for e in events:
+        kinds[(clips == e.clip) & (frames >= e.start) & (frames <= e.end + 1)] = e.kind
+    return kinds
+
+
 def check_objects(checks: dict, events: list[Inserted], cfg: ScanConfig) -> list[dict]:
-    """What the segmenter calls the inserted object's pixels, on the middle frame of each
-    relevant and sky event: the fraction labelled a relevant class, and the commonest class."""
+    """What the segmenter calls the inserted object's pixels on the middle frame of each
+    checked event: the fraction labelled a relevant class, and the commonest class."""
     from cornermine.config import CITYSCAPES_CLASSES
     from cornermine.segment import build_segmenter
 
@@ -326,87 +222,59 @@ def check_objects(checks: dict, events: list[Inserted], cfg: ScanConfig) -> list
         evs = [e for e in events if e.clip == clip]
         for k, (rgb, mask) in sorted(per.items()):
             small = cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0.5
+            if not small.any():
+                continue
             labels = seg.segment(rgb[None], (h, w))[0][small]  # at the analysis size, as the scan
-            rel = np.isin(labels, cfg.relevant_ids).mean()
             ids, counts = np.unique(labels, return_counts=True)
             top = int(ids[np.argmax(counts)])
-            rows.append({"clip": clip, "kind": evs[k].kind, "relevant_frac": float(rel),
+            rows.append({"clip": clip, "kind": evs[k].kind,
+                         "relevant_frac": float(np.isin(labels, cfg.relevant_ids).mean()),
                          "commonest": CITYSCAPES_CLASSES[top] if top < 19 else "void"})
     return rows
 
 
-# --- scan, evaluate, and the table --------------------------------------------------
-
-def frame_kinds(clips: np.ndarray, frames: np.ndarray, events: list[Inserted]) -> np.ndarray:
-    """(N,) kind of each frame (clip file name, frame index): the event it belongs to
-    (first visible frame .. first frame after it vanished), else ``background``."""
-    kinds = np.full(len(frames), "background", dtype=object)
-    for e in events:
-        kinds[(clips == e.clip) & (frames >= e.start) & (frames <= e.end + 1)] = e.kind
-    return kinds
-
-
-def auc_by_kind(out: Path, events: list[Inserted], cfg) -> list[dict]:
-    """Per score row: AUC of relevant frames against background, sky and flash frames alone."""
-    import pyarrow.parquet as pq
-
-    from cornermine.evaluation.detection import load_frames, roc_auc, score_rows
-
-    df, meta = load_frames(out)
-    paths = pq.read_table(out / "corpus.parquet", columns=["video_id", "path"]).to_pandas()
-    clip_of = {v: Path(p).name for v, p in zip(paths["video_id"], paths["path"])}
-    kinds = frame_kinds(df["video_id"].map(clip_of).to_numpy(), df["frame"].to_numpy(), events)
-    rows = score_rows(df, cfg, meta)
-    out_rows = []
-    for r in rows[1:] or rows:
-        ok = np.isfinite(r.values)
-        d = {"name": r.name}
-        for neg in ("background", "sky", "flash"):
-            sel = ok & np.isin(kinds, ["relevant", neg])
-            d[neg] = roc_auc(r.values[sel], kinds[sel] == "relevant")
-        out_rows.append(d)
-    return out_rows
-
-
 def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: str = "auto",
-                  predictor: str = "flow", frames: int = 64, clips_per_video: int = 2,
-                  size: tuple[int, int] = (512, 256), seg_size: tuple[int, int] = (512, 256),
-                  smooth: float = 0.2, top: int | None = None, min_gap: float = 0.4,
-                  cutout=DEFAULT_CUTOUT, progress: bool = False, seg_every: int = 1,
-                  runtime: str = "auto") -> BenchResult:
-    """Make the clips and labels in ``work``, scan them, evaluate; returns the numbers."""
+                  predictor: str = "flow", cameras=cs.CAMERAS, real_clips_per_video: int = 2,
+                  synth_size: tuple[int, int] = (640, 360), size: tuple[int, int] = (512, 256),
+                  seg_size: tuple[int, int] = (512, 256), cutout=DEFAULT_CUTOUT,
+                  windows=ct.SMOOTH_WINDOWS, modes=ct.NORMALIZE_MODES, runtime: str = "auto",
+                  progress: bool = False) -> BenchResult:
+    """One seed: make the clips and labels in ``work``, scan them, compute the AUC records."""
     from cornermine.api import scan
-    from cornermine.evaluation.detection import EvalConfig, evaluate
 
     work = Path(work)
     segmenter = pick_segmenter(segmenter)
     cfg = ScanConfig(predictor=predictor, segmenter=segmenter, size=size, seg_size=seg_size,
-                     smooth=smooth, seg_every=seg_every, runtime=runtime)
+                     runtime=runtime)
     load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
-    events, checks, sprite_name = make_clips(videos, work / "clips", seed, frames, clips_per_video,
-                                             cfg.history, cutout)
-    labels = write_labels(events, work)
+    sprite, alpha, sprite_name = load_sprite(cutout, videos)
+    specs = plan_clips(videos, seed, cfg.history, cameras, real_clips_per_video)
+    (work / "clips").mkdir(parents=True, exist_ok=True)
+    checks = {s.name: render_clip(s, work / "clips" / s.name, sprite, alpha, synth_size, seed, i)
+              for i, s in enumerate(specs)}
+    events = [e for s in specs for e in s.events]
+    write_labels(events, work)
     t1 = time.perf_counter()
     summary = scan([work / "clips"], work / "out", cfg, progress=progress)
     if summary.failures:
         raise SystemExit(f"scan failed for {len(summary.failures)} clip(s): {summary.failures[0]}")
     t2 = time.perf_counter()
-    n_rel = sum(e.kind == "relevant" for e in events)
-    ecfg = EvalConfig(unit="frames", ablate=True, top=top or n_rel, min_gap=min_gap)
-    report = evaluate(work / "out", labels, ecfg, plot_dir=work / "plots").to_dict()
-    by_kind = auc_by_kind(work / "out", events, ecfg)
+    group = {s.name: s.group for s in specs}
+    records = ct.auc_records(work / "out", lambda c, f: frame_kinds(c, f, events), seed, modes, windows,
+                             groups_of=lambda c: np.array([group[x] for x in c], dtype=object))
     t3 = time.perf_counter()
     check = check_objects(checks, events, cfg)
     t4 = time.perf_counter()
     result = BenchResult(
         work=str(work), segmenter=segmenter, predictor=predictor, seed=seed,
-        n_clips=len({e.clip for e in events}), n_frames=summary.frames_scanned,
-        events=[asdict(e) for e in events], report=report, by_kind=by_kind, object_check=check,
+        clips=[{"name": s.name, "group": s.group, "hood": s.hood, "frames": s.n_frames,
+                "source": s.video.name if s.video else s.camera.name} for s in specs],
+        n_frames=summary.frames_scanned, events=[asdict(e) for e in events], records=records,
+        object_check=check, sprite=sprite_name, seg_size=seg_size,
         seconds={"make_clips": t1 - t0, "scan": t2 - t1, "evaluate": t3 - t2,
                  "object_check": t4 - t3, "total": t4 - t0},
         load=(load_start, os.getloadavg()[0]))
-    result.report["sprite"] = sprite_name
     (work / "result.json").write_text(json.dumps(asdict(result), indent=2, default=str))
     return result
 
@@ -417,58 +285,56 @@ def pick_segmenter(spec: str) -> str:
         return spec
     from cornermine.models import registry
 
-    loc = registry.default_locations()
     try:
-        found = registry.find_weights(registry.get_card("espnetv2"), loc)
+        found = registry.find_weights(registry.get_card("espnetv2"), registry.default_locations())
     except Exception:  # noqa: BLE001 - a corrupt file counts as absent here
         found = None
     return "espnetv2" if found else "none"
 
 
-def machine() -> str:
-    import sklearn
-
-    return machine_line().removeprefix("machine: ") + (
-        f"; numpy {np.__version__}, scikit-learn {sklearn.__version__}")
-
-
-def _f(x) -> str:
-    return "  n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3f}"
-
-
-def format_result(r: BenchResult) -> str:
-    rep = r.report
-    n_ev = {k: sum(e["kind"] == k for e in r.events) for k in KINDS}
+def format_results(results: list[BenchResult], markdown: bool = False) -> str:
+    """The tables over all seeds, the chosen setting, the segmenter check and the machine."""
+    r0 = results[0]
+    records = [rec for r in results for rec in r.records]
+    agg = ct.aggregate(records)
+    kinds = ct.negative_kinds(records)
+    n_pos = sum(e["kind"] == "relevant" for r in results for e in r.events)
+    n_ev = {k: sum(e["kind"] == k for r in results for e in r.events) for k in cs.NEGATIVE_KINDS}
+    seeds = ", ".join(str(r.seed) for r in results)
     lines = [
-        f"synthetic corner cases: {r.n_clips} clips, {r.n_frames} frames, seed {r.seed}; "
-        f"inserted {n_ev['relevant']} relevant, {n_ev['sky']} sky, {n_ev['flash']} flash events "
-        f"({rep.get('sprite')})",
-        f"predictor {r.predictor}, segmenter {r.segmenter}; normalize {rep['normalize']}; "
-        f"{rep['n_frames']} frames evaluated ({rep['n_positive']} positive), "
-        f"{rep['n_excluded_null']} without a score excluded",
-        "",
-        f"{'score':<38} {'AUC':>6} {'AP':>6} {'recall@' + str(rep['top']):>9}   "
-        f"AUC vs: {'backgr.':>7} {'sky':>6} {'flash':>6}",
-    ]
-    kinds = {d["name"]: d for d in r.by_kind}
-    for a in rep["ablation"]:
-        k = kinds.get(a["name"], {})
-        lines.append(f"{a['name']:<38} {_f(a['auc']):>6} {_f(a['ap']):>6} {_f(a['event_recall']):>9}   "
-                     f"        {_f(k.get('background')):>7} {_f(k.get('sky')):>6} {_f(k.get('flash')):>6}")
-    for c in r.object_check:
-        lines.append(f"segmenter on the inserted object ({c['clip']}, {c['kind']}): "
-                     f"{100 * c['relevant_frac']:.0f} % relevant, mostly {c['commonest']}")
-    if r.object_check:
-        for kind in ("relevant", "sky"):
-            v = [c["relevant_frac"] for c in r.object_check if c["kind"] == kind]
-            if v:
-                lines.append(f"  mean relevant fraction of the object, {kind} events: {100 * np.mean(v):.0f} %")
-    sec = r.seconds
-    lines += ["", f"time: {sec['total']:.1f} s (clips {sec['make_clips']:.1f}, scan {sec['scan']:.1f}, "
-                  f"evaluate {sec['evaluate']:.1f}, object check {sec['object_check']:.1f}); peak RSS "
-                  f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB",
-              f"machine: {machine()}; load average {r.load[0]:.1f} at the start, "
-              f"{r.load[1]:.1f} at the end", f"files: {r.work}"]
+        f"synthetic corner cases, seeds {seeds}: {len(r0.clips)} clips per seed "
+        f"({sum(c['group'] == 'real' for c in r0.clips)} real, "
+        f"{sum(c['group'] == 'synthetic' for c in r0.clips)} synthetic), "
+        f"{sum(r.n_frames for r in results)} frames; {n_pos} positive events, negatives "
+        + ", ".join(f"{k} {v}" for k, v in n_ev.items()) + f" ({r0.sprite})",
+        f"predictor {r0.predictor}, segmenter {r0.segmenter} at seg size "
+        f"{r0.seg_size[0]}x{r0.seg_size[1]}; AUC mean±sd over {len(results)} seed(s)", ""]
+    best = ct.best_setting(agg, kinds)
+    for mode in ct.NORMALIZE_MODES:
+        if not any(k[0] == mode for k in agg):
+            continue
+        lines += [f"AUC against each negative kind, normalize {mode} (unsmoothed, and smoothed "
+                  f"{best[2]:g} s):", ct.kind_table(agg, records, mode, sorted({0.0, best[2]}), markdown), ""]
+    lines += ["pooled AUC / worst-kind AUC per normalisation and smoothing window:",
+              ct.mode_table(agg, records, markdown=markdown), ""]
+    names = ct.names_of(records)
+    w, wk = ct.worst_kind(agg, *best, kinds)
+    lines.append(f"best worst-kind AUC: {ct.score_label(names[best[1]], best[2])}, normalize "
+                 f"{best[0]}: {w:.3f} (against {wk}); vs D_MSE: "
+                 + ", ".join(ct.margin_lines(agg, records, *best)))
+    paper = ("corpus", ct.PAPER_COLUMN, 0.0)
+    lines.append("paper's eps (corpus min-max, unsmoothed) vs D_MSE: "
+                 + ", ".join(ct.margin_lines(agg, records, *paper)))
+    checks = [c for r in results for c in r.object_check]
+    if checks:
+        lines.append("segmenter on the inserted objects (mean fraction called relevant): " + ", ".join(
+            f"{k} {100 * np.mean([c['relevant_frac'] for c in checks if c['kind'] == k]):.0f} %"
+            for k in CHECKED_KINDS if any(c["kind"] == k for c in checks)))
+    sec = {k: sum(r.seconds[k] for r in results) for k in r0.seconds}
+    lines += ["", f"time: {sec['total']:.0f} s (clips {sec['make_clips']:.0f}, scan {sec['scan']:.0f}, "
+                  f"tables {sec['evaluate']:.0f}, object check {sec['object_check']:.0f}); load average "
+                  + ", ".join(f"{r.load[0]:.1f}-{r.load[1]:.1f}" for r in results) + " per seed",
+              machine_line(), "files: " + ", ".join(r.work for r in results)]
     return "\n".join(lines)
 
 
@@ -477,35 +343,36 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--videos", type=Path, default=DEFAULT_VIDEOS, help="folder or file(s) of real driving video")
     ap.add_argument("--work", type=Path, default=None, help="output folder (default: a new temp folder)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", default="0,1,2", help="comma-separated seeds, one scan each")
     ap.add_argument("--segmenter", default="auto", help="auto | espnetv2 | none | torchscript:PATH ...")
     ap.add_argument("--predictor", default="flow", help="last | flow | ae:PATH")
-    ap.add_argument("--frames", type=int, default=64, help="frames per clip (fewer if the source is shorter)")
-    ap.add_argument("--clips-per-video", type=int, default=2)
+    ap.add_argument("--clips-per-video", type=int, default=2, help="clips cut from each real video")
+    ap.add_argument("--cameras", type=int, default=len(cs.CAMERAS), help="synthetic cameras (0-5)")
+    ap.add_argument("--synth-size", default="640x360", help="frame size of the synthetic cameras WxH")
     ap.add_argument("--size", default="512x256", help="analysis size WxH")
     ap.add_argument("--seg-size", default="512x256", help="segmentation input size WxH")
-    ap.add_argument("--smooth", type=float, default=0.2, help="seconds of the smoothed-eps row")
-    ap.add_argument("--top", type=int, default=None, help="event budget (default: number of relevant events)")
-    ap.add_argument("--min-gap", type=float, default=0.4, help="seconds between selected events")
-    ap.add_argument("--drawn", action="store_true", help="insert the drawn car instead of the cut-out")
-    ap.add_argument("--seg-every", type=int, default=1, help="keyframe segmentation every K frames")
     ap.add_argument("--runtime", default="auto", help="segmenter runtime (auto | torch | openvino ...)")
+    ap.add_argument("--drawn", action="store_true", help="insert the drawn car instead of the cut-out")
+    ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     args = ap.parse_args(argv)
-    import tempfile
-
     videos = sorted(args.videos.glob("*")) if args.videos.is_dir() else [args.videos]
     videos = [v for v in videos if v.suffix.lower() in (".mp4", ".mov", ".avi", ".mkv")]
-    if not videos:
-        print(f"no videos in {args.videos}", file=sys.stderr)
+    if not videos and args.cameras == 0:
+        print(f"no videos in {args.videos} and no synthetic cameras", file=sys.stderr)
         return 2
     work = args.work or Path(tempfile.mkdtemp(prefix="cornermine-synth-"))
-    res = run_benchmark(videos, work, seed=args.seed, segmenter=args.segmenter, predictor=args.predictor,
-                        frames=args.frames, clips_per_video=args.clips_per_video,
-                        size=parse_size(args.size), seg_size=parse_size(args.seg_size),
-                        smooth=args.smooth, top=args.top, min_gap=args.min_gap,
-                        cutout=None if args.drawn else DEFAULT_CUTOUT, seg_every=args.seg_every,
-                        runtime=args.runtime)
-    print(format_result(res))
+    results = []
+    for seed in (int(s) for s in args.seeds.split(",") if s.strip()):
+        results.append(run_benchmark(
+            videos, work / f"seed{seed}", seed=seed, segmenter=args.segmenter, predictor=args.predictor,
+            cameras=cs.CAMERAS[:args.cameras], real_clips_per_video=args.clips_per_video,
+            synth_size=parse_size(args.synth_size), size=parse_size(args.size),
+            seg_size=parse_size(args.seg_size), cutout=None if args.drawn else DEFAULT_CUTOUT,
+            runtime=args.runtime))
+        print(f"seed {seed}: {results[-1].seconds['total']:.0f} s", file=sys.stderr, flush=True)
+    text = format_results(results, args.markdown)
+    (work / "tables.txt").write_text(text + "\n")
+    print(text)
     return 0
 
 

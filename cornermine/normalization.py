@@ -10,6 +10,10 @@ With ``normalize="robust"`` each video's eps' is first standardised by its own
 median and robust sigma (how unusual a frame is *for its video*), then min-max
 mapped to [0, 1] over the corpus: clips of different cameras, weather and
 speeds then rank by surprise rather than by their baseline error.
+``"robust-causal"`` does the same with the median and robust sigma of the frames
+*before* each frame (:func:`score.causal_robust_standardize`, the last 750
+frames), so a frame's level does not depend on the future: what a cron scan
+computes today stays what it would compute tomorrow.
 ``"quantile"`` (corpus-wide) and ``"video-quantile"`` (per video) replace the
 maximum by the ``clip``-th percentile of eps' and clip above it
 (:func:`score.quantile_normalize`), so one extreme clip no longer squeezes
@@ -37,7 +41,7 @@ from . import __version__
 from .config import NON_SCORING_FIELDS
 from .errors import EmptyCorpus, LegacyLayoutError, StoreError, UsageError
 from .score import (
-    causal_moving_average, minmax_normalize, quantile_normalize, robust_center_scale,
+    causal_moving_average, causal_robust_standardize, minmax_normalize, quantile_normalize, robust_center_scale,
     robust_standardize, streaming_percentile,
 )
 from .store import (
@@ -49,7 +53,8 @@ from .video import content_id
 
 log = logging.getLogger(__name__)
 
-NORMALIZE_MODES = ("corpus", "video", "quantile", "video-quantile", "robust")
+NORMALIZE_MODES = ("corpus", "video", "quantile", "video-quantile", "robust", "robust-causal")
+ROBUST_MODES = ("robust", "robust-causal")  # standardised per video, then min-max over the corpus
 QUANTILE_MODES = ("quantile", "video-quantile")
 DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 
@@ -147,12 +152,14 @@ def _nan_range(v: np.ndarray) -> tuple[float, float]:
     return (float(np.nanmin(v)), float(np.nanmax(v))) if np.isfinite(v).any() else (np.nan, np.nan)
 
 
-def table_extremes(path: Path, smooth: float = 0.0, robust: bool = False) -> Extremes:
+def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False) -> Extremes:
     """Extremes of one video table; with ``smooth`` > 0 s also of its smoothed eps'.
 
     With ``robust`` the frame extremes are those of eps' standardised by the
     video's own median and robust sigma (:func:`score.robust_center_scale`);
-    patch extremes stay those of the raw patch eps'.
+    ``robust="robust-causal"`` standardises each frame by the frames before it
+    (:func:`score.causal_robust_standardize`). Patch extremes stay those of the
+    raw patch eps'.
     """
     cols = ["eps_prime", "patch_eps_prime"] + (["time_s"] if smooth > 0 else [])
     t = pq.read_table(path, columns=cols)
@@ -163,6 +170,10 @@ def table_extremes(path: Path, smooth: float = 0.0, robust: bool = False) -> Ext
     if not robust:
         lo, hi = _minmax(t["eps_prime"])
         slo, shi = _nan_range(smoothed) if smoothed is not None else (np.nan, np.nan)
+        return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
+    if robust == "robust-causal":
+        lo, hi = _nan_range(causal_robust_standardize(raw))
+        slo, shi = _nan_range(causal_robust_standardize(smoothed)) if smoothed is not None else (np.nan, np.nan)
         return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
     c, s = robust_center_scale(raw)
     lo, hi = _nan_range(robust_standardize(raw, c, s))
@@ -213,15 +224,17 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
 
 
 def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: bool = False,
-                    own: Extremes | None = None) -> pa.Table:
+                    own: Extremes | None = None, causal: bool = False) -> pa.Table:
     """Append ``eps`` and ``patch_eps`` (and ``eps_smooth`` when ``smooth`` > 0 s) to one
     video table, min-max normalised by ``ext``; with ``clip`` values above ``ext``'s
     upper ends (the percentiles of the quantile modes) become 1. With ``own`` (the
     video's robust :class:`Extremes`), eps' is first standardised by the video's
-    median and robust sigma."""
+    median and robust sigma; with ``causal``, by those of the frames before each frame."""
     scale = quantile_normalize if clip else minmax_normalize
     eps_prime = _np(table["eps_prime"])
     level = eps_prime if own is None else robust_standardize(eps_prime, own.center, own.scale)
+    if causal:
+        level = causal_robust_standardize(eps_prime)
     eps = scale(level, ext.lo, ext.hi)
     patches = table["patch_eps_prime"].combine_chunks()
     flat = np.asarray(patches.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
@@ -232,7 +245,9 @@ def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: b
     table = table.append_column("eps", eps_arr).append_column("patch_eps", patch_eps)
     if smooth > 0:
         s = smooth_eps_prime(eps_prime, _np(table["time_s"]), smooth)
-        if own is not None:
+        if causal:
+            s = causal_robust_standardize(s)
+        elif own is not None:
             s = robust_standardize(s, own.smooth_center, own.smooth_scale)
         s = scale(s, ext.smooth_lo, ext.smooth_hi)
         table = table.append_column("eps_smooth", pa.array(s, pa.float64(), from_pandas=True))
@@ -359,7 +374,7 @@ def inventory(out: Path, records: dict[str, dict] | None = None) -> dict[str, di
     return {m["video_id"]: m for m in metas}
 
 
-def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool = False,
+def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool | str = False,
                 known: dict[str, dict] | None = None) -> tuple[list[dict], list[Extremes], list[dict]]:
     """(metadata subset, extremes, cache records) of every video table.
 
@@ -368,9 +383,10 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool =
     adding one video to 10,000 reads one table here, not 10,000.
     """
     cache = _cache(current)
-    # Cached extremes hold for the same smoothing and the same kind (raw or robust).
-    same_kind = (current.get("smooth") == smooth
-                 and (current.get("normalize") == "robust") == robust)
+    # Cached extremes hold for the same smoothing and the same kind (raw, robust, causal).
+    robust = "robust" if robust is True else (robust or "")
+    cached = current.get("normalize")
+    same_kind = current.get("smooth") == smooth and (cached if cached in ROBUST_MODES else "") == robust
     width = len(dataclasses.fields(Extremes))
     metas, per, records = [], [], []
     for p in tables:
@@ -415,7 +431,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     offline mode), ``"video"`` (min-max within each video), or ``"quantile"`` /
     ``"video-quantile"`` (the ``clip``-th percentile maps to 1), or ``"robust"`` (each
     video standardised by its median and robust sigma, then min-max over the
-    corpus); ``known``: table records from :func:`inventory` of the same run, so
+    corpus), or ``"robust-causal"`` (the same with the statistics of the frames
+    before each frame); ``known``: table records from :func:`inventory` of the same run, so
     footers already checked are not read again; ``smooth``: seconds
     of causal moving average of eps' for the ``eps_smooth`` column (0 = none).
     None keeps the setting described in :func:`resolve_settings`.
@@ -435,7 +452,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}")
     if not force and current.get("inputs_digest") == digest:
         return current
-    metas, per, cache = table_facts(tables, current, smooth, robust=mode == "robust", known=known)
+    metas, per, cache = table_facts(tables, current, smooth, robust=mode if mode in ROBUST_MODES else False,
+                                    known=known)
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     ext = fold_extremes(per)
@@ -475,7 +493,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
             by_video = mode in ("video", "video-quantile")
             yield normalize_table(t, scale_per[i] if by_video else scale_ext, smooth,
                                   clip=mode in QUANTILE_MODES,
-                                  own=per[i] if mode == "robust" else None)
+                                  own=per[i] if mode == "robust" else None,
+                                  causal=mode == "robust-causal")
 
     write_batches_atomic(with_meta(schema, meta), batches(), out / CORPUS_FILE)
     return meta

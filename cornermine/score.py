@@ -9,6 +9,7 @@ the bottom row weighs 1, the top row 0. No I/O, logging or global state here.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -360,6 +361,41 @@ def robust_standardize(values: np.ndarray, center: float, scale: float) -> np.nd
     """(v - center) / scale: how many robust sigmas above its video's typical level
     each frame lies. NaN stays NaN."""
     return (np.asarray(values, dtype=np.float64) - center) / scale
+
+
+CAUSAL_ROBUST_WINDOW = 750  # frames of past a causal robust score compares with: 30 s at 25 fps
+CAUSAL_ROBUST_MIN_PAST = 2  # fewer scored frames before t: nothing is known to be unusual yet
+
+
+def causal_robust_standardize(values: np.ndarray, window: int = CAUSAL_ROBUST_WINDOW,
+                              min_past: int = CAUSAL_ROBUST_MIN_PAST, block: int = 2048) -> np.ndarray:
+    """(v_t - median(P_t)) / sigma(P_t) per frame, P_t = the finite values among the
+    ``window`` frames *before* t (t itself excluded), sigma as in
+    :func:`robust_center_scale`. Only looks back, so an online scan can compute it.
+
+    values: (T,) one video in frame order. NaN stays NaN; a frame with fewer than
+    ``min_past`` finite values before it gets 0.0. Memory: ``block`` x ``window``
+    floats at a time.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    n = len(v)
+    out = np.zeros(n)
+    if n == 0:
+        return out
+    past = np.lib.stride_tricks.sliding_window_view(np.concatenate([np.full(window, np.nan), v]), window)[:n]
+    for b0 in range(0, n, block):
+        w = past[b0:b0 + block]
+        count = np.isfinite(w).sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows
+            med = np.nanmedian(w, axis=1)
+            dev = np.abs(w - med[:, None])
+            scale = MAD_TO_SIGMA * np.nanmedian(dev, axis=1)
+            scale = np.where(scale > 0, scale, MEAN_AD_TO_SIGMA * np.nanmean(dev, axis=1))
+            scale = np.where(scale > 0, scale, 1.0)
+            z = (v[b0:b0 + block] - med) / scale
+        out[b0:b0 + block] = np.where(count >= min_past, z, 0.0)
+    return np.where(np.isnan(v), np.nan, out)
 
 
 def causal_moving_average(values: np.ndarray, window: int) -> np.ndarray:

@@ -34,7 +34,9 @@ from ..normalization import (
     DEFAULT_CLIP, QUANTILE_MODES, check_mode, corpus_meta, normalize_name, smooth_eps_prime,
 )
 from ..progress import Progress
-from ..score import minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize
+from ..score import (
+    causal_robust_standardize, minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize,
+)
 from ..store import CORPUS_FILE
 
 log = logging.getLogger(__name__)
@@ -143,7 +145,8 @@ def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str, clip: floa
     """Normalise (N,) values as ``cornermine normalize --normalize MODE`` does: min-max
     over all of them (``corpus``) or within each ``video`` group (``video``); the
     quantile modes map the ``clip``-th percentile to 1 and clip above; ``robust``
-    standardises each group by its median and robust sigma, then min-max over all.
+    standardises each group by its median and robust sigma, then min-max over all
+    (``robust-causal``: each frame by the frames before it in its group).
     NaN stays NaN. video: (N,) group keys."""
     v = np.asarray(values, dtype=np.float64)
     check_mode(mode)
@@ -155,9 +158,11 @@ def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str, clip: floa
         sel = video == key
         if mode == "robust":
             out[sel] = robust_standardize(v[sel], *robust_center_scale(v[sel]))
+        elif mode == "robust-causal":
+            out[sel] = causal_robust_standardize(v[sel])
         else:
             out[sel] = scale(v[sel], *_finite_range(v[sel], clip if mode == "video-quantile" else None))
-    return minmax_normalize(out, *_finite_range(out)) if mode == "robust" else out
+    return minmax_normalize(out, *_finite_range(out)) if mode in ("robust", "robust-causal") else out
 
 
 def _finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float]:
