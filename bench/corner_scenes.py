@@ -10,7 +10,7 @@ and a sequence of inserted events, one per kind, in random order:
 * ``constvel``: a car enters from one side and crosses at constant velocity;
 * ``occlusion``: a large vehicle passes close by at constant velocity;
 * ``shake``: the camera jitters for 3-5 frames;
-* ``shadow``: a dark, road-coloured blob flickers on the road (no object);
+* ``shadow``: a vehicle-shaped shadow flickers on the road (no object in view);
 * ``exposure``: the brightness ramps over 2-4 frames, then snaps back;
 * ``wiper`` (hood clips only): the wiper bar sweeps over the image.
 
@@ -226,7 +226,7 @@ class Inserted:
 
 def event_length(kind: str, rng: np.random.Generator) -> int:
     """Frames an event of ``kind`` lasts (crossing vehicles: until they are out of view)."""
-    lo_hi = {"relevant": (6, 11), "constvel": (18, 27), "occlusion": (10, 14), "shake": (3, 6),
+    lo_hi = {"relevant": (6, 11), "constvel": (14, 20), "occlusion": (15, 21), "shake": (3, 6),
              "shadow": (3, 7), "exposure": (2, 5), "wiper": (5, 9)}[kind]
     return int(rng.integers(*lo_hi))
 
@@ -272,14 +272,22 @@ def _erratic(n: int, box: tuple[float, float, float, float], step: tuple[float, 
     return pts
 
 
-def _shadow_mask(w: int, h: int, cx: float, cy: float, size: float, rng: np.random.Generator) -> np.ndarray:
-    """A soft dark blob of 2-3 overlapping ellipses centred near (cx, cy), (H, W) in [0, 1]."""
-    m = np.zeros((h, w), np.float32)
-    for _ in range(int(rng.integers(2, 4))):
-        c = (int(cx + rng.normal(0, size * 0.2)), int(cy + rng.normal(0, size * 0.06)))
-        axes = (int(size * rng.uniform(0.25, 0.5)), int(size * rng.uniform(0.08, 0.18)))
-        cv2.ellipse(m, c, axes, float(rng.uniform(-15, 15)), 0, 360, 1.0, -1)
-    return cv2.GaussianBlur(m, (0, 0), max(1.0, size * 0.03))
+def _shadow_mask(w: int, h: int, alpha: np.ndarray, cx: float, cy: float) -> np.ndarray:
+    """A vehicle-shaped shadow (the silhouette ``alpha``, softened) centred at (cx, cy),
+    (H, W) in [0, 1]: the shape that a segmenter is most tempted to call a car."""
+    soft = cv2.GaussianBlur(alpha, (0, 0), max(1.0, alpha.shape[1] * 0.02))
+    return paste_alpha(np.zeros((h, w), np.float32), soft, cx, cy)
+
+
+def paste_alpha(canvas: np.ndarray, alpha: np.ndarray, cx: float, cy: float) -> np.ndarray:
+    """``alpha`` written into a copy of the (H, W) ``canvas``, centred at (cx, cy), clipped."""
+    out = canvas.copy()
+    h, w = alpha.shape
+    x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
+    fx0, fy0, fx1, fy1 = max(0, x0), max(0, y0), min(out.shape[1], x0 + w), min(out.shape[0], y0 + h)
+    if fx1 > fx0 and fy1 > fy0:
+        out[fy0:fy1, fx0:fx1] = np.maximum(out[fy0:fy1, fx0:fx1], alpha[fy0 - y0:fy1 - y0, fx0 - x0:fx1 - x0])
+    return out
 
 
 def plan_frames(events: list[Inserted], wh: tuple[int, int], sprite, alpha, floor: float,
@@ -315,12 +323,14 @@ def plan_frames(events: list[Inserted], wh: tuple[int, int], sprite, alpha, floo
                 m = cv2.getRotationMatrix2D((W / 2, H / 2), float(rng.normal(0, 1.0)), 1.0)
                 m[:, 2] += (dx, dy)
                 plan.shakes[f] = m
-        elif ev.kind == "shadow":
-            size = W * rng.uniform(0.18, 0.3)
-            dark = rng.uniform(0.3, 0.6)
-            pts = _erratic(n, (0.25 * W, 0.75 * W, 0.7 * H, floor * H - 0.05 * H), (0.04 * W, 0.02 * H), rng)
+        elif ev.kind == "shadow":  # a vehicle's shadow, the vehicle out of view, flickering
+            _, alp = scaled(sprite, alpha, int(W * rng.uniform(0.2, 0.3)))
+            alp = cv2.resize(alp, (alp.shape[1], max(2, int(alp.shape[0] * rng.uniform(0.6, 1.0)))))
+            dark = rng.uniform(0.35, 0.6)
+            h = alp.shape[0]
+            pts = _erratic(n, (0.25 * W, 0.75 * W, 0.78 * H - h / 2, floor * H - h / 2), (0.04 * W, 0.015 * H), rng)
             for i, f in enumerate(frames):
-                plan.shadows.setdefault(f, []).append((k, _shadow_mask(W, H, *pts[i], size, rng), dark))
+                plan.shadows.setdefault(f, []).append((k, _shadow_mask(W, H, alp, *pts[i]), dark))
         elif ev.kind == "exposure":
             gain = rng.uniform(1.4, 1.8) if rng.random() < 0.6 else rng.uniform(0.5, 0.7)
             offset = rng.uniform(0, 20) if gain > 1 else 0.0

@@ -12,8 +12,8 @@ length and one inserted event of each kind, in random order:
   the image, moves erratically and vanishes;
 * negatives: ``constvel`` (a car entering and crossing at constant velocity),
   ``occlusion`` (a large vehicle passing close at constant speed), ``shake``
-  (camera jitter over 3-5 frames), ``shadow`` (a dark road-coloured blob
-  flickering on the road), ``exposure`` (brightness ramping over 2-4 frames,
+  (camera jitter over 3-5 frames), ``shadow`` (a vehicle-shaped shadow
+  flickering on the road, no vehicle in view), ``exposure`` (brightness ramping over 2-4 frames,
   with the car ahead in view), ``wiper`` (hood clips: the wiper sweeps).
 
 Per seed it writes the clips, ``labels.csv`` (relevant events) and
@@ -313,8 +313,9 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
     for mode in ct.NORMALIZE_MODES:
         if not any(k[0] == mode for k in agg):
             continue
-        lines += [f"AUC against each negative kind, normalize {mode} (unsmoothed, and smoothed "
-                  f"{best[2]:g} s):", ct.kind_table(agg, records, mode, sorted({0.0, best[2]}), markdown), ""]
+        also = f", and smoothed {best[2]:g} s" if best[2] else ""
+        lines += [f"AUC against each negative kind, normalize {mode} (unsmoothed{also}):",
+                  ct.kind_table(agg, records, mode, sorted({0.0, best[2]}), markdown), ""]
     lines += ["pooled AUC / worst-kind AUC per normalisation and smoothing window:",
               ct.mode_table(agg, records, markdown=markdown), ""]
     names = ct.names_of(records)

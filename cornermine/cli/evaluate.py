@@ -69,7 +69,8 @@ def evaluate_cli(
     normalize: NormalizeMode = typer.Option(
         NormalizeMode(field_default(_V, "normalize")), "--normalize",
         help="Min-max over the whole corpus (the paper's offline mode) or per video; robust: "
-             "per-video median/MAD standardisation, then min-max; quantile / video-quantile: "
+             "per-video median/MAD standardisation, then min-max; robust-causal: the same "
+             "with the median/MAD of the 750 frames before each frame; quantile / video-quantile: "
              "the --clip percentile maps to 1."),
     clip: float = typer.Option(field_default(_V, "clip"), "--clip", metavar="Q",
                                help="Percentile that the quantile modes map to 1."),

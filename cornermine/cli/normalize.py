@@ -23,7 +23,9 @@ def normalize_cli(
         None, "--normalize", help="Min-max over the whole corpus (the paper's offline mode) or "
                                   "within each video; robust: each video standardised by its "
                                   "median and MAD, then min-max over the corpus (ranks mixed "
-                                  "archives by surprise, not by scene); quantile / video-quantile: "
+                                  "archives by surprise, not by scene); robust-causal: the same with the "
+                                  "median and MAD of the 750 frames before each frame (online-safe); "
+                                  "quantile / video-quantile: "
                                   "the --clip percentile maps to 1, clipped above; default: the "
                                   "corpus' last setting, else corpus"),
     clip: Optional[float] = typer.Option(
