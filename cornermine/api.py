@@ -317,21 +317,21 @@ def _log_end(out: Path, s: ScanSummary, status: str) -> None:
 
 
 def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
-              smooth: float | None = None, mode: str | None = None, clip: float | None = None
-              ) -> dict:
+              smooth: float | None = None, mode: str | None = None, clip: float | None = None,
+              source: str | None = None) -> dict:
     """Rebuild ``out/corpus.parquet`` from stored eps' without running any model.
 
     Holds the lock on ``out`` (``wait`` seconds at most); ``force`` rebuilds even
     when no table changed. ``smooth`` (seconds), ``mode`` (``"corpus"``,
     ``"video"``, ``"quantile"``, ``"video-quantile"``) and ``clip`` (the
-    percentile the quantile modes map to 1) override the corpus' settings;
-    None keeps them.
+    percentile the quantile modes map to 1) and ``source`` (the stored column eps
+    normalises) override the corpus' settings; None keeps them.
     """
     out = check_out_folder(out)
     if mode is not None:
         check_mode(mode)
     with OutLock(out, wait, command="cornermine normalize"):
-        return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip)
+        return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip, source=source)
 
 
 def check_out_folder(out: str | Path) -> Path:

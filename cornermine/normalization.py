@@ -57,6 +57,11 @@ NORMALIZE_MODES = ("corpus", "video", "quantile", "video-quantile", "robust", "r
 ROBUST_MODES = ("robust", "robust-causal")  # standardised per video, then min-max over the corpus
 QUANTILE_MODES = ("quantile", "video-quantile")
 DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
+PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
+# Defaults chosen from bench/synthetic_corner_cases.py (README, "Defaults"), named in every
+# report where they are not the paper's (:func:`not_the_papers`).
+DEFAULT_SOURCE = PAPER_SOURCE  # the stored column that eps and eps_smooth normalise
+DEFAULT_NORMALIZE = "corpus"
 
 CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
     pa.field("patch_eps", pa.list_(pa.float32()))
@@ -148,27 +153,48 @@ def _np(col: pa.ChunkedArray) -> np.ndarray:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
 
 
+class SourceMissing(Exception):
+    """A table scanned before its ``eps_source`` column existed (internal: the corpus
+    then falls back to the paper's eps')."""
+
+
+def check_source(source: str) -> str:
+    """``source`` if it is a stored per-frame score column; else a UsageError listing them."""
+    from .store import FLOAT_SCORE_COLUMNS
+
+    allowed = [c for c in FLOAT_SCORE_COLUMNS if c.startswith("eps_prime") or c in ("mse", "mse_blur",
+                                                                                    "sse_rel", "sse_rel_blur")]
+    if source not in allowed:
+        raise UsageError(f"--eps-source must be one of {', '.join(allowed)}, got {source!r}")
+    return source
+
+
 def _nan_range(v: np.ndarray) -> tuple[float, float]:
     return (float(np.nanmin(v)), float(np.nanmax(v))) if np.isfinite(v).any() else (np.nan, np.nan)
 
 
-def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False) -> Extremes:
+def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False,
+                   source: str = PAPER_SOURCE) -> Extremes:
     """Extremes of one video table; with ``smooth`` > 0 s also of its smoothed eps'.
 
     With ``robust`` the frame extremes are those of eps' standardised by the
     video's own median and robust sigma (:func:`score.robust_center_scale`);
     ``robust="robust-causal"`` standardises each frame by the frames before it
     (:func:`score.causal_robust_standardize`). Patch extremes stay those of the
-    raw patch eps'.
+    raw patch eps'. ``source``: the stored frame column that eps normalises.
     """
-    cols = ["eps_prime", "patch_eps_prime"] + (["time_s"] if smooth > 0 else [])
+    if source not in pq.read_schema(path).names:
+        raise SourceMissing(path)
+    cols = list(dict.fromkeys(["eps_prime", source, "patch_eps_prime"])) + (["time_s"] if smooth > 0 else [])
     t = pq.read_table(path, columns=cols)
     plo, phi = _minmax(pc.list_flatten(t["patch_eps_prime"]))
     n = t.num_rows - t["eps_prime"].null_count
-    raw = _np(t["eps_prime"])
+    if t[source].null_count > t["eps_prime"].null_count:
+        raise SourceMissing(path)
+    raw = _np(t[source])
     smoothed = smooth_eps_prime(raw, _np(t["time_s"]), smooth) if smooth > 0 else None
     if not robust:
-        lo, hi = _minmax(t["eps_prime"])
+        lo, hi = _minmax(t[source])
         slo, shi = _nan_range(smoothed) if smoothed is not None else (np.nan, np.nan)
         return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
     if robust == "robust-causal":
@@ -193,14 +219,15 @@ def fold_extremes(parts: list[Extremes]) -> Extremes:
                     sum(e.n_frames for e in parts), slo, shi)
 
 
-def column_chunks(tables: list[Path], column: str, smooth: float = 0.0):
+def column_chunks(tables: list[Path], column: str, smooth: float = 0.0, source: str = PAPER_SOURCE):
     """One pass over a float column of every table, as ``score.kth_values`` wants it:
-    ``eps_prime``, ``patch_eps_prime`` (flattened) or ``eps_smooth`` (computed)."""
+    a score column, ``patch_eps_prime`` (flattened) or ``eps_smooth`` (computed from
+    ``source``)."""
     def chunks():
         for p in tables:
             if column == "eps_smooth":
-                t = pq.read_table(p, columns=["eps_prime", "time_s"])
-                yield smooth_eps_prime(_np(t["eps_prime"]), _np(t["time_s"]), smooth)
+                t = pq.read_table(p, columns=[source, "time_s"])
+                yield smooth_eps_prime(_np(t[source]), _np(t["time_s"]), smooth)
             elif column == "patch_eps_prime":
                 yield _np(pc.list_flatten(pq.read_table(p, columns=[column])[column]))
             else:
@@ -208,13 +235,14 @@ def column_chunks(tables: list[Path], column: str, smooth: float = 0.0):
     return chunks
 
 
-def quantile_extremes(tables: list[Path], ext: Extremes, clip: float, smooth: float) -> Extremes:
+def quantile_extremes(tables: list[Path], ext: Extremes, clip: float, smooth: float,
+                      source: str = PAPER_SOURCE) -> Extremes:
     """``ext`` with each upper end replaced by the ``clip``-th percentile over ``tables``."""
     def pct(column: str) -> float:
-        return streaming_percentile(column_chunks(tables, column, smooth), clip)
+        return streaming_percentile(column_chunks(tables, column, smooth, source), clip)
 
     return dataclasses.replace(
-        ext, hi=pct("eps_prime"), patch_hi=pct("patch_eps_prime"),
+        ext, hi=pct(source), patch_hi=pct("patch_eps_prime"),
         smooth_hi=pct("eps_smooth") if smooth > 0 else ext.smooth_hi)
 
 
@@ -224,14 +252,16 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
 
 
 def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: bool = False,
-                    own: Extremes | None = None, causal: bool = False) -> pa.Table:
+                    own: Extremes | None = None, causal: bool = False,
+                    source: str = PAPER_SOURCE) -> pa.Table:
     """Append ``eps`` and ``patch_eps`` (and ``eps_smooth`` when ``smooth`` > 0 s) to one
     video table, min-max normalised by ``ext``; with ``clip`` values above ``ext``'s
     upper ends (the percentiles of the quantile modes) become 1. With ``own`` (the
     video's robust :class:`Extremes`), eps' is first standardised by the video's
-    median and robust sigma; with ``causal``, by those of the frames before each frame."""
+    median and robust sigma; with ``causal``, by those of the frames before each frame.
+    ``source``: the stored frame column that eps and eps_smooth normalise."""
     scale = quantile_normalize if clip else minmax_normalize
-    eps_prime = _np(table["eps_prime"])
+    eps_prime = _np(table[source])
     level = eps_prime if own is None else robust_standardize(eps_prime, own.center, own.scale)
     if causal:
         level = causal_robust_standardize(eps_prime)
@@ -264,7 +294,7 @@ def resolve_settings(tables: list[Path], current: dict, smooth: float | None,
     quantile modes (default :data:`DEFAULT_CLIP`).
     """
     if normalize is None:
-        normalize = current.get("normalize") or "corpus"
+        normalize = current.get("normalize") or DEFAULT_NORMALIZE
     check_mode(normalize)
     if normalize in QUANTILE_MODES:
         clip = float(clip if clip is not None else current.get("clip") or DEFAULT_CLIP)
@@ -286,6 +316,20 @@ def normalize_name(mode: str | None, clip: float | None = None) -> str:
     if mode in QUANTILE_MODES:
         return f"{mode} ({float(clip if clip is not None else DEFAULT_CLIP):g}th percentile)"
     return mode
+
+
+def not_the_papers(source: str | None, normalize: str | None, smooth: float = 0.0,
+                   clip: float | None = None) -> list[str]:
+    """How a ranking differs from the paper's (eps' of eq. 6, min-max over the corpus,
+    no smoothing), one phrase each; empty when it is the paper's."""
+    out = []
+    if (source or PAPER_SOURCE) != PAPER_SOURCE:
+        out.append(f"eps from {source} (the paper: eps_prime)")
+    if (normalize or "corpus") != "corpus":
+        out.append(f"normalize {normalize_name(normalize, clip)} (the paper: corpus min-max)")
+    if smooth and smooth > 0:
+        out.append(f"causal moving average over {smooth:g} s (the paper: none)")
+    return out
 
 
 def check_mode(mode: str) -> str:
@@ -375,7 +419,8 @@ def inventory(out: Path, records: dict[str, dict] | None = None) -> dict[str, di
 
 
 def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool | str = False,
-                known: dict[str, dict] | None = None) -> tuple[list[dict], list[Extremes], list[dict]]:
+                known: dict[str, dict] | None = None, source: str = PAPER_SOURCE
+                ) -> tuple[list[dict], list[Extremes], list[dict]]:
     """(metadata subset, extremes, cache records) of every video table.
 
     Committed tables are immutable (a rescan replaces the file), so a table
@@ -386,7 +431,8 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool |
     # Cached extremes hold for the same smoothing and the same kind (raw, robust, causal).
     robust = "robust" if robust is True else (robust or "")
     cached = current.get("normalize")
-    same_kind = current.get("smooth") == smooth and (cached if cached in ROBUST_MODES else "") == robust
+    same_kind = (current.get("smooth") == smooth and (cached if cached in ROBUST_MODES else "") == robust
+                 and (current.get("eps_source") or PAPER_SOURCE) == source)
     width = len(dataclasses.fields(Extremes))
     metas, per, records = [], [], []
     for p in tables:
@@ -397,7 +443,7 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool |
         if c and same_kind and c["stat"] == stat and len(c["extremes"]) == width:
             ext = Extremes(*c["extremes"])
         else:
-            ext = table_extremes(p, smooth, robust)
+            ext = table_extremes(p, smooth, robust, source)
         metas.append(meta)
         per.append(ext)
         records.append({"table": p.name, "stat": stat, "meta": meta,
@@ -424,7 +470,7 @@ def corpus_meta(out: Path) -> dict:
 
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                  normalize: str | None = None, clip: float | None = None,
-                 known: dict[str, dict] | None = None) -> dict:
+                 known: dict[str, dict] | None = None, source: str | None = None) -> dict:
     """Rebuild ``OUT/corpus.parquet`` from the stored per-video tables.
 
     ``normalize``: ``"corpus"`` (min-max over every scored frame, the paper's
@@ -434,7 +480,11 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     corpus), or ``"robust-causal"`` (the same with the statistics of the frames
     before each frame); ``known``: table records from :func:`inventory` of the same run, so
     footers already checked are not read again; ``smooth``: seconds
-    of causal moving average of eps' for the ``eps_smooth`` column (0 = none).
+    of causal moving average of eps' for the ``eps_smooth`` column (0 = none);
+    ``source``: the stored frame column that eps and eps_smooth normalise (default:
+    the corpus' last one, else :data:`DEFAULT_SOURCE`; when a table was scanned before
+    that column existed, the whole corpus falls back to the paper's eps', with a
+    warning, and the metadata's ``eps_source`` says so).
     None keeps the setting described in :func:`resolve_settings`.
 
     Returns the corpus metadata (also stored in the file): the extremes,
@@ -448,20 +498,28 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     tables = video_tables(out)
     current = _current_meta(out)
     smooth, mode, clip = resolve_settings(tables, current, smooth, normalize, clip)
+    source = check_source(source or current.get("eps_source_asked") or DEFAULT_SOURCE)
     schema = corpus_schema(smooth)
-    digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}")
+    digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}:{source}")
     if not force and current.get("inputs_digest") == digest:
         return current
-    metas, per, cache = table_facts(tables, current, smooth, robust=mode if mode in ROBUST_MODES else False,
-                                    known=known)
+    asked = source
+    robust = mode if mode in ROBUST_MODES else False
+    try:
+        metas, per, cache = table_facts(tables, current, smooth, robust=robust, known=known, source=source)
+    except SourceMissing as e:
+        log.warning("%s was scanned before column %s existed; eps is normalised from the paper's "
+                    "eps_prime for the whole corpus until it is rescanned", e.args[0].name, source)
+        source = PAPER_SOURCE
+        metas, per, cache = table_facts(tables, current, smooth, robust=robust, known=known, source=source)
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     ext = fold_extremes(per)
     scale_ext, scale_per = ext, per
     if mode == "quantile":
-        scale_ext = quantile_extremes(tables, ext, clip, smooth)
+        scale_ext = quantile_extremes(tables, ext, clip, smooth, source)
     elif mode == "video-quantile":
-        scale_per = [quantile_extremes([t], e, clip, smooth) for t, e in zip(tables, per)]
+        scale_per = [quantile_extremes([t], e, clip, smooth, source) for t, e in zip(tables, per)]
     first = read_meta(tables[0]) if tables else None
     order = sorted(range(len(tables)), key=lambda i: metas[i]["rel_path"])
     videos = []
@@ -476,6 +534,7 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
         videos.append(v)
     meta = {
         "cornermine_version": __version__, "normalize": mode, "clip": clip, "smooth": smooth,
+        "eps_source": source, "eps_source_asked": asked,
         "config_hash": chash,
         "config": first["config"] if first else None,
         "patch_grid": first["patch_grid"] if first else None,
@@ -494,7 +553,7 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
             yield normalize_table(t, scale_per[i] if by_video else scale_ext, smooth,
                                   clip=mode in QUANTILE_MODES,
                                   own=per[i] if mode == "robust" else None,
-                                  causal=mode == "robust-causal")
+                                  causal=mode == "robust-causal", source=source)
 
     write_batches_atomic(with_meta(schema, meta), batches(), out / CORPUS_FILE)
     return meta

@@ -30,7 +30,9 @@ def format_report(r: EvalReport) -> str:
     at = r.at_target_far
     lines = [
         f"labels: {r.labels['path']} ({r.labels['form']}, {r.labels['rows']} rows)",
-        f"score: {r.score}{smooth}; normalize: {r.normalize}",
+        f"score: {r.score} from {r.eps_source}{smooth}; normalize: {r.normalize}",
+        "not the paper's method: " + "; ".join(r.not_the_papers) if r.not_the_papers
+        else "the paper's method (eps' of eq. 6, corpus min-max, no smoothing)",
         f"frames: {r.n_frames} evaluated in {r.n_videos} video(s): {r.n_positive} positive, "
         f"{r.n_negative} negative; {r.n_excluded_null} without a score excluded",
         f"  ROC AUC            {_f(r.auc)}",
@@ -90,6 +92,10 @@ def evaluate_cli(
                                 help="Also score by each ingredient of eps."),
     only_labelled: bool = typer.Option(field_default(_V, "only_labelled"), "--only-labelled",
                                        help="Evaluate only videos the labels name (default: all are)."),
+    eps_source: Optional[str] = typer.Option(
+        field_default(_V, "eps_source"), "--eps-source", metavar="COLUMN",
+        help="Stored score column the main score normalises (eps_prime is the paper's); "
+             "default: the corpus' eps source"),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
     plot: Optional[Path] = typer.Option(None, metavar="DIR",
                                         help="Write roc.png and score timelines into this folder."),
@@ -102,7 +108,8 @@ def evaluate_cli(
     cfg = EvalConfig(unit=unit.value if unit else None, normalize=normalize.value, clip=clip,
                      smooth=smooth,
                      theta=theta, target_far=target_far, top=top, min_gap=min_gap,
-                     per_video_max=per_video_max, ablate=ablate, only_labelled=only_labelled)
+                     per_video_max=per_video_max, ablate=ablate, only_labelled=only_labelled,
+                     eps_source=eps_source)
     set_quiet(quiet)
     report = evaluate(out, labels, cfg, plot_dir=plot, progress=show_progress(quiet))
     if as_json:  # kept as the indented document it always was

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from ..api import normalize as api_normalize
-from ..normalization import DEFAULT_CLIP
+from ..normalization import DEFAULT_CLIP, DEFAULT_SOURCE, not_the_papers
 from .common import NormalizeMode, emit_summary, handle_errors
 
 
@@ -31,6 +31,10 @@ def normalize_cli(
     clip: Optional[float] = typer.Option(
         None, "--clip", metavar="Q", help="Percentile Q (0-100] that the quantile modes map to "
                                           f"1; default: {DEFAULT_CLIP:g}"),
+    eps_source: Optional[str] = typer.Option(
+        None, "--eps-source", metavar="COLUMN",
+        help=f"Stored score column that eps and eps_smooth normalise (eps_prime is the paper's); "
+             f"default: the corpus' last setting, else {DEFAULT_SOURCE}"),
     wait: bool = typer.Option(False, "--wait", help="If a scan holds OUT, wait for it instead of "
                                                     "exiting with code 4."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors."),
@@ -40,7 +44,7 @@ def normalize_cli(
     Example: cornermine normalize /data/cm --smooth 0.5 --normalize quantile --clip 99
     """
     meta = api_normalize(out, wait=float("inf") if wait else 0.0, force=True, smooth=smooth,
-                         mode=normalize.value if normalize else None, clip=clip)
+                         mode=normalize.value if normalize else None, clip=clip, source=eps_source)
     extra = f"; eps_smooth over {meta['smooth']:g} s" if meta.get("smooth") else ""
     if meta.get("clip") is not None:
         extra += f"; {meta['clip']:g}th percentile -> 1"
@@ -49,6 +53,9 @@ def normalize_cli(
     text = (f"normalised {meta['n_videos']} video(s), {meta['n_frames']} frames "
             f"({meta['n_scored_frames']} scored) per {meta['normalize']}; eps' range "
             f"[{meta['eps_prime_min']:.4g}, {meta['eps_prime_max']:.4g}]{extra} "
-            f"-> {Path(out) / 'corpus.parquet'}")
+            f"-> {Path(out) / 'corpus.parquet'}; eps from {meta['eps_source']}")
+    unlike = not_the_papers(meta["eps_source"], meta["normalize"], meta.get("smooth") or 0.0, meta.get("clip"))
+    if unlike:
+        text += "\nnot the paper's method: " + "; ".join(unlike)
     data = {"out": str(out), **{k: v for k, v in meta.items() if k != "videos"}}
     emit_summary("normalize_summary", text, data, quiet=quiet)

@@ -31,7 +31,8 @@ from ..errors import StoreError, UsageError
 from ..events import Selection, select, video_events
 from .labels import Labels, load_labels, video_truth, videos_from_meta
 from ..normalization import (
-    DEFAULT_CLIP, QUANTILE_MODES, check_mode, corpus_meta, normalize_name, smooth_eps_prime,
+    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SOURCE, QUANTILE_MODES, check_mode, check_source, corpus_meta,
+    normalize_name, not_the_papers, smooth_eps_prime,
 )
 from ..progress import Progress
 from ..score import (
@@ -179,10 +180,11 @@ def _finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, floa
 @dataclass(frozen=True)
 class EvalConfig:
     """How to evaluate. ``smooth`` and ``min_gap`` in seconds; ``theta`` and
-    ``target_far`` on the normalised score in [0, 1]."""
+    ``target_far`` on the normalised score in [0, 1]. ``eps_source``: the stored column
+    the main score normalises (None: the corpus' ``eps_source``, else the default)."""
 
     unit: str | None = None
-    normalize: str = "corpus"
+    normalize: str = DEFAULT_NORMALIZE
     clip: float = DEFAULT_CLIP
     smooth: float = 0.0
     theta: float | None = None
@@ -192,9 +194,12 @@ class EvalConfig:
     per_video_max: int | None = None
     ablate: bool = False
     only_labelled: bool = False
+    eps_source: str | None = None
 
     def __post_init__(self) -> None:
         check_mode(self.normalize)
+        if self.eps_source is not None:
+            check_source(self.eps_source)
         if not (0.0 < self.clip <= 100.0):
             raise UsageError(f"--clip must be a percentile in (0, 100], got {self.clip:g}")
         if not (math.isfinite(self.smooth) and self.smooth >= 0):
@@ -249,6 +254,8 @@ class EvalReport:
     event_precision: float | None
     ablation: list[ScoreRow] = field(default_factory=list)
     plots: list[str] = field(default_factory=list)
+    eps_source: str = DEFAULT_SOURCE
+    not_the_papers: list[str] = field(default_factory=list)  # main-score settings unlike the paper's
 
     def to_dict(self) -> dict:
         return _json_safe(asdict(self))
@@ -330,9 +337,11 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
         raw = smooth_by_video(df, column, smooth) if smooth > 0 else df[column].to_numpy(np.float64)
         return Scored(name, column, smooth, minmax_by_video(raw, video, cfg.normalize, cfg.clip))
 
-    paper = dict((c, n) for n, c in ABLATIONS)["eps_prime"]
-    main_name = paper if cfg.smooth == 0 else f"full eps, smoothed {cfg.smooth:g} s"
-    main = make(main_name, "eps_prime", cfg.smooth)
+    names = dict((c, n) for n, c in ABLATIONS)
+    source = main_source(df, cfg, meta)
+    short = "full eps" if source == "eps_prime" else names[source]
+    main_name = names[source] if cfg.smooth == 0 else f"{short}, smoothed {cfg.smooth:g} s"
+    main = make(main_name, source, cfg.smooth)
     if not cfg.ablate:
         return [main]
     scored = np.isfinite(df["eps_prime"].to_numpy(np.float64))
@@ -343,10 +352,23 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
                         "older cornermine (rescan them to add it)", n, c)
             continue
         ablations.append((n, c))
-    rows = [main if (c == "eps_prime" and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ablations]
+    rows = [main if (c == source and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ablations]
     s = cfg.smooth or float(meta.get("smooth") or 0.0) or ABLATE_SMOOTH_S
-    rows.append(main if s == cfg.smooth else make(f"full eps, smoothed {s:g} s", "eps_prime", s))
+    rows.append(main if (s == cfg.smooth and source == "eps_prime")
+                else make(f"full eps, smoothed {s:g} s", "eps_prime", s))
     return [main] + rows
+
+
+def main_source(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> str:
+    """The stored column the main score normalises: ``cfg.eps_source``, else the corpus',
+    else the default; the paper's eps' when older tables lack it (with a warning)."""
+    source = cfg.eps_source or meta.get("eps_source") or DEFAULT_SOURCE
+    if source not in df or not np.isfinite(df[source].to_numpy(np.float64)[
+            np.isfinite(df["eps_prime"].to_numpy(np.float64))]).all():
+        log.warning("column %s is missing for videos scanned by an older cornermine; the main "
+                    "score is the paper's eps_prime until they are rescanned", source)
+        return "eps_prime"
+    return source
 
 
 def _row_metrics(r: Scored, y: np.ndarray, keep: np.ndarray, cfg: EvalConfig, df: pd.DataFrame,
@@ -411,6 +433,7 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
     report = EvalReport(
         out=str(out), labels={"path": str(labels_path), "form": labels.form, "rows": len(labels.table)},
         normalize=normalize_name(cfg.normalize, cfg.clip), score=score_name, smooth_s=cfg.smooth,
+        eps_source=main.column, not_the_papers=not_the_papers(main.column, cfg.normalize, cfg.smooth, cfg.clip),
         n_videos=int(df["video_id"][in_scope].nunique()), n_frames=int(keep.sum()),
         n_positive=int(t.sum()), n_negative=int((~t).sum()), n_excluded_null=int((in_scope & ~keep).sum()),
         auc=roc_auc(s, t), ap=average_precision(s, t), theta=cfg.theta, far=far, frr=frr,

@@ -17,6 +17,7 @@ import urllib.parse
 from pathlib import Path
 
 from .review import REVIEW_CSS, REVIEW_JS, events_json, toolbar, verdict_controls
+from ..normalization import not_the_papers
 
 CSS = """
 :root { --ink:#1d2330; --mute:#667085; --line:#e4e7ec; --bg:#f6f7f9; --card:#fff;
@@ -74,7 +75,9 @@ def normalization_label(meta: dict) -> str:
     words = {"corpus": "min-max over the corpus", "video": "min-max within each video",
              "quantile": "corpus-wide, {q:g}th percentile -> 1, clipped above",
              "video-quantile": "per video, {q:g}th percentile -> 1, clipped above"}
-    return words.get(mode, mode).format(q=float(meta.get("clip") or 0.0))
+    label = words.get(mode, mode).format(q=float(meta.get("clip") or 0.0))
+    unlike = not_the_papers(meta.get("eps_source"), mode, 0.0, meta.get("clip"))
+    return label + (f" (not the paper's method: {'; '.join(unlike)})" if unlike else "")
 
 
 def _stat(value, label: str) -> str:

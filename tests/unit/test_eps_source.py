@@ -1,0 +1,69 @@
+"""eps normalised from another stored column (--eps-source), and how reports name
+settings that are not the paper's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from cornermine.errors import UsageError
+from cornermine.normalization import PAPER_SOURCE, build_corpus, not_the_papers
+from cornermine.store import video_tables
+
+from .test_smooth import _table
+
+
+def _set_column(out, name, column, values, drop=False):
+    """Rewrite the table of video ``name`` with ``column`` replaced (or dropped)."""
+    for p in video_tables(out):
+        t = pq.read_table(p)
+        if t["path"][0].as_py() != f"/v/{name}.mp4":
+            continue
+        i = t.schema.get_field_index(column)
+        if drop:
+            t = t.remove_column(i)
+        else:
+            arr = pa.array(np.asarray(values, float), mask=np.isnan(values))
+            t = t.set_column(i, t.schema.field(i), arr)
+        pq.write_table(t, p)
+
+
+def test_eps_from_another_column(tmp_path):
+    _table(tmp_path, "a", [np.nan, 1.0, 2.0, 3.0])
+    _set_column(tmp_path, "a", "eps_prime_exposure", [np.nan, 4.0, 0.0, 2.0])
+    meta = build_corpus(tmp_path, source="eps_prime_exposure")
+    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    # min 0, max 4 -> 1, 0, 0.5; eps_prime itself stays as stored
+    np.testing.assert_allclose(corpus["eps"], [np.nan, 1.0, 0.0, 0.5])
+    np.testing.assert_allclose(corpus["eps_prime"], [np.nan, 1.0, 2.0, 3.0])
+    assert meta["eps_source"] == "eps_prime_exposure"
+    # a later build without --eps-source keeps it; the paper's is one flag away
+    assert build_corpus(tmp_path, force=True)["eps_source"] == "eps_prime_exposure"
+    meta = build_corpus(tmp_path, source=PAPER_SOURCE)
+    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    np.testing.assert_allclose(corpus["eps"], [np.nan, 0.0, 0.5, 1.0])
+    with pytest.raises(UsageError):
+        build_corpus(tmp_path, source="rel_frac")
+
+
+def test_table_without_the_column_falls_back_to_the_paper(tmp_path, caplog):
+    _table(tmp_path, "a", [np.nan, 1.0, 3.0])
+    _table(tmp_path, "b", [np.nan, 2.0, 5.0])
+    _set_column(tmp_path, "b", "eps_prime_exposure", None, drop=True)  # scanned before it existed
+    meta = build_corpus(tmp_path, source="eps_prime_exposure")
+    assert meta["eps_source"] == PAPER_SOURCE and meta["eps_source_asked"] == "eps_prime_exposure"
+    assert "scanned before column eps_prime_exposure existed" in caplog.text
+    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    np.testing.assert_allclose(np.sort(corpus["eps"].dropna()), [0.0, 0.25, 0.5, 1.0])
+
+
+def test_not_the_papers_names_each_difference():
+    assert not_the_papers("eps_prime", "corpus", 0.0) == []
+    assert not_the_papers(None, None) == []
+    assert not_the_papers("eps_prime_combined", "robust", 0.25) == [
+        "eps from eps_prime_combined (the paper: eps_prime)",
+        "normalize robust (the paper: corpus min-max)",
+        "causal moving average over 0.25 s (the paper: none)"]
+    assert not_the_papers("eps_prime", "quantile", clip=95)[0].startswith("normalize quantile (95th")
