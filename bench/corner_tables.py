@@ -19,7 +19,7 @@ from cornermine.evaluation import detection as _ev
 
 ABLATIONS = _ev.ABLATIONS
 NORMALIZE_MODES = ("corpus", "video", "robust")
-SMOOTH_WINDOWS = (0.0, 0.12, 0.25, 0.5, 1.0)  # seconds of causal moving average
+SMOOTH_WINDOWS = (0.0, 0.08, 0.12, 0.25, 0.5, 1.0)  # seconds of causal moving average (2, 3, 6, 13, 25 frames at 25 fps)
 PAPER_COLUMN = "eps_prime"
 BASELINE_COLUMN = "mse"
 
@@ -97,12 +97,18 @@ def worst_kind(agg: dict, mode: str, column: str, smooth_s: float, kinds: list[s
     return min(vals) if vals else (math.nan, "")
 
 
-def best_setting(agg: dict, kinds: list[str], modes=NORMALIZE_MODES) -> tuple[str, str, float]:
-    """(normalize, column, smooth_s) with the highest worst-kind mean AUC; ties go to
-    the higher pooled AUC."""
-    keys = {(m, c, s) for (m, c, s, _) in agg if m in modes}
-    return max(keys, key=lambda k: (round(worst_kind(agg, *k, kinds)[0], 3),
-                                    agg.get((*k, "all"), (math.nan,))[0]))
+def kinds_mean(agg: dict, mode: str, column: str, smooth_s: float, kinds: list[str]) -> float:
+    """Mean over the negative kinds of the mean AUC over seeds: every failure mode weighs
+    the same, however many frames it has."""
+    vals = [agg[(mode, column, smooth_s, k)][0] for k in kinds if (mode, column, smooth_s, k) in agg]
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def best_setting(agg: dict, kinds: list[str], modes=NORMALIZE_MODES, columns=None) -> tuple[str, str, float]:
+    """(normalize, column, smooth_s) with the highest mean over negative kinds (ties: the
+    higher worst kind). ``columns`` restricts the scores considered."""
+    keys = {(m, c, s) for (m, c, s, _) in agg if m in modes and (columns is None or c in columns)}
+    return max(keys, key=lambda k: (round(kinds_mean(agg, *k, kinds), 3), worst_kind(agg, *k, kinds)[0]))
 
 
 def _cell(a) -> str:
@@ -114,7 +120,7 @@ def kind_table(agg: dict, records: list[dict], mode: str, windows=(0.0,), markdo
     against each negative kind, all negatives pooled, and the worst kind."""
     kinds = negative_kinds(records)
     names = names_of(records)
-    head = ["score"] + [f"vs {k}" for k in kinds] + ["vs all", "worst"]
+    head = ["score"] + [f"vs {k}" for k in kinds] + ["vs all", "kinds mean", "worst"]
     rows = []
     for col, name in names.items():
         for s in windows:
@@ -122,24 +128,25 @@ def kind_table(agg: dict, records: list[dict], mode: str, windows=(0.0,), markdo
                 continue
             w, wk = worst_kind(agg, mode, col, s, kinds)
             rows.append([score_label(name, s)] + [_cell(agg.get((mode, col, s, k))) for k in kinds]
-                        + [_cell(agg.get((mode, col, s, "all"))), f"{w:.3f} ({wk})"])
+                        + [_cell(agg.get((mode, col, s, "all"))), f"{kinds_mean(agg, mode, col, s, kinds):.3f}",
+                           f"{w:.3f} ({wk})"])
     return _render(head, rows, markdown)
 
 
 def mode_table(agg: dict, records: list[dict], windows=SMOOTH_WINDOWS, markdown: bool = False) -> str:
-    """Per score and window: pooled AUC and worst-kind AUC (means over seeds) under each
-    normalisation mode, and the pooled AUC within the real and the synthetic clips."""
+    """Per score and window: pooled AUC, mean over kinds and worst kind (means over seeds)
+    under each normalisation mode, and the pooled AUC within the real and the synthetic clips."""
     kinds = negative_kinds(records)
     modes = [m for m in NORMALIZE_MODES if any(k[0] == m for k in agg)]
     groups = sorted({r["negative"] for r in records if r["negative"].startswith("all@")})
-    head = ["score"] + [f"{m}: all / worst" for m in modes] + [f"{modes[0]} {g[4:]}" for g in groups]
+    head = ["score"] + [f"{m}: all / kinds / worst" for m in modes] + [f"{modes[0]} {g[4:]}" for g in groups]
     rows = []
     for col, name in names_of(records).items():
         for s in windows:
             if (modes[0], col, s, "all") not in agg:
                 continue
-            cells = [f"{agg[(m, col, s, 'all')][0]:.3f} / {worst_kind(agg, m, col, s, kinds)[0]:.3f}"
-                     for m in modes]
+            cells = [f"{agg[(m, col, s, 'all')][0]:.3f} / {kinds_mean(agg, m, col, s, kinds):.3f} / "
+                     f"{worst_kind(agg, m, col, s, kinds)[0]:.3f}" for m in modes]
             cells += [f"{agg[(modes[0], col, s, g)][0]:.3f}" if (modes[0], col, s, g) in agg else "n/a"
                       for g in groups]
             rows.append([score_label(name, s)] + cells)

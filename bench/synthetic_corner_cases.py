@@ -319,13 +319,23 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
     lines += ["pooled AUC / worst-kind AUC per normalisation and smoothing window:",
               ct.mode_table(agg, records, markdown=markdown), ""]
     names = ct.names_of(records)
-    w, wk = ct.worst_kind(agg, *best, kinds)
-    lines.append(f"best worst-kind AUC: {ct.score_label(names[best[1]], best[2])}, normalize "
-                 f"{best[0]}: {w:.3f} (against {wk}); vs D_MSE: "
-                 + ", ".join(ct.margin_lines(agg, records, *best)))
-    paper = ("corpus", ct.PAPER_COLUMN, 0.0)
-    lines.append("paper's eps (corpus min-max, unsmoothed) vs D_MSE: "
-                 + ", ".join(ct.margin_lines(agg, records, *paper)))
+
+    def verdict(label: str, setting: tuple) -> str:
+        w, wk = ct.worst_kind(agg, *setting, kinds)
+        return (f"{label}: {ct.score_label(names[setting[1]], setting[2])}, normalize {setting[0]}: "
+                f"mean over kinds {ct.kinds_mean(agg, *setting, kinds):.3f}, worst {w:.3f} ({wk}); "
+                "minus D_MSE (unsmoothed, same normalisation): " + ", ".join(ct.margin_lines(agg, records, *setting)))
+
+    lines.append(verdict("best mean over negative kinds", best))
+    lines.append(verdict("the paper's method", ("corpus", ct.PAPER_COLUMN, 0.0)))
+    try:
+        from cornermine.normalization import DEFAULT_NORMALIZE, DEFAULT_SOURCE
+        from cornermine.config import ScanConfig
+        default = (DEFAULT_NORMALIZE, DEFAULT_SOURCE, float(ScanConfig().smooth))
+        if default in {(m, c, s) for (m, c, s, _) in agg}:
+            lines.append(verdict("cornermine's defaults", default))
+    except ImportError:  # pragma: no cover - an older cornermine
+        pass
     checks = [c for r in results for c in r.object_check]
     if checks:
         lines.append("segmenter on the inserted objects (mean fraction called relevant): " + ", ".join(
@@ -354,6 +364,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seg-size", default="512x256", help="segmentation input size WxH")
     ap.add_argument("--runtime", default="auto", help="segmenter runtime (auto | torch | openvino ...)")
     ap.add_argument("--drawn", action="store_true", help="insert the drawn car instead of the cut-out")
+    ap.add_argument("--windows", default=",".join(f"{w:g}" for w in ct.SMOOTH_WINDOWS),
+                    help="smoothing windows in seconds, comma-separated (0 = unsmoothed)")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     args = ap.parse_args(argv)
     videos = sorted(args.videos.glob("*")) if args.videos.is_dir() else [args.videos]
@@ -369,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
             cameras=cs.CAMERAS[:args.cameras], real_clips_per_video=args.clips_per_video,
             synth_size=parse_size(args.synth_size), size=parse_size(args.size),
             seg_size=parse_size(args.seg_size), cutout=None if args.drawn else DEFAULT_CUTOUT,
-            runtime=args.runtime))
+            runtime=args.runtime, windows=tuple(float(w) for w in args.windows.split(","))))
         print(f"seed {seed}: {results[-1].seconds['total']:.0f} s", file=sys.stderr, flush=True)
     text = format_results(results, args.markdown)
     (work / "tables.txt").write_text(text + "\n")

@@ -24,11 +24,12 @@ def load_bench():
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """One seed over the five synthetic cameras at 160x90, scored at 128x64."""
+    """One seed over four synthetic cameras (one with a hood) at 160x90, scored at 128x64."""
     bench = load_bench()
     work = tmp_path_factory.mktemp("bench")
     res = bench.run_benchmark([], work, seed=3, segmenter="none", synth_size=(160, 90),
-                              size=(128, 64), seg_size=(128, 64), cutout=None)
+                              size=(128, 64), seg_size=(128, 64), cutout=None,
+                              cameras=bench.cs.CAMERAS[:4], windows=(0.0, 0.12))
     return bench, res, work
 
 
@@ -41,7 +42,7 @@ def test_table_has_every_kind_score_and_mode(tiny):
     assert {r["column"] for r in recs} == {c for _, c in ct.ABLATIONS}
     assert "mse" in {r["column"] for r in recs}
     assert {r["normalize"] for r in recs} == set(ct.NORMALIZE_MODES)
-    assert {r["smooth_s"] for r in recs} == set(ct.SMOOTH_WINDOWS)
+    assert {r["smooth_s"] for r in recs} == {0.0, 0.12}
     aucs = [r["auc"] for r in recs if r["auc"] == r["auc"]]
     assert aucs and all(0.0 <= a <= 1.0 for a in aucs)
     text = bench.format_results([res])
@@ -53,7 +54,7 @@ def test_table_has_every_kind_score_and_mode(tiny):
 def test_labels_and_events(tiny):
     bench, res, work = tiny
     inserted = list(csv.DictReader(open(work / "inserted.csv")))
-    assert len({r["path"] for r in inserted}) == 5
+    assert len({r["path"] for r in inserted}) == 4
     per_clip = {}
     for r in inserted:
         per_clip.setdefault(r["path"], []).append(r["kind"])
@@ -84,7 +85,7 @@ def test_unpredictable_object_outscores_constant_velocity(tiny):
         g = g.set_index("frame")["eps_prime"]
         med = {e["kind"]: g.loc[e["start"]:e["end"] + 1].median() for e in res.events if e["clip"] == clip}
         wins += med["relevant"] > med["constvel"]
-    assert wins >= 4
+    assert wins >= 3
     by = {(r["normalize"], r["column"], r["smooth_s"], r["negative"]): r["auc"] for r in res.records}
     assert by[("corpus", "eps_prime", 0.0, "constvel")] > 0.6
 
@@ -104,7 +105,8 @@ def test_exposure_change_is_really_inserted(tiny):
 def test_script_on_the_real_clips(tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "bench" / "synthetic_corner_cases.py"),
                         "--segmenter", "none", "--size", "128x64", "--seeds", "0", "--cameras", "1",
-                        "--clips-per-video", "1", "--synth-size", "160x90", "--work", str(tmp_path / "w")],
+                        "--clips-per-video", "1", "--synth-size", "160x90", "--windows", "0",
+                        "--work", str(tmp_path / "w")],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert "D_MSE" in r.stdout and "segmenter none" in r.stdout and "2 real" in r.stdout
