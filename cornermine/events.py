@@ -31,7 +31,7 @@ import numpy as np
 
 from .errors import UsageError
 
-SCORE_COLUMNS = ("eps", "eps_smooth")
+SCORE_COLUMNS = ("auto", "eps", "eps_smooth")  # auto: eps_smooth when the corpus has it, else eps
 WEIGHTINGS = ("eps", "rank", "uniform")
 # Default bound on the spread of sample weights: largest / smallest.
 DEFAULT_MAX_WEIGHT = 10.0
@@ -46,7 +46,7 @@ class Selection:
     min_gap: float = 2.0
     per_video_max: int | None = None
     extent: float = 0.5
-    score: str = "eps"
+    score: str = "auto"
 
     def __post_init__(self) -> None:
         if (self.top is None) == (self.threshold is None):
@@ -63,6 +63,15 @@ class Selection:
             raise UsageError(f"--extent must lie in (0, 1], got {self.extent}")
         if self.score not in SCORE_COLUMNS:
             raise UsageError(f"--score must be one of {', '.join(SCORE_COLUMNS)}, got {self.score!r}")
+
+
+def resolve_score(score: str, columns) -> str:
+    """The corpus column that ``score`` selects on: ``auto`` is ``eps_smooth`` when
+    ``columns`` (the corpus' column names) hold it (a scan or ``normalize --smooth``
+    made it), else ``eps``; any other name is itself."""
+    if score != "auto":
+        return score
+    return "eps_smooth" if "eps_smooth" in columns else "eps"
 
 
 @dataclass(frozen=True)

@@ -85,7 +85,8 @@ def export_cli(
     extent: float = typer.Option(field_default(_S, "extent"), metavar="EXTENT",
                                  help="--top: an event spans the frames >= EXTENT x its peak."),
     score: str = typer.Option(field_default(_S, "score"), metavar="COLUMN",
-                              help="Corpus column to select on: eps | eps_smooth."),
+                              help="Corpus column to select on: eps | eps_smooth | auto (eps_smooth when "
+                                   "the corpus has it, else eps)."),
     before: float = typer.Option(field_default(_E, "before"), metavar="SECONDS",
                                  help="Seconds of video before each event."),
     after: float = typer.Option(field_default(_E, "after"), metavar="SECONDS",

@@ -30,7 +30,8 @@ def report_cli(
     per_video_max: Optional[int] = typer.Option(field_default(_R, "per_video_max"), metavar="M",
                                                 help="At most M events per video."),
     score: str = typer.Option(field_default(_R, "score"), metavar="COLUMN",
-                              help="Corpus column to rank by: eps | eps_smooth."),
+                              help="Corpus column to rank by: eps | eps_smooth | auto (eps_smooth when "
+                                   "the corpus has it, else eps)."),
     export_dir: Optional[Path] = typer.Option(
         field_default(_R, "export_dir"), "--export", metavar="DIR",
         help="Reuse this export's manifest and clips instead of exporting."),

@@ -16,6 +16,7 @@ removed. Nothing outside DEST is ever written or deleted.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -35,8 +36,8 @@ from .. import __version__
 from .media import CODECS, resolve_codec
 from ..errors import StoreError, UsageError
 from ..events import (
-    DEFAULT_MAX_WEIGHT, WEIGHTINGS, Event, Selection, bound_weights, patch_box, peak_patch, sample_weights,
-    select, video_events,
+    DEFAULT_MAX_WEIGHT, WEIGHTINGS, Event, Selection, bound_weights, patch_box, peak_patch, resolve_score,
+    sample_weights, select, video_events,
 )
 from .formats import check_formats, write_formats
 from .manifest import MANIFEST, manifest_meta, read_manifest, remove_stale, write_manifest
@@ -141,9 +142,16 @@ def iter_video_columns(out: Path, columns: list[str]) -> Iterator[tuple[str, dic
         yield cur, {c: np.concatenate([p[c] for p in parts]) for c in columns}
 
 
+def corpus_selection(out: str | Path, sel: Selection) -> Selection:
+    """``sel`` with its score resolved against OUT's corpus columns (``auto``)."""
+    names = pq.read_schema(Path(out) / CORPUS_FILE).names
+    return dataclasses.replace(sel, score=resolve_score(sel.score, names))
+
+
 def find_events(out: str | Path, sel: Selection) -> list[Event]:
     """The selected events of the corpus in OUT, best first (see :mod:`cornermine.events`)."""
     corpus_meta(Path(out))
+    sel = corpus_selection(out, sel)
     cols = ["frame", "time_s", sel.score]
     per_video = (video_events(vid, c["frame"], c["time_s"], c[sel.score].astype(np.float64), sel)
                  for vid, c in iter_video_columns(Path(out), cols))
@@ -318,6 +326,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     out, dest = Path(out), Path(dest)
     check_dest(out, dest)
     meta = corpus_meta(out)
+    cfg = dataclasses.replace(cfg, selection=corpus_selection(out, cfg.selection))
     events = find_events(out, cfg.selection)
     rows, geo, patches, scores = plan(out, events, meta, cfg)
     norm = normalize_name(meta.get("normalize"), meta.get("clip"))

@@ -16,6 +16,7 @@ import base64
 import io
 import logging
 import time
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +27,7 @@ import pyarrow.parquet as pq
 from .. import __version__
 from ..export.media import resolve_codec, thumbnail
 from ..errors import UsageError
-from ..events import Selection
+from ..events import Selection, resolve_score
 from ..export.run import (
     ExportConfig, overlay_segmenter, check_dest, collect_patches, corpus_meta, export, iter_video_columns,
 )
@@ -51,7 +52,7 @@ class ReportConfig:
     videos: int = 4
     min_gap: float = 2.0
     per_video_max: int | None = None
-    score: str = "eps"
+    score: str = "auto"
     export_dir: Path | None = None
 
     def __post_init__(self) -> None:
@@ -234,6 +235,7 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
     check_dest(out, dest)
     t0 = time.perf_counter()
     meta = corpus_meta(out)
+    cfg = dataclasses.replace(cfg, score=resolve_score(cfg.score, pq.read_schema(out / CORPUS_FILE).names))
     stats = corpus_stats(out, cfg.score)
     rows, base = _event_rows(out, dest, meta, cfg, progress)
     dest.mkdir(parents=True, exist_ok=True)

@@ -69,14 +69,17 @@ def href(target: Path, page_dir: Path) -> str:
     return esc(urllib.parse.quote(rel))
 
 
-def normalization_label(meta: dict) -> str:
-    """How the corpus was normalised, in words (from the corpus metadata)."""
+def normalization_label(meta: dict, score: str = "eps") -> str:
+    """How the corpus was normalised, in words (from the corpus metadata), naming what
+    is not the paper's method (eps from another column, another mode, ``score``
+    eps_smooth)."""
     mode = meta.get("normalize") or "corpus"
     words = {"corpus": "min-max over the corpus", "video": "min-max within each video",
              "quantile": "corpus-wide, {q:g}th percentile -> 1, clipped above",
              "video-quantile": "per video, {q:g}th percentile -> 1, clipped above"}
     label = words.get(mode, mode).format(q=float(meta.get("clip") or 0.0))
-    unlike = not_the_papers(meta.get("eps_source"), mode, 0.0, meta.get("clip"))
+    smooth = float(meta.get("smooth") or 0.0) if score == "eps_smooth" else 0.0
+    unlike = not_the_papers(meta.get("eps_source"), mode, smooth, meta.get("clip"))
     return label + (f" (not the paper's method: {'; '.join(unlike)})" if unlike else "")
 
 
@@ -140,7 +143,7 @@ def render_page(*, out: Path, dest: Path, base: Path, meta: dict, stats: dict, r
     names = {r["video_id"]: r["rel_path"] for r in rows}
     tools = toolbar(sorted(((esc(v), esc(n)) for v, n in names.items()), key=lambda x: x[1]))
     report_id = esc(f"{Path(out).resolve()}:{meta.get('config_hash')}")
-    norm = normalization_label(meta)
+    norm = normalization_label(meta, score)
     tl = "".join(
         f'<div class="panel timeline"><h3>{esc(t["rel_path"])}</h3>'
         f'<img src="{t["plot"]}" alt="timeline of {esc(t["rel_path"])}"></div>' for t in timelines)

@@ -67,3 +67,14 @@ def test_not_the_papers_names_each_difference():
         "normalize robust (the paper: corpus min-max)",
         "causal moving average over 0.25 s (the paper: none)"]
     assert not_the_papers("eps_prime", "quantile", clip=95)[0].startswith("normalize quantile (95th")
+
+
+def test_auto_score_takes_eps_smooth_when_the_corpus_has_it():
+    from cornermine.events import Selection, resolve_score
+
+    assert resolve_score("auto", ["eps", "eps_smooth"]) == "eps_smooth"
+    assert resolve_score("auto", ["eps"]) == "eps"
+    assert resolve_score("eps", ["eps", "eps_smooth"]) == "eps"
+    assert Selection(top=1).score == "auto"
+    with pytest.raises(UsageError):
+        Selection(top=1, score="eps_prime")
