@@ -60,8 +60,9 @@ DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
 # Defaults chosen from bench/synthetic_corner_cases.py (README, "Defaults"), named in every
 # report where they are not the paper's (:func:`not_the_papers`).
-DEFAULT_SOURCE = PAPER_SOURCE  # the stored column that eps and eps_smooth normalise
-DEFAULT_NORMALIZE = "corpus"
+DEFAULT_SOURCE = "eps_prime_exposure"  # the stored column that eps and eps_smooth normalise
+DEFAULT_NORMALIZE = "corpus"  # the paper's; see the README for why not video or robust
+DEFAULT_SMOOTH = 0.12  # seconds of eps_smooth in a new corpus (3 frames at 25 fps)
 
 CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
     pa.field("patch_eps", pa.list_(pa.float32()))
@@ -289,8 +290,8 @@ def resolve_settings(tables: list[Path], current: dict, smooth: float | None,
     """(smooth seconds, normalisation mode, clip percentile or None) for a corpus build.
 
     An explicit argument wins; else a scan's ``--smooth`` (from the tables'
-    configuration); else what the existing corpus used; else no smoothing and
-    the paper's corpus-wide normalisation. ``clip`` only applies to the
+    configuration); else what the existing corpus used; else (a new corpus)
+    :data:`DEFAULT_SMOOTH` seconds and :data:`DEFAULT_NORMALIZE`. ``clip`` only applies to the
     quantile modes (default :data:`DEFAULT_CLIP`).
     """
     if normalize is None:
@@ -304,7 +305,8 @@ def resolve_settings(tables: list[Path], current: dict, smooth: float | None,
         raise UsageError("--clip needs --normalize quantile or video-quantile")
     if smooth is None:
         scanned = float((read_meta(tables[0]).get("config") or {}).get("smooth") or 0.0) if tables else 0.0
-        smooth = scanned if scanned > 0 else float(current.get("smooth") or 0.0)
+        kept = current.get("smooth")
+        smooth = scanned if scanned > 0 else float(kept) if kept is not None else DEFAULT_SMOOTH
     if not (math.isfinite(smooth) and smooth >= 0):
         raise UsageError(f"--smooth must be >= 0 seconds, got {smooth}")
     return float(smooth), normalize, clip if normalize in QUANTILE_MODES else None

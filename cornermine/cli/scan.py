@@ -17,6 +17,7 @@ from .. import config_file
 from ..api import ScanSummary, scan, wait_seconds
 from ..config import ScanConfig
 from ..errors import EXIT_OK, EXIT_PARTIAL, UsageError
+from ..normalization import DEFAULT_SMOOTH
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import given, json_option, quiet_option
 
@@ -116,7 +117,9 @@ def scan_cli(
     history: str = _opt("history", "Previous frames the predictor sees (n)", "N"),
     blur: str = _opt("blur", "Gaussian blur kernel in pixels, 0 = off", "PX"),
     patch: str = _opt("patch", "Patch size P for localisation", "PX"),
-    smooth: str = _opt("smooth", "Causal moving average of eps' in seconds, 0 = off", "SECONDS"),
+    smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth; 0 = the "
+                       f"corpus' setting, for a new OUT {DEFAULT_SMOOTH:g} (normalize --smooth 0 "
+                       "turns it off)", "SECONDS"),
     seg_size: str = _opt("seg_size", "Segmentation input size", "WxH"),
     seg_scales: str = _opt("seg_scales", "Multi-scale inference, e.g. 0.75,1,1.25", "SCALES"),
     seg_weights: Optional[str] = _opt("seg_weights",

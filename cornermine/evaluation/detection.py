@@ -31,7 +31,7 @@ from ..errors import StoreError, UsageError
 from ..events import Selection, select, video_events
 from .labels import Labels, load_labels, video_truth, videos_from_meta
 from ..normalization import (
-    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SOURCE, QUANTILE_MODES, check_mode, check_source, corpus_meta,
+    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE, QUANTILE_MODES, check_mode, check_source, corpus_meta,
     normalize_name, not_the_papers, smooth_eps_prime,
 )
 from ..progress import Progress
@@ -186,7 +186,7 @@ class EvalConfig:
     unit: str | None = None
     normalize: str = DEFAULT_NORMALIZE
     clip: float = DEFAULT_CLIP
-    smooth: float = 0.0
+    smooth: float = DEFAULT_SMOOTH
     theta: float | None = None
     target_far: float = 0.05
     top: int | None = None

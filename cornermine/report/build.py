@@ -83,15 +83,16 @@ def corpus_stats(out: Path, score: str) -> dict:
 def minmax_histogram(out: Path, meta: dict, score: str) -> np.ndarray | None:
     """Under a quantile normalisation, the histogram ``eps`` would have had under the
     paper's min-max (corpus-wide or per video, as normalised), to show what the
-    quantile changed; None otherwise. One streaming pass over eps'."""
+    quantile changed; None otherwise. One streaming pass over the column eps normalises."""
     if meta.get("normalize") not in QUANTILE_MODES or score != "eps":
         return None
     per_video = meta.get("normalize") == "video-quantile"
     ranges = {v["video_id"]: v for v in meta["videos"]} if per_video else {}
     hist = np.zeros(HIST_BINS, dtype=np.int64)
-    for vid, c in iter_video_columns(out, ["eps_prime"]):
+    source = meta.get("eps_source") or "eps_prime"
+    for vid, c in iter_video_columns(out, [source]):
         ext = ranges.get(vid, meta)
-        eps = minmax_normalize(c["eps_prime"].astype(np.float64), ext["eps_prime_min"],
+        eps = minmax_normalize(c[source].astype(np.float64), ext["eps_prime_min"],
                                ext["eps_prime_max"])
         hist += np.histogram(eps[~np.isnan(eps)], bins=HIST_BINS, range=(0.0, 1.0))[0]
     return hist

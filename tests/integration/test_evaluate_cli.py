@@ -62,7 +62,9 @@ def test_intervals_json_report(scanned):
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
     assert {"auc", "ap", "n_frames", "n_positive", "normalize"} <= set(rep)
-    assert rep["normalize"] == "corpus" and rep["score"] == "eps"
+    # the defaults: eps' with the exposure change removed, smoothed 0.12 s, corpus min-max
+    assert rep["normalize"] == "corpus" and rep["score"] == "eps_smooth" and rep["smooth_s"] == 0.12
+    assert rep["eps_source"] == "eps_prime_exposure" and len(rep["not_the_papers"]) == 2
     assert rep["n_frames"] == 2 * (56 - 8) and rep["n_excluded_null"] == 16
     assert rep["n_positive"] == 9 + 7  # frames 30..38 of a; 1.60..1.84 s = frames 40..46 of b
     assert rep["auc"] > 0.9 and 0 < rep["ap"] <= 1
@@ -76,12 +78,13 @@ def test_theta_matches_the_corpus_eps(scanned):
     root, out = scanned
     lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1] + 1},frames\n")
     rep = json.loads(evaluate(out, "--labels", lab, "--json", "--target-far", "0.1").output)
-    df = pq.read_table(out / "corpus.parquet", columns=["path", "frame", "eps"]).to_pandas().dropna()
+    score = rep["score"]  # eps_smooth by default, as export --score auto selects
+    df = pq.read_table(out / "corpus.parquet", columns=["path", "frame", score]).to_pandas().dropna()
     pos = df["path"].str.endswith("a.mp4") & df["frame"].between(EVENT[0], EVENT[1] + 1)
     theta = rep["at_target_far"]["theta"]
-    assert (df.loc[~pos, "eps"] > theta).mean() == pytest.approx(rep["at_target_far"]["far"])
+    assert (df.loc[~pos, score] > theta).mean() == pytest.approx(rep["at_target_far"]["far"])
     assert rep["at_target_far"]["far"] <= 0.1
-    assert (df.loc[pos, "eps"] <= theta).mean() == pytest.approx(rep["at_target_far"]["frr"])
+    assert (df.loc[pos, score] <= theta).mean() == pytest.approx(rep["at_target_far"]["frr"])
 
 
 def test_per_frame_labels_ablate_smooth_video_and_plots(scanned):
@@ -147,12 +150,13 @@ def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned, tmp_pa
         assert r.exit_code == 0, r.output
         assert "per quantile; " in r.output and "90th percentile -> 1" in r.output
         meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
-        t = pq.read_table(out / "corpus.parquet", columns=["eps_prime", "eps"]).to_pandas().dropna()
-        q = np.percentile(t["eps_prime"], 90)
+        src = meta["eps_source"]  # the column eps normalises (eps_prime_q: its percentile)
+        t = pq.read_table(out / "corpus.parquet", columns=[src, "eps"]).to_pandas().dropna()
+        q = np.percentile(t[src], 90)
         assert meta["normalize"] == "quantile" and meta["clip"] == 90 and meta["eps_prime_q"] == pytest.approx(q)
-        lo = t["eps_prime"].min()
-        assert np.allclose(t["eps"], np.clip((t["eps_prime"] - lo) / (q - lo), 0, 1))
-        assert (t["eps"] == 1.0).sum() == (t["eps_prime"] >= q).sum() >= 9
+        lo = t[src].min()
+        assert np.allclose(t["eps"], np.clip((t[src] - lo) / (q - lo), 0, 1))
+        assert (t["eps"] == 1.0).sum() == (t[src] >= q).sum() >= 9
         r = runner.invoke(app, ["export", str(out), "--top", "1", "--dest", str(tmp_path / "x"), "--dry-run"])
         assert r.exit_code == 0 and "normalised per quantile (90th percentile)" in r.output
         lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1]},frames\n")

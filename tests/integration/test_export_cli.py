@@ -157,7 +157,7 @@ def test_dry_run_writes_nothing(shared_out, tmp_path):
     (["--top", "3", "--threshold", "0.5"], "exactly one"),
     ([], "exactly one"),
     (["--top", "3", "--frames", "every"], "--frames"),
-    (["--top", "3", "--score", "eps_smooth"], "no column eps_smooth"),
+    (["--top", "3", "--score", "eps_prime"], "--score must be one of"),
 ])
 def test_bad_flags_are_one_line_errors(gen_out, tmp_path, args, msg):
     out, _ = gen_out

@@ -257,7 +257,7 @@ def test_renormalising_reads_only_new_tables(make_video, tmp_path, monkeypatch):
     reference = pd.read_parquet(out / "corpus.parquet")
     calls = []
     real = norm.table_extremes
-    monkeypatch.setattr(norm, "table_extremes", lambda p, s=0.0, robust=False: calls.append(p.name) or real(p, s, robust))
+    monkeypatch.setattr(norm, "table_extremes", lambda p, *a: calls.append(p.name) or real(p, *a))
     make_video("a/v2.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=9))
     assert scan(tmp_path / "a", *common).exit_code == 0
     assert len(calls) == 1  # only the new video's table was read for the extremes
@@ -266,5 +266,5 @@ def test_renormalising_reads_only_new_tables(make_video, tmp_path, monkeypatch):
     cold = pd.read_parquet(out / "corpus.parquet")
     assert len(calls) == 4 and cached["n_videos"] == 3
     pd.testing.assert_frame_equal(cold[cold["path"].isin(reference["path"])].reset_index(drop=True)
-                                  .drop(columns=["eps", "patch_eps"]),
-                                  reference.drop(columns=["eps", "patch_eps"]))
+                                  .drop(columns=["eps", "patch_eps", "eps_smooth"]),
+                                  reference.drop(columns=["eps", "patch_eps", "eps_smooth"]))
