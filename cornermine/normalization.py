@@ -61,7 +61,7 @@ PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
 # Defaults chosen from bench/synthetic_corner_cases.py (README, "Defaults"), named in every
 # report where they are not the paper's (:func:`not_the_papers`).
 DEFAULT_SOURCE = "eps_prime_exposure"  # the stored column that eps and eps_smooth normalise
-DEFAULT_NORMALIZE = "corpus"  # the paper's; see the README for why not video or robust
+DEFAULT_NORMALIZE = "robust"  # per-video median/MAD (the paper: corpus min-max)
 DEFAULT_SMOOTH = 0.12  # seconds of eps_smooth in a new corpus (3 frames at 25 fps)
 
 CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(

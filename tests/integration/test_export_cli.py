@@ -135,7 +135,7 @@ def test_threshold_is_strict_at_the_boundary(shared_out):
     assert 0 < theta < 1
 
     def covered(th: float) -> set:
-        evs = find_events(shared_out, Selection(threshold=th, min_gap=0.0))
+        evs = find_events(shared_out, Selection(threshold=th, min_gap=0.0, score="eps"))
         return {(e.video_id, f) for e in evs for f in range(e.start_frame, e.end_frame + 1)}
 
     above = set(map(tuple, eps.loc[eps["eps"] > theta, ["video_id", "frame"]].to_numpy().tolist()))

@@ -52,7 +52,7 @@ def test_table_without_the_column_falls_back_to_the_paper(tmp_path, caplog):
     _table(tmp_path, "a", [np.nan, 1.0, 3.0])
     _table(tmp_path, "b", [np.nan, 2.0, 5.0])
     _set_column(tmp_path, "b", "eps_prime_exposure", None, drop=True)  # scanned before it existed
-    meta = build_corpus(tmp_path, source="eps_prime_exposure")
+    meta = build_corpus(tmp_path, source="eps_prime_exposure", normalize="corpus")
     assert meta["eps_source"] == PAPER_SOURCE and meta["eps_source_asked"] == "eps_prime_exposure"
     assert "scanned before column eps_prime_exposure existed" in caplog.text
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()

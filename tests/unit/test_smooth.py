@@ -56,7 +56,7 @@ def _table(out, vid, eps_prime, fps=10.0, config=None):
 def test_corpus_eps_smooth_column(tmp_path):
     _table(tmp_path, "a", [np.nan, 2.0, 4.0, 6.0])
     _table(tmp_path, "b", [np.nan, 10.0, 0.0, 0.0])
-    meta = build_corpus(tmp_path, smooth=0.2)  # 2 frames at 10 fps
+    meta = build_corpus(tmp_path, smooth=0.2, normalize="corpus")  # 2 frames at 10 fps
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
     # smoothed a: nan 2 3 5; b: nan 10 5 0 -> corpus range [0, 10]
     np.testing.assert_allclose(corpus["eps_smooth"], [np.nan, 0.2, 0.3, 0.5, np.nan, 1.0, 0.5, 0.0])
