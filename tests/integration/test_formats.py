@@ -25,7 +25,7 @@ def export_dir(tmp_path_factory) -> Path:
     dest = d / "exp"
     res = cli("export", out, "--top", "3", "--min-gap", "0.5", "--dest", dest,
               *[a for f in formats for a in ("--format", f)])
-    assert "labelling-tool views:" in res.output and "normalised per corpus" in res.output
+    assert "labelling-tool views:" in res.output and "normalised per robust" in res.output
     # a copy somewhere else must work the same
     moved = d / "elsewhere" / "copy"
     shutil.copytree(dest, moved, symlinks=True)
