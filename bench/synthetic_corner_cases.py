@@ -377,6 +377,7 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
     """Make the clips and labels in ``work``, scan them, evaluate; returns the numbers."""
     from cornermine.api import scan
     from cornermine.evaluation.detection import EvalConfig, evaluate
+    from cornermine.events import Selection
 
     work = Path(work)
     segmenter = pick_segmenter(segmenter)
@@ -393,7 +394,8 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
         raise SystemExit(f"scan failed for {len(summary.failures)} clip(s): {summary.failures[0]}")
     t2 = time.perf_counter()
     n_rel = sum(e.kind == "relevant" for e in events)
-    ecfg = EvalConfig(unit="frames", ablate=True, top=top or n_rel, min_gap=min_gap)
+    ecfg = EvalConfig(unit="frames", ablate=True,
+                      selection=Selection(top=top or n_rel, min_gap=min_gap))
     report = evaluate(work / "out", labels, ecfg, plot_dir=work / "plots").to_dict()
     by_kind = auc_by_kind(work / "out", events, ecfg)
     t3 = time.perf_counter()

@@ -9,7 +9,8 @@ The Python API; the ``cornermine`` command is a thin layer over it::
 
 __version__ = "0.2.0"
 
-from .api import ScanSummary, normalize, read_corpus, scan, top_frames  # noqa: E402
+from .api import ScanSummary, normalize, scan  # noqa: E402
+from .corpus import read_corpus, top_frames  # noqa: E402
 from .config import ScanConfig  # noqa: E402
 from .errors import CornermineError  # noqa: E402
 

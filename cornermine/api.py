@@ -7,7 +7,7 @@
 A scan holds the lock on OUT (:mod:`cornermine.lock`) for its whole run,
 skips videos whose table matches their content and configuration, records
 failed videos in ``OUT/errors.parquet`` and goes on, and appends its start
-and end to ``OUT/runs.jsonl`` (read by :func:`status`).
+and end to ``OUT/runs.jsonl`` (read by :mod:`cornermine.status`).
 """
 
 from __future__ import annotations
@@ -23,24 +23,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-import pandas as pd
-import pyarrow.parquet as pq
 
 from .config import ScanConfig, config_hash
+from .corpus import check_out_folder, top_frames
 from .incremental import Planner, TableFate, below_roots, error_row, plan
 from .errors import DiskFullError, StoreError, UsageError
-from .lock import OutLock, holder_alive, read_holder
+from .lock import OutLock
 from .normalization import build_corpus, check_mode, config_diff, inventory
 from .pipeline import FLUSH_FRAMES, Job, Outcome, Task, scan_fingerprints
 from .predict import build_predictor
 from .segment import build_segmenter
 from .store import (
-    CORPUS_FILE, RUNS_FILE, SCORES_DIR, append_run, drop_parts, index_entry, mark_tool_folder, read_errors, read_meta,
-    read_runs, rewrite_table, sweep_temporaries, video_table_path, video_tables, write_errors,
-    write_index,
+    append_run, drop_parts, index_entry, mark_tool_folder, read_meta, rewrite_table, sweep_temporaries, video_table_path, write_errors, write_index,
 )
-from .video import TOOL_MARKER, Discovery, discover_archive, source_stat
+from .video import Discovery, discover_archive
 
 log = logging.getLogger(__name__)
 
@@ -334,138 +330,6 @@ def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
         return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip)
 
 
-def check_out_folder(out: str | Path) -> Path:
-    """``out`` if it is the output folder of a scan, else UsageError (exit 2)."""
-    out = Path(out)
-    if not out.is_dir():
-        raise UsageError(f"{out} is not an output folder of a scan (no such folder)")
-    if not any((out / n).exists() for n in (TOOL_MARKER, RUNS_FILE, SCORES_DIR, CORPUS_FILE)):
-        raise UsageError(f"{out} is not an output folder of a scan (run `cornermine scan ... "
-                         f"--out {out}` first)")
-    return out
-
-
-def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
-    """The corpus table as a DataFrame (one row per frame)."""
-    path = Path(out) / CORPUS_FILE
-    if not path.exists():
-        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
-    return pq.read_table(path, columns=columns).to_pandas()
-
-
-def top_frames(out: str | Path, k: int = 5) -> list[dict]:
-    """The k frames with the highest eps in the corpus (ties: first in corpus order).
-
-    Reads only the row groups (one per video) whose eps maximum, from the
-    Parquet statistics, can still beat the k-th best so far, so that an
-    archive of 10,000 videos costs a few row groups, not the whole corpus.
-    """
-    path = Path(out) / CORPUS_FILE
-    if not path.exists():
-        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
-    cols = ["path", "frame", "time_s", "eps", "eps_prime"]
-    pf = pq.ParquetFile(path)
-    md = pf.metadata
-    names = [md.schema.column(j).path for j in range(md.num_columns)]
-    j = names.index("eps")
-    groups, start = [], 0
-    for i in range(md.num_row_groups):
-        rg = md.row_group(i)
-        st = rg.column(j).statistics
-        if st is not None and st.null_count == rg.num_rows:
-            pass  # no scored frame in this group
-        elif st is not None and st.has_min_max:
-            groups.append((float(st.max), i, start))
-        else:
-            groups.append((math.inf, i, start))
-        start += rg.num_rows
-    best: pd.DataFrame | None = None
-    for hi, i, first in sorted(groups, key=lambda g: (-g[0], g[1])):
-        if best is not None and len(best) >= k and hi < best["eps"].iloc[-1]:
-            break
-        df = pf.read_row_group(i, columns=cols).to_pandas()
-        df["_pos"] = np.arange(first, first + len(df))
-        rows = df.dropna(subset=["eps"])
-        best = rows if best is None else pd.concat([best, rows])
-        best = best.sort_values(["eps", "_pos"], ascending=[False, True]).head(k)
-    return [] if best is None else best.drop(columns="_pos").to_dict("records")
-
-
 def wait_seconds(wait: bool, timeout: float) -> float:
     """The CLI's ``--wait``/``--wait-timeout`` as seconds for :class:`OutLock`."""
     return (timeout if math.isfinite(timeout) else math.inf) if wait else 0.0
-
-
-def status(out: str | Path, *, list_limit: int = 20) -> dict:
-    """What OUT holds and what the last run did, without taking the lock.
-
-    Keys: ``scanned`` (videos with a table), ``failed`` (failed files that
-    still exist), ``pending`` (found below the last run's roots but neither
-    known by stats to be done for its configuration nor failed; None if no run
-    is recorded), ``frames``/``scored_frames`` of the corpus, ``last_run``
-    (start/end times, seconds, fps, counts, status: ok, partial, disk_full,
-    error, running or interrupted), ``last_busy_run`` (time, seconds and fps of
-    the last run that scanned frames), ``running`` (the lock holder while a run
-    is in progress), ``roots``, ``warnings`` (problems with OUT itself), and up
-    to ``list_limit`` ``failed_videos`` and ``pending_videos``.
-    """
-    out = check_out_folder(out)
-    errors = [e for e in read_errors(out).to_pylist() if os.path.lexists(e["path"])]
-    runs = read_runs(out)
-    start = next((r for r in reversed(runs) if r.get("event") == "start"), None)
-    end = next((r for r in reversed(runs) if r.get("event") == "end"
-                and start and r.get("run_id") == start.get("run_id")), None)
-    holder = read_holder(out)
-    running = holder if holder and holder_alive(holder) is not False else None
-    pending = _pending(out, start, {e["path"] for e in errors}) if start else None
-    warnings: list[str] = []
-    corpus: dict = {}
-    if (out / CORPUS_FILE).exists():
-        try:
-            corpus = read_meta(out / CORPUS_FILE)
-        except StoreError as exc:
-            warnings.append(f"{exc}; run `cornermine normalize {out} --force` to rebuild it")
-    last = None
-    if start:
-        state = end["status"] if end else ("running" if running else "interrupted")
-        last = {"run_id": start.get("run_id"), "started": _iso(start.get("time")),
-                "finished": _iso(end.get("time")) if end else None, "status": state}
-        for k in ("seconds", "fps", "frames_scanned", "videos_scanned", "videos_skipped",
-                  "videos_failed"):
-            last[k] = end.get(k) if end else None
-    busy = next((r for r in reversed(runs) if r.get("event") == "end"
-                 and r.get("frames_scanned")), None)
-    return {
-        "out": str(out), "scanned": len(video_tables(out)), "failed": len(errors),
-        "pending": None if pending is None else len(pending),
-        "frames": corpus.get("n_frames", 0), "scored_frames": corpus.get("n_scored_frames", 0),
-        "roots": start.get("roots") if start else None, "last_run": last, "running": running,
-        "last_busy_run": None if busy is None else {
-            "finished": _iso(busy.get("time")), "seconds": busy.get("seconds"),
-            "fps": busy.get("fps"), "frames_scanned": busy.get("frames_scanned")},
-        "warnings": warnings,
-        "failed_videos": [{k: e[k] for k in ("path", "stage", "reason")} for e in errors][:list_limit],
-        "pending_videos": (pending or [])[:list_limit],
-    }
-
-
-def _pending(out: Path, start: dict, failed: set[str]) -> list[str]:
-    """Paths below the recorded roots that are not known, by their stats alone
-    (no hashing), to be done for the last run's configuration."""
-    roots = [r for r in start.get("roots", []) if Path(r).exists()]
-    if not roots:
-        return []
-    planner = Planner(out, start.get("config_hash"), {}, retry_failed=False, min_age=0.0)
-    todo = []
-    for ref in discover_archive(roots, exclude=[out]).refs:
-        entry, key = planner.old_index.get(str(ref.path)), source_stat(ref)
-        if str(ref.path) in failed or (entry and key and planner.fresh(entry, key)):
-            continue
-        todo.append(str(ref.path))
-    return todo
-
-
-def _iso(t: float | None) -> str | None:
-    if t is None:
-        return None
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t))

@@ -3,6 +3,9 @@ into one stderr line and the exit code carried by the class."""
 
 from __future__ import annotations
 
+import errno
+from pathlib import Path
+
 # Exit codes, documented in the README's operations section.
 EXIT_OK = 0
 EXIT_FATAL = 1  # unexpected or unrecoverable error
@@ -66,3 +69,39 @@ class DiskFullError(CornermineError):
     """The output device ran out of space; nothing already written was touched."""
 
     exit_code = EXIT_DISK_FULL
+
+
+class VideoFailure(CornermineError):
+    """One video could not be processed; ``stage`` says where (open, decode,
+    segment, predict, score, store). The scan records it and goes on."""
+
+    exit_code = EXIT_PARTIAL
+
+    def __init__(self, stage: str, reason: str) -> None:
+        super().__init__(reason)
+        self.stage = stage
+        self.reason = reason
+
+
+class LabelError(InputError):
+    """A labels file is unreadable, malformed, or names videos that were not scanned."""
+
+    exit_code = EXIT_USAGE
+
+
+def is_disk_full(exc: OSError) -> bool:
+    """Whether an OSError means the output device is full (or over quota)."""
+    return exc.errno in (errno.ENOSPC, errno.EDQUOT) or "No space left on device" in str(exc)
+
+
+def disk_full_error(path: Path | str) -> DiskFullError:
+    """The one-line DiskFullError for a write to ``path`` that ran out of space."""
+    return DiskFullError(f"no space left on device while writing {path}; "
+                         "everything written before is intact, the run can be repeated "
+                         "once space is freed")
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (library errors can span pages)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

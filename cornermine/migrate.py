@@ -56,7 +56,7 @@ def migrate(out: str | Path, *, wait: float = 0.0) -> MigrationSummary:
     as it is. ``index.parquet`` (a cache keyed by the old ids) is dropped and
     rebuilt by the next scan.
     """
-    from .api import check_out_folder
+    from .corpus import check_out_folder
 
     out = check_out_folder(out)
     summary = MigrationSummary()

@@ -35,7 +35,8 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .config import NON_SCORING_FIELDS
-from .errors import EmptyCorpus, LegacyLayoutError, StoreError, UsageError
+from .corpus import current_meta
+from .errors import LegacyLayoutError, StoreError, UsageError
 from .score import (
     causal_moving_average, minmax_normalize, quantile_normalize, robust_center_scale,
     robust_standardize, streaming_percentile,
@@ -280,15 +281,6 @@ def check_mode(mode: str) -> str:
     return mode
 
 
-def _current_meta(out: Path) -> dict:
-    if not (out / CORPUS_FILE).exists():
-        return {}
-    try:
-        return read_meta(out / CORPUS_FILE)
-    except StoreError:
-        return {}
-
-
 def _extremes_meta(e: Extremes, smooth: float) -> dict:
     d = {"eps_prime_min": e.lo, "eps_prime_max": e.hi,
          "patch_eps_prime_min": e.patch_lo, "patch_eps_prime_max": e.patch_hi}
@@ -347,7 +339,7 @@ def inventory(out: Path, records: dict[str, dict] | None = None) -> dict[str, di
     """
     out = Path(out)
     tables = video_tables(out)
-    cache = _cache(_current_meta(out))
+    cache = _cache(current_meta(out))
     metas = []
     for p in tables:
         meta = _table_meta(p, cache.get(p.name))
@@ -389,23 +381,6 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool =
     return metas, per, records
 
 
-def corpus_meta(out: Path) -> dict:
-    """The metadata of ``OUT/corpus.parquet``: StoreError if there is none,
-    EmptyCorpus (exit 0) if it holds no scored frame; UsageError (exit 2) if OUT is not
-    a folder."""
-    if not Path(out).is_dir():
-        raise UsageError(f"OUT {out} is not a folder; give the --out folder of a scan")
-    path = Path(out) / CORPUS_FILE
-    if not path.exists():
-        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
-    meta = read_meta(path)
-    if not meta.get("n_scored_frames"):
-        raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
-                          f"({meta.get('n_videos', 0)} video(s); failed ones are listed in "
-                          f"{Path(out) / 'errors.parquet'}); nothing to do")
-    return meta
-
-
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                  normalize: str | None = None, clip: float | None = None,
                  known: dict[str, dict] | None = None) -> dict:
@@ -429,7 +404,7 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     """
     out = Path(out)
     tables = video_tables(out)
-    current = _current_meta(out)
+    current = current_meta(out)
     smooth, mode, clip = resolve_settings(tables, current, smooth, normalize, clip)
     schema = corpus_schema(smooth)
     digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}")

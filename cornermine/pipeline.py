@@ -34,14 +34,16 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .config import ScanConfig
-from .errors import CornermineError, DiskFullError, ModelError
+from .errors import (
+    CornermineError, DiskFullError, ModelError, VideoFailure, disk_full_error, is_disk_full,
+)
 from .predict import Predictor
 from .prefetch import prefetch
 from .relevance_stream import VideoRelevance, ignore_mask_fingerprint, load_ignore_mask
 from .score import patch_grid, score_frames
 from .segment import Segmenter
 from .store import (
-    FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, _disk_full, disk_full_error, drop_parts, finalize_video,
+    FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, drop_parts, finalize_video,
     part_files, read_meta, write_part,
 )
 from .video import VideoInfo, VideoRef, iter_chunks, probe, to_analysis_grey
@@ -56,18 +58,6 @@ PREFETCH = 2  # decoded chunks the decode thread may hold ready
 INPUT_STAGES = frozenset({"open", "decode"})
 
 
-class VideoFailure(CornermineError):
-    """One video could not be processed; ``stage`` says where (open, decode,
-    segment, predict, score, store). The scan records it and goes on."""
-
-    exit_code = 3
-
-    def __init__(self, stage: str, reason: str) -> None:
-        super().__init__(reason)
-        self.stage = stage
-        self.reason = reason
-
-
 @contextmanager
 def stage(name: str) -> Iterator[None]:
     """Re-raise any error inside as a VideoFailure of stage ``name``.
@@ -79,7 +69,7 @@ def stage(name: str) -> Iterator[None]:
     except (VideoFailure, DiskFullError):
         raise
     except OSError as exc:
-        if _disk_full(exc):
+        if is_disk_full(exc):
             raise disk_full_error(Path(getattr(exc, "filename", None) or "OUT")) from None
         raise VideoFailure(name, f"{type(exc).__name__}: {exc}") from exc
     except CornermineError as exc:

@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from .config import CITYSCAPES_CLASSES, VOID_ID, ScanConfig
-from .errors import ModelError, UsageError
+from .errors import ModelError, UsageError, first_line
 from .models import runtimes
 from .models.loading import pick_device
 from .relevance import relevant_probability
@@ -360,7 +360,7 @@ def _build_user_model(cfg: ScanConfig, kind: str, path: str, device: torch.devic
         try:
             probe = run(torch.zeros(n_static or 1, 3, h, w, device=device))
         except Exception as e:
-            raise ModelError(f"{p} fails on a 1x3x{h}x{w} input: {loading._first_line(e)}") from e
+            raise ModelError(f"{p} fails on a 1x3x{h}x{w} input: {first_line(e)}") from e
     if probe.ndim != 4:
         raise ModelError(f"{p} returns shape {tuple(probe.shape)}; expected (N, C, H, W) logits")
     c = probe.shape[1]

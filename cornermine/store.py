@@ -21,7 +21,6 @@ footer, so losing the index costs time, never results.
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
 import logging
@@ -37,7 +36,7 @@ from typing import Iterable, Iterator
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import DiskFullError, StoreError
+from .errors import StoreError, disk_full_error, is_disk_full
 from .lock import pid_alive
 from .video import TOOL_MARKER
 
@@ -133,14 +132,23 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _disk_full(exc: OSError) -> bool:
-    return exc.errno in (errno.ENOSPC, errno.EDQUOT) or "No space left on device" in str(exc)
+def temporary_path(path: Path) -> Path:
+    """The temporary sibling that ``path`` is written to before :func:`commit_file`.
+
+    It keeps the extension (encoders pick formats by it) and matches ``.*.tmp-*``,
+    which :func:`sweep_temporaries` removes after a kill.
+    """
+    path = Path(path)
+    return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
 
 
-def disk_full_error(path: Path) -> DiskFullError:
-    return DiskFullError(f"no space left on device while writing {path}; "
-                         "everything written before is intact, the run can be repeated "
-                         "once space is freed")
+def commit_file(tmp: Path, path: Path) -> None:
+    """fsync ``tmp``, rename it to ``path`` and fsync the folder: after a crash the
+    file is either the old one or the complete new one."""
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(Path(path).parent)
 
 
 @contextmanager
@@ -153,17 +161,14 @@ def atomic_file(path: Path) -> Iterator[Path]:
     deleted, and a full disk becomes a DiskFullError.
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    tmp = temporary_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         yield tmp
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
+        commit_file(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        if _disk_full(exc):
+        if is_disk_full(exc):
             raise disk_full_error(path) from None
         raise
     except BaseException:
@@ -467,7 +472,7 @@ def append_run(out: Path, record: dict) -> None:
         with open(path, "a") as fh:
             fh.write(line)
     except OSError as exc:
-        if _disk_full(exc):
+        if is_disk_full(exc):
             raise disk_full_error(path) from None
         raise
 

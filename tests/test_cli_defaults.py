@@ -1,6 +1,6 @@
 """--help shows every default, and each one is the config dataclass' default.
 
-The expected values are read from the dataclasses (ScanConfig via settings.KEYS,
+The expected values are read from the dataclasses (ScanConfig via config_file.KEYS,
 Selection, ExportConfig, ReportConfig, EvalConfig, TrainConfig) and from
 segment_media's signature, and compared with what ``--help`` actually prints.
 """
@@ -14,7 +14,7 @@ import re
 import pytest
 from typer.testing import CliRunner
 
-from cornermine import config_file as settings
+from cornermine import config_file
 from cornermine.cli.main import app
 from cornermine.cli.segment import segment_media
 from cornermine.config import ScanConfig
@@ -45,7 +45,7 @@ def help_defaults(*command: str) -> dict[str, str]:
 def _fmt(value) -> str | None:
     if value is None:
         return None
-    return settings.format_value(value) if isinstance(value, tuple) else str(value)
+    return config_file.format_value(value) if isinstance(value, tuple) else str(value)
 
 
 def _flag(name: str, value: bool) -> str:
@@ -61,6 +61,11 @@ def _fields(cls, rename: dict[str, str] | None = None) -> dict[str, object]:
         name = (rename or {}).get(f.name, f.name)
         out["--" + name.replace("_", "-")] = f.default
     return out
+
+
+def _values(record) -> dict[str, object]:
+    """``--option`` -> value, for every field of a dataclass instance (a config's default record)."""
+    return {"--" + f.name.replace("_", "-"): getattr(record, f.name) for f in dataclasses.fields(record)}
 
 
 def _expect(defaults: dict[str, object], flags_with_negation=()) -> dict[str, str | None]:
@@ -87,25 +92,25 @@ def _check(command: tuple[str, ...], expected: dict[str, str | None]) -> None:
 
 def test_scan_help_defaults_are_the_settings_defaults():
     expected = {}
-    for key, spec in settings.KEYS.items():
-        opt = settings.flag_name(key)
+    for key, spec in config_file.KEYS.items():
+        opt = config_file.flag_name(key)
         if isinstance(spec.default, bool):
             expected[opt] = _flag(key.replace("_", "-"), spec.default)
         elif key == "fps":
             expected[opt] = "native"  # None, typed as the word the parser reads back as None
         else:
             expected[opt] = _fmt(spec.default)
-    assert settings.KEYS["size"].default == ScanConfig().size  # the chain is ScanConfig's
+    assert config_file.KEYS["size"].default == ScanConfig().size  # the chain is ScanConfig's
     shown = help_defaults("scan")
-    assert {o for o in shown if o in expected} == {settings.flag_name(k) for k in settings.KEYS
+    assert {o for o in shown if o in expected} == {config_file.flag_name(k) for k in config_file.KEYS
                                                    if k != "roots"}
     _check(("scan",), expected)
 
 
 @pytest.mark.parametrize("command,defaults,negatable", [
     (("export",), {**_fields(Selection), **_fields(ExportConfig)}, ()),
-    (("report",), {**_fields(ReportConfig, {"export_dir": "export"})}, ()),
-    (("evaluate",), _fields(EvalConfig), ()),
+    (("report",), {**_values(ReportConfig().selection), **_fields(ReportConfig, {"export_dir": "export"})}, ()),
+    (("evaluate",), {**_fields(Selection), **_fields(EvalConfig)}, ()),
     (("train",), _fields(TrainConfig, {"batch": "batch_size"}), ("--residual",)),
     (("eval-predictor",),  # its --predictor and --arch are lists, not the configs' single values
      {k: v for k, v in {**_fields(TrainConfig), **_fields(ScanConfig)}.items()

@@ -1,5 +1,6 @@
 """The README documents every command, and its CLI reference matches --help."""
 
+import re
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -7,6 +8,8 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from cornermine.cli.reference import END, START, reference
 
+# "Example: [VAR=value ...] cornermine <command> ..." in a command's help.
+EXAMPLE = re.compile(r"Example: (?:[A-Z_]+=\S+ )*cornermine (?P<words>.*)$")
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -17,15 +20,31 @@ def test_readme_cli_reference_is_current():
         "README's CLI reference is stale: run `python -m cornermine.cli.reference --write README.md`")
 
 
-def test_every_command_has_help_and_an_example():
-    runner = CliRunner()
+def _commands() -> list[list[str]]:
+    """Every command of the reference, as the words to type (``["models", "list"]``)."""
+    found = []
     for line in reference(app).splitlines():
         if line.startswith("### `cornermine "):
             words = line.split("`")[1].split()[1:]
-            cmd = [w for w in words if not w.isupper() and not w.endswith("...")]
-            res = runner.invoke(app, [*cmd, "--help"])
-            assert res.exit_code == 0, (cmd, res.output)
-            assert "Usage" in res.output
+            found.append([w for w in words if not w.isupper() and not w.endswith("...")
+                          and not w.startswith("[")])
+    return found
+
+
+def test_every_command_has_help_and_an_example():
+    runner = CliRunner()
+    commands = _commands()
+    assert len(commands) >= 10, commands
+    for cmd in commands:
+        res = runner.invoke(app, [*cmd, "--help"], env={"COLUMNS": "400", "TERM": "dumb"})
+        assert res.exit_code == 0, (cmd, res.output)
+        assert "Usage" in res.output
+        if cmd in (["models"], ["config"]):
+            continue  # groups: their subcommands carry the examples
+        examples = [EXAMPLE.search(ln) for ln in res.output.splitlines()]
+        examples = [m["words"].split() for m in examples if m]
+        assert examples, f"`cornermine {' '.join(cmd)} --help` gives no 'Example: cornermine ...' line"
+        assert all(e[: len(cmd)] == cmd for e in examples), (cmd, examples)
 
 
 def test_quick_start_has_exactly_two_commands():

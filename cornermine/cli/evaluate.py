@@ -12,7 +12,9 @@ import typer
 
 from ..evaluation.detection import EvalConfig, EvalReport, evaluate
 from .common import NormalizeMode, emit_summary, handle_errors, set_quiet, show_progress
+from ..events import Selection
 from .options import field_default, quiet_option
+from .selection import selection_options
 
 
 class Unit(str, Enum):
@@ -60,6 +62,8 @@ _V = EvalConfig
 
 
 @handle_errors
+@selection_options(None, ("top", "min_gap", "per_video_max", "extent"), optional=True,
+                   top_help="Event recall at this top-k budget (export's selection).")
 def evaluate_cli(
     out: Path = typer.Argument(..., help="Output folder of a scan."),
     labels: Path = typer.Option(..., "--labels", "-l", metavar="PATH",
@@ -79,12 +83,7 @@ def evaluate_cli(
                                           help="Report FAR and FRR at this threshold on eps."),
     target_far: float = typer.Option(field_default(_V, "target_far"), metavar="FAR",
                                      help="Report the smallest theta whose FAR is at most this."),
-    top: Optional[int] = typer.Option(field_default(_V, "top"), metavar="K",
-                                      help="Event recall at this top-k budget (export's selection)."),
-    min_gap: float = typer.Option(field_default(_V, "min_gap"), metavar="SECONDS",
-                                  help="Seconds between two selected events (as in export)."),
-    per_video_max: Optional[int] = typer.Option(field_default(_V, "per_video_max"), metavar="M",
-                                                help="At most this many events per video (as in export)."),
+    selection: Selection = None,
     ablate: bool = typer.Option(field_default(_V, "ablate"), "--ablate",
                                 help="Also score by each ingredient of eps."),
     only_labelled: bool = typer.Option(field_default(_V, "only_labelled"), "--only-labelled",
@@ -100,8 +99,8 @@ def evaluate_cli(
     """
     cfg = EvalConfig(unit=unit.value if unit else None, normalize=normalize.value, clip=clip,
                      smooth=smooth,
-                     theta=theta, target_far=target_far, top=top, min_gap=min_gap,
-                     per_video_max=per_video_max, ablate=ablate, only_labelled=only_labelled)
+                     theta=theta, target_far=target_far, selection=selection, ablate=ablate,
+                     only_labelled=only_labelled)
     set_quiet(quiet)
     report = evaluate(out, labels, cfg, plot_dir=plot, progress=show_progress(quiet))
     if as_json:  # kept as the indented document it always was

@@ -14,6 +14,7 @@ from ..events import Selection
 from ..export.run import ExportConfig, ExportSummary, export
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import field_default, json_option, quiet_option
+from .selection import selection_options
 
 
 def format_events(rows: pd.DataFrame) -> str:
@@ -65,27 +66,17 @@ def format_summary(s: ExportSummary, top: int | None = None) -> str:
     return "\n".join(lines)
 
 
-_S, _E = Selection, ExportConfig
+_E = ExportConfig
 
 
 @handle_errors
+@selection_options(None, ("top", "threshold", "min_gap", "per_video_max", "extent", "score"),
+                   top_help="Export the K highest events.")
 def export_cli(
     out: Path = typer.Argument(..., help="Output folder of a scan (holds corpus.parquet)."),
     dest: Path = typer.Option(..., "--dest", "-d", metavar="DIR",
                               help="Folder for clips, frames and the manifest."),
-    top: Optional[int] = typer.Option(field_default(_S, "top"), "--top", "-k", metavar="K",
-                                      help="Export the K highest events."),
-    threshold: Optional[float] = typer.Option(
-        field_default(_S, "threshold"), "--threshold", "-t", metavar="THETA",
-        help="Export every event with eps > THETA, 0 < THETA < 1."),
-    min_gap: float = typer.Option(field_default(_S, "min_gap"), metavar="SECONDS",
-                                  help="Seconds that separate two events of one video (NMS)."),
-    per_video_max: Optional[int] = typer.Option(field_default(_S, "per_video_max"), metavar="M",
-                                                help="At most M events per video."),
-    extent: float = typer.Option(field_default(_S, "extent"), metavar="EXTENT",
-                                 help="--top: an event spans the frames >= EXTENT x its peak."),
-    score: str = typer.Option(field_default(_S, "score"), metavar="COLUMN",
-                              help="Corpus column to select on: eps | eps_smooth."),
+    selection: Selection = None,
     before: float = typer.Option(field_default(_E, "before"), metavar="SECONDS",
                                  help="Seconds of video before each event."),
     after: float = typer.Option(field_default(_E, "after"), metavar="SECONDS",
@@ -112,9 +103,8 @@ def export_cli(
 
     Example: cornermine export /data/cm --top 500 --per-video-max 5 --dest /data/cm_top500
     """
-    sel = Selection(top=top, threshold=threshold, min_gap=min_gap, per_video_max=per_video_max,
-                    extent=extent, score=score)
-    cfg = ExportConfig(sel, before=before, after=after, frames=frames, overlay=overlay,
+    top = selection.top
+    cfg = ExportConfig(selection, before=before, after=after, frames=frames, overlay=overlay,
                        weighting=weighting, codec=codec, max_weight=max_weight,
                        formats=tuple(formats))
     set_quiet(quiet)

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import typer
 
-from ..api import status
+from ..status import status
 from .common import emit_summary, handle_errors, json_logs
 from .logfmt import json_record
 
 
 def format_status(st: dict) -> str:
-    """The human-readable report of :func:`cornermine.api.status`."""
+    """The human-readable report of :func:`cornermine.status.status`."""
     pending = "unknown (no run recorded)" if st["pending"] is None else str(st["pending"])
     lines = [f"{st['out']}: {st['scanned']} video(s) scanned, {pending} pending, "
              f"{st['failed']} failed; corpus {st['frames']} frames ({st['scored_frames']} scored)"]

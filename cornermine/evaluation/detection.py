@@ -18,6 +18,7 @@ normalisation changes the ranking across videos, and so do the numbers.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import asdict, dataclass, field
@@ -25,17 +26,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 
 from ..errors import StoreError, UsageError
 from ..events import Selection, select, video_events
 from .labels import Labels, load_labels, video_truth, videos_from_meta
-from ..normalization import (
-    DEFAULT_CLIP, QUANTILE_MODES, check_mode, corpus_meta, normalize_name, smooth_eps_prime,
-)
+from ..corpus import read_frames
+from ..normalization import DEFAULT_CLIP, QUANTILE_MODES, check_mode, normalize_name, smooth_eps_prime
 from ..progress import Progress
 from ..score import minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize
-from ..store import CORPUS_FILE
 
 log = logging.getLogger(__name__)
 
@@ -182,9 +180,7 @@ class EvalConfig:
     smooth: float = 0.0
     theta: float | None = None
     target_far: float = 0.05
-    top: int | None = None
-    min_gap: float = 2.0
-    per_video_max: int | None = None
+    selection: Selection | None = None
     ablate: bool = False
     only_labelled: bool = False
 
@@ -198,8 +194,8 @@ class EvalConfig:
             raise UsageError(f"--theta must lie in [0, 1], got {self.theta}")
         if not (0.0 <= self.target_far < 1.0):
             raise UsageError(f"--target-far must lie in [0, 1), got {self.target_far}")
-        if self.top is not None:
-            Selection(top=self.top, min_gap=self.min_gap, per_video_max=self.per_video_max)
+        if self.selection is not None and self.selection.top is None:
+            raise UsageError("evaluate measures event recall at a --top K budget, not at a threshold")
 
 
 @dataclass
@@ -237,7 +233,7 @@ class EvalReport:
     target_far: float
     at_target_far: dict
     top: int | None
-    min_gap_s: float
+    min_gap_s: float | None
     n_events: int
     events_recalled: int | None
     event_recall: float | None
@@ -262,20 +258,9 @@ def _json_safe(x):
 
 
 def load_frames(out: Path, only: set[str] | None = None) -> tuple[pd.DataFrame, dict]:
-    """The corpus' per-frame score columns, sorted by video then frame, and its metadata."""
-    path = Path(out) / CORPUS_FILE
-    meta = corpus_meta(out)
-    wanted = ["video_id", "frame", "time_s", *dict.fromkeys(c for _, c in ABLATIONS)]
-    names = pq.read_schema(path).names
-    filters = [("video_id", "in", sorted(only))] if only else None
-    df = pq.read_table(path, columns=[c for c in wanted if c in names], filters=filters).to_pandas()
-    for c in wanted:  # a corpus built by an older version lacks later ablation columns
-        if c not in df:
-            df[c] = np.nan
-    order = {v["video_id"]: i for i, v in enumerate(meta.get("videos", []))}
-    df["_v"] = df["video_id"].map(order)
-    df = df.sort_values(["_v", "frame"], kind="stable").drop(columns="_v").reset_index(drop=True)
-    return df, meta
+    """The corpus' per-frame score columns, sorted by video then frame, and its metadata.
+    A corpus built by an older version lacks later ablation columns: they are NaN."""
+    return read_frames(out, ["time_s", *dict.fromkeys(c for _, c in ABLATIONS)], only)
 
 
 def smooth_by_video(df: pd.DataFrame, column: str, seconds: float) -> np.ndarray:
@@ -299,7 +284,7 @@ def truth(df: pd.DataFrame, labels: Labels) -> tuple[np.ndarray, list[tuple[str,
 
 def detected_peaks(df: pd.DataFrame, score: np.ndarray, cfg: EvalConfig, name: str) -> list[tuple[str, int]]:
     """(video_id, peak_frame) of the top-k events that ``cornermine export`` would pick."""
-    sel = Selection(top=cfg.top, min_gap=cfg.min_gap, per_video_max=cfg.per_video_max, score=name)
+    sel = dataclasses.replace(cfg.selection, score=name)
     per_video = (video_events(vid, df["frame"].to_numpy()[idx], df["time_s"].to_numpy()[idx],
                               score[idx], sel)
                  for vid, idx in df.groupby("video_id", sort=False).indices.items())
@@ -348,7 +333,7 @@ def _row_metrics(r: Scored, y: np.ndarray, keep: np.ndarray, cfg: EvalConfig, df
                  events: list) -> ScoreRow:
     s, t = r.values[keep], y[keep]
     recall = None
-    if cfg.top is not None and events:
+    if cfg.selection is not None and events:
         name = "eps_smooth" if r.smooth_s > 0 else "eps"
         hits, _ = event_hits(events, detected_peaks(df, np.where(keep, r.values, np.nan), cfg, name))
         recall = hits / len(events)
@@ -399,7 +384,8 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
             tracker.done(r.name)
     recalled = precision = None
     peaks: list[tuple[str, int]] = []
-    if cfg.top is not None:
+    top = cfg.selection.top if cfg.selection is not None else None
+    if top is not None:
         peaks = detected_peaks(df, np.where(keep, main.values, np.nan), cfg, score_name)
         recalled, hit_peaks = event_hits(events, peaks)
         precision = hit_peaks / len(peaks) if peaks else math.nan
@@ -409,9 +395,9 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         n_videos=int(df["video_id"][in_scope].nunique()), n_frames=int(keep.sum()),
         n_positive=int(t.sum()), n_negative=int((~t).sum()), n_excluded_null=int((in_scope & ~keep).sum()),
         auc=roc_auc(s, t), ap=average_precision(s, t), theta=cfg.theta, far=far, frr=frr,
-        target_far=cfg.target_far, at_target_far=asdict(at), top=cfg.top, min_gap_s=cfg.min_gap,
+        target_far=cfg.target_far, at_target_far=asdict(at), top=top, min_gap_s=cfg.selection.min_gap if cfg.selection else None,
         n_events=len(events), events_recalled=recalled,
-        event_recall=(recalled / len(events) if events else math.nan) if cfg.top is not None else None,
+        event_recall=(recalled / len(events) if events else math.nan) if top is not None else None,
         event_precision=precision,
         ablation=ablation,
     )

@@ -34,7 +34,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import pandas as pd
 
-from ..errors import EXIT_USAGE, InputError, UsageError
+from ..errors import LabelError, UsageError
 
 log = logging.getLogger(__name__)
 
@@ -42,12 +42,6 @@ UNITS = {"frames": "frames", "frame": "frames", "f": "frames",
          "seconds": "seconds", "second": "seconds", "s": "seconds", "sec": "seconds"}
 _VIDEO_ID = re.compile(r"^[0-9a-f]{16}$")
 _MAX_LISTED = 5  # problems quoted in one error message
-
-
-class LabelError(InputError):
-    """A labels file is unreadable, malformed, or names videos that were not scanned."""
-
-    exit_code = EXIT_USAGE
 
 
 @dataclass(frozen=True)

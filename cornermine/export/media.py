@@ -1,4 +1,4 @@
-"""Media output of an export: MP4 clip writers, PNG/JPEG frames, the review overlay.
+"""Media output of an export: MP4 clip writers, PNG/JPEG frames, thumbnails.
 
 Codecs (``--codec``): ``auto`` picks the first H.264 encoder that PyAV's FFmpeg
 build offers (``libx264``, ``libopenh264``, ``h264``) and writes yuv420p MP4 with
@@ -17,7 +17,6 @@ into place, so a killed export never leaves a half-written clip under a final na
 from __future__ import annotations
 
 import logging
-import os
 from fractions import Fraction
 from pathlib import Path
 
@@ -25,19 +24,12 @@ import cv2
 import numpy as np
 
 from ..errors import UsageError
-from ..store import atomic_file
+from ..store import atomic_file, commit_file, temporary_path
 
 log = logging.getLogger(__name__)
 
 H264_ENCODERS = ("libx264", "libopenh264", "h264")
 CODECS = ("auto", "h264", "mp4v")
-MASK_COLOUR = (0, 255, 255)  # RGB cyan outline of the relevant-class mask
-BOX_COLOUR = (80, 255, 80)
-
-
-def tmp_path(path: Path) -> Path:
-    """A temporary sibling of ``path`` that keeps its extension (encoders pick formats by it)."""
-    return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
 
 
 def h264_encoder() -> str | None:
@@ -89,7 +81,7 @@ class ClipWriter:
 
     def __init__(self, path: Path, fps: float, encoder: str) -> None:
         self.path, self.fps, self.encoder = Path(path), fps, encoder
-        self.tmp = tmp_path(self.path)
+        self.tmp = temporary_path(self.path)
         self.frames = 0
         self._av = self._cv = self._stream = None
 
@@ -139,7 +131,7 @@ class ClipWriter:
         if self.frames == 0:
             self.abort()
             raise OSError(f"no frames were decoded for {self.path.name}")
-        os.replace(self.tmp, self.path)
+        commit_file(self.tmp, self.path)
 
     def abort(self) -> None:
         try:
@@ -158,47 +150,6 @@ def write_image(path: Path, rgb: np.ndarray, quality: int = 90) -> None:
     with atomic_file(path) as tmp:
         if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params):
             raise OSError(f"cannot write {path}")
-
-
-def heat_image(patch_scores: np.ndarray, grid: tuple[int, int], patch: int,
-               analysis_wh: tuple[int, int], source_wh: tuple[int, int]) -> np.ndarray:
-    """(rows*cols,) patch values -> (H, W) float32 at source size, one flat block per patch."""
-    rows, cols = grid
-    aw, ah = analysis_wh
-    cells = np.nan_to_num(np.asarray(patch_scores, np.float32).reshape(rows, cols), nan=0.0)
-    full = np.repeat(np.repeat(cells, patch, axis=0), patch, axis=1)[:ah, :aw]
-    return cv2.resize(full, source_wh, interpolation=cv2.INTER_NEAREST)
-
-
-def draw_overlay(rgb: np.ndarray, heat: np.ndarray | None, vmax: float, mask: np.ndarray | None,
-                 box: tuple[int, int, int, int] | None, label: str) -> np.ndarray:
-    """The review picture of one frame.
-
-    rgb: (H, W, 3) uint8 RGB. heat: (H, W) patch eps at source size or None;
-    it is shown with the inferno colour map, opacity rising with heat / vmax.
-    mask: (h, w) bool relevant-class mask at any size (outlined in cyan) or
-    None. box: (x0, y0, x1, y1) source pixels of the peak patch or None.
-    """
-    h, w = rgb.shape[:2]
-    out = np.ascontiguousarray(rgb).copy()
-    if heat is not None and vmax > 0:
-        v = np.clip(heat.astype(np.float32) / np.float32(vmax), 0.0, 1.0)
-        colour = cv2.applyColorMap((v * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
-        colour = np.ascontiguousarray(colour[..., ::-1])
-        alpha = 0.65 * v
-        out = cv2.blendLinear(colour, out, alpha, 1.0 - alpha)
-    if mask is not None:
-        m = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
-        contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        cv2.drawContours(out, contours, -1, MASK_COLOUR, max(1, h // 270))
-    if box is not None:
-        cv2.rectangle(out, box[:2], (box[2] - 1, box[3] - 1), BOX_COLOUR, max(1, h // 180))
-    scale = max(0.4, h / 900)
-    (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-    cv2.rectangle(out, (0, 0), (tw + 12, th + base + 12), (0, 0, 0), -1)
-    cv2.putText(out, label, (6, th + 6), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
-                cv2.LINE_AA)
-    return out
 
 
 def thumbnail(rgb: np.ndarray, width: int = 480) -> np.ndarray:

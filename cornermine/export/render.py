@@ -1,6 +1,6 @@
 """Render the files of an export for one source video, in one streaming decode.
 
-A :class:`Job` is one event's outputs: the clip, the overlay clip, the peak
+A :class:`RenderJob` is one event's outputs: the clip, the overlay clip, the peak
 overlay still, PNG frames. :func:`render_video` decodes the video once from the
 start (with the same decoder and frame numbering as the scan, so frame indices
 match the corpus exactly), feeds each decoded frame to the jobs whose clip range
@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .media import ClipWriter, draw_overlay, heat_image, write_image
+from .media import ClipWriter, write_image
+from .overlay import draw_overlay, heat_image
 from ..errors import DiskFullError
 from ..segment import relevant_mask
 from ..video import VideoRef, iter_chunks
@@ -26,7 +27,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class Job:
+class RenderJob:
     """The outputs of one event. Frames are source indices, inclusive.
 
     patches: source frame -> (rows*cols,) float32 patch eps (only scored frames).
@@ -64,15 +65,15 @@ class Geometry:
     source_wh: tuple[int, int]
 
 
-def frame_path(job: Job, frame: int) -> Path:
+def frame_path(job: RenderJob, frame: int) -> Path:
     return job.frames_dir / f"f{frame:06d}.png"
 
 
-def _needs_overlay(job: Job) -> bool:
+def _needs_overlay(job: RenderJob) -> bool:
     return job.overlay is not None or job.peak_still is not None
 
 
-def _overlay_frame(job: Job, rgb: np.ndarray, f: int, mask, geo: Geometry) -> np.ndarray:
+def _overlay_frame(job: RenderJob, rgb: np.ndarray, f: int, mask, geo: Geometry) -> np.ndarray:
     p = job.patches.get(f)
     heat = None if p is None else heat_image(p, geo.grid, geo.patch, geo.analysis_wh,
                                              geo.source_wh)
@@ -83,7 +84,7 @@ def _overlay_frame(job: Job, rgb: np.ndarray, f: int, mask, geo: Geometry) -> np
     return draw_overlay(rgb, heat, job.vmax, mask, job.box, label)
 
 
-def _feed(job: Job, rgb: np.ndarray, f: int, mask, geo: Geometry, fps: float, encoder: str) -> None:
+def _feed(job: RenderJob, rgb: np.ndarray, f: int, mask, geo: Geometry, fps: float, encoder: str) -> None:
     if job.clip_frames == 0:
         if job.clip is not None:
             job._writers.append(ClipWriter(job.clip, fps, encoder))
@@ -102,7 +103,7 @@ def _feed(job: Job, rgb: np.ndarray, f: int, mask, geo: Geometry, fps: float, en
     job.last_frame = f
 
 
-def _finish(job: Job) -> None:
+def _finish(job: RenderJob) -> None:
     if job.error is None and job.clip_frames == 0:
         job.error = "no frame of the clip range could be decoded"
     for w in job._writers:
@@ -116,14 +117,14 @@ def _finish(job: Job) -> None:
     job._writers.clear()
 
 
-def _abort_all(jobs: list[Job]) -> None:
+def _abort_all(jobs: list[RenderJob]) -> None:
     for j in jobs:
         for w in j._writers:
             w.abort()
         j._writers.clear()
 
 
-def _wants_mask(job: Job, f: int) -> bool:
+def _wants_mask(job: RenderJob, f: int) -> bool:
     """Whether frame ``f`` is drawn with a mask outline for ``job``: every frame of an
     overlay clip, else only the peak frame of a peak still."""
     if job.overlay is not None and job.clip_start <= f <= job.clip_end:
@@ -131,7 +132,7 @@ def _wants_mask(job: Job, f: int) -> bool:
     return job.peak_still is not None and f == job.peak_frame
 
 
-def _masks(chunk, active: list[Job], segmenter, relevant_ids: tuple[int, ...],
+def _masks(chunk, active: list[RenderJob], segmenter, relevant_ids: tuple[int, ...],
            out_hw: tuple[int, int]) -> dict[int, np.ndarray]:
     """Relevant-class masks, (h, w) bool, keyed by position in the chunk, for only the
     frames some job draws an outline on (a report of stills segments one frame per event)."""
@@ -146,7 +147,7 @@ def _masks(chunk, active: list[Job], segmenter, relevant_ids: tuple[int, ...],
     return dict(zip(need, relevant_mask(maps, relevant_ids, maps.shape)))
 
 
-def render_video(ref: VideoRef, jobs: list[Job], *, fps: float, image_fps: float, encoder: str,
+def render_video(ref: VideoRef, jobs: list[RenderJob], *, fps: float, image_fps: float, encoder: str,
                  geo: Geometry, segmenter=None, relevant_ids: tuple[int, ...] = (),
                  batch: int = 16) -> None:
     """Write every job's files for video ``ref``. Errors are left in ``job.error``.

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import ModelError, UsageError
+from ..errors import ModelError, UsageError, first_line
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ def load_checkpoint(path: str | Path) -> dict[str, torch.Tensor]:
     try:
         sd = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises several unrelated types for a bad file
-        raise ModelError(f"{path}: not a loadable weights file ({type(e).__name__}: {_first_line(e)})") from e
+        raise ModelError(f"{path}: not a loadable weights file ({type(e).__name__}: {first_line(e)})") from e
     for key in _WRAPPER_KEYS:
         if isinstance(sd, dict) and isinstance(sd.get(key), dict):
             sd = sd[key]
@@ -52,7 +52,7 @@ def load_strict(model: nn.Module, path: str | Path) -> nn.Module:
     except RuntimeError as e:
         missing = sorted(set(model.state_dict()) - set(sd))
         extra = sorted(set(sd) - set(model.state_dict()))
-        detail = f"missing {missing[:3]}, unexpected {extra[:3]}" if missing or extra else _first_line(e)
+        detail = f"missing {missing[:3]}, unexpected {extra[:3]}" if missing or extra else first_line(e)
         raise ModelError(f"{path} does not fit {type(model).__name__}: {detail}") from e
     return model.eval()
 
@@ -125,7 +125,7 @@ def load_torchscript(path: str | Path, device: torch.device) -> TorchRunner:
             warnings.simplefilter("ignore", DeprecationWarning)
             module = torch.jit.load(str(path), map_location=device)
     except Exception as e:
-        raise ModelError(f"{path}: cannot load as TorchScript ({_first_line(e)})") from e
+        raise ModelError(f"{path}: cannot load as TorchScript ({first_line(e)})") from e
     module.eval()
     return TorchRunner(module, device)
 
@@ -135,7 +135,7 @@ def load_exported(path: str | Path, device: torch.device) -> TorchRunner:
     try:
         program = torch.export.load(str(path))
     except Exception as e:
-        raise ModelError(f"{path}: cannot load as a torch.export .pt2 ({_first_line(e)})") from e
+        raise ModelError(f"{path}: cannot load as a torch.export .pt2 ({first_line(e)})") from e
     shape: tuple[int | None, ...] = (None, None, None)
     inputs = [n for n in program.graph.nodes if n.op == "placeholder"
               and n.name in program.graph_signature.user_inputs]
@@ -160,7 +160,7 @@ class OnnxRunner:
         try:
             self.session = ort.InferenceSession(str(path), providers=providers)
         except Exception as e:
-            raise ModelError(f"{path}: cannot load as ONNX ({_first_line(e)})") from e
+            raise ModelError(f"{path}: cannot load as ONNX ({first_line(e)})") from e
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         dims = list(inp.shape) + [None] * 4
@@ -171,11 +171,6 @@ class OnnxRunner:
         feed = {self.input_name: x.detach().cpu().numpy().astype(np.float32, copy=False)}
         y = self.session.run(None, feed)[0]
         return torch.from_numpy(np.ascontiguousarray(y)).float().to(self.device)
-
-
-def _first_line(e: BaseException) -> str:
-    text = str(e).strip().splitlines()
-    return text[0] if text else type(e).__name__
 
 
 def pick_device(device: str) -> torch.device:

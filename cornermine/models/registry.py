@@ -21,7 +21,6 @@ import hashlib
 import logging
 import os
 import shutil
-import tempfile
 import urllib.error
 import urllib.request
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from torch import nn
 
 from ..config import CITYSCAPES_CLASSES, VOID_ID
 from ..errors import ModelError
+from ..store import atomic_file
 from . import espnetv2
 
 log = logging.getLogger(__name__)
@@ -208,17 +208,17 @@ def download(card: ModelCard, cache_dir: str | Path, url: str | None = None,
     """Fetch ``url`` (default ``card.url``) into ``cache_dir/card.filename``.
 
     The bytes go to a temporary file in the same folder, are checked against the card's
-    sha256, then ``os.replace``d into place; on a mismatch nothing is left behind.
+    sha256, then renamed into place (:func:`~cornermine.store.atomic_file`); on a
+    mismatch nothing is left behind.
     """
     cache = Path(cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
     target = cache / card.filename
     url = url or card.url
     log.info("downloading %s from %s", card.name, url)
-    fd, tmp = tempfile.mkstemp(dir=cache, prefix=f".{card.filename}.", suffix=".part")
-    try:
+    with atomic_file(target) as tmp:
         h = hashlib.sha256()
-        with os.fdopen(fd, "wb") as out, urllib.request.urlopen(url, timeout=timeout_s) as resp:
+        with open(tmp, "wb") as out, urllib.request.urlopen(url, timeout=timeout_s) as resp:
             for block in iter(lambda: resp.read(_CHUNK), b""):
                 h.update(block)
                 out.write(block)
@@ -227,10 +227,6 @@ def download(card: ModelCard, cache_dir: str | Path, url: str | None = None,
                 f"download of {card.name} from {url} has sha256 {h.hexdigest()}, "
                 f"expected {card.sha256}; nothing was saved"
             )
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     log.info("saved %s to %s", card.name, target)
     return target
 
@@ -254,14 +250,8 @@ def import_weights(src: str | Path, cache_dir: str | Path, name: str | None = No
     cache = Path(cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
     target = cache / card.filename
-    fd, tmp = tempfile.mkstemp(dir=cache, prefix=f".{card.filename}.", suffix=".part")
-    os.close(fd)
-    try:
+    with atomic_file(target) as tmp:
         shutil.copyfile(src, tmp)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return card, target
 
 

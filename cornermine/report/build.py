@@ -13,7 +13,6 @@ Plots use matplotlib's Agg backend.
 from __future__ import annotations
 
 import base64
-import io
 import logging
 import time
 from dataclasses import dataclass
@@ -21,22 +20,24 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pyarrow.parquet as pq
 
 from .. import __version__
-from ..export.media import resolve_codec, thumbnail
+from ..config import ScanConfig
+from ..corpus import corpus_meta, frame_patches, iter_video_columns, video_series
 from ..errors import UsageError
 from ..events import Selection
-from ..export.run import (
-    ExportConfig, overlay_segmenter, check_dest, collect_patches, corpus_meta, export, iter_video_columns,
-)
 from ..export.manifest import read_manifest
+from ..export.media import resolve_codec, thumbnail
+from ..export.overlay import overlay_segmenter
+from ..export.plan import check_dest
+from ..export.render import Geometry, RenderJob, render_video
+from ..export.run import ExportConfig, export
 from ..normalization import QUANTILE_MODES, normalize_name
-from ..export.render import Geometry, Job, render_video
-from .html import render_page
 from ..score import minmax_normalize
-from ..store import CORPUS_FILE, read_errors
+from ..store import atomic_file, read_errors
 from ..video import VideoRef
+from .html import render_page
+from .plots import distribution_plot, timeline_plot
 
 log = logging.getLogger(__name__)
 
@@ -45,18 +46,17 @@ HIST_BINS = 50
 
 @dataclass(frozen=True)
 class ReportConfig:
-    """``top`` events shown (and exported), ``videos`` timelines, ``export_dir`` to reuse."""
+    """``selection.top`` events shown (and exported), ``videos`` timelines, ``export_dir``
+    to reuse instead of exporting."""
 
-    top: int = 12
+    selection: Selection = Selection(top=12)
     videos: int = 4
-    min_gap: float = 2.0
-    per_video_max: int | None = None
-    score: str = "eps"
     export_dir: Path | None = None
 
     def __post_init__(self) -> None:
-        if not (1 <= self.top <= 500):
-            raise UsageError(f"--top must lie in 1..500 for a report, got {self.top}")
+        top = self.selection.top
+        if top is None or not (1 <= top <= 500):
+            raise UsageError(f"--top must lie in 1..500 for a report, got {top}")
         if not (0 <= self.videos <= 50):
             raise UsageError(f"--videos must lie in 0..50, got {self.videos}")
 
@@ -96,75 +96,6 @@ def minmax_histogram(out: Path, meta: dict, score: str) -> np.ndarray | None:
     return hist
 
 
-def video_series(out: Path, video_id: str, score: str) -> dict[str, np.ndarray]:
-    """time_s, score, mse, mse_blur of one video (reads only its rows)."""
-    t = pq.read_table(Path(out) / CORPUS_FILE, columns=["time_s", score, "mse", "mse_blur"],
-                      filters=[("video_id", "==", video_id)])
-    return {c: t[c].to_numpy(zero_copy_only=False).astype(np.float64) for c in t.column_names}
-
-
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
-
-
-def distribution_plot(hist: np.ndarray, peaks: list[float], score: str,
-                      minmax_hist: np.ndarray | None = None, mode: str = "min-max") -> str:
-    """Histogram of the score over [0, 1]; with ``minmax_hist`` (a quantile mode) the
-    min-max histogram of the same frames is drawn over it as an outline."""
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(9, 2.8))
-    edges = np.linspace(0, 1, len(hist) + 1)
-    ax.bar(edges[:-1], np.maximum(hist, 0), width=edges[1] - edges[0], align="edge",
-           color="#4c72b0", edgecolor="white", linewidth=0.4, label=f"{score}, {mode}")
-    if minmax_hist is not None:
-        ax.stairs(minmax_hist, edges, color="#111827", lw=1.2, label=f"{score}, min-max (the paper's)")
-        ax.legend(loc="upper center", fontsize=8, frameon=False)
-    ax.set_yscale("symlog", linthresh=1)
-    for p in peaks:
-        ax.axvline(p, color="#c44e52", lw=1, alpha=0.7)
-    ax.set_xlim(0, 1)
-    ax.set_xlabel(f"{score} (normalised corner-case score)")
-    ax.set_ylabel("frames")
-    ax.set_title("Distribution of the corner-case score; red lines: exported event peaks",
-                 fontsize=10)
-    ax.spines[["top", "right"]].set_visible(False)
-    return _png(fig)
-
-
-def timeline_plot(series: dict[str, np.ndarray], events: list[dict], score: str) -> str:
-    """The paper's Fig. 6 layout: upper panel eps with events, lower panel D_MSE."""
-    import matplotlib.pyplot as plt
-
-    t = series["time_s"]
-    fig, (up, low) = plt.subplots(2, 1, figsize=(9, 4.2), sharex=True,
-                                  gridspec_kw={"height_ratios": [1.1, 1]})
-    up.plot(t, series[score], color="#d62728", lw=1.3, label=f"{score} (corner-case score)")
-    for e in events:
-        up.axvspan(e["start_s"] - 0.5 / e["fps"], e["end_s"] + 0.5 / e["fps"], color="#ffbf00",
-                   alpha=0.35, lw=0)
-        up.annotate(f"#{e['rank']}", (e["peak_s"], e["eps_peak"]), textcoords="offset points",
-                    xytext=(0, 4), ha="center", fontsize=8, color="#7a4a00")
-        up.plot([e["peak_s"]], [e["eps_peak"]], "v", color="#7a4a00", ms=5)
-    up.set_ylim(0, 1.15)
-    up.set_ylabel(score)
-    up.legend(loc="upper left", fontsize=8, frameon=False)
-    low.plot(t, series["mse"], "--", color="#1f77b4", lw=1, label="D_MSE unblurred")
-    low.plot(t, series["mse_blur"], "-", color="#2ca02c", lw=1.3, label="D_MSE blurred")
-    low.set_ylabel("D_MSE")
-    low.set_xlabel("time (s)")
-    low.legend(loc="upper left", fontsize=8, frameon=False)
-    for ax in (up, low):
-        ax.spines[["top", "right"]].set_visible(False)
-        ax.grid(alpha=0.25)
-    return _png(fig)
-
-
 def _jpeg_uri(rgb: np.ndarray) -> str:
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(thumbnail(rgb), cv2.COLOR_RGB2BGR),
                            [cv2.IMWRITE_JPEG_QUALITY, 82])
@@ -176,13 +107,10 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
     ranges = {}
     for r in rows:
         ranges.setdefault(r["video_id"], []).append((r["peak_frame"], r["peak_frame"]))
-    patches, scores = collect_patches(out, ranges, rows[0]["score"] if rows else "eps")
-    seg, _ = overlay_segmenter(meta, ExportConfig(Selection(top=1), overlay=True))
+    patches, scores = frame_patches(out, ranges, rows[0]["score"] if rows else "eps")
+    seg, _ = overlay_segmenter(meta)
     scfg = meta["config"]
-    relevant = ()
-    if seg is not None:
-        from ..config import ScanConfig
-        relevant = ScanConfig.from_dict(scfg).relevant_ids
+    relevant = ScanConfig.from_dict(scfg).relevant_ids if seg is not None else ()
     videos = {v["video_id"]: v for v in meta["videos"]}
     stills: dict[str, Path] = {}
     for vid in ranges:
@@ -191,7 +119,7 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
         for r in (r for r in rows if r["video_id"] == vid):
             box = None if r["patch_row"] < 0 else (r["box_x0"], r["box_y0"], r["box_x1"], r["box_y1"])
             p = patches.get((vid, r["peak_frame"]))
-            job = Job(r["name"], r["peak_frame"], r["peak_frame"], r["peak_frame"], box,
+            job = RenderJob(r["name"], r["peak_frame"], r["peak_frame"], r["peak_frame"], box,
                       peak_still=folder / f"{r['name']}.jpg",
                       patches={} if p is None else {r["peak_frame"]: p},
                       eps={r["peak_frame"]: scores.get((vid, r["peak_frame"]), float("nan"))},
@@ -211,13 +139,11 @@ def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig,
     """Manifest rows of the events shown, and the folder their paths are relative to."""
     if cfg.export_dir is not None:
         base = Path(cfg.export_dir)
-        return read_manifest(base)[: cfg.top], base
+        return read_manifest(base)[: cfg.selection.top], base
     base = dest / "clips"
-    sel = Selection(top=cfg.top, min_gap=cfg.min_gap, per_video_max=cfg.per_video_max,
-                    score=cfg.score)
     # Clips only: overlay videos would segment every clip frame; the stills below
     # segment one frame per event. Overlay videos are ``export --overlay``'s job.
-    summary = export(out, base, ExportConfig(sel, overlay=False), progress=progress)
+    summary = export(out, base, ExportConfig(cfg.selection, overlay=False), progress=progress)
     for f in summary.failures:
         log.warning("report: event at frame %d of %s left out: %s", f["peak_frame"], f["path"],
                     f["reason"])
@@ -234,7 +160,8 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
     check_dest(out, dest)
     t0 = time.perf_counter()
     meta = corpus_meta(out)
-    stats = corpus_stats(out, cfg.score)
+    sel = cfg.selection
+    stats = corpus_stats(out, sel.score)
     rows, base = _event_rows(out, dest, meta, cfg, progress)
     dest.mkdir(parents=True, exist_ok=True)
     missing = [r for r in rows if not (r.get("overlay_peak_path") and (base / r["overlay_peak_path"]).is_file())]
@@ -249,17 +176,16 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
     for vid in top_videos:
         evs = [r for r in rows if r["video_id"] == vid]
         timelines.append({"video_id": vid, "rel_path": names.get(vid, vid), "events": evs,
-                          "plot": timeline_plot(video_series(out, vid, cfg.score), evs, cfg.score)})
+                          "plot": timeline_plot(video_series(out, vid, ["time_s", sel.score, "mse", "mse_blur"]), evs, sel.score)})
     page = render_page(
         out=out, dest=dest, base=base, meta=meta, stats=stats, rows=rows, timelines=timelines,
-        errors=read_errors(out).num_rows, score=cfg.score, version=__version__,
-        distribution=distribution_plot(stats["hist"], [r["eps_peak"] for r in rows], cfg.score,
-                                       minmax_histogram(out, meta, cfg.score),
+        errors=read_errors(out).num_rows, score=sel.score, version=__version__,
+        distribution=distribution_plot(stats["hist"], [r["eps_peak"] for r in rows], sel.score,
+                                       minmax_histogram(out, meta, sel.score),
                                        normalize_name(meta.get("normalize"), meta.get("clip"))),
     )
     path = dest / "index.html"
-    tmp = dest / ".index.html.tmp"
-    tmp.write_text(page, encoding="utf-8")
-    tmp.replace(path)
+    with atomic_file(path) as tmp:
+        tmp.write_text(page, encoding="utf-8")
     log.info("report written to %s in %.1f s", path, time.perf_counter() - t0)
     return path

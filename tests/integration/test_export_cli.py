@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 from cornermine.events import Selection
-from cornermine.export.run import find_events
+from cornermine.corpus import find_events
 from cornermine.store import read_meta
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cornermine.export.render import Geometry, Job, render_video
+from cornermine.export.render import Geometry, RenderJob, render_video
 from cornermine.video import discover
 
 from .test_export_cli import make_video
@@ -33,15 +33,15 @@ def _render(tmp_path, jobs):
 
 
 def test_peak_stills_segment_one_frame_each(tmp_path):
-    jobs = [Job(f"e{p}", p, p, p, None, peak_still=tmp_path / f"e{p}.jpg") for p in (5, 6, 30)]
+    jobs = [RenderJob(f"e{p}", p, p, p, None, peak_still=tmp_path / f"e{p}.jpg") for p in (5, 6, 30)]
     seg = _render(tmp_path, jobs)
     assert seg.frames == 3
     assert all(j.error is None and j.peak_still.is_file() for j in jobs)
 
 
 def test_clips_without_overlay_are_not_segmented_but_overlay_clips_are(tmp_path):
-    plain = Job("plain", 0, 19, 10, None, clip=tmp_path / "plain.mp4")
-    over = Job("over", 20, 29, 25, None, overlay=tmp_path / "over.mp4")
+    plain = RenderJob("plain", 0, 19, 10, None, clip=tmp_path / "plain.mp4")
+    over = RenderJob("over", 20, 29, 25, None, overlay=tmp_path / "over.mp4")
     seg = _render(tmp_path, [plain, over])
     assert seg.frames == 10  # frames 20..29 of the overlay clip only
     assert plain.clip.is_file() and over.overlay.is_file()

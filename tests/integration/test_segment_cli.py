@@ -169,7 +169,7 @@ def _save_user_model(kind: str, path: Path) -> None:
 
 @pytest.mark.parametrize("kind,name", [("torchscript", "m.pt"), ("export", "m.pt2"), ("onnx", "m.onnx")])
 def test_scan_with_a_user_model(tmp_path, env_empty, kind, name):
-    from cornermine.api import read_corpus
+    from cornermine import read_corpus
 
     video = _make_video(tmp_path / "clip.mp4")
     _save_user_model(kind, tmp_path / name)
@@ -182,7 +182,7 @@ def test_scan_with_a_user_model(tmp_path, env_empty, kind, name):
 
 
 def test_scan_with_espnetv2_on_a_real_clip(tmp_path, env_shared):
-    from cornermine.api import read_corpus
+    from cornermine import read_corpus
 
     video = _need(VIDEOS / "vd_test_video.mp4")
     r = _invoke(["scan", video, "--out", tmp_path / "out", "--seg-size", "512x256", "--fps", "5", "--history", "2",

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cornermine.errors import UsageError
+from cornermine.events import Selection
 from cornermine.evaluation.detection import (
     EvalConfig, average_precision, event_hits, far_frr, minmax_by_video, roc_auc, theta_at_far,
 )
@@ -98,4 +99,4 @@ def test_eval_config_validates():
     with pytest.raises(UsageError, match="theta"):
         EvalConfig(theta=1.5)
     with pytest.raises(UsageError, match="top"):
-        EvalConfig(top=0)
+        EvalConfig(selection=Selection(top=0))

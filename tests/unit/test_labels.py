@@ -5,7 +5,8 @@ import pandas as pd
 import pytest
 
 from cornermine.errors import UsageError
-from cornermine.evaluation.labels import LabelError, Video, VideoMatcher, load_labels, video_truth
+from cornermine.errors import LabelError
+from cornermine.evaluation.labels import Video, VideoMatcher, load_labels, video_truth
 
 VIDEOS = [
     Video("a" * 16, "/data/drives/2019/drive1.mp4", "drives/2019/drive1.mp4", "file", 10.0),

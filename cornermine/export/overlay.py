@@ -1,0 +1,72 @@
+"""The review overlay of ``export --overlay`` and the report's stills: patch-eps heat map,
+relevant-class mask outline, peak-patch box and a label, drawn on a source frame."""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+MASK_COLOUR = (0, 255, 255)  # RGB cyan outline of the relevant-class mask
+BOX_COLOUR = (80, 255, 80)
+
+
+def overlay_segmenter(meta: dict):
+    """The scan's segmenter (from the corpus metadata ``meta``) and its fingerprint, for
+    overlay masks; ``(None, "none")`` for a scan made with ``--segmenter none``."""
+    if meta["config"].get("segmenter", "none") == "none":
+        return None, "none"
+    from ..config import ScanConfig
+    from ..segment import build_segmenter
+
+    scfg = ScanConfig.from_dict(meta["config"])
+    seg = build_segmenter(scfg)
+    used = dict(meta["config"].get("model_fingerprints") or {}).get("segmenter")
+    if used and used != seg.fingerprint:
+        log.warning("segmenter %s differs from the scan's (%s); overlay masks may not match "
+                    "the scores", seg.fingerprint, used)
+    return seg, seg.fingerprint
+
+
+def heat_image(patch_scores: np.ndarray, grid: tuple[int, int], patch: int,
+               analysis_wh: tuple[int, int], source_wh: tuple[int, int]) -> np.ndarray:
+    """(rows*cols,) patch values -> (H, W) float32 at source size, one flat block per patch."""
+    rows, cols = grid
+    aw, ah = analysis_wh
+    cells = np.nan_to_num(np.asarray(patch_scores, np.float32).reshape(rows, cols), nan=0.0)
+    full = np.repeat(np.repeat(cells, patch, axis=0), patch, axis=1)[:ah, :aw]
+    return cv2.resize(full, source_wh, interpolation=cv2.INTER_NEAREST)
+
+
+def draw_overlay(rgb: np.ndarray, heat: np.ndarray | None, vmax: float, mask: np.ndarray | None,
+                 box: tuple[int, int, int, int] | None, label: str) -> np.ndarray:
+    """The review picture of one frame.
+
+    rgb: (H, W, 3) uint8 RGB. heat: (H, W) patch eps at source size or None;
+    it is shown with the inferno colour map, opacity rising with heat / vmax.
+    mask: (h, w) bool relevant-class mask at any size (outlined in cyan) or
+    None. box: (x0, y0, x1, y1) source pixels of the peak patch or None.
+    """
+    h, w = rgb.shape[:2]
+    out = np.ascontiguousarray(rgb).copy()
+    if heat is not None and vmax > 0:
+        v = np.clip(heat.astype(np.float32) / np.float32(vmax), 0.0, 1.0)
+        colour = cv2.applyColorMap((v * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
+        colour = np.ascontiguousarray(colour[..., ::-1])
+        alpha = 0.65 * v
+        out = cv2.blendLinear(colour, out, alpha, 1.0 - alpha)
+    if mask is not None:
+        m = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+        contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(out, contours, -1, MASK_COLOUR, max(1, h // 270))
+    if box is not None:
+        cv2.rectangle(out, box[:2], (box[2] - 1, box[3] - 1), BOX_COLOUR, max(1, h // 180))
+    scale = max(0.4, h / 900)
+    (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    cv2.rectangle(out, (0, 0), (tw + 12, th + base + 12), (0, 0, 0), -1)
+    cv2.putText(out, label, (6, th + 6), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,
+                cv2.LINE_AA)
+    return out
