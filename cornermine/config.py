@@ -30,8 +30,8 @@ VOID_ID = 255
 # fingerprint in ``model_fingerprints`` records the runtime and precision that really ran.
 # ``ignore_mask`` is a path: the file's content hash goes into ``model_fingerprints`` instead,
 # so a moved mask file changes nothing and an edited one changes the hash.
-NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "quiet", "smooth", "runtime",
-                                 "precision", "ignore_mask"})
+NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "smooth", "runtime", "precision",
+                                "ignore_mask"})
 RUNTIME_NAMES = ("auto", "torch", "openvino", "onnxruntime")
 PRECISION_NAMES = ("fp32", "bf16", "fp16")
 

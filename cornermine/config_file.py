@@ -25,7 +25,7 @@ from .errors import UsageError
 CONFIG_FILE = "cornermine.toml"
 ENV_PREFIX = "CORNERMINE_"
 ENV_CONFIG = "CORNERMINE_CONFIG"
-SECTIONS = ("scan", "export", "normalize")  # only [scan] is read here; others are reserved
+SECTIONS = ("scan",)  # the file holds scan settings only
 
 _TRUE = {"1", "true", "yes", "on"}
 _FALSE = {"0", "false", "no", "off"}

@@ -10,7 +10,8 @@ window with ``predict``; ``prednet:PATH`` keeps its recurrent state.
 
 from __future__ import annotations
 
-from typing import Protocol
+from dataclasses import dataclass
+from typing import Callable, Protocol
 
 import cv2
 import numpy as np
@@ -147,19 +148,56 @@ def _prednet(cfg: ScanConfig, path: str) -> Predictor:
     return load_predictor(path, cfg)
 
 
-# --predictor kind -> (builder(cfg, path), whether the kind takes a model PATH).
-PREDICTORS = {"last": (_last, False), "flow": (_flow, False), "ae": (_ae, True),
-              "prednet": (_prednet, True)}
+@dataclass(frozen=True)
+class PredictorKind:
+    """One ``--predictor`` kind: how to build it from (config, model path), a help line,
+    whether the spec names a model file (``kind:PATH``), the analysis-size rule (both
+    sides of ``--size`` multiples of ``size_multiple`` pixels) and, for a learned
+    predictor, its training recipe (imported only when training)."""
+
+    build: Callable[[ScanConfig, str], Predictor]
+    help: str
+    takes_model: bool = False
+    size_multiple: int = 1
+    recipe: str | None = None  # "module:Class" that `cornermine train --arch KIND` runs
+
+    def spec(self, kind: str) -> str:
+        return f"{kind}:PATH" if self.takes_model else kind
+
+
+# The registry: a new predictor is one class (in its own module) and one line here.
+PREDICTORS: dict[str, PredictorKind] = {
+    "last": PredictorKind(_last, "the previous frame"),
+    "flow": PredictorKind(_flow, "the previous frame moved on by DIS optical flow (constant velocity)"),
+    "ae": PredictorKind(_ae, "the paper's predictive autoencoder (cornermine train)", True, 8,
+                        "cornermine.training.run:AERecipe"),
+    # PredNet's size rule (sides divisible by 2^(layers-1)) depends on the checkpoint: checked on load.
+    "prednet": PredictorKind(_prednet, "PredNet (cornermine train --arch prednet)", True,
+                             recipe="cornermine.training.prednet:PredNetRecipe"),
+}
+
+
+def predictor_specs() -> str:
+    """The ``--predictor`` choices as help and errors spell them: ``last | flow | ae:PATH ...``."""
+    return " | ".join(k.spec(name) for name, k in PREDICTORS.items())
+
+
+def learned_kinds() -> tuple[str, ...]:
+    """The predictor kinds that ``cornermine train --arch`` can train."""
+    return tuple(name for name, k in PREDICTORS.items() if k.recipe)
 
 
 def build_predictor(cfg: ScanConfig) -> Predictor:
     """Turn ``cfg.predictor`` into a predictor; a model file is checked against cfg."""
-    kind, colon, path = cfg.predictor.partition(":")
-    builder, takes_path = PREDICTORS.get(kind, (None, False))
-    if builder is None or takes_path != bool(colon and path):
-        raise UsageError(f"unknown --predictor {cfg.predictor!r}; choose last, flow, ae:PATH "
-                         "or prednet:PATH")
-    return builder(cfg, path)
+    name, colon, path = cfg.predictor.partition(":")
+    kind = PREDICTORS.get(name)
+    if kind is None or kind.takes_model != bool(colon and path):
+        raise UsageError(f"unknown --predictor {cfg.predictor!r}; choose {predictor_specs()}")
+    w, h = cfg.size
+    if w % kind.size_multiple or h % kind.size_multiple:
+        raise UsageError(f"--predictor {name} needs --size with sides divisible by "
+                         f"{kind.size_multiple}, got {w}x{h}")
+    return kind.build(cfg, path)
 
 
 class HistoryWindows:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Protocol, Sequence
 
@@ -38,7 +39,7 @@ import torch.nn.functional as F
 
 from .config import CITYSCAPES_CLASSES, VOID_ID, ScanConfig
 from .errors import ModelError, UsageError, first_line
-from .models import runtimes
+from .models import loading, runtimes
 from .models.loading import pick_device
 from .relevance import relevant_probability
 
@@ -46,7 +47,9 @@ log = logging.getLogger(__name__)
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-SIZE_MULTIPLE = 16
+# Scaled network inputs (--seg-scales) are rounded to multiples of this many pixels, and a
+# pretrained model's --seg-size must be one (ESPNetv2's output stride; see models/espnetv2.py).
+INPUT_ROUNDING = 16
 
 # Cityscapes display colours (RGB) by trainId; void is black.
 PALETTE = np.zeros((256, 3), dtype=np.uint8)
@@ -214,8 +217,8 @@ class NetSegmenter:
             if s == 1.0:
                 out.append((w, h))
             else:
-                out.append((max(SIZE_MULTIPLE, round(w * s / SIZE_MULTIPLE) * SIZE_MULTIPLE),
-                            max(SIZE_MULTIPLE, round(h * s / SIZE_MULTIPLE) * SIZE_MULTIPLE)))
+                out.append((max(INPUT_ROUNDING, round(w * s / INPUT_ROUNDING) * INPUT_ROUNDING),
+                            max(INPUT_ROUNDING, round(h * s / INPUT_ROUNDING) * INPUT_ROUNDING)))
         return out
 
     @torch.inference_mode()
@@ -264,6 +267,32 @@ class NetSegmenter:
 
 
 
+@dataclass(frozen=True)
+class UserModelKind:
+    """A ``--segmenter KIND:PATH`` for a user's own network: its file placeholder, a help
+    line and the loader (path, device) -> callable on (B, 3, H, W) float tensors."""
+
+    placeholder: str
+    help: str
+    load: Callable[[Path, torch.device], Callable]
+
+
+USER_MODEL_KINDS: dict[str, UserModelKind] = {
+    "torchscript": UserModelKind("PATH", "torch.jit.save (a .pt2 file is read as torch.export)",
+                                 loading.load_torchscript),
+    "export": UserModelKind("PATH.pt2", "torch.export.save", loading.load_exported),
+    "onnx": UserModelKind("PATH", "ONNX, run by ONNX Runtime (cornermine[onnx])", loading.OnnxRunner),
+}
+
+
+def segmenter_specs(with_none: bool = True) -> str:
+    """The ``--segmenter`` choices as help and errors spell them."""
+    from .models import registry
+
+    names = [*registry.ALIASES, *(["none"] if with_none else [])]
+    return " | ".join(names + [f"{k}:{u.placeholder}" for k, u in USER_MODEL_KINDS.items()])
+
+
 def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = None,
                     max_batch: int | None = None) -> Segmenter:
     """Turn ``cfg.segmenter`` into a ready segmenter; weights are resolved and loaded here,
@@ -284,20 +313,19 @@ def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = No
     device = pick_device(cfg.device)
     batch = max_batch or (cfg.batch if device.type == "cuda" else 1)
     kind, _, path = spec.partition(":")
-    if path and kind in ("torchscript", "export", "onnx"):
+    if path and kind in USER_MODEL_KINDS:
         return _build_user_model(cfg, kind, path, device, batch)
     from .models import registry
 
     if spec not in registry.ALIASES and spec not in registry.MODELS:
-        raise UsageError(f"unknown --segmenter {spec!r}; choose none, espnetv2, "
-                         "torchscript:PATH, export:PATH.pt2 or onnx:PATH")
+        raise UsageError(f"unknown --segmenter {spec!r}; choose {segmenter_specs()}")
     return _build_pretrained(cfg, registry.get_card(spec), device, batch,
                              locations or registry.default_locations())
 
 
 def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
                       locations) -> NetSegmenter:
-    from .models import loading, registry
+    from .models import registry
 
     _check_sizes(cfg.seg_size, card.name)
     weights = registry.resolve_weights(
@@ -337,17 +365,13 @@ def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
 
 def _build_user_model(cfg: ScanConfig, kind: str, path: str, device: torch.device,
                       batch: int) -> NetSegmenter:
-    from .models import loading, registry
+    from .models import registry
 
     p = Path(path).expanduser()
     if not p.is_file():
         raise ModelError(f"--segmenter {kind}:{path}: no such file")
-    if kind == "onnx":
-        run = loading.OnnxRunner(p, device)
-    elif kind == "export" or p.suffix == ".pt2":
-        run = loading.load_exported(p, device)
-    else:
-        run = loading.load_torchscript(p, device)
+    # a .pt2 is a torch.export archive whatever kind it was given as
+    run = USER_MODEL_KINDS["export" if p.suffix == ".pt2" and kind != "onnx" else kind].load(p, device)
     n_static, h_static, w_static = run.static_shape
     w, h = cfg.seg_size
     if (h_static and h_static != h) or (w_static and w_static != w):
@@ -378,8 +402,8 @@ def _build_user_model(cfg: ScanConfig, kind: str, path: str, device: torch.devic
 
 def _check_sizes(seg_size: tuple[int, int], name: str) -> None:
     w, h = seg_size
-    if w % SIZE_MULTIPLE or h % SIZE_MULTIPLE:
-        raise UsageError(f"--seg-size {w}x{h}: {name} needs sides that are multiples of 16")
+    if w % INPUT_ROUNDING or h % INPUT_ROUNDING:
+        raise UsageError(f"--seg-size {w}x{h}: {name} needs sides that are multiples of {INPUT_ROUNDING}")
 
 
 def _fingerprint(model: str, cfg: ScanConfig, runtime: str, precision: str) -> str:

@@ -14,13 +14,17 @@ SHARED = REPO.parent / "shared"
 SHARED_VIDEOS = SHARED / "data" / "videos"
 
 
-def write_video(path: Path, frames: list[np.ndarray] | np.ndarray, fps: float = 25.0) -> Path:
-    """Write (N, H, W, 3) uint8 BGR frames as an mp4v MP4; returns the path."""
-    frames = list(frames)
-    h, w = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    assert writer.isOpened(), "OpenCV cannot write mp4v here"
-    for f in frames:
+def write_video(path: Path, frames, fps: float = 25.0, fourcc: str = "mp4v") -> Path:
+    """Write (H, W, 3) uint8 BGR (or (H, W) grey) frames, from a list or any iterable,
+    with OpenCV (``fourcc`` mp4v: an MP4); returns the path. The one video writer of the tests."""
+    frames = iter(frames)
+    first = next(frames)
+    h, w = first.shape[:2]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (w, h))
+    assert writer.isOpened(), f"OpenCV cannot write {fourcc} to {path}"
+    for f in (first, *frames):
+        f = cv2.cvtColor(f, cv2.COLOR_GRAY2BGR) if f.ndim == 2 else f
         writer.write(np.ascontiguousarray(f))
     writer.release()
     return path
@@ -52,8 +56,8 @@ def sudden_object_frames(n: int = 24, h: int = 128, w: int = 256, appear_at: int
 
 
 @pytest.fixture
-def make_video(tmp_path: Path) -> Callable[..., Path]:
-    """``make_video(name, frames, fps)`` writes a video under tmp_path."""
+def video_from_frames(tmp_path: Path) -> Callable[..., Path]:
+    """``video_from_frames(name, frames, fps)`` writes a video under tmp_path."""
 
     def _make(name: str, frames, fps: float = 25.0) -> Path:
         path = tmp_path / name

@@ -1,4 +1,4 @@
-"""``cornermine eval-predictor``: a thin layer over ``evalpred.evaluate_predictors``."""
+"""``cornermine eval-predictor``: a thin layer over ``evaluation.predictors.evaluate_predictors``."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from typing import List, Optional
 import typer
 
 from ..config import ScanConfig, parse_size
+from ..evaluation.predictors import BASELINES
+from ..predict import PREDICTORS, learned_kinds
 from ..config_file import format_value
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import field_default, quiet_option
@@ -30,10 +32,11 @@ def eval_predictor_cli(
     videos: List[Path] = typer.Argument(..., help="Video files or folders to test on."),
     predictor: List[str] = typer.Option(
         [], "--predictor", "-p", metavar="SPEC",
-        help="ae:PATH or prednet:PATH (repeatable); last and flow are always added."),
+        help=f"{' or '.join(PREDICTORS[k].spec(k) for k in learned_kinds())} (repeatable); "
+             f"{' and '.join(BASELINES)} are always added."),
     leave_one_out: bool = typer.Option(
         False, "--leave-one-out", help="Per video, train each --arch on the others, test on it."),
-    arch: str = typer.Option("ae,prednet", metavar="LIST",
+    arch: str = typer.Option(",".join(learned_kinds()), metavar="LIST",
                              help="--leave-one-out: models to train, comma-separated."),
     size: str = typer.Option(format_value(_scan("size")), metavar="WxH", help="Analysis size."),
     history: int = typer.Option(_scan("history"), metavar="N", help="n, the number of previous frames."),

@@ -13,7 +13,7 @@ import typer
 from ..evaluation.detection import EvalConfig, EvalReport, evaluate
 from .common import NormalizeMode, emit_summary, handle_errors, set_quiet, show_progress
 from ..events import Selection
-from .options import field_default, quiet_option
+from .options import field_default, out_argument, quiet_option
 from .selection import selection_options
 
 
@@ -65,7 +65,7 @@ _V = EvalConfig
 @selection_options(None, ("top", "min_gap", "per_video_max", "extent"), optional=True,
                    top_help="Event recall at this top-k budget (export's selection).")
 def evaluate_cli(
-    out: Path = typer.Argument(..., help="Output folder of a scan."),
+    out: Path = out_argument(),
     labels: Path = typer.Option(..., "--labels", "-l", metavar="PATH",
                                 help="Labels: CSV or Parquet, intervals or per frame."),
     unit: Optional[Unit] = typer.Option(field_default(_V, "unit"),

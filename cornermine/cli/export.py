@@ -13,7 +13,7 @@ from ..errors import EXIT_OK, EXIT_PARTIAL
 from ..events import Selection
 from ..export.run import ExportConfig, ExportSummary, export
 from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import field_default, json_option, quiet_option
+from .options import dest_option, field_default, json_option, out_argument, quiet_option
 from .selection import selection_options
 
 
@@ -73,9 +73,8 @@ _E = ExportConfig
 @selection_options(None, ("top", "threshold", "min_gap", "per_video_max", "extent", "score"),
                    top_help="Export the K highest events.")
 def export_cli(
-    out: Path = typer.Argument(..., help="Output folder of a scan (holds corpus.parquet)."),
-    dest: Path = typer.Option(..., "--dest", "-d", metavar="DIR",
-                              help="Folder for clips, frames and the manifest."),
+    out: Path = out_argument(),
+    dest: Path = dest_option("clips, frames and the manifest"),
     selection: Selection = None,
     before: float = typer.Option(field_default(_E, "before"), metavar="SECONDS",
                                  help="Seconds of video before each event."),

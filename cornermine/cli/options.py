@@ -53,6 +53,16 @@ def given(ctx: typer.Context, name: str) -> bool:
                                                   ParameterSource.DEFAULT_MAP)
 
 
+def out_argument() -> Any:
+    """OUT, the output folder of a scan, as the first argument of a command that reads it."""
+    return typer.Argument(..., help="Output folder of a scan (holds corpus.parquet).")
+
+
+def dest_option(holds: str) -> Any:
+    """``--dest DIR`` (required): the folder a command writes, saying what it ``holds``."""
+    return typer.Option(..., "--dest", "-d", metavar="DIR", help=f"Folder for {holds}.")
+
+
 def quiet_option(what: str = "no progress bars, no summary") -> Any:
     """``--quiet``/``-q``: print nothing but errors."""
     return typer.Option(False, "--quiet", "-q", help=f"Print nothing but errors ({what}).")

@@ -11,7 +11,7 @@ import typer
 from ..report.build import ReportConfig, build_report
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from ..events import Selection
-from .options import field_default, json_option, quiet_option
+from .options import dest_option, field_default, json_option, out_argument, quiet_option
 from .selection import selection_options
 
 
@@ -22,9 +22,8 @@ _R = ReportConfig
 @selection_options(field_default(_R, "selection"), ("top", "min_gap", "per_video_max", "extent", "score"),
                    top_help="Events to show (their clips are exported into DEST/clips).")
 def report_cli(
-    out: Path = typer.Argument(..., help="Output folder of a scan (holds corpus.parquet)."),
-    dest: Path = typer.Option(..., "--dest", "-d", metavar="DIR",
-                              help="Folder for index.html (and clips/)."),
+    out: Path = out_argument(),
+    dest: Path = dest_option("index.html (and clips/)"),
     selection: Selection = None,
     videos: int = typer.Option(field_default(_R, "videos"), metavar="N",
                                help="Timelines of the videos holding the top events."),

@@ -15,15 +15,11 @@ import typer
 
 from .. import config_file
 from ..api import ScanSummary, scan, wait_seconds
-from ..config import ScanConfig
 from ..errors import EXIT_OK, EXIT_PARTIAL, UsageError
+from ..predict import predictor_specs
+from ..segment import segmenter_specs
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import given, json_option, quiet_option
-
-
-def config_from_flags(**flags) -> ScanConfig:
-    """A ScanConfig from the flags the user gave (None = not given), no env or file."""
-    return config_file.resolve(flags, env={}).scan_config()
 
 
 def format_summary(s: ScanSummary) -> str:
@@ -106,8 +102,8 @@ def scan_cli(
     config: Optional[Path] = typer.Option(
         None, "--config", metavar="PATH", help="cornermine.toml to read; default: "
         "$CORNERMINE_CONFIG, else OUT/cornermine.toml if present", show_default=False),
-    predictor: str = _opt("predictor", "last | flow | ae:PATH | prednet:PATH", "SPEC"),
-    segmenter: str = _opt("segmenter", "espnetv2 | none | torchscript:PATH | onnx:PATH", "SPEC"),
+    predictor: str = _opt("predictor", predictor_specs(), "SPEC"),
+    segmenter: str = _opt("segmenter", segmenter_specs(), "SPEC"),
     relevant: str = _opt("relevant", "Comma-separated relevant Cityscapes classes", "CLASSES"),
     size: str = _opt("size", "Analysis size", "WxH"),
     fps: str = _opt("fps", "Resample to this many frames/s, or native", "FPS"),
@@ -139,7 +135,8 @@ def scan_cli(
                             "rest, burned-in text) and leave them out of eps_prime_combined"),
     preset: Optional[str] = typer.Option(
         None, "--preset", metavar="NAME", show_default=False,
-        help="fast: --seg-every 3 --seg-size 512x256 --runtime auto (flags given still win)"),
+        help="; ".join(f"{name}: " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in flags.items())
+                       for name, flags in config_file.PRESETS.items()) + " (flags given still win)"),
     executor: str = _opt("executor", "local | ray", "NAME"),
     address: Optional[str] = _opt(
         "address", "Ray cluster to join (auto, HOST:6379, ray://HOST:10001); default: start a "

@@ -15,7 +15,7 @@ from ..config import ScanConfig, parse_scales, parse_size
 from ..errors import InputError, UsageError
 from ..models.registry import ModelLocations, default_locations
 from ..relevance_stream import StaticPixelEstimator, load_ignore_mask
-from ..segment import build_segmenter, overlay, show_ignored
+from ..segment import build_segmenter, overlay, segmenter_specs, show_ignored
 from ..progress import Progress
 from ..store import atomic_file
 from ..video import IMAGE_EXTS, discover, iter_chunks, read_image, to_analysis_grey
@@ -113,7 +113,7 @@ def segment_cli(
                                         help="Folder for the overlay and label PNGs."),
     old_out: Optional[Path] = deprecated_alias("--out", "-o", instead="--dest"),
     segmenter: str = typer.Option(_scan_default("segmenter"), metavar="SPEC",
-                                  help="espnetv2 | torchscript:PATH | export:PATH.pt2 | onnx:PATH"),
+                                  help=segmenter_specs(with_none=False)),
     seg_size: str = typer.Option(_scan_default("seg_size"), metavar="WxH",
                                  help="Segmentation input size."),
     seg_scales: str = typer.Option(_scan_default("seg_scales"), metavar="SCALES",

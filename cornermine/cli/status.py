@@ -10,6 +10,7 @@ import typer
 from ..status import status
 from .common import emit_summary, handle_errors, json_logs
 from .logfmt import json_record
+from .options import out_argument
 
 
 def format_status(st: dict) -> str:
@@ -44,7 +45,7 @@ def format_status(st: dict) -> str:
 
 @handle_errors
 def status_cli(
-    out: Path = typer.Argument(..., help="Output folder of a scan."),
+    out: Path = out_argument(),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
 ) -> None:
     """Videos scanned, pending and failed in OUT, and the last run's time and fps.

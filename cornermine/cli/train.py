@@ -9,6 +9,7 @@ import typer
 
 from ..config import parse_size
 from ..errors import UsageError
+from ..predict import learned_kinds
 from ..config_file import format_value
 from .common import emit_summary, handle_errors, log, set_quiet, show_progress
 from .options import deprecated_alias, field_default, prefer, quiet_option
@@ -26,13 +27,9 @@ def set_threads(threads: int | None) -> None:
 
 def parameter_line(cfg) -> str:
     """"generator N parameters, discriminator M" for the AE, "N parameters" for PredNet."""
-    from ..models import predae, prednet
+    from ..training.run import recipe_class
 
-    if cfg.arch == "prednet":
-        return f"{predae.count_parameters(prednet.PredNet(prednet.make_arch(cfg.preset))):,} parameters"
-    arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
-    return (f"generator {predae.count_parameters(predae.Generator(arch)):,} parameters, "
-            f"discriminator {predae.count_parameters(predae.Discriminator(arch)):,}")
+    return recipe_class(cfg.arch).describe(cfg)
 
 
 _O = typer.Option
@@ -50,7 +47,7 @@ def train_cli(
     model: Optional[Path] = _O(None, "--model", "-m", metavar="PATH",
                                help="Checkpoint to write (rewritten every epoch)."),
     old_out: Optional[Path] = deprecated_alias("--out", "-o", instead="--model"),
-    arch: str = _O(_d("arch"), metavar="ae|prednet",
+    arch: str = _O(_d("arch"), metavar="|".join(learned_kinds()),
                    help="ae (the predictive autoencoder) or prednet (Lotter et al.)."),
     preset: str = _O(_d("preset"), metavar="paper|small",
                      help="Model size: paper (ae ~7.2 M, prednet 6.9 M parameters) or small (CPU)."),

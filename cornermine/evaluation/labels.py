@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import logging
 import math
-import re
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -40,7 +39,6 @@ log = logging.getLogger(__name__)
 
 UNITS = {"frames": "frames", "frame": "frames", "f": "frames",
          "seconds": "seconds", "second": "seconds", "s": "seconds", "sec": "seconds"}
-_VIDEO_ID = re.compile(r"^[0-9a-f]{16}$")
 _MAX_LISTED = 5  # problems quoted in one error message
 
 

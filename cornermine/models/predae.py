@@ -323,13 +323,6 @@ class AEPredictor(WindowPredictor):
         return out
 
 
-def load_generator(path: str | os.PathLike, device: str = "auto", batch: int = 16) -> AEPredictor:
-    """An :class:`AEPredictor` from ``path`` without any configuration check."""
-    blob = read_checkpoint(path)
-    gen, _ = build_networks(blob, path)
-    return AEPredictor(gen, file_sha256(path), pick_device(device), batch)
-
-
 def load_predictor(path: str | os.PathLike, cfg) -> AEPredictor:
     """The predictor for a scan with ``cfg`` (a ScanConfig); ModelError on any mismatch.
 

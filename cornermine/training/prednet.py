@@ -17,8 +17,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from ..models import prednet
-from .run import TrainConfig, validate
+from ..models import predae, prednet
+from .run import PREDNET_BATCH, TrainConfig, validate
 
 LR = 1e-3  # Adam, Lotter et al.
 
@@ -41,6 +41,18 @@ class PredNetRecipe:
 
     format = prednet.CHECKPOINT_FORMAT
     loss_keys = ("loss", "mse")
+
+    @staticmethod
+    def check_config(cfg: TrainConfig) -> None:
+        prednet.check_size(cfg.size, prednet.make_arch(cfg.preset))
+
+    @staticmethod
+    def default_batch(cfg: TrainConfig) -> int:
+        return PREDNET_BATCH
+
+    @staticmethod
+    def describe(cfg: TrainConfig) -> str:
+        return f"{predae.count_parameters(prednet.PredNet(prednet.make_arch(cfg.preset))):,} parameters"
 
     def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
         self.cfg, self.device = cfg, device

@@ -14,6 +14,7 @@ What differs per architecture (networks, loss, optimiser, checkpoint) is a
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import logging
 import math
 import time
@@ -26,15 +27,17 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from ..config import ScanConfig
 from ..errors import UsageError
-from ..models import predae, prednet
-from .samples import readable_videos, sample_stream, shuffle_buffer  # noqa: F401
+from ..predict import PREDICTORS, learned_kinds
+from ..models import predae
+from .samples import readable_videos, sample_stream
 from ..video import discover
 
 log = logging.getLogger(__name__)
 
 SCHEDULES = ("paper", "fast")
-ARCHS = ("ae", "prednet")
+ARCHS = learned_kinds()  # from the predictor registry (cornermine.predict.PREDICTORS)
 DEFAULT_BATCH = {"paper": 3, "fast": 4}
 PREDNET_BATCH = 4  # Lotter et al.
 FAST_LR = 2e-4  # Adam, generator and discriminator (betas 0.5, 0.999)
@@ -53,10 +56,11 @@ class TrainConfig:
     benchmarks. ``shuffle_buffer`` is in samples; each holds n + 1 frames.
     """
 
-    size: tuple[int, int] = (512, 256)
-    history: int = 8
-    fps: float | None = None
-    image_fps: float = 10.0
+    # what the frames look like: the scan's defaults, so a default model fits a default scan
+    size: tuple[int, int] = ScanConfig.size
+    history: int = ScanConfig.history
+    fps: float | None = ScanConfig.fps
+    image_fps: float = ScanConfig.image_fps
     preset: str = "paper"
     residual: bool = True
     schedule: str = "fast"
@@ -74,13 +78,7 @@ class TrainConfig:
     upper_weight: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.arch not in ARCHS:
-            raise UsageError(f"unknown --arch {self.arch!r}; choose {', '.join(ARCHS)}")
-        if self.arch == "prednet":
-            prednet.check_size(self.size, prednet.make_arch(self.preset))
-        else:
-            predae.check_size(self.size)
-            predae.make_arch(self.preset, self.history, self.residual)  # validates both
+        recipe_class(self.arch).check_config(self)
         if self.history < 1:
             raise UsageError(f"the predictor needs --history >= 1, got {self.history}")
         if not (0.0 <= self.upper_weight <= 1.0):
@@ -100,8 +98,7 @@ class TrainConfig:
 
     @property
     def batch_size(self) -> int:
-        default = PREDNET_BATCH if self.arch == "prednet" else DEFAULT_BATCH[self.schedule]
-        return self.batch or default
+        return self.batch or recipe_class(self.arch).default_batch(self)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -211,6 +208,23 @@ class AERecipe:
     format = predae.CHECKPOINT_FORMAT
     loss_keys = ("mse", "adv", "d")
 
+    @staticmethod
+    def check_config(cfg: TrainConfig) -> None:
+        """UsageError for settings this architecture cannot train with."""
+        predae.check_size(cfg.size)
+        predae.make_arch(cfg.preset, cfg.history, cfg.residual)  # validates both
+
+    @staticmethod
+    def default_batch(cfg: TrainConfig) -> int:
+        return DEFAULT_BATCH[cfg.schedule]
+
+    @staticmethod
+    def describe(cfg: TrainConfig) -> str:
+        """The parameter counts of the networks ``cfg`` builds."""
+        arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
+        return (f"generator {predae.count_parameters(predae.Generator(arch)):,} parameters, "
+                f"discriminator {predae.count_parameters(predae.Discriminator(arch)):,}")
+
     def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
         self.cfg, self.device = cfg, device
         self.arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
@@ -253,12 +267,16 @@ class AERecipe:
         return predae.count_parameters(self.gen), predae.count_parameters(self.disc)
 
 
-def _recipe(cfg: TrainConfig, device: torch.device):
-    if cfg.arch == "prednet":
-        from .prednet import PredNetRecipe
+def recipe_class(arch: str) -> type:
+    """The training recipe of predictor kind ``arch`` (its registry entry names it)."""
+    if arch not in ARCHS:
+        raise UsageError(f"unknown --arch {arch!r}; choose {', '.join(ARCHS)}")
+    module, _, name = PREDICTORS[arch].recipe.partition(":")
+    return getattr(importlib.import_module(module), name)
 
-        return PredNetRecipe(cfg, device)
-    return AERecipe(cfg, device)
+
+def _recipe(cfg: TrainConfig, device: torch.device):
+    return recipe_class(cfg.arch)(cfg, device)
 
 
 def _resume(recipe, out: Path, cfg: TrainConfig, prep: dict) -> tuple[int, list[dict]]:

@@ -11,7 +11,7 @@ import subprocess
 import pyarrow.parquet as pq
 import pytest
 
-from .test_ops_common import (
+from .ops_common import (
     FAST, assert_same_tables, invoke, make_video, stray_files, tables,
 )
 

@@ -7,7 +7,7 @@ import json
 
 from cornermine.store import read_meta
 
-from .test_ops_common import FAST, invoke, make_video
+from .ops_common import FAST, invoke, make_video
 
 
 def test_scan_layers_file_env_and_flags(tmp_path):

@@ -12,7 +12,7 @@ import time
 
 import pyarrow.parquet as pq
 
-from .test_ops_common import FAST, REPO, assert_same_tables, cli_env, make_video, stray_files
+from .ops_common import FAST, REPO, assert_same_tables, cli_env, make_video, stray_files
 
 # Parts of 8 frames: a 60-frame video is committed in 8 steps, so kills land mid-video.
 ARGS = [*FAST, "--checkpoint-frames", "8", "--batch", "4", "--quiet"]

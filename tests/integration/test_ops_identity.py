@@ -17,7 +17,7 @@ import cornermine.incremental
 import cornermine.pipeline
 from cornermine.store import META_KEY, read_meta
 
-from .test_ops_common import FAST, invoke, make_video, tables
+from .ops_common import FAST, invoke, make_video, tables
 
 N = 24
 

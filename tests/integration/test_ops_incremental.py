@@ -12,7 +12,7 @@ import cornermine.incremental
 import cornermine.pipeline
 from cornermine.store import read_meta
 
-from .test_ops_common import FAST, invoke, make_video, tables
+from .ops_common import FAST, invoke, make_video, tables
 
 N = 24
 

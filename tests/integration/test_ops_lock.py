@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from .test_ops_common import FAST, REPO, invoke, make_video
+from .ops_common import FAST, REPO, invoke, make_video
 
 HOLD = ("import sys, time; from cornermine.lock import OutLock; "
         "l = OutLock(sys.argv[1], command='test holder').acquire(); "

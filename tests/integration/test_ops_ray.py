@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from .test_ops_common import FAST, assert_same_tables, invoke, make_video, stray_files
+from .ops_common import FAST, assert_same_tables, invoke, make_video, stray_files
 
 ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'cornermine[ray]'")
 

@@ -108,8 +108,8 @@ def test_last_predictor_without_blur_matches_formula(tmp_path):
     assert row_weights(64)[-1] == 1.0
 
 
-def test_sudden_object_near_bottom_scores_higher_than_calm(make_video, tmp_path):
-    video = make_video("drive/sudden.mp4", sudden_object_frames(n=28, appear_at=18, row=0.8))
+def test_sudden_object_near_bottom_scores_higher_than_calm(video_from_frames, tmp_path):
+    video = video_from_frames("drive/sudden.mp4", sudden_object_frames(n=28, appear_at=18, row=0.8))
     res = scan(video.parent, "--out", tmp_path / "out", "--segmenter", "none", "--size", "256x128")
     assert res.exit_code == 0, res.output
     df = pd.read_parquet(tmp_path / "out" / "corpus.parquet").set_index("frame")
@@ -129,9 +129,9 @@ def _flat_scene_with_box(row):
     return frames
 
 
-def test_same_change_scores_higher_near_bottom_than_top(make_video, tmp_path):
-    make_video("drive/bottom.mp4", _flat_scene_with_box(0.85))
-    make_video("drive/top.mp4", _flat_scene_with_box(0.15))
+def test_same_change_scores_higher_near_bottom_than_top(video_from_frames, tmp_path):
+    video_from_frames("drive/bottom.mp4", _flat_scene_with_box(0.85))
+    video_from_frames("drive/top.mp4", _flat_scene_with_box(0.15))
     res = scan(tmp_path / "drive", "--out", tmp_path / "out", "--segmenter", "none",
                "--predictor", "last", "--size", "256x128")
     assert res.exit_code == 0, res.output
@@ -155,20 +155,20 @@ def test_image_sequence_folder(tmp_path):
     assert df["eps"].idxmax() == 9
 
 
-def test_new_video_is_scanned_alone_and_corpus_renormalised(make_video, tmp_path):
-    make_video("a/calm.mp4", [textured_background(64, 128, 1)] * 12)
+def test_new_video_is_scanned_alone_and_corpus_renormalised(video_from_frames, tmp_path):
+    video_from_frames("a/calm.mp4", [textured_background(64, 128, 1)] * 12)
     out = tmp_path / "out"
     assert scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64").exit_code == 0
-    make_video("a/sudden.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=10))
+    video_from_frames("a/sudden.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=10))
     res = scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64")
     assert res.exit_code == 0 and "scanned 1 video(s), skipped 1 unchanged" in res.output
     df = pd.read_parquet(out / "corpus.parquet")
     assert df["video_id"].nunique() == 2 and df["eps"].max() == 1.0
 
 
-def test_mixed_configurations_are_refused(make_video, tmp_path):
-    make_video("a/one.mp4", [textured_background(64, 128, s) for s in range(10)])
-    make_video("b/two.mp4", [textured_background(64, 128, s) for s in range(10, 20)])
+def test_mixed_configurations_are_refused(video_from_frames, tmp_path):
+    video_from_frames("a/one.mp4", [textured_background(64, 128, s) for s in range(10)])
+    video_from_frames("b/two.mp4", [textured_background(64, 128, s) for s in range(10, 20)])
     out = tmp_path / "out"
     assert scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64").exit_code == 0
     res = scan(tmp_path / "b", "--out", out, "--segmenter", "none", "--size", "128x64", "--blur", "0")
@@ -191,8 +191,8 @@ def test_bad_flags_give_one_line_errors(tmp_path, flag, value, needle):
     assert len(lines) == 1 and needle in lines[0]
 
 
-def test_changing_smooth_needs_no_rescan(make_video, tmp_path):
-    make_video("a/sudden.mp4", sudden_object_frames(n=20, h=64, w=128, appear_at=12))
+def test_changing_smooth_needs_no_rescan(video_from_frames, tmp_path):
+    video_from_frames("a/sudden.mp4", sudden_object_frames(n=20, h=64, w=128, appear_at=12))
     out = tmp_path / "out"
     common = ("--out", out, "--segmenter", "none", "--size", "128x64")
     assert scan(tmp_path / "a", *common).exit_code == 0
@@ -208,7 +208,7 @@ def test_changing_smooth_needs_no_rescan(make_video, tmp_path):
     assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
 
 
-def test_no_relevant_pixel_means_eps_prime_zero(make_video, tmp_path):
+def test_no_relevant_pixel_means_eps_prime_zero(video_from_frames, tmp_path):
     """A user model that calls every pixel road: the error is real, eps' is 0."""
     import torch
 
@@ -220,7 +220,7 @@ def test_no_relevant_pixel_means_eps_prime_zero(make_video, tmp_path):
 
     model = tmp_path / "all_road.pt"
     torch.jit.script(AllRoad()).save(str(model))
-    video = make_video("a/sudden.mp4", sudden_object_frames(n=14, h=64, w=128, appear_at=10))
+    video = video_from_frames("a/sudden.mp4", sudden_object_frames(n=14, h=64, w=128, appear_at=10))
     res = scan(video, "--out", tmp_path / "out", "--segmenter", f"torchscript:{model}",
                "--seg-size", "128x64", "--size", "128x64")
     assert res.exit_code == 0, res.output
@@ -245,12 +245,12 @@ def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
     assert len(lines) == 2 and all(ln.startswith("cornermine: ERROR: video failed") for ln in lines)
 
 
-def test_renormalising_reads_only_new_tables(make_video, tmp_path, monkeypatch):
+def test_renormalising_reads_only_new_tables(video_from_frames, tmp_path, monkeypatch):
     import importlib
 
     norm = importlib.import_module("cornermine.normalization")  # the package exports a function of that name
     for i in range(2):
-        make_video(f"a/v{i}.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=6 + i))
+        video_from_frames(f"a/v{i}.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=6 + i))
     out = tmp_path / "out"
     common = ("--out", out, "--segmenter", "none", "--size", "128x64")
     assert scan(tmp_path / "a", *common).exit_code == 0
@@ -258,7 +258,7 @@ def test_renormalising_reads_only_new_tables(make_video, tmp_path, monkeypatch):
     calls = []
     real = norm.table_extremes
     monkeypatch.setattr(norm, "table_extremes", lambda p, s=0.0, robust=False: calls.append(p.name) or real(p, s, robust))
-    make_video("a/v2.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=9))
+    video_from_frames("a/v2.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=9))
     assert scan(tmp_path / "a", *common).exit_code == 0
     assert len(calls) == 1  # only the new video's table was read for the extremes
     (out / "corpus.parquet").unlink()  # a cold rebuild agrees with the cached one

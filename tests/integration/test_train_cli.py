@@ -22,6 +22,8 @@ from cornermine.models import predae
 from cornermine.store import read_meta
 from cornermine.training.run import TrainConfig, train
 
+from ..conftest import write_video
+
 SIZE = ["--size", "64x32", "--history", "2"]
 SHARED_VIDEOS = Path(__file__).resolve().parents[3] / "shared" / "data" / "videos"
 
@@ -31,15 +33,14 @@ def make_video(path: Path, frames: int = 40, seed: int = 0, size=(128, 64), fps:
     rng = np.random.default_rng(seed)
     w, h = size
     base = cv2.GaussianBlur(rng.integers(0, 255, (h, w + 2 * frames), dtype=np.uint8), (9, 9), 0)
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    assert vw.isOpened()
-    for i in range(frames):
+
+    def frame(i: int) -> np.ndarray:
         grey = base[:, 2 * i:2 * i + w].copy()
         x = (3 * i) % (w - 16)
         grey[20:36, x:x + 16] = 230
-        vw.write(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR))
-    vw.release()
-    return path
+        return grey
+
+    return write_video(path, (frame(i) for i in range(frames)), fps)
 
 
 # Small tensors: one thread avoids oversubscription stalls on a busy machine.

@@ -9,7 +9,8 @@ import torch
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
 from cornermine.models import predae
-from cornermine.training.run import paper_generator_lr, shuffle_buffer
+from cornermine.training.run import paper_generator_lr
+from cornermine.training.samples import shuffle_buffer
 
 SIZE = (64, 32)  # (W, H)
 

@@ -15,6 +15,8 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 
+from ..conftest import write_video
+
 REPO = Path(__file__).resolve().parents[2]
 FAST = ["--segmenter", "none", "--predictor", "flow", "--size", "128x64", "--patch", "32",
         "--history", "2"]
@@ -27,16 +29,12 @@ def make_video(path: Path, frames: int = 30, seed: int = 0, size=(160, 96), fps:
     w, h = size
     base = rng.integers(0, 255, (h, w + 3 * frames, 3), dtype=np.uint8)
     base = cv2.GaussianBlur(base, (5, 5), 0)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (w, h))
-    assert vw.isOpened(), f"cannot write {path}"
-    for i in range(frames):
-        frame = np.ascontiguousarray(base[:, 3 * i:3 * i + w])
-        if i == frames // 2:  # one surprising frame, so that eps' varies
-            frame = 255 - frame
-        vw.write(frame)
-    vw.release()
-    return path
+
+    def frame(i: int) -> np.ndarray:
+        f = base[:, 3 * i:3 * i + w]
+        return 255 - f if i == frames // 2 else f  # one surprising frame, so that eps' varies
+
+    return write_video(path, (frame(i) for i in range(frames)), fps, fourcc)
 
 
 def invoke(args, env=None):
