@@ -105,3 +105,8 @@ def first_line(exc: BaseException) -> str:
     """The first line of an exception's message (library errors can span pages)."""
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
+
+
+class SourceMissing(Exception):
+    """A table scanned before the ``--eps-source`` column existed. Internal, never shown:
+    the corpus then falls back to the paper's eps' (``normalization.build_corpus``)."""

@@ -40,7 +40,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from .config import NON_SCORING_FIELDS
 from .corpus import current_meta
-from .errors import LegacyLayoutError, StoreError, UsageError
+from .errors import LegacyLayoutError, SourceMissing, StoreError, UsageError
 from .score import (
     causal_moving_average, causal_robust_standardize, minmax_normalize, quantile_normalize, robust_center_scale,
     robust_standardize, streaming_percentile,
@@ -153,11 +153,6 @@ def smooth_eps_prime(eps_prime: np.ndarray, time_s: np.ndarray, seconds: float) 
 
 def _np(col: pa.ChunkedArray) -> np.ndarray:
     return np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
-
-
-class SourceMissing(Exception):
-    """A table scanned before its ``eps_source`` column existed (internal: the corpus
-    then falls back to the paper's eps')."""
 
 
 def check_source(source: str) -> str:
