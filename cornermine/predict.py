@@ -3,8 +3,9 @@
 A predictor is anything with ``name``, ``fingerprint`` and ``open_stream``;
 see :class:`Predictor`. A stream holds one video's state: the window
 predictors (``last``, ``flow``, ``ae:PATH``, the paper's predictive
-autoencoder) keep the last n frames in :class:`HistoryWindows` and map each
-window with ``predict``; ``prednet:PATH`` keeps its recurrent state.
+autoencoder, ``flowres:PATH``, a learned residual over ``flow``) keep the last
+n frames in :class:`HistoryWindows` and map each window with ``predict``;
+``prednet:PATH`` keeps its recurrent state.
 ``build_predictor`` turns a ``--predictor`` spec into a predictor.
 """
 
@@ -113,17 +114,24 @@ class FlowPredictor(WindowPredictor):
         if windows.shape[1] < 2:
             raise UsageError("--predictor flow needs --history of at least 2")
         b, _, h, w = windows.shape
-        xs, ys = self._base_grid(h, w)
         out = np.empty((b, h, w), dtype=np.float32)
         self.flows = np.empty((b, h, w, 2), dtype=np.float32)
         for k in range(b):
             prev2 = np.ascontiguousarray(windows[k, -2], dtype=np.uint8)
             prev1 = np.ascontiguousarray(windows[k, -1], dtype=np.uint8)
             back = self.flows[k] = self._dis.calc(prev1, prev2, None)  # flow t-1 -> t-2
-            warped = cv2.remap(prev1, xs + back[..., 0], ys + back[..., 1],
-                               interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            out[k] = warped
+            out[k] = self.warp(prev1, back)
         return out
+
+    def warp(self, frame: np.ndarray, flow: np.ndarray) -> np.ndarray:
+        """frame (H, W) uint8 sampled at q + flow(q) (bilinear, borders replicated) -> (H, W) uint8.
+
+        ``warp(x_{t-1}, flows[k])`` is the prediction; ``warp(x_{t-2}, flows[k])``
+        reconstructs x_{t-1}, which tells how well the flow explains the last step.
+        """
+        xs, ys = self._base_grid(*frame.shape)
+        return cv2.remap(frame, xs + flow[..., 0], ys + flow[..., 1],
+                         interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def _last(cfg: ScanConfig, path: str) -> Predictor:
@@ -144,6 +152,12 @@ def _ae(cfg: ScanConfig, path: str) -> Predictor:
 
 def _prednet(cfg: ScanConfig, path: str) -> Predictor:
     from .models.prednet import load_predictor
+
+    return load_predictor(path, cfg)
+
+
+def _flowres(cfg: ScanConfig, path: str) -> Predictor:
+    from .models.flowres import load_predictor
 
     return load_predictor(path, cfg)
 
@@ -174,6 +188,9 @@ PREDICTORS: dict[str, PredictorKind] = {
     # PredNet's size rule (sides divisible by 2^(layers-1)) depends on the checkpoint: checked on load.
     "prednet": PredictorKind(_prednet, "PredNet (cornermine train --arch prednet)", True,
                              recipe="cornermine.training.prednet:PredNetRecipe"),
+    "flowres": PredictorKind(_flowres, "a learned residual over the flow prediction "
+                             "(cornermine train --arch flowres)", True, 8,
+                             "cornermine.training.flowres:FlowResRecipe"),
 }
 
 

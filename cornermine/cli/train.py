@@ -61,7 +61,7 @@ def train_cli(
                                    help="Samples per optimiser step; default: 3 paper, 4 fast."),
     old_batch: Optional[int] = deprecated_alias("--batch", instead="--batch-size"),
     lr: Optional[float] = _O(_d("lr"), metavar="LR",
-                             help="fast schedule: Adam learning rate; default: ae 2e-4, prednet 1e-3."),
+                             help="fast schedule: Adam learning rate; default: ae 2e-4, prednet and flowres 1e-3."),
     upper_weight: float = _O(_d("upper_weight"), metavar="W",
                              help="prednet: loss weight of the layers above 0 (0: L_0, 0.1: L_all)."),
     size: str = _O(format_value(_d("size")), metavar="WxH",

@@ -118,6 +118,20 @@ class Encoder(nn.Sequential):
         )
 
 
+def decoder_body(arch) -> nn.Sequential:
+    """(B, c3, H/8, W/8) -> (B, c1, H, W): the encoder mirrored, bilinear x2 upsampling.
+
+    ``arch`` needs ``widths`` and ``k2`` (also used by ``models.flowres``).
+    """
+    c1, c2, c3 = arch.widths
+    up = lambda: nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)  # noqa: E731
+    return nn.Sequential(
+        _conv(c3, c3, 3), nn.ReLU(inplace=True), up(),
+        _conv(c3, c2, arch.k2), nn.ReLU(inplace=True), up(),
+        _conv(c2, c1, arch.k2), nn.ReLU(inplace=True), up(),
+    )
+
+
 class Decoder(nn.Module):
     """(B, c3, H/8, W/8) -> (B, 1, H, W): the encoder mirrored, bilinear x2 upsampling.
 
@@ -128,13 +142,8 @@ class Decoder(nn.Module):
 
     def __init__(self, arch: PredAEArch) -> None:
         super().__init__()
-        c1, c2, c3 = arch.widths
-        up = lambda: nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)  # noqa: E731
-        self.body = nn.Sequential(
-            _conv(c3, c3, 3), nn.ReLU(inplace=True), up(),
-            _conv(c3, c2, arch.k2), nn.ReLU(inplace=True), up(),
-            _conv(c2, c1, arch.k2), nn.ReLU(inplace=True), up(),
-        )
+        c1 = arch.widths[0]
+        self.body = decoder_body(arch)
         self.head = _conv(c1 + (arch.history if arch.residual else 0), 1, arch.k1)
 
     def forward(self, z: torch.Tensor, skip: torch.Tensor | None = None) -> torch.Tensor:
@@ -238,7 +247,8 @@ def save_checkpoint(path: str | os.PathLike, arch: PredAEArch, preprocess: dict,
 
 
 # Checkpoint format -> the --predictor kind that reads it, for a helpful refusal.
-FORMAT_KINDS = {CHECKPOINT_FORMAT: "ae", "cornermine.prednet/1": "prednet"}
+FORMAT_KINDS = {CHECKPOINT_FORMAT: "ae", "cornermine.prednet/1": "prednet",
+                "cornermine.flowres/1": "flowres"}
 
 
 def read_checkpoint(path: str | os.PathLike, fmt: str = CHECKPOINT_FORMAT) -> dict:

@@ -1,5 +1,6 @@
 """``cornermine train``: self-supervised training of the learned predictors.
 
 Rooms: ``run`` (the API and the paper's autoencoder recipe), ``prednet`` (the PredNet
-recipe), ``samples`` (streaming training windows out of an archive).
+recipe), ``flowres`` (the flow-residual recipe), ``samples`` (streaming training
+windows out of an archive).
 """

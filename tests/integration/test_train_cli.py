@@ -130,9 +130,10 @@ def test_leave_one_out_trains_one_model_per_video(videos, tmp_path):
                  *SIZE, "--work-dir", tmp_path)
     assert res.exit_code == 0, res.output
     assert "mean (leave-one-out)" in res.stdout and "ae" in res.stdout
-    assert "prednet" in res.stdout  # --arch ae,prednet by default
+    assert "prednet" in res.stdout and "flowres" in res.stdout  # --arch ae,prednet,flowres
     assert sorted(p.name for p in tmp_path.glob("loo_*.pt")) == [
-        "loo_ae_0.pt", "loo_ae_1.pt", "loo_prednet_0.pt", "loo_prednet_1.pt"]
+        "loo_ae_0.pt", "loo_ae_1.pt", "loo_flowres_0.pt", "loo_flowres_1.pt",
+        "loo_prednet_0.pt", "loo_prednet_1.pt"]
 
 
 def test_a_scan_uses_the_model_and_refuses_other_settings(videos, model, tmp_path):
