@@ -48,7 +48,8 @@ def train_cli(
                                help="Checkpoint to write (rewritten every epoch)."),
     old_out: Optional[Path] = deprecated_alias("--out", "-o", instead="--model"),
     arch: str = _O(_d("arch"), metavar="|".join(learned_kinds()),
-                   help="ae (the predictive autoencoder) or prednet (Lotter et al.)."),
+                   help="ae (the predictive autoencoder), prednet (Lotter et al.) or flowres "
+                   "(a residual over the flow prediction)."),
     preset: str = _O(_d("preset"), metavar="paper|small",
                      help="Model size: paper (ae ~7.2 M, prednet 6.9 M parameters) or small (CPU)."),
     schedule: str = _O(

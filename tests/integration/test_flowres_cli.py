@@ -15,7 +15,7 @@ from cornermine.models import predae
 from cornermine.store import read_meta
 from cornermine.training.run import TrainConfig, train
 
-from .test_ops_common import invoke
+from .ops_common import invoke
 from .test_train_cli import videos  # noqa: F401  (two panning 128x64 clips, 40 and 30 frames)
 
 SIZE = ["--size", "128x64", "--history", "2"]
