@@ -100,7 +100,8 @@ class ScanConfig:
     precision: str | None = None
     seg_every: int = 1
     ignore_mask: str | None = None
-    auto_mask: bool = True
+    # Off: on the harder synthetic bench it changed no AUC by more than its spread (README).
+    auto_mask: bool = False
     # Fingerprints of the models actually used, filled in by the pipeline.
     model_fingerprints: tuple[tuple[str, str], ...] = field(default=())
 
@@ -154,7 +155,7 @@ class ScanConfig:
             d["batch"] = self.batch
         else:
             del d["seg_every"]  # tables scanned before --seg-every existed keep their hash
-        if self.auto_mask:  # the default: tables scanned before --auto-mask keep their hash
+        if not self.auto_mask:  # the default: tables scanned before --auto-mask keep their hash
             del d["auto_mask"]
         return d
 

@@ -33,10 +33,12 @@ def relevant_probability(scores: np.ndarray, relevant_outputs: np.ndarray, *,
     """
     s = np.asarray(scores, dtype=np.float32)
     rel = np.asarray(relevant_outputs, dtype=bool)
-    if logits:
-        e = np.exp(s - s.max(axis=1, keepdims=True))  # stable: the largest term is exp(0) = 1
-        return (e[:, rel].sum(axis=1) / e.sum(axis=1)).astype(np.float32)
-    return (s[:, rel].sum(axis=1) / float(n_summed)).astype(np.float32)
+    if not logits:
+        return (s[:, rel].sum(axis=1) / float(n_summed)).astype(np.float32)
+    e = s - np.maximum.reduce(s, axis=1)[:, None]  # stable: the largest term is exp(0) = 1
+    np.exp(e, out=e)
+    mass = np.add.reduce(e[:, rel], axis=1)
+    return np.divide(mass, np.add.reduce(e, axis=1), out=mass)
 
 
 def warp_to_current(values: np.ndarray, flow: np.ndarray, *, nearest: bool) -> np.ndarray:

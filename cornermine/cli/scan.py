@@ -134,8 +134,9 @@ def scan_cli(
         "ignore_mask", "PNG, non-zero where pixels are never relevant (hood, dashboard, "
         "overlays of this camera); resized to --size", "PNG"),
     auto_mask: bool = _flag("auto_mask", "--auto-mask/--no-auto-mask",
-                            "Find pixels that stay put while the scene moves (hood, wiper at "
-                            "rest, burned-in text) and leave them out of eps_prime_combined"),
+                            "Also leave the pixels found static while the scene moves (hood, "
+                            "wiper at rest, burned-in text) out of eps_prime_combined "
+                            "(eps_prime_auto_ignore always leaves them out)"),
     preset: Optional[str] = typer.Option(
         None, "--preset", metavar="NAME", show_default=False,
         help="; ".join(f"{name}: " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in flags.items())

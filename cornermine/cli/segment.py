@@ -58,7 +58,7 @@ def _frames(source: Path, frames: list[int] | None, every: int, max_frames: int,
 def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
                   frames: list[int] | None = None, every: int = 25, max_frames: int = 20,
                   alpha: float = 0.5, locations: ModelLocations | None = None,
-                  progress: bool = False, show_auto: bool = True) -> list[Path]:
+                  progress: bool = False, show_auto: bool = False) -> list[Path]:
     """Segment selected frames of ``source`` and write, per frame, ``<stem>_f<frame>.png``
     (overlay at source resolution) and ``<stem>_f<frame>_labels.png`` (uint8 trainIds,
     255 = void). Returns the written paths.
@@ -134,8 +134,8 @@ def segment_cli(
     ignore_mask: Optional[Path] = typer.Option(
         None, metavar="PNG", help="Show this --ignore-mask (non-zero = ignored) in the overlays."),
     auto_mask: bool = typer.Option(
-        True, "--auto-mask/--no-auto-mask",
-        help="Show the pixels a scan finds static relative to the camera (videos only)."),
+        False, "--auto-mask/--no-auto-mask",
+        help="Also show the pixels a scan finds static relative to the camera (videos only)."),
     size: str = typer.Option(_scan_default("size"), metavar="WxH",
                              help="Analysis size of the scan whose ignored pixels are shown."),
     quiet: bool = quiet_option("no progress bars, no file list"),

@@ -61,21 +61,25 @@ def test_ignore_mask_and_static_pixels_on_a_generated_hood(tmp_path):
     assert (s["eps_prime_auto_ignore"] <= s["eps_prime_ignore"] + 1e-9).all()
     meta = _meta(out)
     assert meta["config"]["model_fingerprints"]["ignore_mask"].startswith("sha256:")
-    # --no-auto-mask is another configuration: its hash differs
+    assert (s["eps_prime_combined"] < s["eps_prime_exposure"]).all()  # the PNG's region is out
+    assert not meta["config"]["auto_mask"]
+    # --auto-mask is another configuration (its hash differs): combined leaves out the estimate
     out2 = tmp_path / "out2"
     res = runner.invoke(app, ["scan", str(vid.parent), "--out", str(out2), "--segmenter", "none",
-                              "--no-auto-mask", *SMALL])
+                              "--auto-mask", *SMALL])
     assert res.exit_code == 0, res.output
     assert _meta(out2)["config_hash"] != meta["config_hash"]
     d2 = pd.read_parquet(out2 / "corpus.parquet")
     s2 = d2[d2["eps_prime"].notna()]
-    np.testing.assert_allclose(s2["eps_prime_combined"], s2["eps_prime_exposure"])
     np.testing.assert_allclose(s2["eps_prime_ignore"], s2["eps_prime"])  # no mask given
+    none = s2["ignore_frac"] == 0
+    np.testing.assert_allclose(s2["eps_prime_combined"][none], s2["eps_prime_exposure"][none])
     # the automatic estimate finds the hood by itself once the scene has moved ~32 frames
     early, late = s2[s2["frame"] < 30], s2[s2["frame"] >= 45]
     assert (early["ignore_frac"] == 0).all()
     assert late["ignore_frac"].between(0.15, 0.3).all()
     assert (late["eps_prime_auto_ignore"] < late["eps_prime"]).all()
+    assert (late["eps_prime_combined"] < late["eps_prime_exposure"]).all()
 
 
 @pytest.mark.parametrize("content", [None, b"not a png", "all"])
@@ -142,11 +146,11 @@ def test_segment_overlays_show_the_ignored_region(tmp_path, monkeypatch):
     cv2.imwrite(str(tmp_path / "top.png"), top)
     res = runner.invoke(app, ["segment", str(vid), "--dest", str(tmp_path / "seg"), "--frames",
                               "2,45", "--seg-size", "256x128", "--size", "128x64",
-                              "--ignore-mask", str(tmp_path / "top.png"), "--quiet"])
+                              "--ignore-mask", str(tmp_path / "top.png"), "--auto-mask",
+                              "--quiet"])
     assert res.exit_code == 0, res.output
     plain = runner.invoke(app, ["segment", str(vid), "--dest", str(tmp_path / "plain"),
-                                "--frames", "45", "--seg-size", "256x128", "--quiet",
-                                "--no-auto-mask"])
+                                "--frames", "45", "--seg-size", "256x128", "--quiet"])
     assert plain.exit_code == 0, plain.output
     early = cv2.imread(str(tmp_path / "seg" / "hood_f000002.png"))
     late = cv2.imread(str(tmp_path / "seg" / "hood_f000045.png"))
