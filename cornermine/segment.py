@@ -130,23 +130,6 @@ def overlay(frame_rgb: np.ndarray, labels: np.ndarray, alpha: float = 0.5) -> np
     return np.clip(np.rint(mixed), 0, 255).astype(np.uint8)
 
 
-IGNORED_COLOUR = (255, 0, 255)  # magenta outline of ignored pixels in overlays
-
-
-def show_ignored(frame_rgb: np.ndarray, ignored: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 RGB with the ignored pixels ((h, w) bool, nearest-resized to H, W)
-    darkened to 40 % and outlined in magenta (``--ignore-mask`` and the automatic estimate)."""
-    h, w = frame_rgb.shape[:2]
-    mask = ignored.astype(np.uint8)
-    if mask.shape != (h, w):
-        mask = cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST)
-    out = frame_rgb.copy()
-    out[mask > 0] = (out[mask > 0] * 0.4).astype(np.uint8)
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    cv2.drawContours(out, contours, -1, IGNORED_COLOUR, max(1, h // 240))
-    return out
-
-
 def preprocess(frames_rgb: np.ndarray, size_wh: tuple[int, int], mean: Sequence[float],
                std: Sequence[float], device: torch.device | str = "cpu") -> torch.Tensor:
     """(N, H, W, 3) uint8 RGB -> (N, 3, h, w) float32 network input at ``size_wh`` = (w, h).
@@ -423,5 +406,5 @@ def _fingerprint(model: str, cfg: ScanConfig, runtime: str, precision: str) -> s
 
 
 __all__ = ["Segmenter", "NoSegmenter", "NetSegmenter", "build_segmenter", "relevant_mask",
-           "segment_with_probability", "show_ignored",
+           "segment_with_probability",
            "colorize", "overlay", "preprocess", "load_class_map", "pick_device", "PALETTE"]

@@ -15,13 +15,30 @@ from ..config import ScanConfig, parse_scales, parse_size
 from ..errors import InputError, UsageError
 from ..models.registry import ModelLocations, default_locations
 from ..relevance_stream import StaticPixelEstimator, load_ignore_mask
-from ..segment import build_segmenter, overlay, segmenter_specs, show_ignored
+from ..segment import build_segmenter, overlay, segmenter_specs
 from ..progress import Progress
 from ..store import atomic_file
 from ..video import IMAGE_EXTS, discover, iter_chunks, read_image, to_analysis_grey
 from ..config_file import format_value
 from .common import emit_summary, handle_errors, set_quiet, show_progress
 from .options import arg_default, deprecated_alias, field_default, prefer, quiet_option
+
+
+IGNORED_COLOUR = (255, 0, 255)  # magenta outline of ignored pixels in overlays
+
+
+def show_ignored(frame_rgb: np.ndarray, ignored: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 RGB with the ignored pixels ((h, w) bool, nearest-resized to H, W)
+    darkened to 40 % and outlined in magenta (``--ignore-mask`` and the automatic estimate)."""
+    h, w = frame_rgb.shape[:2]
+    mask = ignored.astype(np.uint8)
+    if mask.shape != (h, w):
+        mask = cv2.resize(mask, (w, h), interpolation=cv2.INTER_NEAREST)
+    out = frame_rgb.copy()
+    out[mask > 0] = (out[mask > 0] * 0.4).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(out, contours, -1, IGNORED_COLOUR, max(1, h // 240))
+    return out
 
 
 def _write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
