@@ -6,11 +6,17 @@ smoothed over a few windows, under each normalisation mode, against each kind
 of negative frame alone. Records are long-form dicts
 ``{seed, normalize, column, name, smooth_s, negative, auc}``; the tables
 aggregate them over seeds as mean, standard deviation, min and max.
+
+``robust per source`` is ``robust`` with one median/MAD per *source* instead of per
+clip: each real video (its stretches ``<stem>_c<k>.mp4`` together, with or without
+the hood) and each synthetic camera, as ``normalize --group-by`` groups an archive
+by camera.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +24,16 @@ import numpy as np
 from cornermine.evaluation import detection as _ev
 
 ABLATIONS = _ev.ABLATIONS
-NORMALIZE_MODES = ("corpus", "video", "robust")
+SOURCE_MODE = "robust per source"  # robust, one median/MAD per source (clip_source)
+NORMALIZE_MODES = ("corpus", "video", "robust", SOURCE_MODE)
 SMOOTH_WINDOWS = (0.0, 0.08, 0.12, 0.25, 0.5, 1.0)  # seconds of causal moving average (2, 3, 6, 13, 25 frames at 25 fps)
 PAPER_COLUMN = "eps_prime"
 BASELINE_COLUMN = "mse"
+
+
+def clip_source(clip: str) -> str:
+    """The source of a clip: the real video it was cut from (``<stem>_c<k>.mp4``) or its camera."""
+    return re.sub(r"(_c\d+)?\.mp4$", "", clip)
 
 
 def stored_columns(df) -> list[tuple[str, str]]:
@@ -52,6 +64,7 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
     kinds = kinds_of(clips, df["frame"].to_numpy())
     groups = groups_of(clips) if groups_of else None
     video = df["video_id"].to_numpy()
+    source = np.array([clip_source(c) for c in clips], dtype=object)
     pos = kinds == "relevant"
     negatives = [k for k in dict.fromkeys(kinds) if k != "relevant"]
     recs = []
@@ -59,7 +72,8 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
         for s in windows:
             raw = _ev.smooth_by_video(df, col, s) if s > 0 else df[col].to_numpy(np.float64)
             for mode in modes:
-                v = _ev.minmax_by_video(raw, video, mode)
+                v = (_ev.minmax_by_video(raw, source, "robust") if mode == SOURCE_MODE
+                     else _ev.minmax_by_video(raw, video, mode))
                 ok = np.isfinite(v)
                 sets = [(k, ok & (pos | (kinds == k))) for k in negatives] + [("all", ok)]
                 if groups is not None:

@@ -112,3 +112,14 @@ def test_script_on_the_real_clips(tmp_path):
     assert "D_MSE" in r.stdout and "segmenter none" in r.stdout and "2 real" in r.stdout
     assert (tmp_path / "w" / "seed0" / "labels.csv").exists()
     assert (tmp_path / "w" / "tables.txt").read_text().strip() == r.stdout.strip()
+
+
+def test_robust_per_source_groups_the_stretches_of_a_real_video(tiny):
+    bench, res, work = tiny
+    ct = bench.ct
+    assert ct.clip_source("solidWhiteRight_c1.mp4") == "solidWhiteRight"
+    assert ct.clip_source("synth-hood.mp4") == "synth-hood"
+    # here every source is one synthetic camera, one clip: per source is per clip
+    by = {(r["normalize"], r["column"], r["smooth_s"], r["negative"]): r["auc"] for r in res.records}
+    pairs = [(a, by[(ct.SOURCE_MODE, *k[1:])]) for k, a in by.items() if k[0] == "robust"]
+    assert pairs and all(a == b or (a != a and b != b) for a, b in pairs)
