@@ -25,11 +25,12 @@ from typing import Sequence
 
 
 from .config import ScanConfig, config_hash
-from .corpus import check_out_folder, top_frames
+from .corpus import check_out_folder, current_meta, top_frames
+from .grouping import check_group_by, parse_group_by
 from .incremental import Planner, TableFate, below_roots, error_row, plan
 from .errors import DiskFullError, StoreError, UsageError
 from .lock import OutLock
-from .normalization import build_corpus, check_mode, config_diff, inventory
+from .normalization import DEFAULT_NORMALIZE, build_corpus, check_mode, config_diff, inventory
 from .pipeline import FLUSH_FRAMES, Job, Outcome, Task, scan_fingerprints
 from .predict import build_predictor
 from .segment import build_segmenter
@@ -103,7 +104,7 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
          progress: bool | None = None, prune: bool = False, wait: float = 0.0,
          executor: str = "local", address: str | None = None, workers: int = 0,
          checkpoint_frames: int = FLUSH_FRAMES, retry_failed: bool = False,
-         min_age: float = 0.0) -> ScanSummary:
+         min_age: float = 0.0, group_by: str | None = None) -> ScanSummary:
     """Scan every video below ``roots`` into ``out`` and rebuild the corpus.
 
     A video is identified by its content, so a moved archive, a copy or a
@@ -119,7 +120,10 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     (``address``, ``workers``: see :mod:`cornermine.executors.ray`). Raises
     DiskFullError when OUT fills up; StoreError (before any model runs) when
     OUT holds foreign tables or tables of another configuration that this
-    run would not rescan.
+    run would not rescan. ``group_by`` (``video``, ``folder``, ``depth:N``,
+    ``regex:PATTERN``; None keeps the corpus') groups the videos for the corpus'
+    per-video normalisation; a grouping the corpus' mode cannot use, or a regex that
+    misses a found video, is a UsageError before any video is scanned.
     """
     from .executors import EXECUTORS
 
@@ -148,7 +152,7 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
                          ScanOptions(executor=executor, address=address, workers=workers,
                                      checkpoint_frames=checkpoint_frames,
                                      retry_failed=retry_failed, min_age=min_age,
-                                     progress=_show_progress(progress)))
+                                     progress=_show_progress(progress), group_by=group_by))
             status = "partial" if summary.failures else "ok"
         except DiskFullError:
             status = "disk_full"
@@ -170,6 +174,7 @@ class ScanOptions:
     retry_failed: bool = False
     min_age: float = 0.0
     progress: bool = False
+    group_by: str | None = None  # for the corpus build after the scan; None keeps the corpus'
 
 
 def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanConfig, chash: str,
@@ -186,6 +191,7 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
                    retry_failed=opts.retry_failed, min_age=opts.min_age)
     fate = planner.table_fate(found.healthy_roots, found.unlisted)
     refuse_other_configs(out, cfg, chash, tables, planner, fate, prune)
+    check_scan_grouping(out, opts.group_by, found)
     for vid, ref in fate.relocate.items():
         old = tables[vid]["path"]
         table = video_table_path(out, vid)
@@ -211,8 +217,21 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
         _save_state(out, planner, fate, found, prune, summary)
     summary.videos_failed = len(summary.failures)
     # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
-    summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked)
+    summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked,
+                                  group_by=opts.group_by)
     summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
+
+
+def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> None:
+    """UsageError, before any video is scanned, when ``group_by`` cannot be applied to the
+    corpus this scan will build: a grouping with a mode that scales the whole corpus, or a
+    regex that misses a video just found (tables of earlier runs are checked at the build)."""
+    if group_by is None:
+        return
+    spec = check_group_by(group_by, current_meta(out).get("normalize") or DEFAULT_NORMALIZE)
+    if not spec.per_video:
+        for ref in found.refs:
+            spec.key(ref.rel_path, "")
 
 
 def refuse_other_configs(out: Path, cfg: ScanConfig, chash: str, tables: dict[str, dict],
@@ -314,20 +333,25 @@ def _log_end(out: Path, s: ScanSummary, status: str) -> None:
 
 def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
               smooth: float | None = None, mode: str | None = None, clip: float | None = None,
-              source: str | None = None) -> dict:
+              source: str | None = None, group_by: str | None = None) -> dict:
     """Rebuild ``out/corpus.parquet`` from stored eps' without running any model.
 
     Holds the lock on ``out`` (``wait`` seconds at most); ``force`` rebuilds even
     when no table changed. ``smooth`` (seconds), ``mode`` (``"corpus"``,
     ``"video"``, ``"quantile"``, ``"video-quantile"``) and ``clip`` (the
-    percentile the quantile modes map to 1) and ``source`` (the stored column eps
-    normalises) override the corpus' settings; None keeps them.
+    percentile the quantile modes map to 1), ``source`` (the stored column eps
+    normalises) and ``group_by`` (what "per video" means: ``video``, ``folder``,
+    ``depth:N``, ``regex:PATTERN``) override the corpus' settings; None keeps them.
+    A bad setting raises before the corpus is touched.
     """
     out = check_out_folder(out)
     if mode is not None:
         check_mode(mode)
+    if group_by is not None:
+        parse_group_by(group_by)
     with OutLock(out, wait, command="cornermine normalize"):
-        return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip, source=source)
+        return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip, source=source,
+                            group_by=group_by)
 
 
 def wait_seconds(wait: bool, timeout: float) -> float:

@@ -21,6 +21,7 @@ from typing import Any, Callable, Mapping
 
 from .config import ScanConfig, parse_relevant, parse_scales, parse_size
 from .errors import UsageError
+from .grouping import parse_group_by
 
 CONFIG_FILE = "cornermine.toml"
 ENV_PREFIX = "CORNERMINE_"
@@ -88,6 +89,13 @@ def _joined(parse: Callable[[str], Any]) -> Callable[[Any], Any]:
     return inner
 
 
+def _group_by(v: Any) -> str | None:
+    """``--group-by``: the spelling, checked (:func:`grouping.parse_group_by`); None keeps the corpus'."""
+    if isinstance(v, str) and not v.strip():
+        return None
+    return str(parse_group_by(v))
+
+
 def _size(v: Any) -> tuple[int, int]:
     if isinstance(v, (list, tuple)) and len(v) == 2:
         v = f"{v[0]}x{v[1]}"
@@ -134,6 +142,8 @@ KEYS: dict[str, Key] = {
     "seg_every": Key(_int, _D.seg_every),
     "ignore_mask": Key(_opt_str, _D.ignore_mask),
     "auto_mask": Key(_bool, _D.auto_mask),
+    # How the corpus is normalised after the scan (stored in its metadata; no rescan to change).
+    "group_by": Key(_group_by, None, False),
     # How the run is carried out; none of these change a score.
     "roots": Key(_paths, None, False),
     "out": Key(_opt_str, None, False),

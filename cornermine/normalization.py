@@ -22,6 +22,9 @@ every other event towards 0. The corpus-wide percentile is exact and streamed
 With ``smooth`` > 0 seconds the corpus gets one more column, ``eps_smooth``:
 the causal moving average of eps' within each video (:func:`smooth_eps_prime`),
 normalised the same way as ``eps``.
+``group_by`` (:mod:`cornermine.grouping`) widens "each video" in the per-video modes
+to a group of videos (a folder, the first N folders, a regex key), whose statistics
+:mod:`cornermine.group_corpus` computes.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,6 +45,10 @@ from . import __version__
 from .config import NON_SCORING_FIELDS
 from .corpus import current_meta
 from .errors import LegacyLayoutError, SourceMissing, StoreError, UsageError
+from .grouping import (
+    DEFAULT_GROUP_BY, GROUPED_MODES, GroupBy, causal_standardize_after, check_group_by, group_keys, group_label,
+    parse_group_by,
+)
 from .score import (
     causal_moving_average, causal_robust_standardize, minmax_normalize, quantile_normalize, robust_center_scale,
     robust_standardize, streaming_percentile,
@@ -166,7 +174,8 @@ def check_source(source: str) -> str:
     return source
 
 
-def _nan_range(v: np.ndarray) -> tuple[float, float]:
+def nan_range(v: np.ndarray) -> tuple[float, float]:
+    """(min, max) of the finite values of ``v``; NaN, NaN when there are none."""
     return (float(np.nanmin(v)), float(np.nanmax(v))) if np.isfinite(v).any() else (np.nan, np.nan)
 
 
@@ -192,18 +201,18 @@ def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False,
     smoothed = smooth_eps_prime(raw, _np(t["time_s"]), smooth) if smooth > 0 else None
     if not robust:
         lo, hi = _minmax(t[source])
-        slo, shi = _nan_range(smoothed) if smoothed is not None else (np.nan, np.nan)
+        slo, shi = nan_range(smoothed) if smoothed is not None else (np.nan, np.nan)
         return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
     if robust == "robust-causal":
-        lo, hi = _nan_range(causal_robust_standardize(raw))
-        slo, shi = _nan_range(causal_robust_standardize(smoothed)) if smoothed is not None else (np.nan, np.nan)
+        lo, hi = nan_range(causal_robust_standardize(raw))
+        slo, shi = nan_range(causal_robust_standardize(smoothed)) if smoothed is not None else (np.nan, np.nan)
         return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
     c, s = robust_center_scale(raw)
-    lo, hi = _nan_range(robust_standardize(raw, c, s))
+    lo, hi = nan_range(robust_standardize(raw, c, s))
     sc = ss = slo = shi = np.nan
     if smoothed is not None:
         sc, ss = robust_center_scale(smoothed)
-        slo, shi = _nan_range(robust_standardize(smoothed, sc, ss))
+        slo, shi = nan_range(robust_standardize(smoothed, sc, ss))
     return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi, c, s, sc, ss)
 
 
@@ -250,18 +259,20 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
 
 def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: bool = False,
                     own: Extremes | None = None, causal: bool = False,
-                    source: str = PAPER_SOURCE) -> pa.Table:
+                    source: str = PAPER_SOURCE, past: dict | None = None) -> pa.Table:
     """Append ``eps`` and ``patch_eps`` (and ``eps_smooth`` when ``smooth`` > 0 s) to one
     video table, min-max normalised by ``ext``; with ``clip`` values above ``ext``'s
     upper ends (the percentiles of the quantile modes) become 1. With ``own`` (the
     video's robust :class:`Extremes`), eps' is first standardised by the video's
     median and robust sigma; with ``causal``, by those of the frames before each frame.
-    ``source``: the stored frame column that eps and eps_smooth normalise."""
+    ``source``: the stored frame column that eps and eps_smooth normalise. ``past``
+    (causal only): the group's earlier frames, ``{"eps": (K,), "smooth": (K,)}``, which
+    the frames before this video's first continue from; updated in place."""
     scale = quantile_normalize if clip else minmax_normalize
     eps_prime = _np(table[source])
     level = eps_prime if own is None else robust_standardize(eps_prime, own.center, own.scale)
     if causal:
-        level = causal_robust_standardize(eps_prime)
+        level = _causal(eps_prime, past, "eps")
     eps = scale(level, ext.lo, ext.hi)
     patches = table["patch_eps_prime"].combine_chunks()
     flat = np.asarray(patches.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
@@ -273,12 +284,20 @@ def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: b
     if smooth > 0:
         s = smooth_eps_prime(eps_prime, _np(table["time_s"]), smooth)
         if causal:
-            s = causal_robust_standardize(s)
+            s = _causal(s, past, "smooth")
         elif own is not None:
             s = robust_standardize(s, own.smooth_center, own.smooth_scale)
         s = scale(s, ext.smooth_lo, ext.smooth_hi)
         table = table.append_column("eps_smooth", pa.array(s, pa.float64(), from_pandas=True))
     return table
+
+
+def _causal(values: np.ndarray, past: dict | None, name: str) -> np.ndarray:
+    """Causal robust standardisation of one video, continuing ``past[name]`` if given."""
+    if past is None:
+        return causal_robust_standardize(values)
+    z, past[name] = causal_standardize_after(past.get(name, np.empty(0)), values)
+    return z
 
 
 def resolve_settings(tables: list[Path], current: dict, smooth: float | None,
@@ -308,23 +327,37 @@ def resolve_settings(tables: list[Path], current: dict, smooth: float | None,
     return float(smooth), normalize, clip if normalize in QUANTILE_MODES else None
 
 
-def normalize_name(mode: str | None, clip: float | None = None) -> str:
-    """The mode as reports name it: ``quantile (99th percentile)``, or just the mode."""
+def resolve_group_by(current: dict, group_by: str | None, mode: str) -> GroupBy:
+    """The grouping of a corpus build: ``group_by`` if given (UsageError when it groups
+    but ``mode`` does not, :func:`grouping.check_group_by`), else the corpus' last one,
+    else :data:`grouping.DEFAULT_GROUP_BY`. A kept grouping is stored even where ``mode``
+    does not use it, so that a later per-group mode finds it again."""
+    if group_by is not None:
+        return check_group_by(group_by, mode)
+    return parse_group_by(current.get("group_by") or DEFAULT_GROUP_BY)
+
+
+def normalize_name(mode: str | None, clip: float | None = None, group_by: str | None = None) -> str:
+    """The mode as reports name it: ``quantile (99th percentile)``, ``robust, grouped by
+    folder`` (a ``group_by`` other than video, in a mode that groups), or just the mode."""
     mode = mode or "corpus"
+    name = mode
     if mode in QUANTILE_MODES:
-        return f"{mode} ({float(clip if clip is not None else DEFAULT_CLIP):g}th percentile)"
-    return mode
+        name = f"{mode} ({float(clip if clip is not None else DEFAULT_CLIP):g}th percentile)"
+    if mode in GROUPED_MODES and (group_by or DEFAULT_GROUP_BY) != DEFAULT_GROUP_BY:
+        name += f", grouped by {group_by}"
+    return name
 
 
 def not_the_papers(source: str | None, normalize: str | None, smooth: float = 0.0,
-                   clip: float | None = None) -> list[str]:
+                   clip: float | None = None, group_by: str | None = None) -> list[str]:
     """How a ranking differs from the paper's (eps' of eq. 6, min-max over the corpus,
     no smoothing), one phrase each; empty when it is the paper's."""
     out = []
     if (source or PAPER_SOURCE) != PAPER_SOURCE:
         out.append(f"eps from {source} (the paper: eps_prime)")
     if (normalize or "corpus") != "corpus":
-        out.append(f"normalize {normalize_name(normalize, clip)} (the paper: corpus min-max)")
+        out.append(f"normalize {normalize_name(normalize, clip, group_by)} (the paper: corpus min-max)")
     if smooth and smooth > 0:
         out.append(f"causal moving average over {smooth:g} s (the paper: none)")
     return out
@@ -407,6 +440,15 @@ def inventory(out: Path, records: dict[str, dict] | None = None) -> dict[str, di
     return {m["video_id"]: m for m in metas}
 
 
+def cached_kind(current: dict) -> str:
+    """What the last corpus' per-table extremes are: ``""`` (raw), ``robust`` or
+    ``robust-causal`` (per-video standardised). Grouped builds cache raw ones."""
+    if "extremes_kind" in current:
+        return current["extremes_kind"]
+    mode = current.get("normalize")  # a corpus from before --group-by
+    return mode if mode in ROBUST_MODES else ""
+
+
 def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool | str = False,
                 known: dict[str, dict] | None = None, source: str = PAPER_SOURCE
                 ) -> tuple[list[dict], list[Extremes], list[dict]]:
@@ -419,8 +461,7 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool |
     cache = _cache(current)
     # Cached extremes hold for the same smoothing and the same kind (raw, robust, causal).
     robust = "robust" if robust is True else (robust or "")
-    cached = current.get("normalize")
-    same_kind = (current.get("smooth") == smooth and (cached if cached in ROBUST_MODES else "") == robust
+    same_kind = (current.get("smooth") == smooth and cached_kind(current) == robust
                  and (current.get("eps_source") or PAPER_SOURCE) == source)
     width = len(dataclasses.fields(Extremes))
     metas, per, records = [], [], []
@@ -442,7 +483,8 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool |
 
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                  normalize: str | None = None, clip: float | None = None,
-                 known: dict[str, dict] | None = None, source: str | None = None) -> dict:
+                 known: dict[str, dict] | None = None, source: str | None = None,
+                 group_by: str | None = None) -> dict:
     """Rebuild ``OUT/corpus.parquet`` from the stored per-video tables.
 
     ``normalize``: ``"corpus"`` (min-max over every scored frame, the paper's
@@ -456,27 +498,33 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     ``source``: the stored frame column that eps and eps_smooth normalise (default:
     the corpus' last one, else :data:`DEFAULT_SOURCE`; when a table was scanned before
     that column existed, the whole corpus falls back to the paper's eps', with a
-    warning, and the metadata's ``eps_source`` says so).
+    warning, and the metadata's ``eps_source`` says so); ``group_by``: what "each
+    video" means in the per-video modes (:mod:`cornermine.grouping`: ``video``,
+    ``folder``, ``depth:N``, ``regex:PATTERN``; see :func:`resolve_group_by`).
     None keeps the setting described in :func:`resolve_settings`.
 
     Returns the corpus metadata (also stored in the file): the extremes,
     counts, configuration and the list of videos with their source facts
-    (and, per video, their own extremes when normalised per video).
+    (and, per video, their own extremes when normalised per video, or their group's).
     When no table was added, removed or rewritten since the last build (the
     ``inputs_digest`` in the corpus metadata) and the settings are the same,
-    the corpus is left as it is unless ``force``.
+    the corpus is left as it is unless ``force``. A bad setting raises before
+    anything is written; the corpus is replaced atomically.
     """
     out = Path(out)
     tables = video_tables(out)
     current = current_meta(out)
     smooth, mode, clip = resolve_settings(tables, current, smooth, normalize, clip)
+    spec = resolve_group_by(current, group_by, mode)
+    grouped = mode in GROUPED_MODES and not spec.per_video
     source = check_source(source or current.get("eps_source_asked") or DEFAULT_SOURCE)
     schema = corpus_schema(smooth)
-    digest = tables_digest(tables, f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}:{source}")
-    if not force and current.get("inputs_digest") == digest:
+    settings = f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}:{source}" + (f":{spec}" if grouped else "")
+    digest = tables_digest(tables, settings)
+    if not force and current.get("inputs_digest") == digest and current.get("group_by", "video") == str(spec):
         return current
     asked = source
-    robust = mode if mode in ROBUST_MODES else False
+    robust = mode if mode in ROBUST_MODES and not grouped else False
     try:
         metas, per, cache = table_facts(tables, current, smooth, robust=robust, known=known, source=source)
     except SourceMissing as e:
@@ -486,46 +534,99 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
         metas, per, cache = table_facts(tables, current, smooth, robust=robust, known=known, source=source)
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
-    ext = fold_extremes(per)
-    scale_ext, scale_per = ext, per
+    order = sorted(range(len(tables)), key=lambda i: metas[i]["rel_path"])
+    keys = group_keys(spec, metas) if grouped else [m["video_id"] for m in metas]
+    own, group_meta = per, {}
+    if grouped:  # one Extremes per group, shared by its tables
+        from .group_corpus import group_extremes
+
+        by_group, group_cache = group_extremes(tables, per, cache, keys, order, mode, spec, smooth, clip,
+                                               source, current)
+        own = [by_group[k] for k in keys]
+        group_meta = {"groups": _groups_meta(by_group, group_minmax(per, keys), keys, mode, smooth),
+                      "group_cache": group_cache}
+    ext = fold_extremes(list(by_group.values()) if grouped and mode in ROBUST_MODES else per)
+    scale_ext, scale_per = ext, own
+    if grouped and mode == "video-quantile":  # own: the group's min-max; scale_per: its percentiles
+        raw = group_minmax(per, keys)
+        own = [raw[k] for k in keys]
     if mode == "quantile":
         scale_ext = quantile_extremes(tables, ext, clip, smooth, source)
-    elif mode == "video-quantile":
+    elif mode == "video-quantile" and not grouped:
         scale_per = [quantile_extremes([t], e, clip, smooth, source) for t, e in zip(tables, per)]
     first = read_meta(tables[0]) if tables else None
-    order = sorted(range(len(tables)), key=lambda i: metas[i]["rel_path"])
-    videos = []
-    for i in order:
-        v = {k: metas[i][k] for k in ("video_id", "path", "rel_path", "kind", "source")}
-        if mode in ("video", "video-quantile"):
-            v = {**v, **_extremes_meta(per[i], smooth)}
-        if mode == "video-quantile":
-            v.update(_quantile_meta(scale_per[i], smooth))
-        if mode == "robust":
-            v.update(eps_prime_median=per[i].center, eps_prime_sigma=per[i].scale)
-        videos.append(v)
     meta = {
         "cornermine_version": __version__, "normalize": mode, "clip": clip, "smooth": smooth,
-        "eps_source": source, "eps_source_asked": asked,
+        "eps_source": source, "eps_source_asked": asked, "group_by": str(spec),
         "config_hash": chash,
         "config": first["config"] if first else None,
         "patch_grid": first["patch_grid"] if first else None,
         **_extremes_meta(ext, smooth),
         **(_quantile_meta(scale_ext, smooth) if mode == "quantile" else {}),
         "n_videos": len(tables), "n_frames": ext.n_frames, "n_scored_frames": ext.n_scored,
-        "inputs_digest": digest, "videos": videos, "table_cache": cache,
+        "inputs_digest": digest,
+        "videos": _video_records(metas, order, mode, smooth, own, scale_per, keys if grouped else None),
+        **group_meta, "table_cache": cache, "extremes_kind": robust or "",
     }
     if ext.n_scored and ext.hi == ext.lo:
         log.warning("every scored frame has the same eps' (%g); eps is 0 everywhere", ext.lo)
 
     def batches():
+        past: dict[str, dict] = {}  # robust-causal per group: the group's last frames so far
         for i in order:
             t = read_video_table(tables[i])
             by_video = mode in ("video", "video-quantile")
             yield normalize_table(t, scale_per[i] if by_video else scale_ext, smooth,
                                   clip=mode in QUANTILE_MODES,
-                                  own=per[i] if mode == "robust" else None,
-                                  causal=mode == "robust-causal", source=source)
+                                  own=own[i] if mode == "robust" else None,
+                                  causal=mode == "robust-causal", source=source,
+                                  past=past.setdefault(keys[i], {}) if grouped and mode == "robust-causal" else None)
 
     write_batches_atomic(with_meta(schema, meta), batches(), out / CORPUS_FILE)
     return meta
+
+
+def _video_records(metas: list[dict], order: list[int], mode: str, smooth: float, own: list[Extremes],
+                   scale_per: list[Extremes], keys: list[str] | None) -> list[dict]:
+    """The corpus metadata's ``videos``, in corpus order: source facts, the group (when
+    grouped) and the extremes, percentiles or median and sigma the video was normalised
+    with (its own, or its group's)."""
+    videos = []
+    for i in order:
+        v = {k: metas[i][k] for k in ("video_id", "path", "rel_path", "kind", "source")}
+        if keys is not None:
+            v["group"] = group_label(keys[i])
+        if mode in ("video", "video-quantile"):
+            v.update(_extremes_meta(own[i], smooth))
+        if mode == "video-quantile":
+            v.update(_quantile_meta(scale_per[i], smooth))
+        if mode == "robust":
+            v.update(eps_prime_median=own[i].center, eps_prime_sigma=own[i].scale)
+        videos.append(v)
+    return videos
+
+
+def group_minmax(per: list[Extremes], keys: list[str]) -> dict[str, Extremes]:
+    """group -> the raw extremes of its tables."""
+    members: dict[str, list[Extremes]] = {}
+    for e, k in zip(per, keys):
+        members.setdefault(k, []).append(e)
+    return {k: fold_extremes(v) for k, v in members.items()}
+
+
+def _groups_meta(by_group: dict[str, Extremes], raw: dict[str, Extremes], keys: list[str], mode: str,
+                 smooth: float) -> list[dict]:
+    """One record per group: its key, size and the statistics it was normalised with."""
+    sizes = Counter(keys)
+    out = []
+    for key, e in by_group.items():
+        g = {"group": group_label(key), "n_videos": sizes[key],
+             "n_frames": e.n_frames, "n_scored_frames": e.n_scored}
+        if mode in ("video", "video-quantile"):
+            g.update(_extremes_meta(raw[key], smooth))
+        if mode == "video-quantile":
+            g.update(_quantile_meta(e, smooth))
+        if mode == "robust":
+            g.update(eps_prime_median=e.center, eps_prime_sigma=e.scale)
+        out.append(g)
+    return out

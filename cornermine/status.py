@@ -14,6 +14,7 @@ from .corpus import check_out_folder
 from .errors import StoreError
 from .incremental import Planner
 from .lock import holder_alive, read_holder
+from .normalization import normalize_name
 from .store import CORPUS_FILE, read_errors, read_meta, read_runs, video_tables
 from .video import discover_archive, source_stat
 
@@ -28,7 +29,9 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
     (start/end times, seconds, fps, counts, status: ok, partial, disk_full,
     error, running or interrupted), ``last_busy_run`` (time, seconds and fps of
     the last run that scanned frames), ``running`` (the lock holder while a run
-    is in progress), ``roots``, ``warnings`` (problems with OUT itself), and up
+    is in progress), ``roots``, ``normalization`` (how the corpus was normalised:
+    ``normalize``, ``clip``, ``group_by``, ``n_groups``, ``eps_source``, ``smooth``, and
+    ``name`` as reports print it; None without a corpus), ``warnings`` (problems with OUT itself), and up
     to ``list_limit`` ``failed_videos`` and ``pending_videos``.
     """
     out = check_out_folder(out)
@@ -62,6 +65,7 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
         "pending": None if pending is None else len(pending),
         "frames": corpus.get("n_frames", 0), "scored_frames": corpus.get("n_scored_frames", 0),
         "roots": start.get("roots") if start else None, "last_run": last, "running": running,
+        "normalization": normalization(corpus) if corpus else None,
         "last_busy_run": None if busy is None else {
             "finished": _iso(busy.get("time")), "seconds": busy.get("seconds"),
             "fps": busy.get("fps"), "frames_scanned": busy.get("frames_scanned")},
@@ -69,6 +73,14 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
         "failed_videos": [{k: e[k] for k in ("path", "stage", "reason")} for e in errors][:list_limit],
         "pending_videos": (pending or [])[:list_limit],
     }
+
+
+def normalization(meta: dict) -> dict:
+    """The corpus' normalisation settings, from its metadata."""
+    return {"normalize": meta.get("normalize"), "clip": meta.get("clip"), "group_by": meta.get("group_by", "video"),
+            "n_groups": len(meta["groups"]) if "groups" in meta else None,
+            "eps_source": meta.get("eps_source"), "smooth": meta.get("smooth"),
+            "name": normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))}
 
 
 def _pending(out: Path, start: dict, failed: set[str]) -> list[str]:

@@ -13,6 +13,7 @@ import typer
 from ..evaluation.detection import EvalConfig, EvalReport, evaluate
 from .common import NormalizeMode, emit_summary, handle_errors, set_quiet, show_progress
 from ..events import Selection
+from ..grouping import GROUP_BY_HELP
 from .options import field_default, out_argument, quiet_option
 from .selection import selection_options
 
@@ -91,6 +92,9 @@ def evaluate_cli(
                                 help="Also score by each ingredient of eps."),
     only_labelled: bool = typer.Option(field_default(_V, "only_labelled"), "--only-labelled",
                                        help="Evaluate only videos the labels name (default: all are)."),
+    group_by: Optional[str] = typer.Option(
+        field_default(_V, "group_by"), "--group-by", metavar="SPEC",
+        help=f"{GROUP_BY_HELP}; default: the corpus' setting where --normalize groups, else video"),
     eps_source: Optional[str] = typer.Option(
         field_default(_V, "eps_source"), "--eps-source", metavar="COLUMN",
         help="Stored score column the main score normalises (eps_prime is the paper's); "
@@ -107,7 +111,7 @@ def evaluate_cli(
     cfg = EvalConfig(unit=unit.value if unit else None, normalize=normalize.value, clip=clip,
                      smooth=smooth,
                      theta=theta, target_far=target_far, selection=selection, ablate=ablate,
-                     only_labelled=only_labelled, eps_source=eps_source)
+                     only_labelled=only_labelled, eps_source=eps_source, group_by=group_by)
     set_quiet(quiet)
     report = evaluate(out, labels, cfg, plot_dir=plot, progress=show_progress(quiet))
     if as_json:  # kept as the indented document it always was

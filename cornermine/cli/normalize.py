@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from ..api import normalize as api_normalize
+from ..grouping import GROUP_BY_HELP
 from ..normalization import DEFAULT_CLIP, DEFAULT_SOURCE, not_the_papers
 from .common import NormalizeMode, emit_summary, handle_errors
 
@@ -31,6 +32,9 @@ def normalize_cli(
     clip: Optional[float] = typer.Option(
         None, "--clip", metavar="Q", help="Percentile Q (0-100] that the quantile modes map to "
                                           f"1; default: {DEFAULT_CLIP:g}"),
+    group_by: Optional[str] = typer.Option(
+        None, "--group-by", metavar="SPEC",
+        help=f"{GROUP_BY_HELP}; default: the corpus' last setting, else video"),
     eps_source: Optional[str] = typer.Option(
         None, "--eps-source", metavar="COLUMN",
         help=f"Stored score column that eps and eps_smooth normalise (eps_prime is the paper's); "
@@ -44,18 +48,21 @@ def normalize_cli(
     Example: cornermine normalize /data/cm --smooth 0.5 --normalize quantile --clip 99
     """
     meta = api_normalize(out, wait=float("inf") if wait else 0.0, force=True, smooth=smooth,
-                         mode=normalize.value if normalize else None, clip=clip, source=eps_source)
+                         mode=normalize.value if normalize else None, clip=clip, source=eps_source,
+                         group_by=group_by)
+    groups = f", grouped by {meta['group_by']} ({len(meta['groups'])} groups)" if meta.get("groups") else ""
     extra = f"; eps_smooth over {meta['smooth']:g} s" if meta.get("smooth") else ""
     if meta.get("clip") is not None:
         extra += f"; {meta['clip']:g}th percentile -> 1"
         if meta.get("eps_prime_q") is not None:
             extra += f" (eps' {meta['eps_prime_q']:.4g})"
     text = (f"normalised {meta['n_videos']} video(s), {meta['n_frames']} frames "
-            f"({meta['n_scored_frames']} scored) per {meta['normalize']}; eps' range "
+            f"({meta['n_scored_frames']} scored) per {meta['normalize']}{groups}; eps' range "
             f"[{meta['eps_prime_min']:.4g}, {meta['eps_prime_max']:.4g}]{extra} "
             f"-> {Path(out) / 'corpus.parquet'}; eps from {meta['eps_source']}")
-    unlike = not_the_papers(meta["eps_source"], meta["normalize"], meta.get("smooth") or 0.0, meta.get("clip"))
+    unlike = not_the_papers(meta["eps_source"], meta["normalize"], meta.get("smooth") or 0.0, meta.get("clip"),
+                            meta.get("group_by"))
     if unlike:
         text += "\nnot the paper's method: " + "; ".join(unlike)
-    data = {"out": str(out), **{k: v for k, v in meta.items() if k != "videos"}}
+    data = {"out": str(out), **{k: v for k, v in meta.items() if k not in ("videos", "group_cache")}}
     emit_summary("normalize_summary", text, data, quiet=quiet)

@@ -16,6 +16,7 @@ import typer
 from .. import config_file
 from ..api import ScanSummary, scan, wait_seconds
 from ..errors import EXIT_OK, EXIT_PARTIAL, UsageError
+from ..grouping import GROUP_BY_HELP
 from ..normalization import DEFAULT_SMOOTH
 from ..predict import predictor_specs
 from ..segment import segmenter_specs
@@ -116,6 +117,8 @@ def scan_cli(
     smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth; 0 = the "
                        f"corpus' setting, for a new OUT {DEFAULT_SMOOTH:g} (normalize --smooth 0 "
                        "turns it off)", "SECONDS"),
+    group_by: Optional[str] = _opt("group_by", f"{GROUP_BY_HELP}; default: the corpus' setting, for "
+                                   "a new OUT video", "SPEC"),
     seg_size: str = _opt("seg_size", "Segmentation input size", "WxH"),
     seg_scales: str = _opt("seg_scales", "Multi-scale inference, e.g. 0.75,1,1.25", "SCALES"),
     seg_weights: Optional[str] = _opt("seg_weights",
@@ -173,7 +176,8 @@ def scan_cli(
     typed = dict(
         out=out, predictor=predictor,
         segmenter=segmenter, relevant=relevant, size=size, fps=fps, image_fps=image_fps,
-        batch=batch, history=history, blur=blur, patch=patch, smooth=smooth, seg_size=seg_size,
+        batch=batch, history=history, blur=blur, patch=patch, smooth=smooth, group_by=group_by,
+        seg_size=seg_size,
         seg_scales=seg_scales, seg_weights=seg_weights, class_map=class_map, device=device,
         runtime=runtime, precision=precision, seg_every=seg_every, ignore_mask=ignore_mask,
         auto_mask=auto_mask,
@@ -198,7 +202,7 @@ def scan_cli(
         prune=st["prune"], wait=wait_seconds(st["wait"], st["wait_timeout"]),
         executor=st["executor"], address=st["address"], workers=st["workers"],
         checkpoint_frames=st["checkpoint_frames"], retry_failed=st["retry_failed"],
-        min_age=st["min_age"],
+        min_age=st["min_age"], group_by=st["group_by"],
     )
     emit_summary("scan_summary", format_summary(summary), summary_data(summary), quiet=quiet,
                  as_json=as_json)

@@ -34,6 +34,11 @@ def format_status(st: dict) -> str:
     if st["running"]:
         h = st["running"]
         lines.append(f"running now: pid {h.get('pid')} on {h.get('host')} ({h.get('command')})")
+    norm = st.get("normalization")
+    if norm:
+        groups = f" ({norm['n_groups']} groups)" if norm.get("n_groups") else ""
+        smooth = f", eps_smooth over {norm['smooth']:g} s" if norm.get("smooth") else ""
+        lines.append(f"corpus normalised {norm['name']}{groups}, eps from {norm['eps_source']}{smooth}")
     if st["roots"]:
         lines.append("roots: " + " ".join(st["roots"]))
     for f in st["failed_videos"]:

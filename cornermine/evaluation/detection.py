@@ -31,14 +31,14 @@ from ..errors import StoreError, UsageError
 from ..events import Selection, select, video_events
 from .labels import Labels, load_labels, video_truth, videos_from_meta
 from ..corpus import read_frames
+from ..grouping import (
+    DEFAULT_GROUP_BY, GROUPED_MODES, GroupBy, check_group_by, group_keys, normalize_by_group, parse_group_by,
+)
 from ..normalization import (
-    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE, QUANTILE_MODES, check_mode, check_source,
+    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE, check_mode, check_source,
     normalize_name, not_the_papers, smooth_eps_prime,
 )
 from ..progress import Progress
-from ..score import (
-    causal_robust_standardize, minmax_normalize, quantile_normalize, robust_center_scale, robust_standardize,
-)
 
 log = logging.getLogger(__name__)
 
@@ -141,38 +141,8 @@ def event_hits(labelled: list[tuple[str, int, int]], peaks: list[tuple[str, int]
     return hit_events, hit_peaks
 
 
-def minmax_by_video(values: np.ndarray, video: np.ndarray, mode: str, clip: float = DEFAULT_CLIP
-                    ) -> np.ndarray:
-    """Normalise (N,) values as ``cornermine normalize --normalize MODE`` does: min-max
-    over all of them (``corpus``) or within each ``video`` group (``video``); the
-    quantile modes map the ``clip``-th percentile to 1 and clip above; ``robust``
-    standardises each group by its median and robust sigma, then min-max over all
-    (``robust-causal``: each frame by the frames before it in its group).
-    NaN stays NaN. video: (N,) group keys."""
-    v = np.asarray(values, dtype=np.float64)
-    check_mode(mode)
-    scale = quantile_normalize if mode in QUANTILE_MODES else minmax_normalize
-    if mode in ("corpus", "quantile"):
-        return scale(v, *_finite_range(v, clip if mode == "quantile" else None))
-    out = np.empty_like(v)
-    for key in pd.unique(video):
-        sel = video == key
-        if mode == "robust":
-            out[sel] = robust_standardize(v[sel], *robust_center_scale(v[sel]))
-        elif mode == "robust-causal":
-            out[sel] = causal_robust_standardize(v[sel])
-        else:
-            out[sel] = scale(v[sel], *_finite_range(v[sel], clip if mode == "video-quantile" else None))
-    return minmax_normalize(out, *_finite_range(out)) if mode in ("robust", "robust-causal") else out
-
-
-def _finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float]:
-    """(min, max) of the finite values, or (min, clip-th percentile)."""
-    f = v[np.isfinite(v)]
-    if not len(f):
-        return math.nan, math.nan
-    return float(f.min()), float(f.max() if clip is None else np.percentile(f, clip))
-
+# The pure per-group arithmetic lives in :mod:`cornermine.grouping`; the benches call it by this name.
+minmax_by_video = normalize_by_group
 
 
 # --- the evaluate API ----------------------------------------------------------
@@ -181,7 +151,9 @@ def _finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, floa
 class EvalConfig:
     """How to evaluate. ``smooth`` and ``min_gap`` in seconds; ``theta`` and
     ``target_far`` on the normalised score in [0, 1]. ``eps_source``: the stored column
-    the main score normalises (None: the corpus' ``eps_source``, else the default)."""
+    the main score normalises (None: the corpus' ``eps_source``, else the default).
+    ``group_by``: what "per video" means in the per-video modes (:mod:`cornermine.grouping`;
+    None: the corpus' ``group_by`` where the mode groups, else ``video``)."""
 
     unit: str | None = None
     normalize: str = DEFAULT_NORMALIZE
@@ -193,9 +165,12 @@ class EvalConfig:
     ablate: bool = False
     only_labelled: bool = False
     eps_source: str | None = None
+    group_by: str | None = None
 
     def __post_init__(self) -> None:
         check_mode(self.normalize)
+        if self.group_by is not None:
+            object.__setattr__(self, "group_by", str(check_group_by(self.group_by, self.normalize)))
         if self.eps_source is not None:
             check_source(self.eps_source)
         if not (0.0 < self.clip <= 100.0):
@@ -254,6 +229,7 @@ class EvalReport:
     plots: list[str] = field(default_factory=list)
     eps_source: str = DEFAULT_SOURCE
     not_the_papers: list[str] = field(default_factory=list)  # main-score settings unlike the paper's
+    group_by: str = DEFAULT_GROUP_BY  # what "per video" meant (``--group-by``)
 
     def to_dict(self) -> dict:
         return _json_safe(asdict(self))
@@ -317,12 +293,13 @@ class Scored:
 
 def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
     """The main score first, then (with ``ablate``) every ablation row, each min-max
-    normalised per ``cfg.normalize``. df: from :func:`load_frames`."""
-    video = df["video_id"].to_numpy()
+    normalised per ``cfg.normalize`` within the groups of :func:`eval_group_by`.
+    df: from :func:`load_frames`."""
+    groups = frame_groups(df, meta, eval_group_by(cfg, meta))
 
     def make(name: str, column: str, smooth: float) -> Scored:
         raw = smooth_by_video(df, column, smooth) if smooth > 0 else df[column].to_numpy(np.float64)
-        return Scored(name, column, smooth, minmax_by_video(raw, video, cfg.normalize, cfg.clip))
+        return Scored(name, column, smooth, normalize_by_group(raw, groups, cfg.normalize, cfg.clip))
 
     names = dict((c, n) for n, c in ABLATIONS)
     source = main_source(df, cfg, meta)
@@ -344,6 +321,24 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
     rows.append(main if (s == cfg.smooth and source == "eps_prime")
                 else make(f"full eps, smoothed {s:g} s", "eps_prime", s))
     return [main] + rows
+
+
+def eval_group_by(cfg: EvalConfig, meta: dict) -> GroupBy:
+    """``cfg.group_by``, else the corpus' (where ``cfg.normalize`` groups), else per video."""
+    if cfg.group_by is not None:
+        return parse_group_by(cfg.group_by)
+    stored = meta.get("group_by") or DEFAULT_GROUP_BY
+    return parse_group_by(stored) if cfg.normalize in GROUPED_MODES else GroupBy()
+
+
+def frame_groups(df: pd.DataFrame, meta: dict, spec: GroupBy) -> np.ndarray:
+    """(N,) group key of each frame of ``df``, from the corpus' video records."""
+    video = df["video_id"].to_numpy()
+    if spec.per_video:
+        return video
+    videos = meta.get("videos", [])
+    keys = dict(zip((v["video_id"] for v in videos), group_keys(spec, videos)))
+    return df["video_id"].map(keys).to_numpy(dtype=object)
 
 
 def main_source(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> str:
@@ -392,6 +387,7 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
     cfg = cfg or EvalConfig()
     df, meta = load_frames(Path(out))
     labels = load_labels(labels_path, videos_from_meta(meta), cfg.unit)
+    group_by = str(eval_group_by(cfg, meta))
     rows = score_rows(df, cfg, meta)
     y, events = truth(df, labels)
     in_scope = df["video_id"].isin(labels.video_ids).to_numpy() if cfg.only_labelled else np.ones(len(df), bool)
@@ -420,8 +416,9 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         precision = hit_peaks / len(peaks) if peaks else math.nan
     report = EvalReport(
         out=str(out), labels={"path": str(labels_path), "form": labels.form, "rows": len(labels.table)},
-        normalize=normalize_name(cfg.normalize, cfg.clip), score=score_name, smooth_s=cfg.smooth,
-        eps_source=main.column, not_the_papers=not_the_papers(main.column, cfg.normalize, cfg.smooth, cfg.clip),
+        normalize=normalize_name(cfg.normalize, cfg.clip, group_by), group_by=group_by, score=score_name,
+        smooth_s=cfg.smooth, eps_source=main.column,
+        not_the_papers=not_the_papers(main.column, cfg.normalize, cfg.smooth, cfg.clip, group_by),
         n_videos=int(df["video_id"][in_scope].nunique()), n_frames=int(keep.sum()),
         n_positive=int(t.sum()), n_negative=int((~t).sum()), n_excluded_null=int((in_scope & ~keep).sum()),
         auc=roc_auc(s, t), ap=average_precision(s, t), theta=cfg.theta, far=far, frr=frr,

@@ -115,7 +115,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     cfg = dataclasses.replace(cfg, selection=corpus_selection(out, cfg.selection))
     events = find_events(out, cfg.selection)
     rows, geo, patches, scores = plan_rows(out, events, meta, cfg)
-    norm = normalize_name(meta.get("normalize"), meta.get("clip"))
+    norm = normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))
     if dry_run:
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0,
                              normalize=norm)

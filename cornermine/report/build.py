@@ -185,7 +185,7 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
         errors=read_errors(out).num_rows, score=sel.score, version=__version__,
         distribution=distribution_plot(stats["hist"], [r["eps_peak"] for r in rows], sel.score,
                                        minmax_histogram(out, meta, sel.score),
-                                       normalize_name(meta.get("normalize"), meta.get("clip"))),
+                                       normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))),
     )
     path = dest / "index.html"
     with atomic_file(path) as tmp:

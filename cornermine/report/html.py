@@ -17,6 +17,7 @@ import urllib.parse
 from pathlib import Path
 
 from .review import REVIEW_CSS, REVIEW_JS, events_json, toolbar, verdict_controls
+from ..grouping import DEFAULT_GROUP_BY, GROUPED_MODES
 from ..normalization import not_the_papers
 
 CSS = """
@@ -78,8 +79,11 @@ def normalization_label(meta: dict, score: str = "eps") -> str:
              "quantile": "corpus-wide, {q:g}th percentile -> 1, clipped above",
              "video-quantile": "per video, {q:g}th percentile -> 1, clipped above"}
     label = words.get(mode, mode).format(q=float(meta.get("clip") or 0.0))
+    group_by = meta.get("group_by")
+    if mode in GROUPED_MODES and (group_by or DEFAULT_GROUP_BY) != DEFAULT_GROUP_BY:
+        label = label.replace("each video", "each group").replace("per video", "per group") + f", grouped by {group_by}"
     smooth = float(meta.get("smooth") or 0.0) if score == "eps_smooth" else 0.0
-    unlike = not_the_papers(meta.get("eps_source"), mode, smooth, meta.get("clip"))
+    unlike = not_the_papers(meta.get("eps_source"), mode, smooth, meta.get("clip"), group_by)
     return label + (f" (not the paper's method: {'; '.join(unlike)})" if unlike else "")
 
 

@@ -31,7 +31,7 @@ def test_smooth_is_causal_and_keeps_nulls():
     np.testing.assert_allclose(s, [0.0, 0.0, 8 / 3, 2.0])
 
 
-def _table(out, vid, eps_prime, fps=10.0, config=None):
+def _table(out, vid, eps_prime, fps=10.0, config=None, rel_path=None):
     n = len(eps_prime)
     mask = np.isnan(eps_prime)
     cols = {"video_id": [vid] * n, "path": [f"/v/{vid}.mp4"] * n, "frame": np.arange(n),
@@ -45,7 +45,7 @@ def _table(out, vid, eps_prime, fps=10.0, config=None):
     fingerprint = {"size": n, "mtime_ns": 0, "content": name}
     vid = content_id("file", fingerprint)  # tables are named by content
     cols["video_id"] = [vid] * n
-    meta = {"video_id": vid, "path": f"/v/{name}.mp4", "rel_path": f"v/{name}.mp4", "kind": "file",
+    meta = {"video_id": vid, "path": f"/v/{name}.mp4", "rel_path": rel_path or f"v/{name}.mp4", "kind": "file",
             "source": {"fps": fps, "frame_count": n, "width": 64, "height": 32},
             "fingerprint": fingerprint,
             "config": config or {"smooth": 0.0}, "config_hash": "h", "patch_grid": [1, 1]}
