@@ -9,7 +9,8 @@ figures with the machine line:
     python bench/relevance_cost.py --size 256x128 --seg-size 512x256 --repeat 20
 
 * soft relevance: the softmax mass over the segmenter's logits (its network call is shared
-  with the class map), and carrying the soft map between keyframes (--seg-every > 1);
+  with the class map); the class map's argmax and the mass, torch's argmax then the mass
+  (before) against one fused pass over the outputs (after); and carrying the soft map between keyframes (--seg-every > 1);
 * temporal consistency: warping the previous hard and soft maps and the minimum; plus one DIS
   flow per frame when the predictor is not ``flow`` (with ``flow``: one per --batch chunk);
 * automatic static pixels: one estimator update per decoded frame;
@@ -31,7 +32,11 @@ from machine import machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig, parse_size
 from cornermine.keyframes import DIS_PRESET
-from cornermine.relevance import consistent, relevant_probability, warp_to_current
+import torch  # noqa: E402
+
+from cornermine.relevance import (
+    consistent, labels_and_relevant_probability, relevant_probability, warp_to_current,
+)
 from cornermine.relevance_stream import StaticPixelEstimator
 from cornermine.score import RelevanceMaps, score_frames
 from cornermine.video import discover, iter_chunks, to_analysis_grey
@@ -77,8 +82,15 @@ def main() -> None:
         est = StaticPixelEstimator()
         est.push(grey[:20])
 
+    def torch_argmax_then_softmax():  # the segmenter before the fused pass
+        torch.from_numpy(logits).argmax(dim=1).numpy()
+        relevant_probability(logits, rel)
+
     rows = [
-        ("soft: softmax mass of 20 logit maps", ms_per_call(lambda: relevant_probability(logits, rel), r)),
+        ("labels + soft map: torch argmax, then softmax mass (before)",
+         ms_per_call(torch_argmax_then_softmax, r)),
+        ("labels + soft map: one fused pass (labels_and_relevant_probability)",
+         ms_per_call(lambda: labels_and_relevant_probability(logits, rel), r)),
         ("soft: carry the soft map by flow (--seg-every > 1)",
          ms_per_call(lambda: warp_to_current(soft, flow, nearest=False), r)),
         ("consistency: warp hard + soft maps, minimum",

@@ -41,7 +41,7 @@ from .config import CITYSCAPES_CLASSES, VOID_ID, ScanConfig
 from .errors import ModelError, UsageError, first_line
 from .models import loading, runtimes
 from .models.loading import pick_device
-from .relevance import relevant_probability
+from .relevance import labels_and_relevant_probability
 
 log = logging.getLogger(__name__)
 
@@ -240,12 +240,15 @@ class NetSegmenter:
         rel = np.isin(self.lut, list(relevant_ids or ()))
         for i in range(0, n, self.max_batch):
             scores = self.scores(frames_rgb[i:i + self.max_batch], out_hw)
-            idx = scores.argmax(dim=1)
-            out[i:i + len(idx)] = self.lut[idx.cpu().numpy()]
+            if scores.device.type != "cpu" and prob is None:  # the device's argmax is fast
+                idx, soft = scores.argmax(dim=1).cpu().numpy(), None
+            else:
+                idx, soft = labels_and_relevant_probability(
+                    scores.float().cpu().numpy(), None if prob is None else rel,
+                    logits=len(self.scales) == 1, n_summed=len(self.scales))
+            out[i:i + len(idx)] = self.lut[idx]
             if prob is not None:
-                prob[i:i + len(idx)] = relevant_probability(
-                    scores.float().cpu().numpy(), rel, logits=len(self.scales) == 1,
-                    n_summed=len(self.scales))
+                prob[i:i + len(idx)] = soft
         return out, prob
 
 

@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from cornermine.relevance import (
-    consistent, frame_change, ignored_now, relevant_probability, scene_moves, static_pixels,
+    consistent, frame_change, ignored_now, labels_and_relevant_probability, relevant_probability, scene_moves, static_pixels,
     update_change_rate, warp_to_current,
 )
 from cornermine.score import (
@@ -25,6 +26,19 @@ def test_relevant_probability_is_the_softmax_mass_on_the_relevant_outputs():
     # huge logits do not overflow: 1000, 1000, 0 -> 1/2, 1/2, ~0
     big = np.array([1000.0, 1000.0, 0.0]).reshape(1, 3, 1, 1)
     assert relevant_probability(big, np.array([True, False, False]))[0, 0, 0] == pytest.approx(0.5)
+
+
+def test_labels_are_the_first_maximum_as_torch_argmax_gives():
+    # pixel 0: outputs 1 and 2 tie at 3 -> 1 (the first); pixel 1: output 0 alone at 5
+    scores = np.array([[1.0, 5.0], [3.0, 0.0], [3.0, 2.0]], np.float32).reshape(1, 3, 1, 2)
+    idx, prob = labels_and_relevant_probability(scores, None)
+    assert idx.dtype == np.uint8 and idx.tolist() == [[[1, 0]]] and prob is None
+    rng = np.random.default_rng(0)
+    many = rng.integers(-3, 4, size=(2, 19, 8, 16)).astype(np.float32)  # many ties
+    idx, prob = labels_and_relevant_probability(many, np.arange(19) >= 11)
+    np.testing.assert_array_equal(idx, torch.from_numpy(many).argmax(dim=1).numpy())
+    softmax = torch.softmax(torch.from_numpy(many), dim=1).numpy()
+    np.testing.assert_allclose(prob, softmax[:, 11:].sum(axis=1), rtol=1e-5)
 
 
 def test_summed_softmax_maps_of_several_scales_are_averaged():
