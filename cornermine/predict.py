@@ -19,6 +19,7 @@ import numpy as np
 
 from .config import ScanConfig
 from .errors import UsageError
+from .relevance import pixel_grid
 
 
 class Stream(Protocol):
@@ -99,16 +100,13 @@ class FlowPredictor(WindowPredictor):
 
     def __init__(self) -> None:
         self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-        self._grid: tuple[np.ndarray, np.ndarray] | None = None
         # (B, H, W, 2) float32 flows of the last predict call, flows[k] from x_{t-1} back
         # to x_{t-2} of window k; --seg-every reuses them to carry class maps (keyframes.py).
         self.flows: np.ndarray | None = None
 
     def _base_grid(self, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
-        if self._grid is None or self._grid[0].shape != (h, w):
-            ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
-            self._grid = (xs, ys)
-        return self._grid
+        ys, xs = pixel_grid(h, w)
+        return xs, ys
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
         if windows.shape[1] < 2:

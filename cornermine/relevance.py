@@ -17,6 +17,8 @@ Shapes: N frames, C model outputs, H x W the analysis grid; maps are float32 in 
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -70,6 +72,14 @@ def labels_and_relevant_probability(scores: np.ndarray, relevant_outputs: np.nda
     return idx, np.divide(mass, total, out=mass)
 
 
+@functools.lru_cache(maxsize=8)
+def pixel_grid(h: int, w: int) -> np.ndarray:
+    """(2, h, w) float32 row and column index of every pixel, read-only (built once per size)."""
+    grid = np.mgrid[0:h, 0:w].astype(np.float32)
+    grid.setflags(write=False)
+    return grid
+
+
 def warp_to_current(values: np.ndarray, flow: np.ndarray, *, nearest: bool) -> np.ndarray:
     """Carry a per-pixel map of frame t-1 to frame t.
 
@@ -79,7 +89,7 @@ def warp_to_current(values: np.ndarray, flow: np.ndarray, *, nearest: bool) -> n
     dtype: nearest neighbour (labels, masks) or bilinear (probabilities); borders replicated.
     """
     h, w = values.shape
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    ys, xs = pixel_grid(h, w)
     src = values.view(np.uint8) if values.dtype == bool else values
     out = cv2.remap(src, xs + flow[..., 0], ys + flow[..., 1],
                     interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
