@@ -65,6 +65,7 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
     flat = pa.array(rng.random(frames * cells, dtype=np.float32))
     offsets = pa.array(np.arange(frames + 1, dtype=np.int32) * cells)
     cols["patch_eps_prime"] = pa.ListArray.from_arrays(offsets, flat, mask=pa.array(~valid))
+    cols["seg_keyframe"] = pa.array([None] * frames, pa.bool_())  # --segmenter none
     return pa.Table.from_pydict(cols, schema=VIDEO_SCHEMA)
 
 

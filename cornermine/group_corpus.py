@@ -7,9 +7,10 @@ table of the group is then normalised with, as a table is under per-video modes.
 * ``video`` / ``video-quantile``: the group's min and max (or ``clip``-th percentile),
   from the tables' own extremes (and a streamed percentile);
 * ``robust``: the group's exact median and robust sigma of the eps source (and of its
-  smoothed series), streamed over the group's tables in flat memory
-  (:func:`grouping.streaming_center_scale`); standardising is monotone, so the group's
-  standardised extremes follow from its raw ones;
+  smoothed series): from one read of each table when the group has at most
+  :data:`IN_MEMORY_FRAMES` frames, else streamed over its tables in flat memory
+  (:func:`grouping.streaming_center_scale`, a few passes); standardising is monotone,
+  so the group's standardised extremes follow from its raw ones;
 * ``robust-causal``: one pass over the group's tables in corpus order (``rel_path``),
   each frame standardised by the 750 frames before it in the *group*, so a video's
   first frames are compared with the end of the group's previous video.
@@ -29,9 +30,13 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from .grouping import GroupBy, causal_standardize_after, streaming_center_scale
+from .score import robust_center_scale
 from .normalization import (
     Extremes, nan_range, column_chunks, combine_extremes, fold_extremes, quantile_extremes, smooth_eps_prime,
 )
+
+
+IN_MEMORY_FRAMES = 1 << 21  # a group's frames held at once for its median (2 x 16 MiB); larger: streamed
 
 
 def members_by_group(keys: list[str], order: list[int]) -> dict[str, list[int]]:
@@ -82,13 +87,31 @@ def one_group(mode: str, paths: list[Path], per: list[Extremes], smooth: float, 
         return quantile_extremes(paths, ext, clip, smooth, source)
     if mode == "robust-causal":
         return _causal_extremes(ext, paths, smooth, source)
-    c, s = streaming_center_scale(column_chunks(paths, source, smooth, source))
-    sc = ss = np.nan
-    if smooth > 0:
-        sc, ss = streaming_center_scale(column_chunks(paths, "eps_smooth", smooth, source))
+    c, s, sc, ss = _center_scale(paths, ext.n_frames, smooth, source)
     return dataclasses.replace(ext, lo=(ext.lo - c) / s, hi=(ext.hi - c) / s,
                                smooth_lo=(ext.smooth_lo - sc) / ss, smooth_hi=(ext.smooth_hi - sc) / ss,
                                center=c, scale=s, smooth_center=sc, smooth_scale=ss)
+
+
+def _center_scale(paths: list[Path], n_frames: int, smooth: float, source: str
+                  ) -> tuple[float, float, float, float]:
+    """(median, sigma) of a group's eps source and of its smoothed series (NaN, NaN
+    without smoothing): exact either way, in memory for a small group, streamed otherwise."""
+    if n_frames > IN_MEMORY_FRAMES:
+        c, s = streaming_center_scale(column_chunks(paths, source, smooth, source))
+        sc, ss = (streaming_center_scale(column_chunks(paths, "eps_smooth", smooth, source)) if smooth > 0
+                  else (np.nan, np.nan))
+        return c, s, sc, ss
+    raw, smoothed = [], []
+    for p in paths:
+        t = pq.read_table(p, columns=list(dict.fromkeys([source, "time_s"])))
+        v = t[source].to_numpy(zero_copy_only=False).astype(np.float64)
+        raw.append(v)
+        if smooth > 0:
+            smoothed.append(smooth_eps_prime(v, t["time_s"].to_numpy().astype(np.float64), smooth))
+    c, s = robust_center_scale(np.concatenate(raw or [np.empty(0)]))
+    sc, ss = robust_center_scale(np.concatenate(smoothed)) if smooth > 0 else (np.nan, np.nan)
+    return c, s, sc, ss
 
 
 def _causal_extremes(ext: Extremes, paths: list[Path], smooth: float, source: str) -> Extremes:

@@ -121,6 +121,11 @@ def group_keys(spec: GroupBy, videos: list[dict]) -> list[str]:
     return [spec.key(v.get("rel_path") or "", v["video_id"]) for v in videos]
 
 
+def groups_phrase(n: int) -> str:
+    """``1 group``, ``12 groups``."""
+    return f"{n} group" + ("" if n == 1 else "s")
+
+
 def group_label(key: str) -> str:
     """A group key as reports show it."""
     return key or NO_FOLDER
@@ -199,4 +204,4 @@ def causal_standardize_after(past: np.ndarray, values: np.ndarray,
     """
     past = np.asarray(past, dtype=np.float64)[-window:]
     joined = np.concatenate([past, np.asarray(values, dtype=np.float64)])
-    return causal_robust_standardize(joined, window)[len(past):], joined[-window:]
+    return causal_robust_standardize(joined, window, context=len(past)), joined[-window:]

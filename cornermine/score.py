@@ -368,22 +368,24 @@ CAUSAL_ROBUST_MIN_PAST = 2  # fewer scored frames before t: nothing is known to 
 
 
 def causal_robust_standardize(values: np.ndarray, window: int = CAUSAL_ROBUST_WINDOW,
-                              min_past: int = CAUSAL_ROBUST_MIN_PAST, block: int = 2048) -> np.ndarray:
+                              min_past: int = CAUSAL_ROBUST_MIN_PAST, block: int = 2048,
+                              context: int = 0) -> np.ndarray:
     """(v_t - median(P_t)) / sigma(P_t) per frame, P_t = the finite values among the
     ``window`` frames *before* t (t itself excluded), sigma as in
     :func:`robust_center_scale`. Only looks back, so an online scan can compute it.
 
     values: (T,) one video in frame order. NaN stays NaN; a frame with fewer than
-    ``min_past`` finite values before it gets 0.0. Memory: ``block`` x ``window``
-    floats at a time.
+    ``min_past`` finite values before it gets 0.0. ``context``: the first values are
+    only the past of the others (not standardised, not returned): (T - context,).
+    Memory: ``block`` x ``window`` floats at a time.
     """
     v = np.asarray(values, dtype=np.float64)
     n = len(v)
-    out = np.zeros(n)
-    if n == 0:
+    out = np.zeros(n - context)
+    if n == context:
         return out
-    past = np.lib.stride_tricks.sliding_window_view(np.concatenate([np.full(window, np.nan), v]), window)[:n]
-    for b0 in range(0, n, block):
+    past = np.lib.stride_tricks.sliding_window_view(np.concatenate([np.full(window, np.nan), v]), window)[context:n]
+    for b0 in range(0, n - context, block):
         w = past[b0:b0 + block]
         count = np.isfinite(w).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
@@ -393,9 +395,9 @@ def causal_robust_standardize(values: np.ndarray, window: int = CAUSAL_ROBUST_WI
             scale = MAD_TO_SIGMA * np.nanmedian(dev, axis=1)
             scale = np.where(scale > 0, scale, MEAN_AD_TO_SIGMA * np.nanmean(dev, axis=1))
             scale = np.where(scale > 0, scale, 1.0)
-            z = (v[b0:b0 + block] - med) / scale
+            z = (v[context + b0:context + b0 + block] - med) / scale
         out[b0:b0 + block] = np.where(count >= min_past, z, 0.0)
-    return np.where(np.isnan(v), np.nan, out)
+    return np.where(np.isnan(v[context:]), np.nan, out)
 
 
 def causal_moving_average(values: np.ndarray, window: int) -> np.ndarray:

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from ..api import normalize as api_normalize
-from ..grouping import GROUP_BY_HELP
+from ..grouping import GROUP_BY_HELP, groups_phrase
 from ..normalization import DEFAULT_CLIP, DEFAULT_SOURCE, not_the_papers
 from .common import NormalizeMode, emit_summary, handle_errors
 
@@ -50,7 +50,7 @@ def normalize_cli(
     meta = api_normalize(out, wait=float("inf") if wait else 0.0, force=True, smooth=smooth,
                          mode=normalize.value if normalize else None, clip=clip, source=eps_source,
                          group_by=group_by)
-    groups = f", grouped by {meta['group_by']} ({len(meta['groups'])} groups)" if meta.get("groups") else ""
+    groups = f", grouped by {meta['group_by']} ({groups_phrase(len(meta['groups']))})" if meta.get("groups") else ""
     extra = f"; eps_smooth over {meta['smooth']:g} s" if meta.get("smooth") else ""
     if meta.get("clip") is not None:
         extra += f"; {meta['clip']:g}th percentile -> 1"

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 
+from ..grouping import groups_phrase
 from ..status import status
 from .common import emit_summary, handle_errors, json_logs
 from .logfmt import json_record
@@ -36,7 +37,7 @@ def format_status(st: dict) -> str:
         lines.append(f"running now: pid {h.get('pid')} on {h.get('host')} ({h.get('command')})")
     norm = st.get("normalization")
     if norm:
-        groups = f" ({norm['n_groups']} groups)" if norm.get("n_groups") else ""
+        groups = f" ({groups_phrase(norm['n_groups'])})" if norm.get("n_groups") else ""
         smooth = f", eps_smooth over {norm['smooth']:g} s" if norm.get("smooth") else ""
         lines.append(f"corpus normalised {norm['name']}{groups}, eps from {norm['eps_source']}{smooth}")
     if st["roots"]:

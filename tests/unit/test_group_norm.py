@@ -217,3 +217,23 @@ def test_report_label_names_the_grouping():
     assert label.startswith("per group, 95th percentile -> 1, clipped above, grouped by folder")
     assert "video-quantile (95th percentile), grouped by folder" in label
     assert normalization_label({**meta, "normalize": "corpus"}) == "min-max over the corpus"
+
+
+def test_large_groups_are_streamed_with_the_same_result(tmp_path, monkeypatch):
+    _two_cameras(tmp_path)
+    small = build_corpus(tmp_path, group_by="folder", smooth=0.2)
+    eps = _eps(tmp_path)
+    monkeypatch.setattr(group_corpus, "IN_MEMORY_FRAMES", 0)  # every group streamed
+    big = build_corpus(tmp_path, group_by="folder", smooth=0.2, force=True, normalize="robust-causal")
+    big = build_corpus(tmp_path, group_by="folder", smooth=0.2, normalize="robust")
+    assert big["groups"] == small["groups"]
+    for name, v in _eps(tmp_path).items():
+        np.testing.assert_allclose(v, eps[name], rtol=1e-12)
+
+
+def test_causal_context_values_are_only_past():
+    x = np.random.default_rng(1).normal(size=40)
+    x[[0, 7]] = np.nan
+    for k in (0, 1, 9, 40):
+        np.testing.assert_array_equal(causal_robust_standardize(x, window=6, block=5, context=k),
+                                      causal_robust_standardize(x, window=6)[k:])
