@@ -224,7 +224,8 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             skipped = (chunk.rgb, grey, scoreable)
             continue
         scores, computed = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter, relevance,
-                                        getattr(predictor, "flows", None))
+                                        getattr(predictor, "flows", None),
+                                        getattr(predictor, "splat_predictions", None))
         sel = np.flatnonzero(new)
         scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
         pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid,
@@ -246,17 +247,17 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
 
 
 def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter, relevance: VideoRelevance,
-                 flows: np.ndarray | None):
+                 flows: np.ndarray | None, splat: np.ndarray | None = None):
     """(scores of the frames at ``pos`` of one chunk (``pred`` their x_hat) or None if none,
     (M,) bool "segmenter ran" per scored frame or None without a segmenter).
     flows: the flow predictor's flows for these frames, which --seg-every and temporal
-    consistency reuse."""
+    consistency reuse; splat: its occlusion-aware predictions (``eps_prime_splat``)."""
     if not len(pos):
         return None, None
     with stage("segment"):
         rel = relevance.chunk(segmenter, rgb, grey, pos, flows)
     with stage("score"):
-        return (score_frames(pred, grey[pos], rel.mask, cfg.blur, cfg.patch, rel.maps),
+        return (score_frames(pred, grey[pos], rel.mask, cfg.blur, cfg.patch, rel.maps, splat),
                 rel.computed)
 
 

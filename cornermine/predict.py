@@ -2,8 +2,8 @@
 
 A predictor is anything with ``name``, ``fingerprint`` and ``open_stream``;
 see :class:`Predictor`. A stream holds one video's state: the window
-predictors (``last``, ``flow``, ``ae:PATH``, the paper's predictive
-autoencoder, ``flowres:PATH``, a learned residual over ``flow``) keep the last
+predictors (``last``, ``flow``, ``flow-splat``, ``ae:PATH``, the paper's
+predictive autoencoder, ``flowres:PATH``, a learned residual over ``flow``) keep the last
 n frames in :class:`HistoryWindows` and map each window with ``predict``;
 ``prednet:PATH`` keeps its recurrent state.
 ``build_predictor`` turns a ``--predictor`` spec into a predictor.
@@ -92,7 +92,12 @@ class FlowPredictor(WindowPredictor):
     DIS flow from x_{t-1} back to x_{t-2} tells, for each pixel q of x_{t-1},
     where it came from: q + f(q). Assuming each pixel keeps its velocity, the
     pixel at q in x_t comes from q + f(q) in x_{t-1}, so x_hat_t is x_{t-1}
-    backward-warped by f (bilinear, borders replicated).
+    backward-warped by f (bilinear, borders replicated). That reads the flow at
+    the pixel's position in x_{t-1}, not at its source: along the leading edge of
+    a moving object, x_hat_t keeps the background that the object covers by now.
+    ``splat_predictions`` holds the occlusion-aware alternative of every call
+    (:func:`splat_flow`, no extra DIS call), which ``--predictor flow-splat``
+    uses as its prediction and the scan scores as ``eps_prime_splat``.
     """
 
     name = "flow"
@@ -103,6 +108,8 @@ class FlowPredictor(WindowPredictor):
         # (B, H, W, 2) float32 flows of the last predict call, flows[k] from x_{t-1} back
         # to x_{t-2} of window k; --seg-every reuses them to carry class maps (keyframes.py).
         self.flows: np.ndarray | None = None
+        # (B, H, W) float32: x_{t-1} warped by the forward-splatted flow, same windows.
+        self.splat_predictions: np.ndarray | None = None
 
     def _base_grid(self, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
         ys, xs = pixel_grid(h, w)
@@ -114,11 +121,13 @@ class FlowPredictor(WindowPredictor):
         b, _, h, w = windows.shape
         out = np.empty((b, h, w), dtype=np.float32)
         self.flows = np.empty((b, h, w, 2), dtype=np.float32)
+        self.splat_predictions = np.empty((b, h, w), dtype=np.float32)
         for k in range(b):
             prev2 = np.ascontiguousarray(windows[k, -2], dtype=np.uint8)
             prev1 = np.ascontiguousarray(windows[k, -1], dtype=np.uint8)
             back = self.flows[k] = self._dis.calc(prev1, prev2, None)  # flow t-1 -> t-2
             out[k] = self.warp(prev1, back)
+            self.splat_predictions[k] = self.warp(prev1, splat_flow(back))
         return out
 
     def warp(self, frame: np.ndarray, flow: np.ndarray) -> np.ndarray:
@@ -132,6 +141,48 @@ class FlowPredictor(WindowPredictor):
                          interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
+class SplatFlowPredictor(FlowPredictor):
+    """``--predictor flow-splat``: the same DIS flow, extrapolated occlusion-aware
+    (:func:`splat_flow`), so an object moving at constant velocity, large vehicles
+    passing close included, is predicted where it is now."""
+
+    name = "flow-splat"
+    fingerprint = "flow-dis-medium-splat-v1"
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        super().predict(windows)
+        return self.splat_predictions
+
+
+SPLAT_MOTION_STEPS = 64  # displacements are ranked in 1/64 px (uint16: up to 1,024 px)
+
+
+def splat_flow(back: np.ndarray) -> np.ndarray:
+    """The constant-velocity flow of frame t, by forward splatting the flow of frame t-1.
+
+    back: (H, W, 2) float32 (dx, dy) pixels, flow from x_{t-1} back to x_{t-2}: pixel q
+    of x_{t-1} moved by -back(q) in the last step, so at t it lies at q - back(q).
+    Returns (H, W, 2) float32: for each pixel p of x_t, back(q) of the pixel q that
+    lands there (q - back(q) rounded to the nearest pixel), so that sampling x_{t-1} at
+    p + result(p) moves every pixel forward by its own motion. Where several land, the
+    one with the largest displacement wins (the nearer, occluding object; ties: the
+    later pixel in row-major order). Where none lands (background that the object
+    uncovers, which no earlier frame shows either), back(p) is kept: there the result
+    is the plain backward flow.
+    """
+    h, w = back.shape[:2]
+    ys, xs = np.mgrid[0:h, 0:w]
+    tx = np.rint(xs - back[..., 0]).astype(np.int64).ravel()
+    ty = np.rint(ys - back[..., 1]).astype(np.int64).ravel()
+    inside = np.flatnonzero((tx >= 0) & (tx < w) & (ty >= 0) & (ty < h))
+    motion = np.hypot(back[..., 0], back[..., 1]).ravel()[inside]
+    ranked = np.minimum(motion * SPLAT_MOTION_STEPS, np.iinfo(np.uint16).max).astype(np.uint16)
+    order = inside[np.argsort(ranked, kind="stable")]  # radix sort; later writes win
+    source = np.arange(h * w)
+    source[(ty * w + tx)[order]] = order
+    return back.reshape(-1, 2)[source].reshape(h, w, 2)
+
+
 def _last(cfg: ScanConfig, path: str) -> Predictor:
     return LastFramePredictor()
 
@@ -140,6 +191,12 @@ def _flow(cfg: ScanConfig, path: str) -> Predictor:
     if cfg.history < 2:
         raise UsageError("--predictor flow needs --history of at least 2")
     return FlowPredictor()
+
+
+def _flow_splat(cfg: ScanConfig, path: str) -> Predictor:
+    if cfg.history < 2:
+        raise UsageError("--predictor flow-splat needs --history of at least 2")
+    return SplatFlowPredictor()
 
 
 def _ae(cfg: ScanConfig, path: str) -> Predictor:
@@ -181,6 +238,8 @@ class PredictorKind:
 PREDICTORS: dict[str, PredictorKind] = {
     "last": PredictorKind(_last, "the previous frame"),
     "flow": PredictorKind(_flow, "the previous frame moved on by DIS optical flow (constant velocity)"),
+    "flow-splat": PredictorKind(_flow_splat, "the same flow, each pixel moved forward by its own motion "
+                                "(occlusion-aware: the nearer, faster pixel wins)"),
     "ae": PredictorKind(_ae, "the paper's predictive autoencoder (cornermine train)", True, 8,
                         "cornermine.training.run:AERecipe"),
     # PredNet's size rule (sides divisible by 2^(layers-1)) depends on the checkpoint: checked on load.

@@ -111,6 +111,8 @@ class FrameScores:
     eps_prime_combined: (N,) all of them: exposure-corrected e^2, consistent soft relevance,
     ignored pixels removed (the automatic ones only where ``auto_in_combined``).
     ignore_frac: (N,) fraction of pixels ignored (user mask or automatic estimate).
+    eps_prime_splat: (N,) eq. 6 with the exposure correction, on the occlusion-aware flow
+    prediction (``predict.splat_flow``) instead of x_hat; NaN when the predictor has none.
     The ablation columns exist so that ablations can be recomputed without a model.
     """
 
@@ -130,6 +132,7 @@ class FrameScores:
     eps_prime_auto_ignore: np.ndarray
     eps_prime_combined: np.ndarray
     ignore_frac: np.ndarray
+    eps_prime_splat: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -202,8 +205,17 @@ def exposure_corrected_error(predicted: np.ndarray, actual: np.ndarray) -> np.nd
     return a[:, None, None] * p + b[:, None, None] - np.asarray(actual, dtype=np.float64)
 
 
+def exposure_eps(predicted_blur: np.ndarray, actual_blur: np.ndarray, weight: np.ndarray,
+                 row_w: np.ndarray) -> np.ndarray:
+    """(N,) eq. 6 on blurred (N, H, W) frames after the exposure correction
+    (:func:`exposure_corrected_error`), with relevance ``weight`` as :func:`weighted_eps`."""
+    err = exposure_corrected_error(predicted_blur, actual_blur)
+    return weighted_eps(err * err, weight, row_w)
+
+
 def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray,
-                 blur_kernel: int, patch: int, maps: RelevanceMaps | None = None) -> FrameScores:
+                 blur_kernel: int, patch: int, maps: RelevanceMaps | None = None,
+                 splat: np.ndarray | None = None) -> FrameScores:
     """Score predictions x_hat_t against frames x_t.
 
     predicted, actual: (N, H, W) grey values, 0-255 (any real dtype).
@@ -212,10 +224,12 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     maps: soft, consistent and ignore maps for the ablation columns; None uses the hard
     mask for each of them (their columns then equal eps_prime, or eps_prime_exposure for
     the combined one). eps_prime, its patches and the paper's other columns never use them.
+    splat: (N, H, W) the occlusion-aware flow prediction for ``eps_prime_splat``, or None
+    (the column is then NaN).
     """
     pred = np.asarray(predicted, dtype=np.float32)
     act = np.asarray(actual, dtype=np.float32)
-    if pred.shape != act.shape or relevant.shape != act.shape:
+    if pred.shape != act.shape or relevant.shape != act.shape or (splat is not None and splat.shape != act.shape):
         raise ValueError(f"shape mismatch: {pred.shape}, {act.shape}, {relevant.shape}")
     n, h, w = act.shape
     weights = row_weights(h)
@@ -256,6 +270,8 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
         eps_prime_auto_ignore=weighted_eps(sq_blur, relevant & keep_all, weights),
         eps_prime_combined=weighted_eps(sq_exposure, maps.consistent_soft * keep_combined, weights),
         ignore_frac=ignored.mean(axis=(1, 2), dtype=np.float64),
+        eps_prime_splat=(np.full(n, np.nan) if splat is None else
+                         exposure_eps(blur(splat, blur_kernel), act_blur, relevant, weights)),
     )
 
 

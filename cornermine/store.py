@@ -54,12 +54,13 @@ FLOAT_SCORE_COLUMNS = (
     "eps_prime", "mse", "mse_blur", "psnr", "rel_frac",
     "sse_rel", "sse_rel_blur", "eps_prime_noblur", "eps_prime_exposure",
     "eps_prime_soft", "eps_prime_consistent", "eps_prime_ignore", "eps_prime_auto_ignore",
-    "eps_prime_combined", "ignore_frac",
+    "eps_prime_combined", "ignore_frac", "eps_prime_splat",
 )
 # Ablation columns added after cornermine 0.1. A table written without them stays
 # valid: readers (read_video_table) give them nulls until the video is rescanned.
 LATER_COLUMNS = ("eps_prime_exposure", "eps_prime_soft", "eps_prime_consistent",
-                 "eps_prime_ignore", "eps_prime_auto_ignore", "eps_prime_combined", "ignore_frac")
+                 "eps_prime_ignore", "eps_prime_auto_ignore", "eps_prime_combined", "ignore_frac",
+                 "eps_prime_splat")
 
 VIDEO_SCHEMA = pa.schema(
     [

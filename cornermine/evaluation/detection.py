@@ -56,6 +56,7 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("full eps, --ignore-mask removed", "eps_prime_ignore"),
     ("full eps, ignore mask + automatic static pixels removed", "eps_prime_auto_ignore"),
     ("combined: exposure + soft consistent relevance + ignored", "eps_prime_combined"),
+    ("exposure removed, occlusion-aware flow prediction", "eps_prime_splat"),
 )
 ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is configured
 
@@ -313,7 +314,8 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
     for n, c in ABLATIONS:
         if not np.isfinite(df[c].to_numpy(np.float64)[scored]).all():
             log.warning("ablation %r left out: column %s is missing for videos scanned by an "
-                        "older cornermine (rescan them to add it)", n, c)
+                        "older cornermine (rescan them to add it) or by a predictor that does not "
+                        "compute it", n, c)
             continue
         ablations.append((n, c))
     rows = [main if (c == source and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ablations]
