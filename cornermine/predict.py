@@ -171,16 +171,17 @@ def splat_flow(back: np.ndarray) -> np.ndarray:
     is the plain backward flow.
     """
     h, w = back.shape[:2]
-    ys, xs = np.mgrid[0:h, 0:w]
-    tx = np.rint(xs - back[..., 0]).astype(np.int64).ravel()
-    ty = np.rint(ys - back[..., 1]).astype(np.int64).ravel()
+    back = np.ascontiguousarray(back, dtype=np.float32)
+    tx = np.rint(np.arange(w, dtype=np.float32)[None, :] - back[..., 0]).astype(np.int32).ravel()
+    ty = np.rint(np.arange(h, dtype=np.float32)[:, None] - back[..., 1]).astype(np.int32).ravel()
     inside = np.flatnonzero((tx >= 0) & (tx < w) & (ty >= 0) & (ty < h))
-    motion = np.hypot(back[..., 0], back[..., 1]).ravel()[inside]
+    motion = np.sqrt(back[..., 0] ** 2 + back[..., 1] ** 2).ravel()[inside]
     ranked = np.minimum(motion * SPLAT_MOTION_STEPS, np.iinfo(np.uint16).max).astype(np.uint16)
     order = inside[np.argsort(ranked, kind="stable")]  # radix sort; later writes win
-    source = np.arange(h * w)
+    source = np.arange(h * w, dtype=np.int32)
     source[(ty * w + tx)[order]] = order
-    return back.reshape(-1, 2)[source].reshape(h, w, 2)
+    # gather (dx, dy) pairs as one complex64 each: one indexed read per pixel, not two
+    return np.take(back.view(np.complex64).ravel(), source).view(np.float32).reshape(h, w, 2)
 
 
 def _last(cfg: ScanConfig, path: str) -> Predictor:

@@ -32,8 +32,8 @@ def eval_predictor_cli(
     videos: List[Path] = typer.Argument(..., help="Video files or folders to test on."),
     predictor: List[str] = typer.Option(
         [], "--predictor", "-p", metavar="SPEC",
-        help=f"{' or '.join(PREDICTORS[k].spec(k) for k in learned_kinds())} (repeatable); "
-             f"{' and '.join(BASELINES)} are always added."),
+        help=f"{' or '.join(PREDICTORS[k].spec(k) for k in learned_kinds())}, or any other "
+             f"--predictor of scan, e.g. flow-splat (repeatable); {' and '.join(BASELINES)} are always added."),
     leave_one_out: bool = typer.Option(
         False, "--leave-one-out", help="Per video, train each --arch on the others, test on it."),
     arch: str = typer.Option(",".join(learned_kinds()), metavar="LIST",
