@@ -24,6 +24,7 @@ alone (``corner_tables``). Over several seeds it prints mean±sd and the machine
 
     python bench/synthetic_corner_cases.py --seeds 0,1,2          # ESPNetv2 at 512x256
     python bench/synthetic_corner_cases.py --segmenter none --seeds 0 --synth-size 320x180
+    python bench/synthetic_corner_cases.py --work DIR --rescore   # new tables, same scans
 
 Use it on your own recordings and models (``--videos``): if a score does not
 beat D_MSE here, where the answer is known, it will not on real incidents.
@@ -260,9 +261,7 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
     if summary.failures:
         raise SystemExit(f"scan failed for {len(summary.failures)} clip(s): {summary.failures[0]}")
     t2 = time.perf_counter()
-    group = {s.name: s.group for s in specs}
-    records = ct.auc_records(work / "out", lambda c, f: frame_kinds(c, f, events), seed, modes, windows,
-                             groups_of=lambda c: np.array([group[x] for x in c], dtype=object))
+    records = seed_records(work, events, {s.name: s.group for s in specs}, seed, modes, windows)
     t3 = time.perf_counter()
     check = check_objects(checks, events, cfg)
     t4 = time.perf_counter()
@@ -275,6 +274,29 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
         seconds={"make_clips": t1 - t0, "scan": t2 - t1, "evaluate": t3 - t2,
                  "object_check": t4 - t3, "total": t4 - t0},
         load=(load_start, os.getloadavg()[0]))
+    (work / "result.json").write_text(json.dumps(asdict(result), indent=2, default=str))
+    return result
+
+
+def seed_records(work: Path, events: list[Inserted], group: dict[str, str], seed: int, modes,
+                 windows) -> list[dict]:
+    """The AUC records of one seed's scan in ``work/out``; group: clip name -> source group."""
+    return ct.auc_records(work / "out", lambda c, f: frame_kinds(c, f, events), seed, modes, windows,
+                          groups_of=lambda c: np.array([group[x] for x in c], dtype=object))
+
+
+def rescore_benchmark(work: Path, windows=ct.SMOOTH_WINDOWS, modes=ct.NORMALIZE_MODES) -> BenchResult:
+    """One seed's result recomputed from a kept ``work`` folder (``result.json`` and the scan
+    in ``out``) with the current tables code: no clip is rendered and no model runs, so a new
+    normalisation or a score derived from stored columns is measured on the very same scan.
+    The timings and the segmenter check are those of the original run."""
+    work = Path(work)
+    data = json.loads((work / "result.json").read_text())
+    events = [Inserted(**e) for e in data["events"]]
+    data["records"] = seed_records(work, events, {c["name"]: c["group"] for c in data["clips"]},
+                                   data["seed"], modes, windows)
+    data["seg_size"], data["load"] = tuple(data["seg_size"]), tuple(data["load"])
+    result = BenchResult(**data)
     (work / "result.json").write_text(json.dumps(asdict(result), indent=2, default=str))
     return result
 
@@ -366,7 +388,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--windows", default=",".join(f"{w:g}" for w in ct.SMOOTH_WINDOWS),
                     help="smoothing windows in seconds, comma-separated (0 = unsmoothed)")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
+    ap.add_argument("--rescore", action="store_true",
+                    help="recompute the tables from the seeds' scans kept in --work (no clips, no models)")
     args = ap.parse_args(argv)
+    windows = tuple(float(w) for w in args.windows.split(","))
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    if args.rescore:
+        if args.work is None:
+            print("--rescore needs --work, the folder of an earlier run", file=sys.stderr)
+            return 2
+        missing = [s for s in seeds if not (args.work / f"seed{s}" / "result.json").is_file()]
+        if missing:
+            print(f"--rescore: no earlier run of seed(s) {missing} in {args.work}", file=sys.stderr)
+            return 2
+        text = format_results([rescore_benchmark(args.work / f"seed{s}", windows) for s in seeds], args.markdown)
+        (args.work / "tables.txt").write_text(text + "\n")
+        print(text)
+        return 0
     videos = sorted(args.videos.glob("*")) if args.videos.is_dir() else [args.videos]
     videos = [v for v in videos if v.suffix.lower() in (".mp4", ".mov", ".avi", ".mkv")]
     if not videos and args.cameras == 0:
@@ -374,13 +412,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     work = args.work or Path(tempfile.mkdtemp(prefix="cornermine-synth-"))
     results = []
-    for seed in (int(s) for s in args.seeds.split(",") if s.strip()):
+    for seed in seeds:
         results.append(run_benchmark(
             videos, work / f"seed{seed}", seed=seed, segmenter=args.segmenter, predictor=args.predictor,
             cameras=cs.CAMERAS[:args.cameras], real_clips_per_video=args.clips_per_video,
             synth_size=parse_size(args.synth_size), size=parse_size(args.size),
             seg_size=parse_size(args.seg_size), cutout=None if args.drawn else DEFAULT_CUTOUT,
-            runtime=args.runtime, windows=tuple(float(w) for w in args.windows.split(","))))
+            runtime=args.runtime, windows=windows))
         print(f"seed {seed}: {results[-1].seconds['total']:.0f} s", file=sys.stderr, flush=True)
     text = format_results(results, args.markdown)
     (work / "tables.txt").write_text(text + "\n")

@@ -143,7 +143,9 @@ def _rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarr
         full = np.full(n, np.nan)
         if scores is not None:
             full[scored] = getattr(scores, name)
-        cols[name] = pa.array(full, pa.float64(), mask=~np.isin(np.arange(n), scored))
+        # null, never NaN: a column the predictor does not compute (eps_prime_splat without
+        # flow) reads as missing, and normalisation falls back as for an older table
+        cols[name] = pa.array(full, pa.float64(), mask=~np.isin(np.arange(n), scored) | np.isnan(full))
     cells = grid[0] * grid[1]
     flat = np.zeros((n, cells), dtype=np.float32)
     if scores is not None:

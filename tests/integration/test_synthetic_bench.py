@@ -112,6 +112,14 @@ def test_script_on_the_real_clips(tmp_path):
     assert "D_MSE" in r.stdout and "segmenter none" in r.stdout and "2 real" in r.stdout
     assert (tmp_path / "w" / "seed0" / "labels.csv").exists()
     assert (tmp_path / "w" / "tables.txt").read_text().strip() == r.stdout.strip()
+    again = subprocess.run([sys.executable, str(REPO / "bench" / "synthetic_corner_cases.py"), "--seeds", "0",
+                            "--windows", "0", "--work", str(tmp_path / "w"), "--rescore"],
+                           capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.split("machine:")[0] == r.stdout.split("machine:")[0]  # same scans, same tables
+    missing = subprocess.run([sys.executable, str(REPO / "bench" / "synthetic_corner_cases.py"), "--seeds", "1",
+                              "--work", str(tmp_path / "w"), "--rescore"], capture_output=True, text=True)
+    assert missing.returncode == 2 and "no earlier run of seed(s) [1]" in missing.stderr
 
 
 def test_robust_per_source_groups_the_stretches_of_a_real_video(tiny):
