@@ -103,7 +103,10 @@ class FlowPredictor(WindowPredictor):
     name = "flow"
     fingerprint = "flow-dis-medium-v1"
 
-    def __init__(self) -> None:
+    def __init__(self, splat: bool = True) -> None:
+        # splat=False: no splat_predictions (a flow inside a learned predictor, which reads
+        # only the flows and the backward prediction; saves the splat's time per window)
+        self._splat = splat
         self._dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
         # (B, H, W, 2) float32 flows of the last predict call, flows[k] from x_{t-1} back
         # to x_{t-2} of window k; --seg-every reuses them to carry class maps (keyframes.py).
@@ -121,13 +124,14 @@ class FlowPredictor(WindowPredictor):
         b, _, h, w = windows.shape
         out = np.empty((b, h, w), dtype=np.float32)
         self.flows = np.empty((b, h, w, 2), dtype=np.float32)
-        self.splat_predictions = np.empty((b, h, w), dtype=np.float32)
+        self.splat_predictions = np.empty((b, h, w), dtype=np.float32) if self._splat else None
         for k in range(b):
             prev2 = np.ascontiguousarray(windows[k, -2], dtype=np.uint8)
             prev1 = np.ascontiguousarray(windows[k, -1], dtype=np.uint8)
             back = self.flows[k] = self._dis.calc(prev1, prev2, None)  # flow t-1 -> t-2
             out[k] = self.warp(prev1, back)
-            self.splat_predictions[k] = self.warp(prev1, splat_flow(back))
+            if self._splat:
+                self.splat_predictions[k] = self.warp(prev1, splat_flow(back))
         return out
 
     def warp(self, frame: np.ndarray, flow: np.ndarray) -> np.ndarray:

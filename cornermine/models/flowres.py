@@ -178,7 +178,7 @@ class FlowResPredictor(WindowPredictor):
         self.generator = generator.to(device).eval()
         self.device, self.batch, self.sha256 = device, max(1, batch), sha256
         self.fingerprint = f"flowres-{sha256[:16]}"
-        self.flow = FlowPredictor()
+        self.flow = FlowPredictor(splat=False)  # its flows and backward prediction only
 
     @property
     def flows(self) -> np.ndarray | None:

@@ -101,7 +101,7 @@ class FlowResRecipe(AERecipe):
         self.arch = flowres.make_arch(cfg.preset, cfg.history)
         self.gen = flowres.FlowResGenerator(self.arch)
         self.disc = predae.Discriminator(self.arch)
-        self.flow = FlowPredictor()
+        self.flow = FlowPredictor(splat=False)  # its flows and backward prediction only
         self._optim_state = None
 
     def load(self, blob: dict, path: Path) -> None:

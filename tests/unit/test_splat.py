@@ -82,6 +82,9 @@ def test_flow_splat_predictor_is_registered_and_both_predictors_share_the_flow()
     np.testing.assert_array_equal(out_splat, plain.splat_predictions)
     np.testing.assert_array_equal(pred.flows, plain.flows)
     assert out_plain.shape == out_splat.shape == (2, 32, 64)
+    lean = FlowPredictor(splat=False)
+    np.testing.assert_array_equal(lean.predict(windows), out_plain)
+    assert lean.splat_predictions is None
 
 
 def test_eps_prime_splat_is_the_exposure_score_of_the_splat_prediction_or_nan():
