@@ -108,5 +108,10 @@ def first_line(exc: BaseException) -> str:
 
 
 class SourceMissing(Exception):
-    """A table scanned before the ``--eps-source`` column existed. Internal, never shown:
-    the corpus then falls back to the paper's eps' (``normalization.build_corpus``)."""
+    """A table without the ``--eps-source`` column (scanned before it existed) or with nulls
+    in it (its predictor does not compute it; ``computed`` False). Internal, never shown:
+    the corpus then falls back to the next source (``normalization.build_corpus``)."""
+
+    def __init__(self, path, computed: bool = True) -> None:
+        super().__init__(path)
+        self.path, self.computed = path, computed

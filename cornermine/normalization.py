@@ -69,7 +69,10 @@ DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
 # Defaults chosen from bench/synthetic_corner_cases.py (README, "Defaults"), named in every
 # report where they are not the paper's (:func:`not_the_papers`).
-DEFAULT_SOURCE = "eps_prime_exposure"  # the stored column that eps and eps_smooth normalise
+DEFAULT_SOURCE = "eps_prime_splat"  # the stored column that eps and eps_smooth normalise
+# Where a table lacks a source (scanned before it existed, or a predictor that does not
+# compute it), the whole corpus falls back along this chain, ending at the paper's eps'.
+SOURCE_FALLBACK = {"eps_prime_splat": "eps_prime_exposure"}
 DEFAULT_NORMALIZE = "robust"  # per-video median/MAD (the paper: corpus min-max)
 DEFAULT_SMOOTH = 0.12  # seconds of eps_smooth in a new corpus (3 frames at 25 fps)
 
@@ -196,7 +199,7 @@ def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False,
     plo, phi = _minmax(pc.list_flatten(t["patch_eps_prime"]))
     n = t.num_rows - t["eps_prime"].null_count
     if t[source].null_count > t["eps_prime"].null_count:
-        raise SourceMissing(path)
+        raise SourceMissing(path, computed=False)
     raw = _np(t[source])
     smoothed = smooth_eps_prime(raw, _np(t["time_s"]), smooth) if smooth > 0 else None
     if not robust:
@@ -525,13 +528,23 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
         return current
     asked = source
     robust = mode if mode in ROBUST_MODES and not grouped else False
-    try:
-        metas, per, cache = table_facts(tables, current, smooth, robust=robust, known=known, source=source)
-    except SourceMissing as e:
-        log.warning("%s was scanned before column %s existed; eps is normalised from the paper's "
-                    "eps_prime for the whole corpus until it is rescanned", e.args[0].name, source)
-        source = PAPER_SOURCE
-        metas, per, cache = table_facts(tables, current, smooth, robust=robust, known=known, source=source)
+    while True:
+        try:
+            metas, per, cache = table_facts(tables, current, smooth, robust=robust, known=known,
+                                            source=source)
+            break
+        except SourceMissing as e:
+            if source == PAPER_SOURCE:  # always stored: a table without it is not ours
+                raise StoreError(f"{e.path} has no eps_prime column") from None
+            fallback = SOURCE_FALLBACK.get(source, PAPER_SOURCE)
+            if e.computed:
+                log.warning("%s was scanned before column %s existed; eps is normalised from "
+                            "%s for the whole corpus until it is rescanned", e.path.name, source,
+                            fallback)
+            else:  # e.g. eps_prime_splat under a predictor without optical flow: expected
+                log.info("%s has no %s (its predictor does not compute it); eps is normalised "
+                         "from %s for the whole corpus", e.path.name, source, fallback)
+            source = fallback
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     order = sorted(range(len(tables)), key=lambda i: metas[i]["rel_path"])

@@ -35,7 +35,8 @@ from ..grouping import (
     DEFAULT_GROUP_BY, GROUPED_MODES, GroupBy, check_group_by, group_keys, normalize_by_group, parse_group_by,
 )
 from ..normalization import (
-    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE, check_mode, check_source,
+    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE, PAPER_SOURCE,
+    SOURCE_FALLBACK, check_mode, check_source,
     normalize_name, not_the_papers, smooth_eps_prime,
 )
 from ..progress import Progress
@@ -347,11 +348,14 @@ def main_source(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> str:
     """The stored column the main score normalises: ``cfg.eps_source``, else the corpus',
     else the default; the paper's eps' when older tables lack it (with a warning)."""
     source = cfg.eps_source or meta.get("eps_source") or DEFAULT_SOURCE
-    if source not in df or not np.isfinite(df[source].to_numpy(np.float64)[
-            np.isfinite(df["eps_prime"].to_numpy(np.float64))]).all():
-        log.warning("column %s is missing for videos scanned by an older cornermine; the main "
-                    "score is the paper's eps_prime until they are rescanned", source)
-        return "eps_prime"
+    scored = np.isfinite(df["eps_prime"].to_numpy(np.float64))
+    while source != PAPER_SOURCE and (source not in df or not np.isfinite(
+            df[source].to_numpy(np.float64)[scored]).all()):
+        fallback = SOURCE_FALLBACK.get(source, PAPER_SOURCE)
+        log.warning("column %s is missing for some videos (scanned by an older cornermine, or "
+                    "by a predictor that does not compute it); the main score is %s", source,
+                    fallback)
+        source = fallback
     return source
 
 

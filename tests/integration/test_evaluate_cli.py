@@ -62,9 +62,10 @@ def test_intervals_json_report(scanned):
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
     assert {"auc", "ap", "n_frames", "n_positive", "normalize"} <= set(rep)
-    # the defaults: eps' with the exposure change removed, smoothed 0.12 s, robust per video
+    # the defaults: eps' of the occlusion-aware prediction with the exposure change removed,
+    # smoothed 0.12 s, robust per video
     assert rep["normalize"] == "robust" and rep["score"] == "eps_smooth" and rep["smooth_s"] == 0.12
-    assert rep["eps_source"] == "eps_prime_exposure" and len(rep["not_the_papers"]) == 3
+    assert rep["eps_source"] == "eps_prime_splat" and len(rep["not_the_papers"]) == 3
     assert rep["n_frames"] == 2 * (56 - 8) and rep["n_excluded_null"] == 16
     assert rep["n_positive"] == 9 + 7  # frames 30..38 of a; 1.60..1.84 s = frames 40..46 of b
     assert rep["auc"] > 0.9 and 0 < rep["ap"] <= 1

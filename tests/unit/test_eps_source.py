@@ -9,7 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cornermine.errors import UsageError
-from cornermine.normalization import PAPER_SOURCE, build_corpus, not_the_papers
+from cornermine.normalization import DEFAULT_SOURCE, PAPER_SOURCE, build_corpus, not_the_papers
 from cornermine.store import video_tables
 
 from .test_smooth import _table
@@ -54,6 +54,30 @@ def test_table_without_the_column_falls_back_to_the_paper(tmp_path, caplog):
     _set_column(tmp_path, "b", "eps_prime_exposure", None, drop=True)  # scanned before it existed
     meta = build_corpus(tmp_path, source="eps_prime_exposure", normalize="corpus")
     assert meta["eps_source"] == PAPER_SOURCE and meta["eps_source_asked"] == "eps_prime_exposure"
+    assert "scanned before column eps_prime_exposure existed" in caplog.text
+    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    np.testing.assert_allclose(np.sort(corpus["eps"].dropna()), [0.0, 0.25, 0.5, 1.0])
+
+
+def test_default_source_falls_back_along_the_chain(tmp_path, caplog):
+    # the default reads eps_prime_splat; a predictor without optical flow stores it as nulls,
+    # and the corpus then takes eps_prime_exposure (quietly: expected), not the paper's eps'
+    assert DEFAULT_SOURCE == "eps_prime_splat"
+    _table(tmp_path, "a", [np.nan, 1.0, 3.0])
+    _set_column(tmp_path, "a", "eps_prime_exposure", [np.nan, 2.0, 6.0])
+    _set_column(tmp_path, "a", "eps_prime_splat", [np.nan, np.nan, np.nan])
+    with caplog.at_level("INFO"):
+        meta = build_corpus(tmp_path, normalize="corpus")
+    assert meta["eps_source"] == "eps_prime_exposure" and meta["eps_source_asked"] == "eps_prime_splat"
+    assert "its predictor does not compute it" in caplog.text
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+    # a table scanned before both columns existed: on to the paper's, with a warning each step
+    _table(tmp_path, "b", [np.nan, 2.0, 5.0])
+    _set_column(tmp_path, "b", "eps_prime_splat", None, drop=True)
+    _set_column(tmp_path, "b", "eps_prime_exposure", None, drop=True)
+    caplog.clear()
+    meta = build_corpus(tmp_path, force=True)
+    assert meta["eps_source"] == PAPER_SOURCE and meta["eps_source_asked"] == "eps_prime_splat"
     assert "scanned before column eps_prime_exposure existed" in caplog.text
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
     np.testing.assert_allclose(np.sort(corpus["eps"].dropna()), [0.0, 0.25, 0.5, 1.0])
