@@ -541,8 +541,9 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                 log.warning("%s was scanned before column %s existed; eps is normalised from "
                             "%s for the whole corpus until it is rescanned", e.path.name, source,
                             fallback)
-            else:  # e.g. eps_prime_splat under a predictor without optical flow: expected
-                log.info("%s has no %s (its predictor does not compute it); eps is normalised "
+            else:  # e.g. eps_prime_splat under a predictor without optical flow: expected,
+                # so not printed on every run; the corpus metadata's eps_source names it
+                log.debug("%s has no %s (its predictor does not compute it); eps is normalised "
                          "from %s for the whole corpus", e.path.name, source, fallback)
             source = fallback
     check_identity(out, metas, tables)

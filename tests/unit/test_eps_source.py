@@ -66,7 +66,7 @@ def test_default_source_falls_back_along_the_chain(tmp_path, caplog):
     _table(tmp_path, "a", [np.nan, 1.0, 3.0])
     _set_column(tmp_path, "a", "eps_prime_exposure", [np.nan, 2.0, 6.0])
     _set_column(tmp_path, "a", "eps_prime_splat", [np.nan, np.nan, np.nan])
-    with caplog.at_level("INFO"):
+    with caplog.at_level("DEBUG", logger="cornermine"):
         meta = build_corpus(tmp_path, normalize="corpus")
     assert meta["eps_source"] == "eps_prime_exposure" and meta["eps_source_asked"] == "eps_prime_splat"
     assert "its predictor does not compute it" in caplog.text
