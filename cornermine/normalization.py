@@ -192,10 +192,11 @@ def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False,
     (:func:`score.causal_robust_standardize`). Patch extremes stay those of the
     raw patch eps'. ``source``: the stored frame column that eps normalises.
     """
-    if source not in pq.read_schema(path).names:
-        raise SourceMissing(path)
-    cols = list(dict.fromkeys(["eps_prime", source, "patch_eps_prime"])) + (["time_s"] if smooth > 0 else [])
-    t = pq.read_table(path, columns=cols)
+    with pq.ParquetFile(path) as table:  # one footer read for the column check and the read
+        if source not in table.schema_arrow.names:
+            raise SourceMissing(path)
+        cols = list(dict.fromkeys(["eps_prime", source, "patch_eps_prime"])) + (["time_s"] if smooth > 0 else [])
+        t = table.read(columns=cols)
     plo, phi = _minmax(pc.list_flatten(t["patch_eps_prime"]))
     n = t.num_rows - t["eps_prime"].null_count
     if t[source].null_count > t["eps_prime"].null_count:
@@ -499,9 +500,10 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     footers already checked are not read again; ``smooth``: seconds
     of causal moving average of eps' for the ``eps_smooth`` column (0 = none);
     ``source``: the stored frame column that eps and eps_smooth normalise (default:
-    the corpus' last one, else :data:`DEFAULT_SOURCE`; when a table was scanned before
-    that column existed, the whole corpus falls back to the paper's eps', with a
-    warning, and the metadata's ``eps_source`` says so); ``group_by``: what "each
+    the corpus' last one, else :data:`DEFAULT_SOURCE`; when a table lacks that column, the
+    whole corpus falls back along :data:`SOURCE_FALLBACK` to the paper's eps', with a
+    warning for a table scanned before the column existed, and the metadata's
+    ``eps_source`` says which was used); ``group_by``: what "each
     video" means in the per-video modes (:mod:`cornermine.grouping`: ``video``,
     ``folder``, ``depth:N``, ``regex:PATTERN``; see :func:`resolve_group_by`).
     None keeps the setting described in :func:`resolve_settings`.
@@ -557,13 +559,13 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
         by_group, group_cache = group_extremes(tables, per, cache, keys, order, mode, spec, smooth, clip,
                                                source, current)
         own = [by_group[k] for k in keys]
-        group_meta = {"groups": _groups_meta(by_group, group_minmax(per, keys), keys, mode, smooth),
+        raw_by_group = group_minmax(per, keys)
+        group_meta = {"groups": _groups_meta(by_group, raw_by_group, keys, mode, smooth),
                       "group_cache": group_cache}
     ext = fold_extremes(list(by_group.values()) if grouped and mode in ROBUST_MODES else per)
     scale_ext, scale_per = ext, own
     if grouped and mode == "video-quantile":  # own: the group's min-max; scale_per: its percentiles
-        raw = group_minmax(per, keys)
-        own = [raw[k] for k in keys]
+        own = [raw_by_group[k] for k in keys]
     if mode == "quantile":
         scale_ext = quantile_extremes(tables, ext, clip, smooth, source)
     elif mode == "video-quantile" and not grouped:

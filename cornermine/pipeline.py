@@ -139,25 +139,27 @@ def _rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarr
         "frame": pa.array(frames, pa.int64()),
         "time_s": pa.array(times, pa.float64()),
     }
+    unscored = ~np.isin(np.arange(n), scored)
     for name in FLOAT_SCORE_COLUMNS:
         full = np.full(n, np.nan)
         if scores is not None:
             full[scored] = getattr(scores, name)
-        # null, never NaN: a column the predictor does not compute (eps_prime_splat without
-        # flow) reads as missing, and normalisation falls back as for an older table
-        cols[name] = pa.array(full, pa.float64(), mask=~np.isin(np.arange(n), scored) | np.isnan(full))
+        # null, never NaN (unscored frames are NaN here too): a column the predictor does not
+        # compute (eps_prime_splat without flow) reads as missing, and normalisation falls
+        # back as for an older table
+        cols[name] = pa.array(full, pa.float64(), mask=np.isnan(full))
     cells = grid[0] * grid[1]
     flat = np.zeros((n, cells), dtype=np.float32)
     if scores is not None:
         flat[scored] = scores.patch_eps_prime.reshape(len(scored), cells)
     offsets = pa.array(np.arange(n + 1, dtype=np.int32) * cells)
-    null = pa.array(~np.isin(np.arange(n), scored))
-    cols["patch_eps_prime"] = pa.ListArray.from_arrays(offsets, pa.array(flat.ravel()), mask=null)
+    cols["patch_eps_prime"] = pa.ListArray.from_arrays(offsets, pa.array(flat.ravel()),
+                                                       mask=pa.array(unscored))
     key = np.zeros(n, dtype=bool)
     if computed is not None:
         key[scored] = computed
-    unscored = ~np.isin(np.arange(n), scored) if computed is not None else np.ones(n, bool)
-    cols["seg_keyframe"] = pa.array(key, pa.bool_(), mask=unscored)
+    cols["seg_keyframe"] = pa.array(key, pa.bool_(),
+                                    mask=unscored if computed is not None else np.ones(n, bool))
     return pa.Table.from_pydict(cols, schema=VIDEO_SCHEMA)
 
 
