@@ -1,4 +1,5 @@
-"""The README documents every command, and its CLI reference matches --help."""
+"""The docs document every command: docs/cli.md matches --help, every command has an example,
+the README stays a landing page, and the docs' links to files hold."""
 
 import re
 from pathlib import Path
@@ -10,14 +11,23 @@ from cornermine.cli.reference import END, START, reference
 
 # "Example: [VAR=value ...] cornermine <command> ..." in a command's help.
 EXAMPLE = re.compile(r"Example: (?:[A-Z_]+=\S+ )*cornermine (?P<words>.*)$")
-README = Path(__file__).resolve().parents[1] / "README.md"
+REPO = Path(__file__).resolve().parents[1]
+README = REPO / "README.md"
+CLI_DOCS = REPO / "docs" / "cli.md"
+README_MAX_LINES = 400
 
 
-def test_readme_cli_reference_is_current():
-    text = README.read_text()
+def test_cli_reference_is_current():
+    text = CLI_DOCS.read_text()
+    assert START in text and END in text, f"docs/cli.md has no {START} ... {END} block"
     block = text[text.index(START):text.index(END) + len(END)]
     assert block == reference(app), (
-        "README's CLI reference is stale: run `python -m cornermine.cli.reference --write README.md`")
+        "docs/cli.md is stale: run `python -m cornermine.cli.reference --write docs/cli.md`")
+
+
+def test_readme_has_no_cli_reference():
+    text = README.read_text()
+    assert START not in text and END not in text, "the CLI reference lives in docs/cli.md"
 
 
 def _commands() -> list[list[str]]:
@@ -52,3 +62,4 @@ def test_quick_start_has_exactly_two_commands():
     quick = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
     assert quick.count("```bash") == 2
     assert "python -m pytest -q" in quick
+

@@ -1,7 +1,7 @@
-"""Generate the README's CLI reference from the Typer app itself.
+"""Generate the CLI reference (``docs/cli.md``) from the Typer app itself.
 
-``python -m cornermine.cli.reference`` prints it; ``--write README.md`` replaces
-the block between the markers. ``tests/test_cli_docs.py`` fails when the README
+``python -m cornermine.cli.reference`` prints it; ``--write docs/cli.md`` replaces
+the block between the markers. ``tests/test_cli_docs.py`` fails when docs/cli.md
 is out of date, so the reference cannot drift from ``--help``.
 """
 
@@ -78,9 +78,9 @@ def reference(app: typer.Typer) -> str:
     return "\n".join(lines)
 
 
-def replace_block(text: str, block: str) -> str:
+def replace_block(text: str, block: str, name: str = "the file") -> str:
     if START not in text or END not in text:
-        raise SystemExit(f"README has no {START} ... {END} block")
+        raise SystemExit(f"{name} has no {START} ... {END} block")
     head, rest = text.split(START, 1)
     _, tail = rest.split(END, 1)
     return head + block + tail
@@ -90,9 +90,11 @@ def main(argv: list[str]) -> None:
     from .main import app
 
     block = reference(app)
-    if len(argv) == 2 and argv[0] == "--write":
+    if argv and argv[0] == "--write":
+        if len(argv) != 2:
+            raise SystemExit("usage: python -m cornermine.cli.reference [--write docs/cli.md]")
         path = Path(argv[1])
-        path.write_text(replace_block(path.read_text(), block))
+        path.write_text(replace_block(path.read_text(), block, str(path)))
     else:
         print(block)
 
