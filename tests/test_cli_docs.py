@@ -63,3 +63,44 @@ def test_quick_start_has_exactly_two_commands():
     assert quick.count("```bash") == 2
     assert "python -m pytest -q" in quick
 
+
+def test_readme_is_a_landing_page():
+    lines = README.read_text().splitlines()
+    assert len(lines) <= README_MAX_LINES, (
+        f"README.md has {len(lines)} lines (at most {README_MAX_LINES}): move the detail into docs/")
+
+
+# [text](target) and ![alt](target); a target may carry a "title" after a space.
+LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+FENCE = re.compile(r"^(```|~~~).*?^\1[^\n]*$", re.S | re.M)
+CODE = re.compile(r"(`+).+?\1", re.S)
+
+
+def _links(text: str) -> list[str]:
+    """Link targets outside code blocks and code spans."""
+    text = CODE.sub("", FENCE.sub("", text))
+    return LINK.findall(text)
+
+
+def _doc_pages() -> list[Path]:
+    return [README, *sorted((REPO / "docs").glob("*.md"))]
+
+
+def test_relative_links_point_to_files_that_exist():
+    broken = []
+    for page in _doc_pages():
+        for target in _links(page.read_text()):
+            if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.I) or target.startswith("#"):
+                continue  # a URL (https:, mailto:) or an anchor within the page
+            path = target.split("#", 1)[0].split("?", 1)[0]
+            if not (page.parent / path).exists():
+                broken.append(f"{page.relative_to(REPO)}: {target}")
+    assert not broken, "links to files that do not exist:\n" + "\n".join(broken)
+
+
+def test_link_check_sees_links():
+    """The link test is not vacuous: it finds the README's links into docs/ and its picture."""
+    targets = _links(README.read_text())
+    assert "docs/report.png" in targets
+    assert any(t.startswith("docs/cli.md") for t in targets)
+    assert _links("`[not](a-link.md)` [yes](b.md)\n```\n[no](c.md)\n```\n") == ["b.md"]
