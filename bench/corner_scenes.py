@@ -26,7 +26,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from cornermine.video import discover, iter_chunks
+from cornermine.video.decode import iter_chunks
+from cornermine.video.discover import discover
 
 NEGATIVE_KINDS = ("constvel", "occlusion", "shake", "shadow", "exposure", "wiper")
 KINDS = ("relevant",) + NEGATIVE_KINDS

@@ -26,9 +26,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from incremental_rerun import build, machine  # noqa: E402
 
-from cornermine import group_corpus
+from cornermine.corpus import extremes as group_corpus
 from cornermine.api import normalize
-from cornermine.store import video_tables
+from cornermine.store.tables import video_tables
 
 
 def timed(label: str, fn) -> float:

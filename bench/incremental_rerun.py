@@ -27,17 +27,24 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import machine_line  # noqa: E402
-
 import numpy as np
 import pyarrow as pa
+from machine import machine_line  # noqa: E402
 
 import cornermine
 from cornermine.api import resolve_models, scan
 from cornermine.config import ScanConfig, config_hash
-from cornermine.pipeline import video_meta
-from cornermine.store import FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, video_table_path, with_meta, write_table_atomic
-from cornermine.video import VideoInfo, discover, file_fingerprint, identify
+from cornermine.scanning.worker import video_meta
+from cornermine.store.layout import video_table_path
+from cornermine.store.tables import (
+    FLOAT_SCORE_COLUMNS,
+    VIDEO_SCHEMA,
+    with_meta,
+    write_table_atomic,
+)
+from cornermine.video.decode import VideoInfo
+from cornermine.video.discover import discover
+from cornermine.video.identity import file_fingerprint, identify
 
 CFG = ScanConfig(segmenter="none", predictor="last", size=(128, 64), history=2)
 FLAGS = ["--segmenter", "none", "--predictor", "last", "--size", "128x64", "--history", "2"]

@@ -30,10 +30,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_line  # noqa: E402
 
 from cornermine.config import parse_size
-from cornermine.models import predae, prednet
-from cornermine.predict import FlowPredictor
-from cornermine.training.run import TrainConfig, make_optimizers, train_step
+from cornermine.models import checkpoint, predae, prednet
+from cornermine.predict.flow import FlowPredictor
 from cornermine.training.prednet import PredNetRecipe
+from cornermine.training.run import TrainConfig, make_optimizers, train_step
 
 
 def machine() -> str:
@@ -75,7 +75,7 @@ def bench_ae(preset: str, size: tuple[int, int], history: int, seconds: float,
     gen, disc = predae.Generator(arch), predae.Discriminator(arch)
     fps = infer_fps(predae.AEPredictor(gen, "0" * 64, device, batch=chunk), size, history,
                     chunk, seconds)
-    row = {"name": f"ae {preset}", "params": predae.count_parameters(gen), "infer_fps": fps,
+    row = {"name": f"ae {preset}", "params": checkpoint.count_parameters(gen), "infer_fps": fps,
            "steps_s": None, "train_batch": 0}
     if not train:
         return row

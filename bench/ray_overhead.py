@@ -23,11 +23,10 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import machine_line  # noqa: E402
-
 import cv2
 import numpy as np
 import pyarrow.parquet as pq
+from machine import machine_line  # noqa: E402
 
 import cornermine
 from cornermine.api import scan

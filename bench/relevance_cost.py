@@ -28,18 +28,21 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import torch  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig, parse_size
-from cornermine.keyframes import DIS_PRESET
-import torch  # noqa: E402
-
-from cornermine.relevance import (
-    consistent, labels_and_relevant_probability, relevant_probability, warp_to_current,
+from cornermine.relevance.ignore import StaticPixelEstimator
+from cornermine.relevance.keyframes import DIS_PRESET
+from cornermine.relevance.maps import (
+    consistent,
+    labels_and_relevant_probability,
+    relevant_probability,
+    warp_to_current,
 )
-from cornermine.relevance_stream import StaticPixelEstimator
 from cornermine.score import RelevanceMaps, score_frames
-from cornermine.video import discover, iter_chunks, to_analysis_grey
+from cornermine.video.decode import iter_chunks, to_analysis_grey
+from cornermine.video.discover import discover
 
 REPO = Path(__file__).resolve().parent.parent
 VIDEOS = REPO.parent / "shared" / "data" / "videos"
@@ -105,7 +108,7 @@ def main() -> None:
          ms_per_call(lambda: score_frames(pred, act, hard[None], 10, 32, maps), r)),
     ]
     if not args.no_segmenter:
-        from cornermine.segment import build_segmenter
+        from cornermine.segment.build import build_segmenter
 
         seg = build_segmenter(ScanConfig(size=(w, h), seg_size=parse_size(args.seg_size),
                                          runtime="torch", device="cpu"))

@@ -32,17 +32,18 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from machine import machine_line, peak_rss_mib  # noqa: E402
-
 import cv2  # noqa: E402
+from machine import machine_line, peak_rss_mib  # noqa: E402
 
 from cornermine import ScanConfig, scan  # noqa: E402
 from cornermine.config import parse_size  # noqa: E402
-from cornermine.keyframes import Keyframes  # noqa: E402
-from cornermine.predict import HistoryWindows, build_predictor  # noqa: E402
-from cornermine.segment import build_segmenter  # noqa: E402
-from cornermine.config_file import PRESETS  # noqa: E402
-from cornermine.video import discover, iter_chunks, to_analysis_grey  # noqa: E402
+from cornermine.predict.base import HistoryWindows
+from cornermine.predict.registry import build_predictor  # noqa: E402
+from cornermine.relevance.keyframes import Keyframes  # noqa: E402
+from cornermine.segment.build import build_segmenter  # noqa: E402
+from cornermine.settings import PRESETS  # noqa: E402
+from cornermine.video.decode import iter_chunks, to_analysis_grey  # noqa: E402
+from cornermine.video.discover import discover
 
 DEFAULT_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos" / "solidWhiteRight.mp4"
 

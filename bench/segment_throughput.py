@@ -19,15 +19,15 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import machine_line  # noqa: E402
-
 import numpy as np  # noqa: E402
+from machine import machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig  # noqa: E402
 from cornermine.errors import CornermineError  # noqa: E402
 from cornermine.models import runtimes  # noqa: E402
-from cornermine.segment import build_segmenter  # noqa: E402
-from cornermine.video import discover, iter_chunks  # noqa: E402
+from cornermine.segment.build import build_segmenter  # noqa: E402
+from cornermine.video.decode import iter_chunks  # noqa: E402
+from cornermine.video.discover import discover
 
 DEFAULT_VIDEOS = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos"
 OUT_HW = (256, 512)

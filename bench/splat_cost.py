@@ -20,8 +20,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_line  # noqa: E402
 
 from cornermine.config import parse_size
-from cornermine.predict import FlowPredictor, splat_flow
-from cornermine.video import discover, iter_chunks, to_analysis_grey
+from cornermine.predict.flow import FlowPredictor, splat_flow
+from cornermine.video.decode import iter_chunks, to_analysis_grey
+from cornermine.video.discover import discover
 
 DEFAULT_VIDEO = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "videos" / "solidWhiteRight.mp4"
 

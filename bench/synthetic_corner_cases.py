@@ -51,7 +51,8 @@ import corner_tables as ct  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig, parse_size
-from cornermine.video import discover, iter_chunks, probe
+from cornermine.video.decode import iter_chunks, probe
+from cornermine.video.discover import discover
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_VIDEOS = REPO.parent / "shared" / "data" / "videos"
@@ -212,7 +213,7 @@ def check_objects(checks: dict, events: list[Inserted], cfg: ScanConfig) -> list
     """What the segmenter calls the inserted object's pixels on the middle frame of each
     checked event: the fraction labelled a relevant class, and the commonest class."""
     from cornermine.config import CITYSCAPES_CLASSES
-    from cornermine.segment import build_segmenter
+    from cornermine.segment.build import build_segmenter
 
     if cfg.segmenter == "none":
         return []
@@ -351,7 +352,11 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
     lines.append(verdict("best mean over negative kinds", best))
     lines.append(verdict("the paper's method", ("corpus", ct.PAPER_COLUMN, 0.0)))
     try:
-        from cornermine.normalization import DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE
+        from cornermine.corpus.modes import (
+            DEFAULT_NORMALIZE,
+            DEFAULT_SMOOTH,
+            DEFAULT_SOURCE,
+        )
         default = (DEFAULT_NORMALIZE, DEFAULT_SOURCE, float(DEFAULT_SMOOTH))
         if default in {(m, c, s) for (m, c, s, _) in agg}:
             lines.append(verdict("cornermine's defaults", default))

@@ -7,12 +7,11 @@ The Python API; the ``cornermine`` command is a thin layer over it::
     frames = read_corpus("/data/cm_out")
 """
 
-__version__ = "0.2.0"
-
-from .api import ScanSummary, normalize, scan  # noqa: E402
-from .corpus import read_corpus, top_frames  # noqa: E402
-from .config import ScanConfig  # noqa: E402
-from .errors import CornermineError  # noqa: E402
+from cornermine.api import ScanSummary, normalize, scan  # noqa: E402
+from cornermine.config import ScanConfig  # noqa: E402
+from cornermine.corpus.read import read_corpus, top_frames  # noqa: E402
+from cornermine.errors import CornermineError  # noqa: E402
+from cornermine.version import __version__  # noqa: E402
 
 __all__ = [
     "CornermineError", "ScanConfig", "ScanSummary", "__version__", "normalize",

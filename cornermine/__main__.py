@@ -1,6 +1,6 @@
 """``python -m cornermine``."""
 
-from .cli.main import run
+from cornermine.cli.main import run
 
 if __name__ == "__main__":
     run()

@@ -12,7 +12,7 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 
-from .errors import UsageError
+from cornermine.errors import UsageError
 
 # Cityscapes trainIds (0-based). The paper's Table I numbers them from 1.
 CITYSCAPES_CLASSES: tuple[str, ...] = (
@@ -100,7 +100,7 @@ class ScanConfig:
     precision: str | None = None
     seg_every: int = 1
     ignore_mask: str | None = None
-    # Off: on the harder synthetic bench it changed no AUC by more than its spread (README).
+    # Off: on the harder synthetic bench it changed no AUC by more than its spread (docs/benchmarks.md).
     auto_mask: bool = False
     # Fingerprints of the models actually used, filled in by the pipeline.
     model_fingerprints: tuple[tuple[str, str], ...] = field(default=())
@@ -151,7 +151,7 @@ class ScanConfig:
     def scoring_dict(self) -> dict:
         """The fields that change scores; the input of :func:`config_hash`."""
         d = {k: v for k, v in self.to_dict().items() if k not in NON_SCORING_FIELDS}
-        if self.seg_every > 1:  # keyframes restart at every chunk (keyframes.py)
+        if self.seg_every > 1:  # keyframes restart at every chunk (relevance/keyframes.py)
             d["batch"] = self.batch
         else:
             del d["seg_every"]  # tables scanned before --seg-every existed keep their hash

@@ -6,7 +6,7 @@ from __future__ import annotations
 import errno
 from pathlib import Path
 
-# Exit codes, documented in the README's operations section.
+# Exit codes, documented in docs/operations.md.
 EXIT_OK = 0
 EXIT_FATAL = 1  # unexpected or unrecoverable error
 EXIT_USAGE = 2  # bad flag or value (Typer/click use 2 as well)
@@ -110,7 +110,7 @@ def first_line(exc: BaseException) -> str:
 class SourceMissing(Exception):
     """A table without the ``--eps-source`` column (scanned before it existed) or with nulls
     in it (its predictor does not compute it; ``computed`` False). Internal, never shown:
-    the corpus then falls back to the next source (``normalization.build_corpus``)."""
+    the corpus then falls back to the next source (``corpus.build.build_corpus``)."""
 
     def __init__(self, path, computed: bool = True) -> None:
         super().__init__(path)

@@ -137,7 +137,7 @@ class FrameScores:
 
 @dataclass(frozen=True)
 class RelevanceMaps:
-    """Relevance beyond the hard mask, for a batch of N frames (see :mod:`cornermine.relevance`).
+    """Relevance beyond the hard mask, for a batch of N frames (see :mod:`cornermine.relevance.maps`).
 
     soft: (N, H, W) float32 probability of a relevant class (the hard mask as 0/1 where the
     segmenter gives labels only). consistent: (N, H, W) bool, relevant now and in the

@@ -14,13 +14,13 @@ import re
 import pytest
 from typer.testing import CliRunner
 
-from cornermine import config_file
+from cornermine import settings as config_file
 from cornermine.cli.main import app
-from cornermine.cli.segment import segment_media
+from cornermine.segment.preview import segment_media
 from cornermine.config import ScanConfig
+from cornermine.corpus.events import Selection
 from cornermine.evaluation.detection import EvalConfig
-from cornermine.events import Selection
-from cornermine.export.run import ExportConfig
+from cornermine.export.config import ExportConfig
 from cornermine.report.build import ReportConfig
 from cornermine.training.run import TrainConfig
 

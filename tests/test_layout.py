@@ -1,5 +1,7 @@
-"""The layout rules the code keeps: the README's module map matches the tree, and no module
-reaches into another module's private names."""
+"""The layout rules the code keeps: docs/architecture.md's table matches the tree, no import
+circle (every import counted: top-level, lazy and type-only), at most 7 modules at the
+package root, the CLI reaches the library only through the API and a few types, and no
+module reaches into another module's private names."""
 
 from __future__ import annotations
 
@@ -9,10 +11,13 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "cornermine"
+ARCHITECTURE = REPO / "docs" / "architecture.md"
+ROOT_MODULE_LIMIT = 7
+CLI_INTERNAL_LIMIT = 5
 
 
-def _rooms_in_readme() -> dict[str, str]:
-    text = (REPO / "README.md").read_text()
+def _rooms() -> dict[str, str]:
+    text = ARCHITECTURE.read_text()
     table = text.split("| room | what it does |", 1)[1].split("\n\n", 1)[0]
     rooms = {}
     for row in table.splitlines()[2:]:
@@ -22,18 +27,120 @@ def _rooms_in_readme() -> dict[str, str]:
     return rooms
 
 
-def test_readme_module_table_matches_the_tree():
-    rooms = _rooms_in_readme()
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+
+
+def _imported(module: str, path: Path, node: ast.ImportFrom | ast.Import) -> list[str]:
+    """The cornermine modules one import statement names (a name that is a submodule counts
+    as that submodule)."""
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names]
+    else:
+        base = node.module or ""
+        if node.level:
+            parts = module.split(".")[: len(module.split(".")) - node.level + (path.name == "__init__.py")]
+            base = ".".join(parts + ([node.module] if node.module else []))
+        names = [f"{base}.{a.name}" if f"{base}.{a.name}" in MODULES else base for a in node.names]
+    found = []
+    for name in names:
+        while name and name not in MODULES:
+            name = name.rpartition(".")[0]
+        if name and name != module:
+            found.append(name)
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the cornermine modules it imports anywhere (also inside functions and
+    ``if TYPE_CHECKING:``)."""
+    graph = {}
+    for module, path in MODULES.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                deps.update(_imported(module, path, node))
+        graph[module] = deps
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on_stack, circles = {}, {}, [], set(), []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return circles
+
+
+def test_the_circle_finder_finds_a_circle():
+    assert import_circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert import_circles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circle():
+    circles = import_circles(import_graph())
+    assert not circles, "import circles: " + "; ".join(" <-> ".join(c) for c in circles)
+
+
+def test_at_most_seven_modules_at_the_package_root():
+    root = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in ("__init__.py", "__main__.py"))
+    assert len(root) <= ROOT_MODULE_LIMIT, root
+
+
+def test_the_cli_imports_only_the_api_and_the_types_it_takes():
+    graph = import_graph()
+    reached = {d for m, deps in graph.items() if m.startswith("cornermine.cli")
+               for d in deps if not d.startswith("cornermine.cli")}
+    assert "cornermine.api" in reached
+    assert len(reached) <= CLI_INTERNAL_LIMIT, sorted(reached)
+
+
+def test_architecture_table_matches_the_tree():
+    rooms = _rooms()
     listed = set(rooms)
     tree = {p.name for p in PACKAGE.glob("*.py") if p.name not in ("__init__.py", "__main__.py")}
     tree |= {p.name + "/" for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
-    assert listed == tree, f"README lists {sorted(listed - tree)} that do not exist; " \
-                           f"the tree has {sorted(tree - listed)} that the README does not list"
-    for package in ("export", "report", "evaluation", "training"):
-        modules = {p.stem for p in (PACKAGE / package).glob("*.py") if p.stem != "__init__"}
-        modules |= {p.name + "/" for p in (PACKAGE / package).iterdir() if (p / "__init__.py").is_file()}
-        named = set(re.findall(r"`([^`]+)`", rooms[package + "/"]))
-        assert modules <= named, f"{package}/: the README does not name {sorted(modules - named)}"
+    assert listed == tree, f"docs/architecture.md lists {sorted(listed - tree)} that do not exist; " \
+                           f"the tree has {sorted(tree - listed)} that it does not list"
+    for package in sorted(n for n in tree if n.endswith("/") and n != "cli/"):
+        folder = PACKAGE / package
+        modules = {p.stem for p in folder.glob("*.py") if p.stem != "__init__"}
+        modules |= {p.name + "/" for p in folder.iterdir() if (p / "__init__.py").is_file()}
+        named = set(re.findall(r"`([^`]+)`", rooms[package]))
+        assert modules <= named, f"{package}: docs/architecture.md does not name {sorted(modules - named)}"
+
+
+def test_every_package_says_what_it_offers():
+    for init in sorted(PACKAGE.rglob("__init__.py")):
+        doc = ast.get_docstring(ast.parse(init.read_text()))
+        assert doc and "TODO" not in doc, f"{init.relative_to(REPO)} has no docstring"
 
 
 def _private_uses(path: Path) -> list[str]:

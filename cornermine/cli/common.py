@@ -16,8 +16,8 @@ try:  # recent Typer vendors its own click
 except ImportError:  # pragma: no cover - Typer on the external click
     from click import get_current_context
 
-from ..errors import CornermineError
-from ..normalization import NORMALIZE_MODES
+from cornermine.api import NORMALIZE_MODES
+from cornermine.errors import CornermineError
 
 # One choice type for every command's --normalize, generated from the library's modes.
 NormalizeMode = Enum("NormalizeMode", {m.replace("-", "_"): m for m in NORMALIZE_MODES}, type=str)
@@ -43,7 +43,7 @@ def json_logs() -> bool:
 def _error_line(exc: CornermineError) -> str:
     """One line for ``exc``; an exit-0 stop (e.g. an empty corpus) is not called an error."""
     if json_logs():
-        from .logfmt import json_record
+        from cornermine.cli.logfmt import json_record
 
         level, event = ("info", "stopped") if exc.exit_code == 0 else ("error", "error")
         return json_record(level, str(exc), event=event, error=type(exc).__name__,
@@ -70,7 +70,7 @@ def handle_errors(fn: Callable) -> Callable:
         except KeyboardInterrupt:
             message = "interrupted; committed results are kept"
             if json_logs():
-                from .logfmt import json_record
+                from cornermine.cli.logfmt import json_record
 
                 message = json_record("error", message, event="interrupted", exit_code=130)
             else:
@@ -88,7 +88,7 @@ def setup_logging(verbose: bool, quiet: bool, fmt: str = "text") -> None:
     per finished video or event; on a terminal the progress bars say the same, so only
     warnings are. ``quiet`` leaves errors only; ``verbose`` adds debug lines.
     """
-    from .logfmt import make_handler
+    from cornermine.cli.logfmt import make_handler
 
     root = logging.getLogger("cornermine")
     root.handlers[:] = [make_handler(fmt)]
@@ -124,7 +124,7 @@ def emit_summary(event: str, text: str, data: dict, *, quiet: bool = False,
         typer.echo(json.dumps(data, default=str))
     elif json_logs():
         if not quiet:
-            from .logfmt import json_record
+            from cornermine.cli.logfmt import json_record
 
             typer.echo(json_record("info", text.splitlines()[-1] if text else event,
                                    event=event, **data))

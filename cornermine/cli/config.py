@@ -9,9 +9,9 @@ from typing import Optional
 
 import typer
 
-from .. import config_file
-from .common import handle_errors
-from .options import Command, Group
+from cornermine import settings
+from cornermine.cli.common import handle_errors
+from cornermine.cli.options import Command, Group
 
 app = typer.Typer(help="Inspect the layered configuration (flags > env > file > defaults).",
                   no_args_is_help=True, cls=Group)
@@ -31,14 +31,14 @@ def show_cli(
 
     Example: CORNERMINE_BATCH=32 cornermine config show --out /data/cm
     """
-    st = config_file.resolve({"out": out}, env=os.environ, config=config)
+    st = settings.resolve({"out": out}, env=os.environ, config=config)
     if as_json:
         doc = {"config_file": str(st.config_file) if st.config_file else None,
-               "settings": {k: {"value": config_file.to_jsonable(v), "source": src}
+               "settings": {k: {"value": settings.to_jsonable(v), "source": src}
                             for k, v, src in st.as_rows()}}
         typer.echo(json.dumps(doc, indent=2))
         return
     typer.echo(f"# config file: {st.config_file or 'none'}")
-    width = max(len(k) for k in config_file.KEYS)
+    width = max(len(k) for k in settings.KEYS)
     for k, v, src in st.as_rows():
-        typer.echo(f"{k:<{width}}  {config_file.format_value(v):<24}  {src}")
+        typer.echo(f"{k:<{width}}  {settings.format_value(v):<24}  {src}")

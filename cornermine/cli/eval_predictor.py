@@ -8,12 +8,18 @@ from typing import List, Optional
 
 import typer
 
-from ..config import ScanConfig, parse_size
-from ..evaluation.predictors import BASELINES
-from ..predict import PREDICTORS, learned_kinds
-from ..config_file import format_value
-from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import field_default, quiet_option
+from cornermine.api import (
+    BASELINES,
+    PREDICTORS,
+    TrainConfig,
+    evaluate_predictors,
+    format_table,
+    learned_kinds,
+)
+from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
+from cornermine.cli.options import field_default, quiet_option
+from cornermine.config import ScanConfig, parse_size
+from cornermine.settings import format_value
 
 
 def _scan(name: str):
@@ -21,10 +27,8 @@ def _scan(name: str):
 
 
 def _train(name: str):
-    from ..training.run import TrainConfig
-
     return field_default(TrainConfig, name)
-from .train import set_threads
+from cornermine.cli.train import set_threads
 
 
 @handle_errors
@@ -60,17 +64,13 @@ def eval_predictor_cli(
 
     Example: cornermine eval-predictor videos/ --leave-one-out --preset small --epochs 2
     """
-    from ..evaluation.predictors import evaluate_predictors, format_table
-
     set_quiet(quiet)
     set_threads(threads)
     cfg = ScanConfig(size=parse_size(size), history=history, fps=fps, image_fps=image_fps,
                      batch=batch, device=device)
     loo = None
     if leave_one_out:
-        from ..training.run import TrainConfig
-
-        loo = [TrainConfig(size=cfg.size, history=history, fps=fps, image_fps=image_fps,
+            loo = [TrainConfig(size=cfg.size, history=history, fps=fps, image_fps=image_fps,
                            preset=preset, schedule=schedule, epochs=epochs, residual=residual,
                            seed=seed, device=device, arch=a.strip())
                for a in dict.fromkeys(arch.split(",")) if a.strip()]

@@ -10,12 +10,16 @@ from typing import Optional
 
 import typer
 
-from ..evaluation.detection import EvalConfig, EvalReport, evaluate
-from .common import NormalizeMode, emit_summary, handle_errors, set_quiet, show_progress
-from ..events import Selection
-from ..grouping import GROUP_BY_HELP
-from .options import field_default, out_argument, quiet_option
-from .selection import selection_options
+from cornermine.api import GROUP_BY_HELP, EvalConfig, EvalReport, Selection, evaluate
+from cornermine.cli.common import (
+    NormalizeMode,
+    emit_summary,
+    handle_errors,
+    set_quiet,
+    show_progress,
+)
+from cornermine.cli.options import field_default, out_argument, quiet_option
+from cornermine.cli.selection import selection_options
 
 
 class Unit(str, Enum):

@@ -9,12 +9,17 @@ from typing import Optional
 import pandas as pd
 import typer
 
-from ..errors import EXIT_OK, EXIT_PARTIAL
-from ..events import Selection
-from ..export.run import ExportConfig, ExportSummary, export
-from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import dest_option, field_default, json_option, out_argument, quiet_option
-from .selection import selection_options
+from cornermine.api import ExportConfig, ExportSummary, Selection, export
+from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
+from cornermine.cli.options import (
+    dest_option,
+    field_default,
+    json_option,
+    out_argument,
+    quiet_option,
+)
+from cornermine.cli.selection import selection_options
+from cornermine.errors import EXIT_OK, EXIT_PARTIAL
 
 
 def format_events(rows: pd.DataFrame) -> str:

@@ -7,7 +7,6 @@ import logging
 import sys
 import time
 
-
 # Attributes every LogRecord has; anything else came in through ``extra=``.
 _STANDARD = set(vars(logging.makeLogRecord({}))) | {"message", "asctime", "taskName"}
 

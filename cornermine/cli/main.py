@@ -9,21 +9,21 @@ from enum import Enum
 
 import typer
 
-from .. import __version__
-from . import config as config_cmd
-from . import eval_predictor as eval_predictor_cmd
-from . import evaluate as evaluate_cmd
-from . import export as export_cmd
-from . import migrate as migrate_cmd
-from . import models as models_cmd
-from . import normalize as normalize_cmd
-from . import report as report_cmd
-from . import scan as scan_cmd
-from . import segment as segment_cmd
-from . import status as status_cmd
-from . import train as train_cmd
-from .common import setup_logging
-from .options import Command, Group
+from cornermine.cli import config as config_cmd
+from cornermine.cli import eval_predictor as eval_predictor_cmd
+from cornermine.cli import evaluate as evaluate_cmd
+from cornermine.cli import export as export_cmd
+from cornermine.cli import migrate as migrate_cmd
+from cornermine.cli import models as models_cmd
+from cornermine.cli import normalize as normalize_cmd
+from cornermine.cli import report as report_cmd
+from cornermine.cli import scan as scan_cmd
+from cornermine.cli import segment as segment_cmd
+from cornermine.cli import status as status_cmd
+from cornermine.cli import train as train_cmd
+from cornermine.cli.common import setup_logging
+from cornermine.cli.options import Command, Group
+from cornermine.version import __version__
 
 app = typer.Typer(
     name="cornermine",

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import typer
 
-from ..migrate import migrate
-from .common import handle_errors
+from cornermine.api import migrate
+from cornermine.cli.common import handle_errors
 
 
 @handle_errors

@@ -4,23 +4,17 @@ are, and how to bring them onto an air-gapped machine."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Optional
 
 import typer
 
-from ..models import registry
-from .common import emit_summary, handle_errors
-from .options import Command, Group
+from cornermine.api import download_model, import_model, list_models
+from cornermine.cli.common import emit_summary, handle_errors
+from cornermine.cli.options import Command, Group
 
 app = typer.Typer(name="models", help="Pretrained segmentation weights: list, import, download.",
                   no_args_is_help=True, cls=Group)
-
-
-def locations() -> registry.ModelLocations:
-    """Model folders from this process's environment (the CLI is the one place that reads it)."""
-    return registry.default_locations(os.environ)
 
 
 def format_rows(rows: list[dict[str, str]]) -> str:
@@ -44,7 +38,7 @@ def list_cli(as_json: bool = typer.Option(False, "--json", help="One JSON object
 
     Example: CORNERMINE_MODELS=/opt/models cornermine models list
     """
-    rows = registry.list_models(locations())
+    rows = list_models()
     if as_json:
         for r in rows:
             typer.echo(json.dumps(r))
@@ -62,9 +56,9 @@ def import_cli(
 
     Example: cornermine models import ./espnetv2_s_2.0_city_1024x512.pth
     """
-    card, dest = registry.import_weights(file, locations().cache_dir, name=name)
-    emit_summary("model_imported", f"imported {card.name} (sha256 {card.sha256[:12]}) -> {dest}",
-                 {"name": card.name, "path": str(dest)})
+    imported, sha256, dest = import_model(file, name=name)
+    emit_summary("model_imported", f"imported {imported} (sha256 {sha256[:12]}) -> {dest}",
+                 {"name": imported, "path": str(dest)})
 
 
 @app.command("download", cls=Command)
@@ -79,9 +73,5 @@ def download_cli(
 
     Example: cornermine models download espnetv2
     """
-    card = registry.get_card(name)
-    loc = locations()
-    path = registry.resolve_weights(card, models_dir=loc.models_dir, cache_dir=loc.cache_dir,
-                                    allow_download=loc.allow_download,
-                                    packaged_dir=loc.packaged_dir)
-    emit_summary("model_ready", f"{card.name}: {path}", {"name": card.name, "path": str(path)})
+    ready, path = download_model(name)
+    emit_summary("model_ready", f"{ready}: {path}", {"name": ready, "path": str(path)})

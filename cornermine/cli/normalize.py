@@ -7,10 +7,15 @@ from typing import Optional
 
 import typer
 
-from ..api import normalize as api_normalize
-from ..grouping import GROUP_BY_HELP, groups_phrase
-from ..normalization import DEFAULT_CLIP, DEFAULT_SOURCE, not_the_papers
-from .common import NormalizeMode, emit_summary, handle_errors
+from cornermine.api import (
+    DEFAULT_CLIP,
+    DEFAULT_SOURCE,
+    GROUP_BY_HELP,
+    groups_phrase,
+    not_the_papers,
+)
+from cornermine.api import normalize as api_normalize
+from cornermine.cli.common import NormalizeMode, emit_summary, handle_errors
 
 
 @handle_errors

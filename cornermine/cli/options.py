@@ -143,7 +143,7 @@ class Group(_Placeholders, TyperGroup):
             fmt = ctx.params.get("log_format")
             if getattr(fmt, "value", fmt) != "json":
                 raise
-            from .logfmt import json_record
+            from cornermine.cli.logfmt import json_record
 
             typer.echo(json_record("error", exc.format_message(), event="usage_error",
                                    exit_code=exc.exit_code), err=True)

@@ -87,7 +87,7 @@ def replace_block(text: str, block: str, name: str = "the file") -> str:
 
 
 def main(argv: list[str]) -> None:
-    from .main import app
+    from cornermine.cli.main import app
 
     block = reference(app)
     if argv and argv[0] == "--write":

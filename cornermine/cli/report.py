@@ -8,12 +8,16 @@ from typing import Optional
 
 import typer
 
-from ..report.build import ReportConfig, build_report
-from .common import emit_summary, handle_errors, set_quiet, show_progress
-from ..events import Selection
-from .options import dest_option, field_default, json_option, out_argument, quiet_option
-from .selection import selection_options
-
+from cornermine.api import ReportConfig, Selection, build_report
+from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
+from cornermine.cli.options import (
+    dest_option,
+    field_default,
+    json_option,
+    out_argument,
+    quiet_option,
+)
+from cornermine.cli.selection import selection_options
 
 _R = ReportConfig
 

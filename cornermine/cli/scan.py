@@ -1,6 +1,6 @@
 """``cornermine scan``: videos in, per-frame corner-case scores out.
 
-Every value option is taken as text and parsed by :mod:`cornermine.config_file`,
+Every value option is taken as text and parsed by :mod:`cornermine.settings`,
 so a flag, a ``CORNERMINE_*`` variable and a ``cornermine.toml`` key share
 one parser and one-line error messages (precedence: flags > env > file > defaults).
 """
@@ -13,15 +13,19 @@ from typing import List, Optional
 
 import typer
 
-from .. import config_file
-from ..api import ScanSummary, scan, wait_seconds
-from ..errors import EXIT_OK, EXIT_PARTIAL, UsageError
-from ..grouping import GROUP_BY_HELP
-from ..normalization import DEFAULT_SMOOTH
-from ..predict import predictor_specs
-from ..segment import segmenter_specs
-from .common import emit_summary, handle_errors, set_quiet, show_progress
-from .options import given, json_option, quiet_option
+from cornermine import settings
+from cornermine.api import (
+    DEFAULT_SMOOTH,
+    GROUP_BY_HELP,
+    ScanSummary,
+    predictor_specs,
+    scan,
+    segmenter_specs,
+    wait_seconds,
+)
+from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
+from cornermine.cli.options import given, json_option, quiet_option
+from cornermine.errors import EXIT_OK, EXIT_PARTIAL, UsageError
 
 
 def format_summary(s: ScanSummary) -> str:
@@ -79,8 +83,8 @@ _NONE_WORDS = {"fps": "native"}
 
 def shown_default(key: str) -> str | None:
     """The default of a scan setting as typed on the command line; None if it has none."""
-    value = config_file.KEYS[key].default
-    return _NONE_WORDS.get(key) if value is None else config_file.format_value(value)
+    value = settings.KEYS[key].default
+    return _NONE_WORDS.get(key) if value is None else settings.format_value(value)
 
 
 def _opt(key: str, help: str, metavar: str, *names: str):
@@ -91,7 +95,7 @@ def _opt(key: str, help: str, metavar: str, *names: str):
 
 
 def _flag(key: str, names: str, help: str):
-    return typer.Option(config_file.KEYS[key].default, names, help=help)
+    return typer.Option(settings.KEYS[key].default, names, help=help)
 
 
 @handle_errors
@@ -143,7 +147,7 @@ def scan_cli(
     preset: Optional[str] = typer.Option(
         None, "--preset", metavar="NAME", show_default=False,
         help="; ".join(f"{name}: " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in flags.items())
-                       for name, flags in config_file.PRESETS.items()) + " (flags given still win)"),
+                       for name, flags in settings.PRESETS.items()) + " (flags given still win)"),
     executor: str = _opt("executor", "local | ray", "NAME"),
     address: Optional[str] = _opt(
         "address", "Ray cluster to join (auto, HOST:6379, ray://HOST:10001); default: start a "
@@ -188,8 +192,8 @@ def scan_cli(
     # Only typed flags override env and file; a default shown in --help is not "typed".
     flags = {k: (v if given(ctx, k) else None) for k, v in typed.items()}
     flags["roots"] = [str(r) for r in roots] if roots else None
-    flags = config_file.apply_preset(preset, flags)
-    st = config_file.resolve(flags, env=os.environ, config=config)
+    flags = settings.apply_preset(preset, flags)
+    st = settings.resolve(flags, env=os.environ, config=config)
     if not st["roots"]:
         raise UsageError("no ROOTS given: pass video files or folders, or set roots in the "
                          "[scan] table of cornermine.toml")

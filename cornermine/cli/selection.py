@@ -2,7 +2,7 @@
 
 A command names the :class:`~cornermine.events.Selection` fields it offers and the
 ``Selection`` its config defaults to; the options' defaults are read from that record, so
-``--help``, the README reference and the dataclasses cannot drift apart. The command
+``--help``, the CLI reference (docs/cli.md) and the dataclasses cannot drift apart. The command
 receives one ``selection`` argument: a ``Selection`` (or ``None`` where selecting events is
 optional and neither ``--top`` nor ``--threshold`` was given).
 """
@@ -18,7 +18,7 @@ from typing import Any, Callable, Optional
 
 import typer
 
-from ..events import SCORE_COLUMNS, Selection
+from cornermine.api import SCORE_COLUMNS, Selection
 
 # field -> (flags, placeholder, help). The help of --top may be reworded per command.
 OPTIONS: dict[str, tuple[tuple[str, ...], str, str]] = {

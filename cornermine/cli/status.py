@@ -7,11 +7,10 @@ from pathlib import Path
 
 import typer
 
-from ..grouping import groups_phrase
-from ..status import status
-from .common import emit_summary, handle_errors, json_logs
-from .logfmt import json_record
-from .options import out_argument
+from cornermine.api import groups_phrase, status
+from cornermine.cli.common import emit_summary, handle_errors, json_logs
+from cornermine.cli.logfmt import json_record
+from cornermine.cli.options import out_argument
 
 
 def format_status(st: dict) -> str:

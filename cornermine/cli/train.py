@@ -7,12 +7,18 @@ from typing import List, Optional
 
 import typer
 
-from ..config import parse_size
-from ..errors import UsageError
-from ..predict import learned_kinds
-from ..config_file import format_value
-from .common import emit_summary, handle_errors, log, set_quiet, show_progress
-from .options import deprecated_alias, field_default, prefer, quiet_option
+from cornermine.api import TrainConfig, learned_kinds, recipe_class, train
+from cornermine.cli.common import (
+    emit_summary,
+    handle_errors,
+    log,
+    set_quiet,
+    show_progress,
+)
+from cornermine.cli.options import deprecated_alias, field_default, prefer, quiet_option
+from cornermine.config import parse_size
+from cornermine.errors import UsageError
+from cornermine.settings import format_value
 
 
 def set_threads(threads: int | None) -> None:
@@ -27,8 +33,6 @@ def set_threads(threads: int | None) -> None:
 
 def parameter_line(cfg) -> str:
     """"generator N parameters, discriminator M" for the AE, "N parameters" for PredNet."""
-    from ..training.run import recipe_class
-
     return recipe_class(cfg.arch).describe(cfg)
 
 
@@ -36,8 +40,6 @@ _O = typer.Option
 
 
 def _d(name: str):
-    from ..training.run import TrainConfig
-
     return field_default(TrainConfig, name)
 
 
@@ -90,8 +92,6 @@ def train_cli(
 
     Example: cornermine train videos/ --model model.pt --preset small --epochs 2
     """
-    from ..training.run import TrainConfig, train
-
     model = prefer(model, old_out, "--out", "--model")
     batch = prefer(batch_size, old_batch, "--batch", "--batch-size")
     if model is None:

@@ -5,6 +5,6 @@ Rooms: ``detection`` (ROC/AP/FAR against labelled incidents, ablations), ``label
 PSNR, SSIM as pure functions), ``plots`` (the figures ``evaluate --plots`` writes).
 """
 
-from .detection import EvalConfig, EvalReport, evaluate
+from cornermine.evaluation.detection import EvalConfig, EvalReport, evaluate
 
 __all__ = ["EvalConfig", "EvalReport", "evaluate"]

@@ -27,19 +27,38 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..errors import StoreError, UsageError
-from ..events import Selection, select, video_events
-from .labels import Labels, load_labels, video_truth, videos_from_meta
-from ..corpus import read_frames
-from ..grouping import (
-    DEFAULT_GROUP_BY, GROUPED_MODES, GroupBy, check_group_by, group_keys, normalize_by_group, parse_group_by,
+from cornermine.corpus.events import Selection, select, video_events
+from cornermine.corpus.groups import (
+    DEFAULT_GROUP_BY,
+    GROUPED_MODES,
+    GroupBy,
+    check_group_by,
+    group_keys,
+    parse_group_by,
 )
-from ..normalization import (
-    DEFAULT_CLIP, DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE, PAPER_SOURCE,
-    SOURCE_FALLBACK, check_mode, check_source,
-    normalize_name, not_the_papers, smooth_eps_prime,
+from cornermine.corpus.modes import (
+    DEFAULT_CLIP,
+    DEFAULT_NORMALIZE,
+    DEFAULT_SMOOTH,
+    DEFAULT_SOURCE,
+    PAPER_SOURCE,
+    SOURCE_FALLBACK,
+    check_mode,
+    check_source,
+    normalize_by_group,
+    normalize_name,
+    not_the_papers,
+    smooth_eps_prime,
 )
-from ..progress import Progress
+from cornermine.corpus.read import read_frames
+from cornermine.errors import StoreError, UsageError
+from cornermine.evaluation.labels import (
+    Labels,
+    load_labels,
+    video_truth,
+    videos_from_meta,
+)
+from cornermine.progress import Progress
 
 log = logging.getLogger(__name__)
 
@@ -143,7 +162,7 @@ def event_hits(labelled: list[tuple[str, int, int]], peaks: list[tuple[str, int]
     return hit_events, hit_peaks
 
 
-# The pure per-group arithmetic lives in :mod:`cornermine.grouping`; the benches call it by this name.
+# The pure per-group arithmetic lives in :mod:`cornermine.corpus.groups`; the benches call it by this name.
 minmax_by_video = normalize_by_group
 
 
@@ -154,7 +173,7 @@ class EvalConfig:
     """How to evaluate. ``smooth`` and ``min_gap`` in seconds; ``theta`` and
     ``target_far`` on the normalised score in [0, 1]. ``eps_source``: the stored column
     the main score normalises (None: the corpus' ``eps_source``, else the default).
-    ``group_by``: what "per video" means in the per-video modes (:mod:`cornermine.grouping`;
+    ``group_by``: what "per video" means in the per-video modes (:mod:`cornermine.corpus.groups`;
     None: the corpus' ``group_by`` where the mode groups, else ``video``)."""
 
     unit: str | None = None
@@ -435,7 +454,7 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         ablation=ablation,
     )
     if plot_dir is not None:
-        from .plots import write_plots
+        from cornermine.evaluation.plots import write_plots
 
         plots = write_plots(Path(plot_dir), df, y, keep, rows, events, peaks, report, meta)
         report.plots = [str(p) for p in plots]

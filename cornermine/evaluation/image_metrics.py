@@ -11,7 +11,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..score import PIXEL_MAX, gaussian_kernel, psnr
+from cornermine.score import PIXEL_MAX, gaussian_kernel, psnr
 
 SSIM_WINDOW = 11  # Gaussian window side, pixels (Wang et al. 2004)
 SSIM_SIGMA = 1.5  # its standard deviation, pixels

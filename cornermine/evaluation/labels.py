@@ -33,7 +33,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 import pandas as pd
 
-from ..errors import LabelError, UsageError
+from cornermine.errors import LabelError, UsageError
 
 log = logging.getLogger(__name__)
 

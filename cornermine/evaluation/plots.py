@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..store import atomic_file
+from cornermine.store.files import atomic_file
 
 MAX_TIMELINES = 12  # videos with labels first, then the others
 

@@ -23,11 +23,13 @@ from typing import Sequence
 
 import numpy as np
 
-from . import image_metrics
-from ..config import ScanConfig
-from ..errors import UsageError
-from ..predict import Predictor, build_predictor
-from ..video import VideoRef, discover, iter_chunks, to_analysis_grey
+from cornermine.config import ScanConfig
+from cornermine.errors import UsageError
+from cornermine.evaluation import image_metrics
+from cornermine.predict.base import Predictor
+from cornermine.predict.registry import build_predictor
+from cornermine.video.decode import iter_chunks, to_analysis_grey
+from cornermine.video.discover import VideoRef, discover
 
 log = logging.getLogger(__name__)
 
@@ -157,7 +159,9 @@ def evaluate_predictors(videos: Sequence[str | Path], specs: Sequence[str] = (),
 def _train_fold(refs: list[VideoRef], k: int, tcfg, cfg: ScanConfig, folder: Path,
                 progress: bool) -> Path:
     """Train ``tcfg.arch`` on every video but ``refs[k]``; returns the checkpoint path."""
-    from ..training.run import train  # torch loads only when a model is trained
+    from cornermine.training.run import (
+        train,  # torch loads only when a model is trained
+    )
 
     tcfg = dataclasses.replace(tcfg, size=cfg.size, history=cfg.history, fps=cfg.fps,
                                image_fps=cfg.image_fps, device=cfg.device)

@@ -5,6 +5,7 @@ source video feeding every clip cut from it), ``media`` (video and image writers
 ``manifest`` (the record of what DEST holds), ``formats`` (Label Studio, CVAT, FiftyOne).
 """
 
-from .run import ExportConfig, ExportSummary, export
+from cornermine.export.config import ExportConfig, ExportSummary
+from cornermine.export.run import export
 
 __all__ = ["ExportConfig", "ExportSummary", "export"]

@@ -15,8 +15,9 @@ from pathlib import Path, PurePosixPath
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import StoreError
-from ..store import META_KEY, atomic_file, read_meta, with_meta, write_table_atomic
+from cornermine.errors import StoreError
+from cornermine.store.files import atomic_file
+from cornermine.store.tables import META_KEY, read_meta, with_meta, write_table_atomic
 
 log = logging.getLogger(__name__)
 

@@ -23,8 +23,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import UsageError
-from ..store import atomic_file, commit_file, temporary_path
+from cornermine.errors import UsageError
+from cornermine.store.files import atomic_file, commit_file, temporary_path
 
 log = logging.getLogger(__name__)
 

@@ -19,8 +19,8 @@ def overlay_segmenter(meta: dict):
     overlay masks; ``(None, "none")`` for a scan made with ``--segmenter none``."""
     if meta["config"].get("segmenter", "none") == "none":
         return None, "none"
-    from ..config import ScanConfig
-    from ..segment import build_segmenter
+    from cornermine.config import ScanConfig
+    from cornermine.segment.build import build_segmenter
 
     scfg = ScanConfig.from_dict(meta["config"])
     seg = build_segmenter(scfg)

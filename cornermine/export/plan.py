@@ -13,22 +13,18 @@ import json
 import re
 import unicodedata
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..corpus import frame_patches
-from ..errors import UsageError
-from ..events import Event, patch_box, peak_patch
-from ..store import SCORES_DIR
-from .render import Geometry, RenderJob, frame_path
-
-if TYPE_CHECKING:
-    from .run import ExportConfig
+from cornermine.corpus.events import Event, patch_box, peak_patch
+from cornermine.corpus.read import frame_patches
+from cornermine.errors import UsageError
+from cornermine.export.config import ExportConfig
+from cornermine.export.render import Geometry, RenderJob, frame_path
+from cornermine.store.layout import SCORES_DIR
 
 EXPORT_FORMAT = 1
 CLIPS_DIR, OVERLAYS_DIR, FRAMES_DIR = "clips", "overlays", "frames"
-FRAME_MODES = (None, "peak", "all")
 # Columns that describe the written files of a row (kept when a row is reused).
 FILE_COLUMNS = ("clip_path", "overlay_path", "overlay_peak_path", "peak_frame_path", "frame_paths",
                 "clip_codec", "key", "clip_end_frame", "clip_frames")

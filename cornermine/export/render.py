@@ -14,14 +14,17 @@ import errno
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable, Iterator
 
 import numpy as np
 
-from .media import ClipWriter, write_image
-from .overlay import draw_overlay, heat_image
-from ..errors import DiskFullError
-from ..segment import relevant_mask
-from ..video import VideoRef, iter_chunks
+from cornermine.config import ScanConfig
+from cornermine.errors import DiskFullError
+from cornermine.export.media import ClipWriter, write_image
+from cornermine.export.overlay import draw_overlay, heat_image
+from cornermine.segment.base import relevant_mask
+from cornermine.video.decode import iter_chunks
+from cornermine.video.discover import VideoRef
 
 log = logging.getLogger(__name__)
 
@@ -187,3 +190,30 @@ def render_video(ref: VideoRef, jobs: list[RenderJob], *, fps: float, image_fps:
         raise
     for j in pending:  # the video ended before these clip ranges did
         _finish(j)
+
+
+def render_corpus_videos(meta: dict, jobs: dict[str, list[RenderJob]], *, encoder: str, segmenter,
+                         check: Callable[[VideoRef], str | None] | None = None
+                         ) -> Iterator[tuple[str, VideoRef, str | None]]:
+    """Render the jobs of several videos of one corpus, one decode per source: the one
+    renderer of export clips and report stills.
+
+    meta: the corpus metadata (``videos``, ``config``, ``patch_grid``); jobs: video_id ->
+    its render jobs; check: why a source cannot be cut any more (changed, gone), or None.
+    Yields (video_id, ref, reason the video was not rendered or None) after each video;
+    a job that failed on its own carries its ``error``.
+    """
+    videos = {v["video_id"]: v for v in meta["videos"]}
+    scfg = meta["config"]
+    relevant = ScanConfig.from_dict(scfg).relevant_ids if segmenter is not None else ()
+    image_fps = float(scfg.get("image_fps", 10.0))
+    for vid, video_jobs in jobs.items():
+        v = videos[vid]
+        ref = VideoRef(Path(v["path"]), v["kind"], v["rel_path"], vid)
+        reason = check(ref) if check is not None else None
+        if reason is None:
+            geo = Geometry(tuple(scfg["size"]), int(scfg["patch"]), tuple(meta["patch_grid"]),
+                           (int(v["source"]["width"]), int(v["source"]["height"])))
+            render_video(ref, video_jobs, fps=float(v["source"]["fps"]), image_fps=image_fps,
+                         encoder=encoder, geo=geo, segmenter=segmenter, relevant_ids=relevant)
+        yield vid, ref, reason

@@ -18,77 +18,51 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .. import __version__
-from ..corpus import corpus_meta, corpus_selection, find_events
-from ..errors import StoreError, UsageError
-from ..events import DEFAULT_MAX_WEIGHT, WEIGHTINGS, Selection, bound_weights, sample_weights
-from ..normalization import normalize_name
-from ..progress import Progress
-from ..store import mark_tool_folder, read_meta, sweep_dead_temporaries, video_table_path
-from ..video import VideoRef, file_fingerprint, same_content
-from .formats import check_formats, write_formats
-from .manifest import manifest_meta, read_manifest, remove_stale, write_manifest
-from .media import CODECS, resolve_codec
-from .overlay import overlay_segmenter
-from .plan import (
-    CLIPS_DIR, EXPORT_FORMAT, FILE_COLUMNS, FRAME_MODES, FRAMES_DIR, OVERLAYS_DIR, check_dest, clip_job,
-    finished_row, plan_rows, row_files, row_key,
+from cornermine.corpus.events import (
+    sample_weights,
 )
-from .render import Geometry, RenderJob, render_video
+from cornermine.corpus.modes import normalize_name
+from cornermine.corpus.read import corpus_meta, corpus_selection, find_events
+from cornermine.errors import StoreError
+from cornermine.export.config import ExportConfig, ExportSummary
+from cornermine.export.formats import write_formats
+from cornermine.export.manifest import (
+    manifest_meta,
+    read_manifest,
+    remove_stale,
+    write_manifest,
+)
+from cornermine.export.media import resolve_codec
+from cornermine.export.overlay import overlay_segmenter
+from cornermine.export.plan import (
+    CLIPS_DIR,
+    EXPORT_FORMAT,
+    FILE_COLUMNS,
+    FRAMES_DIR,
+    OVERLAYS_DIR,
+    check_dest,
+    clip_job,
+    finished_row,
+    plan_rows,
+    row_files,
+    row_key,
+)
+from cornermine.export.render import RenderJob, render_corpus_videos
+from cornermine.progress import Progress
+from cornermine.store.files import sweep_dead_temporaries
+from cornermine.store.layout import mark_tool_folder, video_table_path
+from cornermine.store.tables import read_meta
+from cornermine.version import __version__
+from cornermine.video.discover import VideoRef
+from cornermine.video.identity import file_fingerprint, same_content
 
 log = logging.getLogger(__name__)
-
-@dataclass(frozen=True)
-class ExportConfig:
-    """What to write per event. ``before``/``after`` in seconds around the event."""
-
-    selection: Selection
-    before: float = 2.0
-    after: float = 2.0
-    frames: str | None = None
-    overlay: bool = False
-    weighting: str = "eps"
-    codec: str = "auto"
-    max_weight: float = DEFAULT_MAX_WEIGHT
-    formats: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        for name in ("before", "after"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0 <= v <= 3600):
-                raise UsageError(f"--{name} must lie in 0..3600 seconds, got {v}")
-        if self.frames not in FRAME_MODES:
-            raise UsageError(f"--frames must be peak or all, got {self.frames!r}")
-        if self.weighting not in WEIGHTINGS:
-            raise UsageError(f"--weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
-        bound_weights([1.0], self.max_weight)  # validates the bound
-        object.__setattr__(self, "formats", check_formats(tuple(self.formats)))
-        if self.codec not in CODECS:
-            raise UsageError(f"--codec must be one of {', '.join(CODECS)}, got {self.codec!r}")
-
-
-@dataclass
-class ExportSummary:
-    """What an export did; ``rows`` is the manifest (for a dry run: the planned rows)."""
-
-    dest: Path
-    rows: pd.DataFrame
-    encoder: str | None = None
-    written: int = 0
-    reused: int = 0
-    removed: int = 0
-    failures: list[dict] = field(default_factory=list)
-    seconds: float = 0.0
-    normalize: str = "corpus"
-    views: list[Path] = field(default_factory=list)
 
 
 def _source_fingerprint(out: Path, vid: str):
@@ -143,8 +117,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
             todo.setdefault(vid, []).append((r, job, key))
     with Progress(sum(map(len, todo.values())), "events", "event", bar=progress,
                   event="event_exported") as tracker:
-        _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finished, dest,
-                    tracker)
+        _render_all(meta, todo, fps_of, encoder, segmenter, summary, finished, dest, tracker)
     final = [finished[r["name"]] for r in rows if r["name"] in finished]
     weights = sample_weights(np.array([r["eps_peak"] for r in final]), cfg.weighting,
                              cfg.max_weight)
@@ -166,25 +139,14 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     return summary
 
 
-def _render_all(out, meta, todo, fps_of, encoder, segmenter, geo, summary, finished, dest,
+def _render_all(meta, todo, fps_of, encoder, segmenter, summary, finished, dest,
                 tracker: Progress) -> None:
-    videos = {v["video_id"]: v for v in meta["videos"]}
-    relevant = ()
-    if segmenter is not None:
-        from ..config import ScanConfig
-        relevant = ScanConfig.from_dict(meta["config"]).relevant_ids
-    image_fps = float(meta["config"].get("image_fps", 10.0))
-    for vid, items in todo.items():
-        v = videos[vid]
-        ref = VideoRef(Path(v["path"]), v["kind"], v["rel_path"], vid)
-        reason = _source_problem(ref, fps_of[vid])
-        if reason is None:
-            g = Geometry(geo.analysis_wh, geo.patch, geo.grid,
-                         (int(v["source"]["width"]), int(v["source"]["height"])))
-            jobs = [j for _, j, _ in items]
-            render_video(ref, jobs, fps=float(v["source"]["fps"]), image_fps=image_fps,
-                         encoder=encoder, geo=g, segmenter=segmenter, relevant_ids=relevant)
-        for r, job, key in items:
+    """Render every planned clip (one decode per source) and book each row."""
+    jobs = {vid: [j for _, j, _ in items] for vid, items in todo.items()}
+    rendered = render_corpus_videos(meta, jobs, encoder=encoder, segmenter=segmenter,
+                                    check=lambda ref: _source_problem(ref, fps_of[ref.video_id]))
+    for vid, ref, reason in rendered:
+        for r, job, key in todo[vid]:
             err = reason or job.error
             if err:
                 log.warning("event at frame %d of %s not exported: %s", r["peak_frame"], ref.path, err)

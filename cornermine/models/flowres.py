@@ -2,7 +2,7 @@
 
 x_hat_t = warp(x_{t-1}, f) + r, where f is the DIS flow from x_{t-1} back to
 x_{t-2} and warp is the constant-velocity extrapolation of
-:class:`cornermine.predict.FlowPredictor` (the very same code, outside the
+:class:`cornermine.predict.flow.FlowPredictor` (the very same code, outside the
 torch graph), and r comes from a convolutional encoder-decoder. The paper's
 autoencoder (``models.predae``) learns a residual over the last frame and so
 starts from copy-last; this one starts from the flow prediction, which is
@@ -32,10 +32,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import ModelError, UsageError
-from ..predict import FlowPredictor, WindowPredictor
-from . import predae
-from .loading import pick_device
+from cornermine.errors import ModelError, UsageError
+from cornermine.models import checkpoint, predae
+from cornermine.models.loading import pick_device
+from cornermine.predict.base import WindowPredictor
+from cornermine.predict.flow import FlowPredictor
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +139,7 @@ def save_checkpoint(path: str | os.PathLike, arch: FlowResArch, preprocess: dict
                     generator: FlowResGenerator, discriminator: predae.Discriminator,
                     extra: dict) -> None:
     """Write weights, architecture, preprocessing, the flow's fingerprint and ``extra``."""
-    predae.save_blob(path, {"format": CHECKPOINT_FORMAT, "arch": arch.to_dict(),
+    checkpoint.save_blob(path, {"format": CHECKPOINT_FORMAT, "arch": arch.to_dict(),
                             "preprocess": preprocess, "flow": FlowPredictor.fingerprint,
                             "generator": generator.state_dict(),
                             "discriminator": discriminator.state_dict(), **extra})
@@ -184,6 +185,11 @@ class FlowResPredictor(WindowPredictor):
     def flows(self) -> np.ndarray | None:
         return self.flow.flows
 
+    def forecast(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray, None]:
+        """(x_hat, the flows of its flow inputs, no splat prediction)."""
+        x_hat = self.predict(windows)
+        return x_hat, self.flow.flows, None
+
     def predict(self, windows: np.ndarray) -> np.ndarray:
         """windows: (B, n, H, W) uint8 grey, oldest first -> (B, H, W) float32, 0-255."""
         n = self.generator.arch.history
@@ -200,11 +206,11 @@ class FlowResPredictor(WindowPredictor):
 
 def load_predictor(path: str | os.PathLike, cfg) -> FlowResPredictor:
     """The predictor for a scan with ``cfg`` (a ScanConfig); ModelError on any mismatch."""
-    blob = predae.read_checkpoint(path, CHECKPOINT_FORMAT)
-    wanted = predae.preprocess_dict(cfg.size, cfg.history, cfg.fps, cfg.image_fps)
-    predae.check_preprocess(blob.get("preprocess", {}), wanted, path)
+    blob = checkpoint.read_checkpoint(path, CHECKPOINT_FORMAT)
+    wanted = checkpoint.preprocess_dict(cfg.size, cfg.history, cfg.fps, cfg.image_fps)
+    checkpoint.check_preprocess(blob.get("preprocess", {}), wanted, path)
     gen, _ = build_networks(blob, path)
     pred = FlowResPredictor(gen, predae.file_sha256(path), pick_device(cfg.device), cfg.batch)
     log.info("loaded predictor %s (flowres %s, %d parameters)", path, gen.arch.preset,
-             predae.count_parameters(gen))
+             checkpoint.count_parameters(gen))
     return pred

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..errors import ModelError, UsageError, first_line
+from cornermine.errors import ModelError, UsageError, first_line
 
 log = logging.getLogger(__name__)
 

@@ -26,21 +26,27 @@ import dataclasses
 import logging
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-from ..errors import ModelError, UsageError
-from ..predict import WindowPredictor
-from ..store import atomic_file
-from .loading import pick_device
-from .registry import sha256_file as file_sha256
+from cornermine.errors import ModelError, UsageError
+from cornermine.models.checkpoint import (
+    AE_FORMAT,
+    check_preprocess,
+    count_parameters,
+    preprocess_dict,
+    read_checkpoint,
+    save_blob,
+)
+from cornermine.models.loading import pick_device
+from cornermine.models.registry import sha256_file as file_sha256
+from cornermine.predict.base import WindowPredictor
 
 log = logging.getLogger(__name__)
 
-CHECKPOINT_FORMAT = "cornermine.predae/1"
+CHECKPOINT_FORMAT = AE_FORMAT
 STRIDE = 8  # encoder output stride = discriminator patch side, pixels
 
 
@@ -201,37 +207,12 @@ class Discriminator(nn.Module):
         return self.classifier(self.encoder(frames[:, None] / 255.0 - 0.5))[:, 0]
 
 
-def count_parameters(module: nn.Module) -> int:
-    """Number of parameters (weights and biases)."""
-    return sum(p.numel() for p in module.parameters())
-
-
 def check_size(size: tuple[int, int]) -> None:
     """The networks need (W, H) that are multiples of 8 (the patch side)."""
     w, h = size
     if w % STRIDE or h % STRIDE:
         raise UsageError(f"the learned predictor needs --size with sides divisible by {STRIDE}, "
                          f"got {w}x{h}")
-
-
-# --- checkpoints --------------------------------------------------------------------------
-
-
-def preprocess_dict(size: tuple[int, int], history: int, fps: float | None,
-                    image_fps: float) -> dict:
-    """The preprocessing a model was trained with; scans must match it exactly.
-
-    size is (W, H) pixels of ``video.to_analysis_grey``; fps None = source rate.
-    """
-    return {"size": [int(size[0]), int(size[1])], "history": int(history), "greyscale": True,
-            "fps": None if fps is None else float(fps), "image_fps": float(image_fps),
-            "resize": "area", "grey": "bt601"}
-
-
-def save_blob(path: str | os.PathLike, blob: dict) -> None:
-    """``torch.save`` a checkpoint dict atomically (temporary file, fsync, rename)."""
-    with atomic_file(Path(path)) as tmp:
-        torch.save(blob, tmp)
 
 
 def save_checkpoint(path: str | os.PathLike, arch: PredAEArch, preprocess: dict,
@@ -246,32 +227,6 @@ def save_checkpoint(path: str | os.PathLike, arch: PredAEArch, preprocess: dict,
                      "discriminator": discriminator.state_dict(), **extra})
 
 
-# Checkpoint format -> the --predictor kind that reads it, for a helpful refusal.
-FORMAT_KINDS = {CHECKPOINT_FORMAT: "ae", "cornermine.prednet/1": "prednet",
-                "cornermine.flowres/1": "flowres"}
-
-
-def read_checkpoint(path: str | os.PathLike, fmt: str = CHECKPOINT_FORMAT) -> dict:
-    """Load a cornermine checkpoint of format ``fmt``; ModelError if unusable or another kind."""
-    path = Path(path)
-    if not path.is_file():
-        raise ModelError(f"predictor checkpoint {path} does not exist")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many types for truncated/foreign files
-        raise ModelError(f"{path} is not a readable cornermine predictor checkpoint "
-                         f"({type(e).__name__})") from e
-    got = blob.get("format") if isinstance(blob, dict) else None
-    if got != fmt:
-        if got in FORMAT_KINDS:
-            kind = FORMAT_KINDS[got]
-            raise ModelError(f"{path} holds a {kind} model; use --predictor {kind}:{path} "
-                             f"(or train with --arch {kind})")
-        raise ModelError(f"{path} is not a cornermine predictor checkpoint "
-                         f"(expected format {fmt})")
-    return blob
-
-
 def build_networks(blob: dict,
                    path: str | os.PathLike = "<checkpoint>") -> tuple[Generator, Discriminator]:
     """Rebuild both networks from a checkpoint and load their weights strictly."""
@@ -283,19 +238,6 @@ def build_networks(blob: dict,
     except (KeyError, RuntimeError, TypeError, ValueError, UsageError) as e:
         raise ModelError(f"{path}: weights do not match the stored architecture ({e})") from e
     return gen, disc
-
-
-def check_preprocess(stored: dict, wanted: dict, path: str | os.PathLike) -> None:
-    """ModelError naming the first setting where the scan differs from training."""
-    flags = {"size": "--size", "history": "--history", "fps": "--fps",
-             "image_fps": "--image-fps", "greyscale": "greyscale", "resize": "resize",
-             "grey": "grey conversion"}
-    for key, flag in flags.items():
-        a, b = stored.get(key), wanted.get(key)
-        if a != b:
-            show = lambda v: "x".join(map(str, v)) if isinstance(v, list) else str(v)  # noqa: E731
-            raise ModelError(f"{path} was trained with {flag} {show(a)} but this run uses "
-                             f"{show(b)}; rerun with {flag} {show(a)} or train a new model")
 
 
 # --- the scan-time predictor --------------------------------------------------------------

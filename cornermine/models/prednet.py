@@ -35,12 +35,17 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..errors import ModelError, UsageError
-from .loading import pick_device
-from .predae import (
-    check_preprocess, count_parameters, preprocess_dict, read_checkpoint, save_blob,
+from cornermine.errors import ModelError, UsageError
+from cornermine.models.checkpoint import (
+    check_preprocess,
+    count_parameters,
+    preprocess_dict,
+    read_checkpoint,
+    save_blob,
 )
-from .registry import sha256_file as file_sha256
+from cornermine.models.loading import pick_device
+from cornermine.models.registry import sha256_file as file_sha256
+from cornermine.predict.base import Prediction
 
 log = logging.getLogger(__name__)
 
@@ -231,7 +236,7 @@ def check_size(size: tuple[int, int], arch: PredNetArch) -> None:
 
 def save_checkpoint(path: str | os.PathLike, arch: PredNetArch, preprocess: dict,
                     model: PredNet, extra: dict) -> None:
-    """Write weights, architecture, preprocessing (``predae.preprocess_dict``) and ``extra``."""
+    """Write weights, architecture, preprocessing (``checkpoint.preprocess_dict``) and ``extra``."""
     save_blob(path, {"format": CHECKPOINT_FORMAT, "arch": arch.to_dict(),
                      "preprocess": preprocess, "model": model.state_dict(), **extra})
 
@@ -280,7 +285,7 @@ class PredNetStream:
         self.seen += len(grey)
         if wanted is not None:
             pos = pos[wanted[pos]]
-        return pos, preds[pos]
+        return Prediction(pos, preds[pos])
 
 
 class PredNetPredictor:

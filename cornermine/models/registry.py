@@ -29,10 +29,10 @@ from typing import Callable, Mapping
 
 from torch import nn
 
-from ..config import CITYSCAPES_CLASSES, VOID_ID
-from ..errors import ModelError
-from ..store import atomic_file
-from . import espnetv2
+from cornermine.config import CITYSCAPES_CLASSES, VOID_ID
+from cornermine.errors import ModelError
+from cornermine.models import espnetv2
+from cornermine.store.files import atomic_file
 
 log = logging.getLogger(__name__)
 

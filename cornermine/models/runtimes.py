@@ -3,14 +3,14 @@
 ``--runtime auto|torch|openvino|onnxruntime`` picks the engine, ``--precision
 fp32|bf16|fp16`` the arithmetic. Every runtime is wrapped as a *runner* (see
 :mod:`cornermine.models.loading`): (n, 3, h, w) float32 normalised RGB -> (n, C, h', w')
-float32 logits, so :class:`cornermine.segment.NetSegmenter` does not care which one runs.
+float32 logits, so :class:`cornermine.segment.net.NetSegmenter` does not care which one runs.
 
 ``auto`` takes the first *installed* entry of :data:`AUTO_ORDER` for the device. The order
 is a measured constant, not a timing taken at run time (which would make a scan's
 fingerprint depend on the machine's load): an entry is listed only if it was faster than
 eager torch float32 in ``bench/segment_throughput.py`` and its class maps agreed with torch
 float32 on at least :data:`MIN_AGREEMENT` of the pixels of real frames (the shared clips and
-``espnetv2_reference.npz``); see the README for the figures.
+``espnetv2_reference.npz``); see docs/benchmarks.md for the figures.
 
 Exported models are cached in ``CACHE/runtimes/`` (the user cache that also holds
 downloaded weights), one file per (model and weights, input size, runtime and its version,
@@ -31,9 +31,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..config import PRECISION_NAMES as PRECISIONS, RUNTIME_NAMES as RUNTIMES
-from ..errors import ModelError, UsageError
-from ..store import atomic_file
+from cornermine.config import PRECISION_NAMES as PRECISIONS
+from cornermine.config import RUNTIME_NAMES as RUNTIMES
+from cornermine.errors import ModelError, UsageError
+from cornermine.store.files import atomic_file
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +46,7 @@ SUPPORTED: dict[str, dict[str, tuple[str, ...]]] = {
     "openvino": {"cpu": ("fp32", "bf16", "fp16")},
     "onnxruntime": {"cpu": ("fp32",), "cuda": ("fp32",)},
 }
-# ``--runtime auto``: fastest first, among those that met MIN_AGREEMENT (README, Speed).
+# ``--runtime auto``: fastest first, among those that met MIN_AGREEMENT (docs/benchmarks.md, Speed).
 AUTO_ORDER: dict[str, tuple[tuple[str, str], ...]] = {
     "cpu": (("openvino", "fp32"), ("torch", "fp32")),
     "cuda": (("torch", "fp16"), ("torch", "fp32")),

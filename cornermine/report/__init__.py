@@ -4,6 +4,6 @@ Rooms: ``build`` (the API: gathers events, stills and plots), ``html`` (the page
 ``review`` (its accept/reject controls, saved as review.csv).
 """
 
-from .build import ReportConfig, build_report
+from cornermine.report.build import ReportConfig, build_report
 
 __all__ = ["ReportConfig", "build_report"]

@@ -22,23 +22,29 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .. import __version__
-from ..config import ScanConfig
-from ..corpus import corpus_meta, corpus_selection, frame_patches, iter_video_columns, video_series
-from ..errors import UsageError
-from ..events import Selection
-from ..export.manifest import read_manifest
-from ..export.media import resolve_codec, thumbnail
-from ..export.overlay import overlay_segmenter
-from ..export.plan import check_dest
-from ..export.render import Geometry, RenderJob, render_video
-from ..export.run import ExportConfig, export
-from ..normalization import QUANTILE_MODES, normalize_name
-from ..score import minmax_normalize
-from ..store import atomic_file, read_errors
-from ..video import VideoRef
-from .html import render_page
-from .plots import distribution_plot, timeline_plot
+from cornermine.corpus.events import Selection
+from cornermine.corpus.modes import QUANTILE_MODES, normalize_name
+from cornermine.corpus.read import (
+    corpus_meta,
+    corpus_selection,
+    frame_patches,
+    iter_video_columns,
+    video_series,
+)
+from cornermine.errors import UsageError
+from cornermine.export.config import ExportConfig
+from cornermine.export.manifest import read_manifest
+from cornermine.export.media import resolve_codec, thumbnail
+from cornermine.export.overlay import overlay_segmenter
+from cornermine.export.plan import check_dest
+from cornermine.export.render import RenderJob, render_corpus_videos
+from cornermine.export.run import export
+from cornermine.report.html import render_page
+from cornermine.report.plots import distribution_plot, timeline_plot
+from cornermine.score import minmax_normalize
+from cornermine.store.files import atomic_file
+from cornermine.store.tables import read_errors
+from cornermine.version import __version__
 
 log = logging.getLogger(__name__)
 
@@ -105,35 +111,25 @@ def _jpeg_uri(rgb: np.ndarray) -> str:
 
 
 def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict[str, Path]:
-    """Peak overlay stills for manifest rows that have none (one decode per video)."""
-    ranges = {}
+    """Peak overlay stills (``folder/<name>.jpg``) for manifest rows that have none, drawn by
+    the export's renderer (one decode per video)."""
+    ranges: dict[str, list[tuple[int, int]]] = {}
     for r in rows:
         ranges.setdefault(r["video_id"], []).append((r["peak_frame"], r["peak_frame"]))
     patches, scores = frame_patches(out, ranges, rows[0]["score"] if rows else "eps")
+    jobs: dict[str, list[RenderJob]] = {}
+    for r in rows:
+        vid, peak = r["video_id"], r["peak_frame"]
+        box = None if r["patch_row"] < 0 else (r["box_x0"], r["box_y0"], r["box_x1"], r["box_y1"])
+        p = patches.get((vid, peak))
+        jobs.setdefault(vid, []).append(RenderJob(
+            r["name"], peak, peak, peak, box, peak_still=folder / f"{r['name']}.jpg",
+            patches={} if p is None else {peak: p}, eps={peak: scores.get((vid, peak), float("nan"))},
+            vmax=0.0 if p is None else float(np.nanmax(p))))
     seg, _ = overlay_segmenter(meta)
-    scfg = meta["config"]
-    relevant = ScanConfig.from_dict(scfg).relevant_ids if seg is not None else ()
-    videos = {v["video_id"]: v for v in meta["videos"]}
-    stills: dict[str, Path] = {}
-    for vid in ranges:
-        v = videos[vid]
-        jobs = []
-        for r in (r for r in rows if r["video_id"] == vid):
-            box = None if r["patch_row"] < 0 else (r["box_x0"], r["box_y0"], r["box_x1"], r["box_y1"])
-            p = patches.get((vid, r["peak_frame"]))
-            job = RenderJob(r["name"], r["peak_frame"], r["peak_frame"], r["peak_frame"], box,
-                      peak_still=folder / f"{r['name']}.jpg",
-                      patches={} if p is None else {r["peak_frame"]: p},
-                      eps={r["peak_frame"]: scores.get((vid, r["peak_frame"]), float("nan"))},
-                      vmax=0.0 if p is None else float(np.nanmax(p)))
-            jobs.append(job)
-        geo = Geometry(tuple(scfg["size"]), int(scfg["patch"]), tuple(meta["patch_grid"]),
-                       (int(v["source"]["width"]), int(v["source"]["height"])))
-        ref = VideoRef(Path(v["path"]), v["kind"], v["rel_path"], vid)
-        render_video(ref, jobs, fps=float(v["source"]["fps"]), image_fps=float(scfg["image_fps"]),
-                     encoder=resolve_codec("auto"), geo=geo, segmenter=seg, relevant_ids=relevant)
-        stills.update({j.name: j.peak_still for j in jobs if j.error is None})
-    return stills
+    for _ in render_corpus_videos(meta, jobs, encoder=resolve_codec("auto"), segmenter=seg):
+        pass
+    return {j.name: j.peak_still for js in jobs.values() for j in js if j.error is None}
 
 
 def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig,

@@ -16,9 +16,15 @@ import time
 import urllib.parse
 from pathlib import Path
 
-from .review import REVIEW_CSS, REVIEW_JS, events_json, toolbar, verdict_controls
-from ..grouping import DEFAULT_GROUP_BY, GROUPED_MODES
-from ..normalization import not_the_papers
+from cornermine.corpus.groups import DEFAULT_GROUP_BY, GROUPED_MODES
+from cornermine.corpus.modes import not_the_papers
+from cornermine.report.review import (
+    REVIEW_CSS,
+    REVIEW_JS,
+    events_json,
+    toolbar,
+    verdict_controls,
+)
 
 CSS = """
 :root { --ink:#1d2330; --mute:#667085; --line:#e4e7ec; --bg:#f6f7f9; --card:#fff;

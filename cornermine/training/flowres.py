@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..models import flowres, predae
-from ..predict import FlowPredictor
-from .run import AERecipe, TrainConfig, generator_lr, train_step
+from cornermine.models import checkpoint, flowres, predae
+from cornermine.predict.flow import FlowPredictor
+from cornermine.training.run import AERecipe, TrainConfig, generator_lr, train_step
 
 # Training steps see one crop of this fraction of each side (the flow is computed on the
 # whole frame first): the network is fully convolutional, and a half-size crop makes a
@@ -91,8 +91,8 @@ class FlowResRecipe(AERecipe):
     def describe(cfg: TrainConfig) -> str:
         """The parameter counts of the networks ``cfg`` builds."""
         arch = flowres.make_arch(cfg.preset, cfg.history)
-        return (f"generator {predae.count_parameters(flowres.FlowResGenerator(arch)):,} "
-                f"parameters, discriminator {predae.count_parameters(predae.Discriminator(arch)):,}")
+        return (f"generator {checkpoint.count_parameters(flowres.FlowResGenerator(arch)):,} "
+                f"parameters, discriminator {checkpoint.count_parameters(predae.Discriminator(arch)):,}")
 
     def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
         if cfg.lr is None and cfg.schedule == "fast":

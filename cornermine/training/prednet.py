@@ -17,8 +17,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from ..models import predae, prednet
-from .run import PREDNET_BATCH, TrainConfig, validate
+from cornermine.models import checkpoint, prednet
+from cornermine.training.run import PREDNET_BATCH, TrainConfig, validate
 
 LR = 1e-3  # Adam, Lotter et al.
 
@@ -52,7 +52,7 @@ class PredNetRecipe:
 
     @staticmethod
     def describe(cfg: TrainConfig) -> str:
-        return f"{predae.count_parameters(prednet.PredNet(prednet.make_arch(cfg.preset))):,} parameters"
+        return f"{checkpoint.count_parameters(prednet.PredNet(prednet.make_arch(cfg.preset))):,} parameters"
 
     def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
         self.cfg, self.device = cfg, device

@@ -14,7 +14,6 @@ What differs per architecture (networks, loss, optimiser, checkpoint) is a
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import logging
 import math
 import time
@@ -27,17 +26,17 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from ..config import ScanConfig
-from ..errors import UsageError
-from ..predict import PREDICTORS, learned_kinds
-from ..models import predae
-from .samples import readable_videos, sample_stream
-from ..video import discover
+from cornermine.config import ScanConfig
+from cornermine.errors import UsageError
+from cornermine.models import checkpoint, predae
+from cornermine.predict.registry import PREDICTORS, import_object, learned_kinds
+from cornermine.training.samples import readable_videos, sample_stream
+from cornermine.video.discover import discover
 
 log = logging.getLogger(__name__)
 
 SCHEDULES = ("paper", "fast")
-ARCHS = learned_kinds()  # from the predictor registry (cornermine.predict.PREDICTORS)
+ARCHS = learned_kinds()  # from the predictor registry (cornermine.predict.registry.PREDICTORS)
 DEFAULT_BATCH = {"paper": 3, "fast": 4}
 PREDNET_BATCH = 4  # Lotter et al.
 FAST_LR = 2e-4  # Adam, generator and discriminator (betas 0.5, 0.999)
@@ -222,8 +221,8 @@ class AERecipe:
     def describe(cfg: TrainConfig) -> str:
         """The parameter counts of the networks ``cfg`` builds."""
         arch = predae.make_arch(cfg.preset, cfg.history, cfg.residual)
-        return (f"generator {predae.count_parameters(predae.Generator(arch)):,} parameters, "
-                f"discriminator {predae.count_parameters(predae.Discriminator(arch)):,}")
+        return (f"generator {checkpoint.count_parameters(predae.Generator(arch)):,} parameters, "
+                f"discriminator {checkpoint.count_parameters(predae.Discriminator(arch)):,}")
 
     def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
         self.cfg, self.device = cfg, device
@@ -264,15 +263,14 @@ class AERecipe:
         predae.save_checkpoint(out, self.arch, prep, self.gen, self.disc, {**extra, **optim})
 
     def parameter_counts(self) -> tuple[int, int]:
-        return predae.count_parameters(self.gen), predae.count_parameters(self.disc)
+        return checkpoint.count_parameters(self.gen), checkpoint.count_parameters(self.disc)
 
 
 def recipe_class(arch: str) -> type:
     """The training recipe of predictor kind ``arch`` (its registry entry names it)."""
     if arch not in ARCHS:
         raise UsageError(f"unknown --arch {arch!r}; choose {', '.join(ARCHS)}")
-    module, _, name = PREDICTORS[arch].recipe.partition(":")
-    return getattr(importlib.import_module(module), name)
+    return import_object(PREDICTORS[arch].recipe)
 
 
 def _recipe(cfg: TrainConfig, device: torch.device):
@@ -281,7 +279,7 @@ def _recipe(cfg: TrainConfig, device: torch.device):
 
 def _resume(recipe, out: Path, cfg: TrainConfig, prep: dict) -> tuple[int, list[dict]]:
     """Load an earlier run on ``out`` into ``recipe``; (epochs done, history)."""
-    blob = predae.read_checkpoint(out, recipe.format)
+    blob = checkpoint.read_checkpoint(out, recipe.format)
     if blob["arch"] != recipe.arch.to_dict() or blob["preprocess"] != prep:
         raise UsageError(f"--resume: {out} was trained with other settings ({blob['arch']}, "
                          f"{blob['preprocess']}); use the same flags or a new --out")
@@ -302,7 +300,7 @@ def train(videos: Sequence[str | Path], out: str | Path, cfg: TrainConfig, *,
     out = Path(out)
     refs, counts = readable_videos(discover(videos), cfg)
     device = predae.pick_device(cfg.device)
-    prep = predae.preprocess_dict(cfg.size, cfg.history, cfg.fps, cfg.image_fps)
+    prep = checkpoint.preprocess_dict(cfg.size, cfg.history, cfg.fps, cfg.image_fps)
     torch.manual_seed(cfg.seed)
     recipe = _recipe(cfg, device)
     start, history = 0, []

@@ -15,9 +15,10 @@ from typing import Iterator, Sequence
 import numpy as np
 import torch
 
-from ..errors import InputError, UsageError
-from ..predict import HistoryWindows
-from ..video import VideoRef, iter_chunks, keep_frame, probe, to_analysis_grey
+from cornermine.errors import InputError, UsageError
+from cornermine.predict.base import HistoryWindows
+from cornermine.video.decode import iter_chunks, keep_frame, probe, to_analysis_grey
+from cornermine.video.discover import VideoRef
 
 log = logging.getLogger(__name__)
 

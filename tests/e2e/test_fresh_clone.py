@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import json
 import os
-from importlib import metadata
 import re
 import shlex
 import shutil
 import subprocess
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import pyarrow.parquet as pq

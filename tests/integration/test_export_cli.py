@@ -15,9 +15,9 @@ import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
-from cornermine.events import Selection
-from cornermine.corpus import find_events
-from cornermine.store import read_meta
+from cornermine.corpus.events import Selection
+from cornermine.corpus.read import find_events
+from cornermine.store.tables import read_meta
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED_VIDEOS = ROOT / ".." / "shared" / "data" / "videos"

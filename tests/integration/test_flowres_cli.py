@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from cornermine.models import predae
-from cornermine.store import read_meta
+from cornermine.store.tables import read_meta
 from cornermine.training.run import TrainConfig, train
 
 from .ops_common import invoke

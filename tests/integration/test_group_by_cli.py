@@ -15,7 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
-from cornermine.store import read_meta
+from cornermine.store.tables import read_meta
 
 runner = CliRunner()
 N_FRAMES = 24

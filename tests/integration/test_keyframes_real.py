@@ -11,11 +11,14 @@ import pytest
 from scipy.stats import spearmanr
 
 from cornermine.config import ScanConfig, config_hash
-from cornermine.keyframes import Keyframes
-from cornermine.predict import FlowPredictor, HistoryWindows
+from cornermine.predict.base import HistoryWindows
+from cornermine.predict.flow import FlowPredictor
+from cornermine.relevance.keyframes import Keyframes
 from cornermine.score import score_frames
-from cornermine.segment import build_segmenter, relevant_mask
-from cornermine.video import discover, iter_chunks, to_analysis_grey
+from cornermine.segment.base import relevant_mask
+from cornermine.segment.build import build_segmenter
+from cornermine.video.decode import iter_chunks, to_analysis_grey
+from cornermine.video.discover import discover
 
 from ..conftest import SHARED, SHARED_VIDEOS, needs_shared_videos
 

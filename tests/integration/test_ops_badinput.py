@@ -12,7 +12,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from .ops_common import (
-    FAST, assert_same_tables, invoke, make_video, stray_files, tables,
+    FAST,
+    assert_same_tables,
+    invoke,
+    make_video,
+    stray_files,
+    tables,
 )
 
 ARGS = ["--segmenter", "none", "--predictor", "last", "--size", "128x64", "--history", "8"]

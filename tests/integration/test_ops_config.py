@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from cornermine.store import read_meta
+from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, invoke, make_video
 

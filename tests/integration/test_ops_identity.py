@@ -8,14 +8,14 @@ import json
 import os
 import shutil
 
+import cornermine.scanning.plan
+import cornermine.scanning.worker
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-import cornermine.incremental
-import cornermine.pipeline
-from cornermine.store import META_KEY, read_meta
+from cornermine.store.tables import META_KEY, read_meta
 
 from .ops_common import FAST, invoke, make_video, tables
 
@@ -78,8 +78,8 @@ def test_a_copy_is_one_video_scanned_once_and_later_runs_do_not_hash_it(tmp_path
     corpus = _corpus(out)
     assert corpus["video_id"].nunique() == 1 and len(corpus) == N
     assert corpus["path"].iloc[0].endswith("backup/x-copy.mp4")  # first in natural order
-    _forbid(monkeypatch, cornermine.incremental, "file_fingerprint")
-    _forbid(monkeypatch, cornermine.pipeline, "process_video")
+    _forbid(monkeypatch, cornermine.scanning.plan, "file_fingerprint")
+    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
     assert "scanned 0 video(s), skipped 1 unchanged" in _scan(data, "--out", out).stdout
 
 
@@ -112,7 +112,7 @@ def test_a_moved_archive_is_recognised_without_model_work(tmp_path, monkeypatch)
     dst.parent.mkdir(parents=True)
     shutil.move(src, dst)
     with monkeypatch.context() as m:
-        _forbid(m, cornermine.pipeline, "process_video")
+        _forbid(m, cornermine.scanning.worker, "process_video")
         r = _scan(dst, "--out", out)
     assert "scanned 0 video(s), skipped 2 unchanged" in r.stdout
     assert "2 video(s) moved" in r.stdout
@@ -143,7 +143,7 @@ def test_out_and_exports_inside_the_root_are_never_scanned(tmp_path):
 
 
 def test_an_out_folder_of_an_older_version_is_not_scanned_either(tmp_path):
-    from cornermine.video import discover
+    from cornermine.video.discover import discover
 
     root = tmp_path / "R"
     make_video(root / "v1.mp4", 8, seed=1)
@@ -187,7 +187,7 @@ def test_foreign_tables_in_scores_are_refused_before_any_model_runs(tmp_path, mo
             t = t.replace_schema_metadata({META_KEY: json.dumps({"video_id": "zz"}).encode()})
         pq.write_table(t, foreign)
     make_video(vids / "b.mp4", N, seed=2)
-    _forbid(monkeypatch, cornermine.pipeline, "process_video")
+    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
     for cmd in (["scan", vids, "--out", out, *FAST], ["normalize", out]):
         r = invoke(cmd)
         assert r.exit_code == 1, r.output
@@ -203,7 +203,7 @@ def test_a_configuration_change_that_would_mix_configs_is_refused_first(tmp_path
     out = tmp_path / "out"
     _scan(a, b, "--out", out)
     with monkeypatch.context() as m:
-        _forbid(m, cornermine.pipeline, "process_video")
+        _forbid(m, cornermine.scanning.worker, "process_video")
         r = invoke(["scan", a, "--out", out, *FAST, "--blur", "0"])
     assert r.exit_code == 1 and "another configuration" in r.stderr and "blur" in r.stderr
     assert "scanned 2 video(s)" in _scan(a, b, "--out", out, "--blur", "0").stdout
@@ -231,7 +231,7 @@ def test_an_out_of_cornermine_0_1_is_migrated_without_losing_a_row(tmp_path, mon
     _scan(vids, "--out", out)
     current = tables(out)
     _make_legacy(out)
-    _forbid(monkeypatch, cornermine.pipeline, "process_video")
+    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
     r = invoke(["scan", vids, "--out", out, *FAST])
     assert r.exit_code == 2 and f"cornermine migrate {out}" in r.stderr, r.output
     r = invoke(["migrate", out])
@@ -376,7 +376,7 @@ def test_image_folders_follow_min_age_and_a_touch_is_not_a_change(tmp_path, monk
     for f in seq.iterdir():
         st = f.stat()
         os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
-    _forbid(monkeypatch, cornermine.pipeline, "process_video")
+    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
     assert "skipped 1 unchanged" in _scan(tmp_path / "vids", "--out", out).stdout
 
 
@@ -409,7 +409,8 @@ def test_an_unreadable_subfolder_is_a_discover_failure_and_is_never_pruned(tmp_p
 
 
 def test_a_file_declaring_1000_fps_is_accepted(tmp_path):
-    from cornermine.video import VideoRef, probe
+    from cornermine.video.decode import probe
+    from cornermine.video.discover import VideoRef
 
     path = make_video(tmp_path / "fast.mp4", 10, seed=1, fps=1000)
     info = probe(VideoRef(path, "file", "fast.mp4"))

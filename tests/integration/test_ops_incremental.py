@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import os
 
+import cornermine.scanning.plan
+import cornermine.scanning.worker
 import pyarrow.parquet as pq
 import pytest
 
-import cornermine.incremental
-import cornermine.pipeline
-from cornermine.store import read_meta
+from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, invoke, make_video, tables
 
@@ -46,8 +46,8 @@ def test_unchanged_rerun_does_no_work_and_rewrites_nothing(archive, tmp_path, mo
     r = _scan(archive, out)
     assert "scanned 3 video(s)" in r.stdout
     before = _mtimes(out)
-    _forbid(monkeypatch, cornermine.pipeline, "process_video")  # no model work
-    _forbid(monkeypatch, cornermine.incremental, "file_fingerprint")  # no hashing either
+    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")  # no model work
+    _forbid(monkeypatch, cornermine.scanning.plan, "file_fingerprint")  # no hashing either
     r = _scan(archive, out)
     assert "scanned 0 video(s), skipped 3 unchanged, failed 0" in r.stdout
     assert _mtimes(out) == before  # tables, corpus and index untouched
@@ -104,7 +104,7 @@ def test_losing_the_index_costs_time_not_results(archive, tmp_path, damage, monk
         (out / "index.parquet").unlink()
     else:
         (out / "index.parquet").write_bytes(b"not parquet at all")
-    _forbid(monkeypatch, cornermine.pipeline, "process_video")
+    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
     r = _scan(archive, out)
     assert "scanned 0 video(s), skipped 3 unchanged" in r.stdout
     assert len(pq.read_table(out / "index.parquet")) == 3  # rebuilt from the footers

@@ -13,7 +13,7 @@ import pytest
 
 from .ops_common import FAST, REPO, invoke, make_video
 
-HOLD = ("import sys, time; from cornermine.lock import OutLock; "
+HOLD = ("import sys, time; from cornermine.store.lock import OutLock; "
         "l = OutLock(sys.argv[1], command='test holder').acquire(); "
         "print('locked', flush=True); time.sleep(float(sys.argv[2]))")
 

@@ -14,7 +14,14 @@ import torch
 from cornermine.errors import EXIT_MODEL
 from cornermine.training.run import TrainConfig, train
 
-from .ops_common import REPO, assert_same_tables, cli_env, invoke, make_video, popen_scan
+from .ops_common import (
+    REPO,
+    assert_same_tables,
+    cli_env,
+    invoke,
+    make_video,
+    popen_scan,
+)
 from .test_ops_crash import _kill_when, _parts
 from .test_train_cli import make_video as make_panning_video
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cornermine.export.render import Geometry, RenderJob, render_video
-from cornermine.video import discover
+from cornermine.video.discover import discover
 
 from .test_export_cli import make_video
 

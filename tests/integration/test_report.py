@@ -184,7 +184,7 @@ def test_review_round_trip_in_chromium(report, tmp_path):
 
 
 def test_quantile_report_shows_both_histograms(report, tmp_path):
-    from cornermine.corpus import corpus_meta
+    from cornermine.corpus.read import corpus_meta
     from cornermine.report.build import corpus_stats, minmax_histogram
 
     out = report.parent.parent / "out"

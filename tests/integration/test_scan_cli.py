@@ -11,10 +11,15 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from cornermine import __version__
 from cornermine.cli.main import app
 from cornermine.score import row_weights
-from tests.conftest import SHARED_VIDEOS, needs_shared_videos, sudden_object_frames, textured_background
+from cornermine.version import __version__
+from tests.conftest import (
+    SHARED_VIDEOS,
+    needs_shared_videos,
+    sudden_object_frames,
+    textured_background,
+)
 
 runner = CliRunner()
 
@@ -248,7 +253,7 @@ def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
 def test_renormalising_reads_only_new_tables(video_from_frames, tmp_path, monkeypatch):
     import importlib
 
-    norm = importlib.import_module("cornermine.normalization")  # the package exports a function of that name
+    norm = importlib.import_module("cornermine.corpus.build")  # the package exports a function of that name
     for i in range(2):
         video_from_frames(f"a/v{i}.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=6 + i))
     out = tmp_path / "out"

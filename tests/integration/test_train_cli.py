@@ -19,7 +19,7 @@ from cornermine.cli.main import app
 from cornermine.config import ScanConfig
 from cornermine.errors import EXIT_MODEL
 from cornermine.models import predae
-from cornermine.store import read_meta
+from cornermine.store.tables import read_meta
 from cornermine.training.run import TrainConfig, train
 
 from ..conftest import write_video

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from cornermine.segment import IMAGENET_MEAN, IMAGENET_STD, preprocess
+from cornermine.segment.base import IMAGENET_MEAN, IMAGENET_STD, preprocess
 
 CASES = ["swr_f100_512x256", "vd_f20_512x256", "swr_f100_1024x512", "vd_f20_1024x512"]
 STAGES = ["enc_l1", "enc_l2", "enc_l3_0", "enc_l3", "enc_l4_0", "enc_l4", "dec_l1", "merge_l2",
@@ -75,7 +75,7 @@ def test_segmenter_pipeline_matches_reference(reference, checkpoint, case):
     """build_segmenter (BN folded, channels_last) on the uint8 image inside ``*_input``."""
     from cornermine.config import ScanConfig
     from cornermine.models.registry import ModelLocations
-    from cornermine.segment import build_segmenter
+    from cornermine.segment.build import build_segmenter
 
     x = reference[f"{case}_input"][0]
     mean, std = np.array(IMAGENET_MEAN)[:, None, None], np.array(IMAGENET_STD)[:, None, None]

@@ -9,7 +9,7 @@ import torch
 
 from cornermine.config import ScanConfig
 from cornermine.models import registry
-from cornermine.predict import PREDICTORS, build_predictor, learned_kinds
+from cornermine.predict.registry import PREDICTORS, build_predictor, learned_kinds
 from cornermine.training.run import TrainConfig, recipe_class, train
 
 from ..conftest import textured_background, write_video

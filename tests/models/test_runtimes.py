@@ -9,7 +9,7 @@ from torch import nn
 
 from cornermine.errors import UsageError
 from cornermine.models import runtimes
-from cornermine.segment import IMAGENET_MEAN, IMAGENET_STD
+from cornermine.segment.base import IMAGENET_MEAN, IMAGENET_STD
 
 CPU, CUDA = torch.device("cpu"), torch.device("cuda")
 
@@ -83,7 +83,7 @@ def test_openvino_agrees_with_torch_on_real_frames(reference, checkpoint, tmp_pa
     float32's class (the shared clips' frames 20 and 100 at 512x256)."""
     from cornermine.config import ScanConfig
     from cornermine.models.registry import ModelLocations
-    from cornermine.segment import build_segmenter
+    from cornermine.segment.build import build_segmenter
 
     locations = ModelLocations(checkpoint.parent, tmp_path, allow_download=False)
     segs = {rt: build_segmenter(ScanConfig(seg_size=(512, 256), device="cpu", runtime=rt),

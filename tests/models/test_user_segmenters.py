@@ -13,7 +13,9 @@ from torch import nn
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
 from cornermine.models.loading import module_runner
-from cornermine.segment import NetSegmenter, build_segmenter, load_class_map
+from cornermine.segment.base import load_class_map
+from cornermine.segment.build import build_segmenter
+from cornermine.segment.net import NetSegmenter
 
 SEG = (64, 32)  # network input (w, h)
 OUT = (16, 32)  # analysis (h, w)

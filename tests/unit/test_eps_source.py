@@ -8,9 +8,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from cornermine.corpus.build import build_corpus
+from cornermine.corpus.modes import DEFAULT_SOURCE, PAPER_SOURCE, not_the_papers
 from cornermine.errors import UsageError
-from cornermine.normalization import DEFAULT_SOURCE, PAPER_SOURCE, build_corpus, not_the_papers
-from cornermine.store import video_tables
+from cornermine.store.tables import video_tables
 
 from .test_smooth import _table
 
@@ -94,7 +95,7 @@ def test_not_the_papers_names_each_difference():
 
 
 def test_auto_score_takes_eps_smooth_when_the_corpus_has_it():
-    from cornermine.events import Selection, resolve_score
+    from cornermine.corpus.events import Selection, resolve_score
 
     assert resolve_score("auto", ["eps", "eps_smooth"]) == "eps_smooth"
     assert resolve_score("auto", ["eps"]) == "eps"

@@ -5,10 +5,16 @@ import math
 import numpy as np
 import pytest
 
+from cornermine.corpus.events import Selection
 from cornermine.errors import UsageError
-from cornermine.events import Selection
 from cornermine.evaluation.detection import (
-    EvalConfig, average_precision, event_hits, far_frr, minmax_by_video, roc_auc, theta_at_far,
+    EvalConfig,
+    average_precision,
+    event_hits,
+    far_frr,
+    minmax_by_video,
+    roc_auc,
+    theta_at_far,
 )
 
 # Negatives 0.1 0.2 0.3 0.4, positives 0.35 0.5.

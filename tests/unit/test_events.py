@@ -11,11 +11,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornermine.errors import UsageError
-from cornermine.events import (
-    Event, Selection, descending_ranks, merge_runs, patch_box, peak_events, peak_patch,
-    bound_weights, runs_above, sample_weights, select, threshold_events, video_events,
+from cornermine.corpus.events import (
+    Event,
+    Selection,
+    bound_weights,
+    descending_ranks,
+    merge_runs,
+    patch_box,
+    peak_events,
+    peak_patch,
+    runs_above,
+    sample_weights,
+    select,
+    threshold_events,
+    video_events,
 )
+from cornermine.errors import UsageError
 
 EPS = np.array([np.nan, 0.1, 0.6, 0.7, 0.2, 0.65, 0.1, 0.1, 0.1, 0.9, 0.8, 0.3])
 FRAMES = np.arange(12)

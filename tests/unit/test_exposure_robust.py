@@ -7,7 +7,10 @@ import pytest
 
 from cornermine.evaluation.detection import minmax_by_video
 from cornermine.score import (
-    exposure_corrected_error, fit_gain_offset, robust_center_scale, robust_standardize,
+    exposure_corrected_error,
+    fit_gain_offset,
+    robust_center_scale,
+    robust_standardize,
     score_frames,
 )
 

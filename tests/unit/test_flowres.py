@@ -8,8 +8,9 @@ import torch
 
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
-from cornermine.models import flowres, predae
-from cornermine.predict import FlowPredictor, build_predictor
+from cornermine.models import checkpoint, flowres, predae
+from cornermine.predict.flow import FlowPredictor
+from cornermine.predict.registry import build_predictor
 from cornermine.training.flowres import crop, mirror
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -75,7 +76,7 @@ def test_flow_inputs_hold_the_flow_and_its_error_on_the_last_step():
 def test_shapes_and_sizes_of_the_presets(preset):
     gen = _generator(preset, 8)
     if preset == "small":
-        assert 5e4 < predae.count_parameters(gen) < 2e5
+        assert 5e4 < checkpoint.count_parameters(gen) < 2e5
     packed = torch.rand(1, 8 + 4, 32, 64) * 255
     assert gen(packed).shape == (1, 32, 64)
 
@@ -109,7 +110,7 @@ def _save(path, n: int = N, size=(W, H)) -> flowres.FlowResGenerator:
     gen, disc = flowres.FlowResGenerator(arch), predae.Discriminator(arch)
     with torch.no_grad():
         gen.head.weight.normal_(0, 0.01)  # differ from the flow predictor
-    prep = predae.preprocess_dict(size, n, None, 10.0)
+    prep = checkpoint.preprocess_dict(size, n, None, 10.0)
     flowres.save_checkpoint(path, arch, prep, gen, disc, {"train": {"epoch": 1}})
     return gen
 

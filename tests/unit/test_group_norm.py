@@ -4,13 +4,17 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from cornermine import group_corpus
-from cornermine.errors import UsageError
-from cornermine.grouping import (
-    GroupBy, causal_standardize_after, check_group_by, normalize_by_group, parse_group_by,
+from cornermine.corpus import extremes as group_corpus
+from cornermine.corpus.build import build_corpus
+from cornermine.corpus.groups import (
+    GroupBy,
+    causal_standardize_after,
+    check_group_by,
+    parse_group_by,
     streaming_center_scale,
 )
-from cornermine.normalization import build_corpus, normalize_name, not_the_papers
+from cornermine.corpus.modes import normalize_by_group, normalize_name, not_the_papers
+from cornermine.errors import UsageError
 from cornermine.score import causal_robust_standardize, robust_center_scale
 
 from .test_smooth import _table

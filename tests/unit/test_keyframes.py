@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from cornermine.keyframes import Keyframes, propagate
-from cornermine.predict import FlowPredictor
+from cornermine.predict.flow import FlowPredictor
+from cornermine.relevance.keyframes import Keyframes, propagate
 
 
 def test_propagate_moves_labels_by_the_flow_nearest_neighbour():

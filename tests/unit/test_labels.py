@@ -4,8 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cornermine.errors import UsageError
-from cornermine.errors import LabelError
+from cornermine.errors import LabelError, UsageError
 from cornermine.evaluation.labels import Video, VideoMatcher, load_labels, video_truth
 
 VIDEOS = [

@@ -8,7 +8,7 @@ import os
 import pytest
 
 from cornermine.errors import EXIT_LOCKED, LockError, UsageError
-from cornermine.lock import OutLock, describe, holder_alive, read_holder
+from cornermine.store.lock import OutLock, describe, holder_alive, read_holder
 
 
 def test_second_lock_on_the_same_folder_fails_at_once(tmp_path):

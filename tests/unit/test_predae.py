@@ -8,7 +8,7 @@ import torch
 
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
-from cornermine.models import predae
+from cornermine.models import checkpoint, predae
 from cornermine.training.run import paper_generator_lr
 from cornermine.training.samples import shuffle_buffer
 
@@ -29,7 +29,7 @@ def _save(path, history: int = 3, size=SIZE, residual: bool = True):
     arch, gen, disc = _nets(history=history, residual=residual)
     with torch.no_grad():  # make the model differ from copy-last
         gen.decoder.head.weight.normal_(0, 0.01)
-    prep = predae.preprocess_dict(size, history, None, 10.0)
+    prep = checkpoint.preprocess_dict(size, history, None, 10.0)
     predae.save_checkpoint(path, arch, prep, gen, disc, {"train": {"epoch": 1}})
     return gen
 
@@ -37,7 +37,7 @@ def _save(path, history: int = 3, size=SIZE, residual: bool = True):
 def test_paper_preset_has_the_papers_size_and_small_is_small():
     for preset, lo, hi in (("paper", 7.0e6, 7.4e6), ("small", 5e4, 2e5)):
         arch = predae.make_arch(preset, 8)
-        assert lo < predae.count_parameters(predae.Generator(arch)) < hi
+        assert lo < checkpoint.count_parameters(predae.Generator(arch)) < hi
 
 
 @pytest.mark.parametrize("preset", sorted(predae.PRESETS))

@@ -8,10 +8,10 @@ import torch
 
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
-from cornermine.models import predae, prednet
-from cornermine.predict import build_predictor
-from cornermine.training.run import TrainConfig
+from cornermine.models import checkpoint, predae, prednet
+from cornermine.predict.registry import build_predictor
 from cornermine.training.prednet import prednet_lr, sequence_loss
+from cornermine.training.run import TrainConfig
 
 SIZE = (64, 32)  # (W, H)
 
@@ -24,16 +24,16 @@ def _model(preset: str = "tiny", seed: int = 0) -> prednet.PredNet:
 
 
 def test_greyscale_paper_preset_has_table_iis_6909818_parameters_and_rgb_does_not():
-    assert predae.count_parameters(prednet.PredNet(prednet.make_arch("paper"))) == 6_909_818
+    assert checkpoint.count_parameters(prednet.PredNet(prednet.make_arch("paper"))) == 6_909_818
     rgb = prednet.PredNetArch("rgb", (3, 48, 96, 192), (3, 48, 96, 192))
-    assert predae.count_parameters(prednet.PredNet(rgb)) == 6_915_948
+    assert checkpoint.count_parameters(prednet.PredNet(rgb)) == 6_915_948
 
 
 def test_one_conv_lstm_gate_set_counts_like_four_keras_convolutions():
     # layer 3 of the paper preset: input R 192 + E 2*192, 4 gates of 3x3 convs to 192
     cell = prednet.make_arch("paper")
     layer = prednet.PredNet(cell).layers[3]
-    assert predae.count_parameters(layer.cell) == 4 * (576 * 192 * 9 + 192)
+    assert checkpoint.count_parameters(layer.cell) == 4 * (576 * 192 * 9 + 192)
 
 
 @pytest.mark.parametrize("preset", sorted(prednet.PRESETS))
@@ -94,7 +94,7 @@ def test_unwanted_frames_still_advance_the_state():
 
 def _save(path, history=2, size=SIZE):
     model = _model()
-    prep = predae.preprocess_dict(size, history, None, 10.0)
+    prep = checkpoint.preprocess_dict(size, history, None, 10.0)
     prednet.save_checkpoint(path, model.arch, prep, model, {"train": {"epoch": 1}})
     return model
 
@@ -120,7 +120,7 @@ def test_mismatched_preprocessing_and_other_checkpoints_are_model_errors(tmp_pat
     with pytest.raises(ModelError, match="--size 64x32"):
         build_predictor(ScanConfig(size=(128, 64), history=2, predictor=f"prednet:{path}"))
     arch = predae.make_arch("tiny", 2)
-    predae.save_checkpoint(tmp_path / "ae.pt", arch, predae.preprocess_dict(SIZE, 2, None, 10.0),
+    predae.save_checkpoint(tmp_path / "ae.pt", arch, checkpoint.preprocess_dict(SIZE, 2, None, 10.0),
                            predae.Generator(arch), predae.Discriminator(arch), {})
     with pytest.raises(ModelError, match="holds a ae model; use --predictor ae:"):
         build_predictor(ScanConfig(size=SIZE, history=2, predictor=f"prednet:{tmp_path}/ae.pt"))

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from cornermine.prefetch import prefetch
+from cornermine.scanning.prefetch import prefetch
 
 
 def test_yields_every_item_in_order():

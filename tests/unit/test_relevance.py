@@ -8,12 +8,23 @@ import numpy as np
 import pytest
 import torch
 
-from cornermine.relevance import (
-    consistent, frame_change, ignored_now, labels_and_relevant_probability, relevant_probability, scene_moves, static_pixels,
-    update_change_rate, warp_to_current,
+from cornermine.relevance.maps import (
+    consistent,
+    frame_change,
+    ignored_now,
+    labels_and_relevant_probability,
+    relevant_probability,
+    scene_moves,
+    static_pixels,
+    update_change_rate,
+    warp_to_current,
 )
 from cornermine.score import (
-    RelevanceMaps, exposure_corrected_error, row_weights, score_frames, weighted_eps,
+    RelevanceMaps,
+    exposure_corrected_error,
+    row_weights,
+    score_frames,
+    weighted_eps,
 )
 
 

@@ -9,9 +9,12 @@ import pytest
 
 from cornermine.config import ScanConfig
 from cornermine.errors import UsageError
-from cornermine.relevance_stream import (
-    StaticPixelEstimator, VideoRelevance, ignore_mask_fingerprint, load_ignore_mask,
+from cornermine.relevance.ignore import (
+    StaticPixelEstimator,
+    ignore_mask_fingerprint,
+    load_ignore_mask,
 )
+from cornermine.relevance.video import VideoRelevance
 
 H, W = 16, 32
 CAR = 13

@@ -4,8 +4,18 @@ import numpy as np
 import pytest
 
 from cornermine.score import (
-    blur, causal_moving_average, gaussian_kernel, kth_values, minmax_normalize, patch_grid,
-    patch_sums, psnr, quantile_normalize, row_weights, score_frames, streaming_percentile,
+    blur,
+    causal_moving_average,
+    gaussian_kernel,
+    kth_values,
+    minmax_normalize,
+    patch_grid,
+    patch_sums,
+    psnr,
+    quantile_normalize,
+    row_weights,
+    score_frames,
+    streaming_percentile,
 )
 
 ACTUAL = np.array([[1, 2], [3, 4], [5, 6]], dtype=np.float32)[None]  # (1, 3, 2)

@@ -8,7 +8,7 @@ import pytest
 
 from cornermine.config import ScanConfig
 from cornermine.errors import UsageError
-from cornermine.config_file import KEYS, format_value, resolve
+from cornermine.settings import KEYS, format_value, resolve
 
 
 def _toml(tmp_path, text, name="cornermine.toml"):

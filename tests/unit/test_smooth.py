@@ -5,9 +5,17 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from cornermine.normalization import build_corpus, smooth_eps_prime, smooth_window
-from cornermine.video import content_id
-from cornermine.store import FLOAT_SCORE_COLUMNS, VIDEO_SCHEMA, read_meta, video_table_path, with_meta, write_table_atomic
+from cornermine.corpus.build import build_corpus
+from cornermine.corpus.modes import smooth_eps_prime, smooth_window
+from cornermine.store.layout import video_table_path
+from cornermine.store.tables import (
+    FLOAT_SCORE_COLUMNS,
+    VIDEO_SCHEMA,
+    read_meta,
+    with_meta,
+    write_table_atomic,
+)
+from cornermine.video.identity import content_id
 
 
 def test_window_from_timestamps():

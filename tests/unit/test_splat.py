@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from cornermine.config import ScanConfig
-from cornermine.predict import FlowPredictor, SplatFlowPredictor, build_predictor, splat_flow
+from cornermine.predict.flow import FlowPredictor, SplatFlowPredictor, splat_flow
+from cornermine.predict.registry import build_predictor
 from cornermine.score import score_frames
 
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from cornermine.errors import InputError, UsageError
-from cornermine.predict import HistoryWindows
-from cornermine.video import (
-    content_id, discover, file_fingerprint, identify, iter_chunks, keep_frame, natural_key, probe, to_analysis_grey,
-)
+from cornermine.predict.base import HistoryWindows
+from cornermine.video.decode import iter_chunks, keep_frame, probe, to_analysis_grey
+from cornermine.video.discover import discover, natural_key
+from cornermine.video.identity import content_id, file_fingerprint, identify
 from tests.conftest import textured_background, write_video
 
 

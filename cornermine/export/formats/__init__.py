@@ -14,8 +14,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
-from ...errors import UsageError
-from . import cvat, fiftyone_view, labelstudio
+from cornermine.errors import UsageError
+from cornermine.export.formats import cvat, fiftyone_view, labelstudio
 
 Writer = Callable[[Path, list, dict], list]
 

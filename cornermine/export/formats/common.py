@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...store import atomic_file
+from cornermine.store.files import atomic_file
 
 # The one label every view uses for a mined event.
 LABEL = "corner case"

@@ -16,7 +16,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from .common import LABEL, ClipEvent, score_fields, write_text
+from cornermine.export.formats.common import LABEL, ClipEvent, score_fields, write_text
 
 FOLDER = "cvat"
 ATTRIBUTES = ("eps_peak", "eps_mean", "rank", "video_id", "peak_frame")

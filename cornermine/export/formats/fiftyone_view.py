@@ -30,8 +30,8 @@ import importlib.util
 import os
 from pathlib import Path
 
-from ...errors import UsageError
-from .common import LABEL, ClipEvent, score_fields, write_text
+from cornermine.errors import UsageError
+from cornermine.export.formats.common import LABEL, ClipEvent, score_fields, write_text
 
 FOLDER = "fiftyone"
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .common import LABEL, ClipEvent, score_fields, write_text
+from cornermine.export.formats.common import LABEL, ClipEvent, score_fields, write_text
 
 FOLDER = "labelstudio"
 URL_PREFIX = "/data/local-files/?d="

@@ -1,0 +1,178 @@
+r"""Groups for normalisation: which videos share one median/MAD (or one min-max).
+
+``--group-by`` says what "per video" means in the per-video normalisation modes
+(``video``, ``video-quantile``, ``robust``, ``robust-causal``):
+
+* ``video`` (the default): each video is its own group, as before;
+* ``folder``: the video's folder in its ``rel_path`` (the path below the scan root,
+  which starts with the root's own name: ``archive/car1/front/0001.mp4`` is in
+  ``archive/car1/front``); a video given as a file root has no folder (group ``.``);
+* ``depth:N``: the first N folders of ``rel_path`` (``depth:3`` on the path above:
+  ``archive/car1/front``); a video with fewer folders is grouped by all of them;
+* ``regex:PATTERN``: :func:`re.search` of a Python regex in ``rel_path`` (``/``
+  separators); the group is the first capture group that took part in the match,
+  else the whole match. A video that it does not match is an error naming the
+  video (a silently mis-grouped camera would rank wrongly without notice). To give
+  such videos a group of their own, anchor the pattern with ``^`` and end it with
+  ``|(.*)``: ``^archive/(cam\d+)/|(.*)`` (unanchored, ``(.*)`` would match first).
+
+Everything here is pure: parsing, keys, and :func:`normalize_by_group`, the
+arithmetic on arrays that ``cornermine evaluate`` and the benches use.
+"""
+
+from __future__ import annotations
+
+import math
+import posixpath
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from cornermine.errors import UsageError
+from cornermine.score import (
+    CAUSAL_ROBUST_WINDOW,
+    MAD_TO_SIGMA,
+    MEAN_AD_TO_SIGMA,
+    causal_robust_standardize,
+    kth_values,
+)
+
+GROUP_BY_SPELLINGS = ("video", "folder", "depth:N", "regex:PATTERN")
+DEFAULT_GROUP_BY = "video"
+GROUP_BY_HELP = ("Videos that share one median/MAD (robust, robust-causal) or one min-max (video, "
+                 "video-quantile): video (each its own), folder (its folder below the scan root), "
+                 "depth:N (the first N folders of its path, root name included), regex:PATTERN (the "
+                 "first capture group of a Python regex over that path; a video it misses is an error)")
+# The modes in which --group-by applies: each group is normalised on its own.
+GROUPED_MODES = ("video", "video-quantile", "robust", "robust-causal")
+NO_FOLDER = "."  # the group of a video without a folder in its rel_path
+
+
+@dataclass(frozen=True)
+class GroupBy:
+    """A parsed ``--group-by``: ``kind`` is video, folder, depth (``depth`` folders)
+    or regex (``pattern``). ``str()`` gives the spelling back."""
+
+    kind: str = "video"
+    depth: int = 0
+    pattern: str = ""
+
+    def __str__(self) -> str:
+        return {"depth": f"depth:{self.depth}", "regex": f"regex:{self.pattern}"}.get(self.kind, self.kind)
+
+    @property
+    def per_video(self) -> bool:
+        return self.kind == "video"
+
+    def key(self, rel_path: str, video_id: str) -> str:
+        """The group of one video; UsageError when a regex does not match it."""
+        if self.kind == "video":
+            return video_id
+        folders = posixpath.dirname(rel_path.replace("\\", "/")).split("/")
+        folders = [f for f in folders if f]
+        if self.kind == "folder":
+            return "/".join(folders) or NO_FOLDER
+        if self.kind == "depth":
+            return "/".join(folders[:self.depth]) or NO_FOLDER
+        m = re.search(self.pattern, rel_path)
+        if m is None:
+            raise UsageError(f"--group-by {self} does not match video {rel_path!r} (video_id {video_id}); "
+                             "fix the pattern, or anchor it with ^ and end it with |(.*) to give such videos their own group")
+        return next((g for g in m.groups() if g is not None), m.group(0))
+
+
+def parse_group_by(text: object) -> GroupBy:
+    """``video``, ``folder``, ``depth:N`` (N >= 1) or ``regex:PATTERN`` -> :class:`GroupBy`;
+    a one-line UsageError otherwise."""
+    if isinstance(text, GroupBy):
+        return text
+    if not isinstance(text, str) or not text.strip():
+        raise UsageError(f"--group-by must be one of {', '.join(GROUP_BY_SPELLINGS)}, got {text!r}")
+    word, sep, arg = text.strip().partition(":")
+    word = word.lower()
+    if word in ("video", "folder") and not sep:
+        return GroupBy(word)
+    if word == "depth" and sep:
+        if not arg.strip().isdigit() or int(arg) < 1:
+            raise UsageError(f"--group-by depth:N needs a whole number of folders N >= 1, got {text!r}")
+        return GroupBy("depth", depth=int(arg))
+    if word == "regex" and sep:
+        if not arg:
+            raise UsageError("--group-by regex:PATTERN needs a pattern, e.g. regex:^archive/([^/]+)/")
+        try:
+            re.compile(arg)
+        except re.error as exc:
+            raise UsageError(f"--group-by {text!r} is not a valid Python regex: {exc}") from None
+        return GroupBy("regex", pattern=arg)
+    raise UsageError(f"--group-by must be one of {', '.join(GROUP_BY_SPELLINGS)}, got {text!r}")
+
+
+def check_group_by(group_by: object, mode: str) -> GroupBy:
+    """The parsed ``group_by``; UsageError when it groups (not ``video``) but ``mode`` has
+    one scale for the whole corpus."""
+    spec = parse_group_by(group_by)
+    if not spec.per_video and mode not in GROUPED_MODES:
+        raise UsageError(f"--group-by {spec} needs a per-group --normalize ({', '.join(GROUPED_MODES)}); "
+                         f"--normalize {mode} scales the whole corpus at once")
+    return spec
+
+
+def group_keys(spec: GroupBy, videos: list[dict]) -> list[str]:
+    """The group of each video record (``rel_path`` and ``video_id``), in order."""
+    return [spec.key(v.get("rel_path") or "", v["video_id"]) for v in videos]
+
+
+def groups_phrase(n: int) -> str:
+    """``1 group``, ``12 groups``."""
+    return f"{n} group" + ("" if n == 1 else "s")
+
+
+def group_label(key: str) -> str:
+    """A group key as reports show it."""
+    return key or NO_FOLDER
+
+
+def finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float]:
+    """(min, max) of the finite values, or (min, clip-th percentile); NaN, NaN if none."""
+    f = v[np.isfinite(v)]
+    if not len(f):
+        return math.nan, math.nan
+    return float(f.min()), float(f.max() if clip is None else np.percentile(f, clip))
+
+
+def streaming_center_scale(chunks, max_exact: int = 1 << 20) -> tuple[float, float]:
+    """(median, robust sigma) of the finite values of ``chunks``, exactly as
+    :func:`score.robust_center_scale` gives them for the values joined, in flat memory.
+
+    ``chunks()`` returns a fresh iterable of 1-D float arrays on each call (one pass over
+    a group's tables); the order statistics come from :func:`score.kth_values`.
+    """
+    n = sum(int(np.isfinite(np.asarray(c, dtype=np.float64)).sum()) for c in chunks())
+    if n == 0:
+        return math.nan, math.nan
+    middle = ((n - 1) // 2, n // 2)  # np.median: the mean of the two middle values
+    med = float(np.mean(kth_values(chunks, middle, max_exact=max_exact)))
+
+    def deviations():
+        for c in chunks():
+            f = np.asarray(c, dtype=np.float64)
+            yield np.abs(f[np.isfinite(f)] - med)
+
+    scale = MAD_TO_SIGMA * float(np.mean(kth_values(deviations, middle, max_exact=max_exact)))
+    if scale <= 0:
+        scale = MEAN_AD_TO_SIGMA * sum(float(d.sum()) for d in deviations()) / n
+    return med, scale if scale > 0 else 1.0
+
+
+def causal_standardize_after(past: np.ndarray, values: np.ndarray,
+                             window: int = CAUSAL_ROBUST_WINDOW) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`score.causal_robust_standardize` of ``values`` (T,) as the continuation of
+    a series whose earlier values were ``past`` (the group's videos before this one).
+
+    Returns (T,) standardised values and the new past (its last ``window`` values), so a
+    group is processed one video at a time with ``window`` floats of state.
+    """
+    past = np.asarray(past, dtype=np.float64)[-window:]
+    joined = np.concatenate([past, np.asarray(values, dtype=np.float64)])
+    return causal_robust_standardize(joined, window, context=len(past)), joined[-window:]

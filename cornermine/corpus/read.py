@@ -1,0 +1,194 @@
+"""Every read of a scan's output folder OUT after the scan: whether it is one, the corpus
+metadata, its frames one video at a time, the frames of given ranges, the top frames and
+the events a selection picks. Writes belong to :mod:`cornermine.store`.
+
+``OUT/corpus.parquet`` holds one row per frame, grouped by video (one row group each);
+the columns are listed in docs/schema.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+
+from cornermine.corpus.events import (
+    Event,
+    Selection,
+    resolve_score,
+    select,
+    video_events,
+)
+from cornermine.errors import EmptyCorpus, StoreError, UsageError
+from cornermine.store.layout import CORPUS_FILE
+from cornermine.store.tables import read_meta
+
+
+def corpus_path(out: str | Path) -> Path:
+    """``OUT/corpus.parquet``; StoreError (with what to run) if there is none."""
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
+    return path
+
+
+def corpus_meta(out: str | Path) -> dict:
+    """The metadata of ``OUT/corpus.parquet``: StoreError if there is none,
+    EmptyCorpus (exit 0) if it holds no scored frame; UsageError (exit 2) if OUT is not
+    a folder."""
+    if not Path(out).is_dir():
+        raise UsageError(f"OUT {out} is not a folder; give the --out folder of a scan")
+    meta = read_meta(corpus_path(out))
+    if not meta.get("n_scored_frames"):
+        raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
+                          f"({meta.get('n_videos', 0)} video(s); failed ones are listed in "
+                          f"{Path(out) / 'errors.parquet'}); nothing to do")
+    return meta
+
+
+def current_meta(out: str | Path) -> dict:
+    """The corpus metadata if a readable corpus exists, else ``{}`` (never raises)."""
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        return {}
+    try:
+        return read_meta(path)
+    except StoreError:
+        return {}
+
+
+def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
+    """The corpus table as a DataFrame (one row per frame)."""
+    return pq.read_table(corpus_path(out), columns=columns).to_pandas()
+
+
+def read_frames(out: str | Path, columns: list[str], only: set[str] | None = None
+                ) -> tuple[pd.DataFrame, dict]:
+    """``video_id``, ``frame`` and ``columns`` of every frame (of the videos in ``only``),
+    sorted by video (in corpus order) then frame, and the corpus metadata. A column that
+    the corpus lacks (built by an older version) is all NaN."""
+    path = corpus_path(out)
+    meta = corpus_meta(out)
+    wanted = list(dict.fromkeys(["video_id", "frame", *columns]))
+    names = pq.read_schema(path).names
+    filters = [("video_id", "in", sorted(only))] if only else None
+    df = pq.read_table(path, columns=[c for c in wanted if c in names], filters=filters).to_pandas()
+    for c in wanted:
+        if c not in df:
+            df[c] = np.nan
+    order = {v["video_id"]: i for i, v in enumerate(meta.get("videos", []))}
+    df["_v"] = df["video_id"].map(order)
+    df = df.sort_values(["_v", "frame"], kind="stable").drop(columns="_v").reset_index(drop=True)
+    return df, meta
+
+
+def iter_video_columns(out: str | Path, columns: list[str]
+                       ) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
+    """Stream the corpus one video at a time: (video_id, {column: (N,) array})."""
+    pf = pq.ParquetFile(corpus_path(out))
+    missing = [c for c in columns if c not in pf.schema_arrow.names]
+    if missing:
+        raise UsageError(f"the corpus has no column {', '.join(missing)}; "
+                         f"it has {', '.join(n for n in pf.schema_arrow.names if n.startswith('eps'))}")
+    cur, parts, seen = None, [], set()
+    for b in pf.iter_batches(batch_size=1 << 16, columns=["video_id", *columns]):
+        vids = b.column(0).to_numpy(zero_copy_only=False)
+        cols = {c: b.column(c).to_numpy(zero_copy_only=False) for c in columns}
+        cuts = [0, *(np.flatnonzero(vids[1:] != vids[:-1]) + 1).tolist(), len(vids)]
+        for a, z in zip(cuts, cuts[1:]):
+            if vids[a] != cur:
+                if cur is not None:
+                    yield cur, {c: np.concatenate([p[c] for p in parts]) for c in columns}
+                if vids[a] in seen:
+                    raise StoreError("corpus.parquet is not grouped by video; run `cornermine normalize`")
+                cur, parts = vids[a], []
+                seen.add(cur)
+            parts.append({c: v[a:z] for c, v in cols.items()})
+    if cur is not None:
+        yield cur, {c: np.concatenate([p[c] for p in parts]) for c in columns}
+
+
+def video_series(out: str | Path, video_id: str, columns: list[str]) -> dict[str, np.ndarray]:
+    """``columns`` of one video as float64 arrays (reads only its rows)."""
+    t = pq.read_table(corpus_path(out), columns=columns, filters=[("video_id", "==", video_id)])
+    return {c: t[c].to_numpy(zero_copy_only=False).astype(np.float64) for c in t.column_names}
+
+
+def corpus_selection(out: str | Path, sel: Selection) -> Selection:
+    """``sel`` with its score resolved against OUT's corpus columns (``auto``: eps_smooth
+    when the corpus has it, else eps)."""
+    return dataclasses.replace(sel, score=resolve_score(sel.score, pq.read_schema(corpus_path(out)).names))
+
+
+def find_events(out: str | Path, sel: Selection) -> list[Event]:
+    """The events that ``sel`` picks from OUT's corpus, best first (see :mod:`cornermine.corpus.events`)."""
+    corpus_meta(out)
+    sel = corpus_selection(out, sel)
+    cols = ["frame", "time_s", sel.score]
+    per_video = (video_events(vid, c["frame"], c["time_s"], c[sel.score].astype(np.float64), sel)
+                 for vid, c in iter_video_columns(out, cols))
+    return select(per_video, sel)
+
+
+def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], score: str
+                  ) -> tuple[dict[tuple[str, int], np.ndarray], dict[tuple[str, int], float]]:
+    """``patch_eps`` (float32, one value per patch) and ``score`` of the frames in
+    ``ranges`` (video_id -> [(lo, hi)], frames inclusive), keyed by (video_id, frame)."""
+    patches, scores = {}, {}
+    pf = pq.ParquetFile(corpus_path(out))
+    for b in pf.iter_batches(batch_size=1 << 14, columns=["video_id", "frame", score, "patch_eps"]):
+        vids = b.column(0).to_numpy(zero_copy_only=False)
+        frames = b.column(1).to_numpy()
+        hit = np.zeros(len(vids), dtype=bool)
+        for vid in set(np.unique(vids).tolist()) & ranges.keys():
+            same = vids == vid
+            for lo, hi in ranges[vid]:
+                hit |= same & (frames >= lo) & (frames <= hi)
+        eps = b.column(2).to_numpy(zero_copy_only=False)
+        lists = b.column(3)
+        for i in np.flatnonzero(hit).tolist():
+            key = (vids[i], int(frames[i]))
+            scores[key] = float(eps[i])
+            if lists[i].is_valid:
+                patches[key] = np.asarray(lists[i].values.to_numpy(zero_copy_only=False), np.float32)
+    return patches, scores
+
+
+def top_frames(out: str | Path, k: int = 5) -> list[dict]:
+    """The k frames with the highest eps in the corpus (ties: first in corpus order).
+
+    Reads only the row groups (one per video) whose eps maximum, from the
+    Parquet statistics, can still beat the k-th best so far, so that an
+    archive of 10,000 videos costs a few row groups, not the whole corpus.
+    """
+    cols = ["path", "frame", "time_s", "eps", "eps_prime"]
+    pf = pq.ParquetFile(corpus_path(out))
+    md = pf.metadata
+    names = [md.schema.column(j).path for j in range(md.num_columns)]
+    j = names.index("eps")
+    groups, start = [], 0
+    for i in range(md.num_row_groups):
+        rg = md.row_group(i)
+        st = rg.column(j).statistics
+        if st is not None and st.null_count == rg.num_rows:
+            pass  # no scored frame in this group
+        elif st is not None and st.has_min_max:
+            groups.append((float(st.max), i, start))
+        else:
+            groups.append((math.inf, i, start))
+        start += rg.num_rows
+    best: pd.DataFrame | None = None
+    for hi, i, first in sorted(groups, key=lambda g: (-g[0], g[1])):
+        if best is not None and len(best) >= k and hi < best["eps"].iloc[-1]:
+            break
+        df = pf.read_row_group(i, columns=cols).to_pandas()
+        df["_pos"] = np.arange(first, first + len(df))
+        rows = df.dropna(subset=["eps"])
+        best = rows if best is None else pd.concat([best, rows])
+        best = best.sort_values(["eps", "_pos"], ascending=[False, True]).head(k)
+    return [] if best is None else best.drop(columns="_pos").to_dict("records")

@@ -1,0 +1,70 @@
+"""A ready runner for a pretrained segmentation model: the one place that turns a model
+card, a runtime and a precision into something that maps normalised RGB to logits.
+
+Weights are found (or fetched) and verified by :mod:`cornermine.models.registry`, loaded
+strictly, their batch norms folded into the convolutions (exact up to float rounding,
+<= 2e-5 on the logits), and the model wrapped for the chosen runtime
+(:mod:`cornermine.models.runtimes`); exported runtimes compile every input size now, so a
+broken runtime fails before any video is decoded.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import torch
+
+from cornermine.models import loading, runtimes
+from cornermine.models.registry import (
+    ModelCard,
+    ModelLocations,
+    resolve_weights,
+    sha256_file,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ReadyRunner:
+    """run: (n, 3, h, w) float32 normalised RGB -> (n, C, h', w') float32 logits;
+    weights: the file loaded and its sha256; runtime and precision as they run (a CPU
+    without native bf16 runs fp32 under an exported runtime)."""
+
+    run: object
+    weights: Path
+    sha256: str
+    runtime: str
+    precision: str
+
+
+def pretrained_runner(card: ModelCard, *, runtime: str, precision: str | None,
+                      device: torch.device, locations: ModelLocations,
+                      input_sizes: Sequence[tuple[int, int]], explicit_weights: str | None = None
+                      ) -> ReadyRunner:
+    """The runner of ``card`` for ``runtime`` (``auto`` resolves by device) and ``precision``
+    (None: the runtime's default), compiled for every (w, h) of ``input_sizes``."""
+    weights = resolve_weights(card, explicit=explicit_weights, models_dir=locations.models_dir,
+                              cache_dir=locations.cache_dir, allow_download=locations.allow_download,
+                              packaged_dir=locations.packaged_dir)
+    sha = sha256_file(weights)
+    if explicit_weights and sha != card.sha256:
+        log.warning("--seg-weights %s is not the published %s (sha256 %s)", weights, card.name, sha[:12])
+    model = loading.fuse_conv_bn(loading.load_strict(card.build(), weights))
+    runtime, precision = runtimes.resolve(runtime, precision, device)
+    if runtime == "torch":
+        run = loading.module_runner(model, device, precision == "fp16", channels_last=True,
+                                    dtype=torch.bfloat16 if precision == "bf16" else None)
+        return ReadyRunner(run, Path(weights), sha, runtime, precision)
+    run = runtimes.ExportedRunner(model, f"{card.name}-{sha[:16]}", runtime, precision,
+                                  locations.cache_dir, device, torch.get_num_threads())
+    for size in input_sizes:  # export/compile now: a broken runtime fails before any video
+        run.runner(size)
+    if run.effective_precision != precision:
+        log.warning("--precision %s: this CPU has no native %s, so %s runs %s", precision,
+                    precision, runtime, run.effective_precision)
+        precision = run.effective_precision
+    return ReadyRunner(run, Path(weights), sha, runtime, precision)

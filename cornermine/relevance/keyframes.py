@@ -1,0 +1,142 @@
+"""``--seg-every K``: segment every K-th scored frame, carry the class map to the frames between.
+
+Within each decoded chunk the scored frames are numbered 0, 1, 2, ...; frames 0, K, 2K, ...
+are *keyframes* and go through the segmenter. Every other frame t takes the class map of
+frame t-1, remapped by the dense optical flow from x_t back to x_{t-1} (DIS, OpenCV's
+``medium`` preset, on the analysis-size grey frames) with nearest-neighbour sampling, so
+labels stay labels. Keyframes restart at every chunk, so a chunk's class maps depend on that
+chunk alone: a resumed scan (which restarts at a chunk boundary) and an uninterrupted one
+give identical maps. ``--batch`` therefore changes where keyframes fall and, with K > 1,
+enters the config hash.
+
+The flow x_t -> x_{t-1} is exactly what the ``flow`` predictor computes to predict frame
+t+1, so with that predictor it is reused (:attr:`cornermine.predict.base.Prediction.flows`);
+only the last frame of a chunk, or every frame with another predictor, costs one DIS call.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from cornermine.relevance.maps import warp_to_current
+
+DIS_PRESET = cv2.DISOPTICAL_FLOW_PRESET_MEDIUM  # the flow predictor's; see its fingerprint
+
+
+def propagate(labels: np.ndarray, flow: np.ndarray) -> np.ndarray:
+    """Carry a class map one frame forward.
+
+    labels: (H, W) uint8 trainIds of frame t-1. flow: (H, W, 2) float32, for each pixel q
+    of frame t the offset (dx, dy) to where it was in frame t-1 (DIS from x_t to x_{t-1}).
+    Returns (H, W) uint8: labels[q + flow(q)], nearest neighbour, borders replicated.
+    """
+    return warp_to_current(labels, flow, nearest=True)
+
+
+class ChunkFlows:
+    """The flow from each scored frame of a chunk back to the frame before it, computed at
+    most once (DIS) and shared by keyframe carrying and temporal consistency.
+
+    grey: (N, h, w) uint8 chunk; pos: (M,) scored positions; predictor_flows: the flow
+    predictor's (M, h, w, 2) flows (``[j]`` from pos[j]-1 back to pos[j]-2) or None;
+    before: (h, w) uint8 grey frame preceding the chunk (for a frame at position 0) or None.
+    """
+
+    def __init__(self, dis, grey: np.ndarray, pos: np.ndarray,
+                 predictor_flows: np.ndarray | None, before: np.ndarray | None = None) -> None:
+        self._dis, self.grey, self.pos = dis, grey, pos
+        self.predictor_flows, self.before = predictor_flows, before
+        self._cache: dict[int, np.ndarray] = {}
+        self.dis_calls = 0
+
+    def back(self, i: int) -> np.ndarray | None:
+        """(h, w, 2) float32 flow from frame pos[i] back to its predecessor; None when the
+        predecessor is not at hand (position 0 without ``before``)."""
+        if i not in self._cache:
+            p, m = int(self.pos[i]), len(self.pos)
+            # the predictor's flow for frame pos[i]+1 runs from pos[i] back to pos[i]-1
+            if self.predictor_flows is not None and i + 1 < m and self.pos[i + 1] == p + 1:
+                self._cache[i] = self.predictor_flows[i + 1]
+            else:
+                prev = self.grey[p - 1] if p > 0 else self.before
+                if prev is None:
+                    return None
+                self.dis_calls += 1
+                self._cache[i] = self._dis.calc(np.ascontiguousarray(self.grey[p]),
+                                                np.ascontiguousarray(prev), None)
+        return self._cache[i]
+
+
+class Keyframes:
+    """Class maps of a chunk's scored frames with the segmenter run on keyframes only.
+
+    every: K >= 1 (1 segments every frame, as the paper does).
+    """
+
+    def __init__(self, every: int) -> None:
+        self.every = max(1, int(every))
+        self._dis = cv2.DISOpticalFlow_create(DIS_PRESET)
+
+    def flow_back(self, cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        """(H, W, 2) float32 DIS flow from grey frame ``cur`` back to ``prev`` (both uint8)."""
+        return self._dis.calc(np.ascontiguousarray(cur), np.ascontiguousarray(prev), None)
+
+    def chunk_flows(self, grey: np.ndarray, pos: np.ndarray, predictor_flows=None,
+                    before: np.ndarray | None = None) -> ChunkFlows:
+        return ChunkFlows(self._dis, grey, pos, predictor_flows, before)
+
+    def maps(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray,
+             out_hw: tuple[int, int], predictor_flows: np.ndarray | None = None
+             ) -> tuple[np.ndarray | None, np.ndarray]:
+        """(class maps (M, h, w) uint8 or None, computed (M,) bool) for the frames at ``pos``.
+
+        rgb: (N, H, W, 3) uint8 chunk at source size; grey: (N, h, w) uint8 at the analysis
+        size; pos: (M,) increasing chunk positions of the scored frames.
+        predictor_flows: (M, h, w, 2) the flow predictor's flows for the same frames
+        (``flows[j]`` goes from x at pos[j]-1 back to pos[j]-2), or None.
+        ``computed[i]`` is True where the segmenter ran, False where the map was carried.
+        """
+        maps, _, computed = self.relevance(segmenter, rgb, pos, out_hw,
+                                           self.chunk_flows(grey, pos, predictor_flows), None)
+        return maps, computed
+
+    def relevance(self, segmenter, rgb: np.ndarray, pos: np.ndarray, out_hw: tuple[int, int],
+                  flows: ChunkFlows, relevant_ids: tuple[int, ...] | None
+                  ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray]:
+        """(class maps, relevant-class probability maps (M, h, w) float32 or None, computed).
+
+        As :meth:`maps`; with ``relevant_ids`` the probability maps come from the same
+        segmenter calls (:func:`cornermine.segment.segment_with_probability`) and are carried
+        to the frames between keyframes by the same flows, bilinearly.
+        """
+        from cornermine.segment.base import segment_with_probability
+
+        def run(frames):
+            if relevant_ids is None:
+                return segmenter.segment(frames, out_hw), None
+            return segment_with_probability(segmenter, frames, out_hw, relevant_ids)
+
+        m = len(pos)
+        key = np.zeros(m, dtype=bool)
+        key[:: self.every] = True
+        gaps = np.flatnonzero(np.diff(pos) != 1) + 1  # a non-consecutive frame starts afresh
+        key[gaps] = True
+        if self.every == 1 or segmenter.name == "none":
+            maps, soft = run(rgb[pos])
+            return maps, soft, np.ones(m, dtype=bool)
+        seg, seg_soft = run(rgb[pos[key]])
+        if seg is None:
+            return None, None, np.ones(m, dtype=bool)
+        out = np.empty((m, *out_hw), dtype=np.uint8)
+        out[key] = seg
+        soft = None
+        if seg_soft is not None:
+            soft = np.empty((m, *out_hw), dtype=np.float32)
+            soft[key] = seg_soft
+        for i in np.flatnonzero(~key):
+            flow = flows.back(i)
+            out[i] = propagate(out[i - 1], flow)
+            if soft is not None:
+                soft[i] = warp_to_current(soft[i - 1], flow, nearest=False)
+        return out, soft, key

@@ -1,0 +1,115 @@
+"""One video's relevance, chunk by chunk: class maps (with ``--seg-every`` keyframes), the
+soft and temporally consistent relevance maps, and the ignored pixels.
+
+State carried across the chunks of a video, so memory stays flat in its length:
+
+* the previous scored frame's hard mask and relevant-class probability, for temporal
+  consistency (:func:`cornermine.relevance.consistent`): frame t's relevance is combined with
+  frame t-1's, carried to t by the flow from x_t back to x_{t-1}: the flow predictor's
+  (``Prediction.flows``) where it has it, else one DIS call (OpenCV ``medium``,
+  as relevance/keyframes.py). The first scored frame of a video has no scored predecessor and counts
+  its own relevance;
+* the static-pixel estimate (ego vehicle, overlays): a per-pixel change rate over the
+  frames in which the scene moves (:mod:`cornermine.relevance.maps`), updated by every decoded
+  frame. It needs about 18 moving frames before any pixel counts as static: the automatic
+  mask becomes active after the first second or so of driving, and frames before that ignore
+  nothing automatically.
+
+A resumed scan rebuilds both exactly: every decoded chunk goes through :meth:`observe`
+(also the committed ones it skips), and :meth:`replay` re-segments the last skipped chunk
+so the first new frame finds the maps an uninterrupted run had.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cornermine.config import ScanConfig
+from cornermine.relevance.ignore import StaticPixelEstimator
+from cornermine.relevance.keyframes import Keyframes
+from cornermine.relevance.maps import (
+    consistent,
+    warp_to_current,
+)
+from cornermine.score import RelevanceMaps
+from cornermine.segment.base import relevant_mask
+
+
+@dataclass
+class ChunkRelevance:
+    """What :meth:`VideoRelevance.chunk` gives for the M scored frames of a chunk."""
+
+    mask: np.ndarray  # (M, h, w) bool, the paper's hard relevant mask
+    computed: np.ndarray | None  # (M,) bool: segmenter ran (None: no segmenter)
+    maps: RelevanceMaps
+    dis_calls: int = 0
+
+
+class VideoRelevance:
+    """Relevance maps for one video; ``ignore_user`` is the (h, w) ``--ignore-mask`` or None."""
+
+    def __init__(self, cfg: ScanConfig, ignore_user: np.ndarray | None = None) -> None:
+        self.cfg = cfg
+        w, h = cfg.size
+        self.out_hw = (h, w)
+        self.keyframes = Keyframes(cfg.seg_every)
+        self.ignore_user = ignore_user
+        self.static = StaticPixelEstimator()
+        self._seen = 0  # frames observed so far
+        self._chunk_start = 0  # video frame number (among kept frames) of this chunk's first
+        self._auto: np.ndarray | None = None  # (N, h, w) static pixels per frame of this chunk
+        self._before: np.ndarray | None = None  # grey frame before this chunk
+        self._last: np.ndarray | None = None  # last grey frame of this chunk
+        self._prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (frame, hard, soft)
+
+    def observe(self, grey: np.ndarray) -> None:
+        """Every decoded chunk, in order, scored or not: (N, h, w) uint8 analysis frames."""
+        self._before = self._last
+        self._last = grey[-1]
+        self._chunk_start = self._seen
+        self._seen += len(grey)
+        self._auto = self.static.push(grey)
+
+    def _maps(self, segmenter, rgb, grey, pos, predictor_flows):
+        flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, self._before)
+        labels, soft, computed = self.keyframes.relevance(
+            segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids)
+        hard = relevant_mask(labels, self.cfg.relevant_ids, (len(pos), *self.out_hw))
+        if soft is None:  # no segmenter: every pixel is relevant with probability 1
+            soft = hard.astype(np.float32)
+        return labels, hard, soft, computed, flows
+
+    def replay(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray) -> None:
+        """Rebuild the previous-frame state from the last chunk before a resumed one (already
+        :meth:`observe`-d); ``pos`` are the positions that chunk's frames would be scored at."""
+        if len(pos):
+            _, hard, soft, _, _ = self._maps(segmenter, rgb, grey, pos, None)
+            self._prev = (self._chunk_start + int(pos[-1]), hard[-1], soft[-1])
+
+    def chunk(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray,
+              predictor_flows: np.ndarray | None = None) -> ChunkRelevance:
+        """Relevance of the frames at ``pos`` of the chunk last passed to :meth:`observe`.
+
+        rgb: (N, H, W, 3) uint8 source frames; grey: (N, h, w) uint8; pos: (M,) increasing
+        positions; predictor_flows: the flow predictor's flows for these frames, or None.
+        """
+        labels, hard, soft, computed, flows = self._maps(segmenter, rgb, grey, pos,
+                                                         predictor_flows)
+        cons, cons_soft = hard.copy(), soft.copy()
+        prev = self._prev
+        for i, p in enumerate(pos):
+            frame = self._chunk_start + int(p)
+            if prev is not None and prev[0] == frame - 1:
+                flow = flows.back(i)
+                if flow is not None:
+                    cons[i] = consistent(hard[i], warp_to_current(prev[1], flow, nearest=True))
+                    cons_soft[i] = consistent(soft[i], warp_to_current(prev[2], flow,
+                                                                       nearest=False))
+            prev = (frame, hard[i], soft[i])
+        self._prev = (prev[0], prev[1].copy(), prev[2].copy()) if prev is not None else None
+        maps = RelevanceMaps(soft=soft, consistent=cons, consistent_soft=cons_soft,
+                             ignore_user=self.ignore_user, ignore_auto=self._auto[pos],
+                             auto_in_combined=self.cfg.auto_mask)
+        return ChunkRelevance(hard, None if labels is None else computed, maps, flows.dis_calls)

@@ -1,0 +1,326 @@
+"""A whole scan: lock OUT, discover, plan, run the executor, book outcomes, build the corpus.
+
+A scan holds the lock on OUT (:mod:`cornermine.store.lock`) for its whole run,
+skips videos whose table matches their content and configuration, records
+failed videos in ``OUT/errors.parquet`` and goes on, and appends its start
+and end to ``OUT/runs.jsonl`` (read by :mod:`cornermine.scanning.status`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from cornermine.config import ScanConfig, config_hash
+from cornermine.corpus.build import build_corpus, config_diff, inventory
+from cornermine.corpus.groups import check_group_by
+from cornermine.corpus.modes import DEFAULT_NORMALIZE
+from cornermine.corpus.read import current_meta, top_frames
+from cornermine.errors import DiskFullError, StoreError, UsageError
+from cornermine.scanning.plan import Planner, TableFate, below_roots, error_row, plan
+from cornermine.scanning.worker import FLUSH_FRAMES, Job, Outcome, Task, build_models
+from cornermine.store.index import index_entry, write_index
+from cornermine.store.layout import (
+    mark_tool_folder,
+    sweep_temporaries,
+    video_table_path,
+)
+from cornermine.store.lock import OutLock
+from cornermine.store.runs import append_run
+from cornermine.store.tables import drop_parts, read_meta, rewrite_table, write_errors
+from cornermine.video.discover import Discovery, discover_archive
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ScanSummary:
+    """What a scan did. ``fps`` is scored-and-decoded frames per wall second.
+
+    ``videos_failed`` counts every discovered video in the failed state, also
+    those that failed before and were not retried because they are unchanged.
+    """
+
+    out: Path
+    videos_found: int = 0
+    videos_scanned: int = 0
+    videos_skipped: int = 0
+    videos_failed: int = 0
+    videos_pruned: int = 0
+    videos_pending: int = 0
+    videos_duplicate: int = 0
+    videos_moved: int = 0
+    frames_scanned: int = 0
+    seconds: float = 0.0
+    failures: list[dict] = field(default_factory=list)
+    corpus: dict = field(default_factory=dict)
+    top: list[dict] = field(default_factory=list)
+    run_id: str = ""
+
+    @property
+    def fps(self) -> float:
+        return self.frames_scanned / self.seconds if self.seconds > 0 else 0.0
+
+
+def _show_progress(progress: bool | None) -> bool:
+    if progress is None:
+        return sys.stdout.isatty() and sys.stderr.isatty()
+    return progress
+
+
+def resolve_models(cfg: ScanConfig):
+    """(``cfg`` with the models' fingerprints, predictor, segmenter): built once, as every
+    executor's worker builds them (:func:`cornermine.scanning.worker.build_models`)."""
+    return build_models(cfg)
+
+
+def check_out(out: str | Path) -> Path:
+    """OUT as an absolute path, created if needed; UsageError if it cannot be a folder."""
+    out = Path(out).expanduser().absolute()
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out} is not writable")
+    return out
+
+
+def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = None, *,
+         progress: bool | None = None, prune: bool = False, wait: float = 0.0,
+         executor: str = "local", address: str | None = None, workers: int = 0,
+         checkpoint_frames: int = FLUSH_FRAMES, retry_failed: bool = False,
+         min_age: float = 0.0, group_by: str | None = None) -> ScanSummary:
+    """Scan every video below ``roots`` into ``out`` and rebuild the corpus.
+
+    A video is identified by its content, so a moved archive, a copy or a
+    second root reaching the same file is recognised without model work.
+    Videos whose table already matches their content and the configuration
+    are skipped; a failed, unchanged video is not retried unless
+    ``retry_failed``; videos modified less than ``min_age`` seconds ago are
+    left for the next run. A video that fails is recorded in
+    ``out/errors.parquet`` and the scan goes on. ``prune`` deletes the tables
+    of videos whose file is gone, only below roots that could be listed and
+    are not empty. ``wait``: seconds to wait for the lock on ``out`` (LockError,
+    exit 4, when it stays busy). ``executor`` is ``local`` or ``ray``
+    (``address``, ``workers``: see :mod:`cornermine.scanning.executors.ray`). Raises
+    DiskFullError when OUT fills up; StoreError (before any model runs) when
+    OUT holds foreign tables or tables of another configuration that this
+    run would not rescan. ``group_by`` (``video``, ``folder``, ``depth:N``,
+    ``regex:PATTERN``; None keeps the corpus') groups the videos for the corpus'
+    per-video normalisation; a grouping the corpus' mode cannot use, or a regex that
+    misses a found video, is a UsageError before any video is scanned.
+    """
+    from cornermine.scanning.executors import EXECUTORS
+
+    if executor not in EXECUTORS:
+        raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    cfg = cfg or ScanConfig()
+    for r in roots:  # a missing root leaves no OUT behind
+        if not Path(r).exists():
+            raise UsageError(f"no such file or folder: {r}")
+    # Models first: a missing or corrupt model fails before OUT is created or touched.
+    cfg, predictor, segmenter = resolve_models(cfg)
+    out = check_out(out)
+    with OutLock(out, wait, command="cornermine scan"):
+        mark_tool_folder(out, "out")
+        t0 = time.perf_counter()
+        found = discover_archive(roots, exclude=[out])
+        chash = config_hash(cfg)
+        summary = ScanSummary(out=out, videos_found=len(found.refs) + len(found.rejects),
+                              run_id=uuid.uuid4().hex[:12])
+        append_run(out, {"event": "start", "run_id": summary.run_id, "config_hash": chash,
+                         "roots": [str(Path(r).absolute()) for r in roots],
+                         "executor": executor, "videos_found": summary.videos_found})
+        status = "error"
+        try:
+            _scan_locked(summary, out, found, cfg, chash, (predictor, segmenter), prune,
+                         ScanOptions(executor=executor, address=address, workers=workers,
+                                     checkpoint_frames=checkpoint_frames,
+                                     retry_failed=retry_failed, min_age=min_age,
+                                     progress=_show_progress(progress), group_by=group_by))
+            status = "partial" if summary.failures else "ok"
+        except DiskFullError:
+            status = "disk_full"
+            raise
+        finally:
+            summary.seconds = time.perf_counter() - t0
+            _log_end(out, summary, status)
+    return summary
+
+
+@dataclass(frozen=True)
+class ScanOptions:
+    """How a scan runs (not what it computes: that is :class:`ScanConfig`)."""
+
+    executor: str = "local"
+    address: str | None = None
+    workers: int = 0
+    checkpoint_frames: int = FLUSH_FRAMES
+    retry_failed: bool = False
+    min_age: float = 0.0
+    progress: bool = False
+    group_by: str | None = None  # for the corpus build after the scan; None keeps the corpus'
+
+
+def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanConfig, chash: str,
+                 models, prune: bool, opts: ScanOptions) -> None:
+    from cornermine.scanning.executors import EXECUTORS
+
+    sweep_temporaries(out)
+    checked: dict[str, dict] = {}
+    tables = inventory(out, checked)  # foreign, malformed or legacy tables stop us here
+    for root, why in found.skipped_roots:
+        log.warning("root %s %s: nothing below it is pruned or considered gone", root, why,
+                    extra={"event": "root_skipped"})
+    planner = plan(out, found.refs, found.rejects, chash, tables,
+                   retry_failed=opts.retry_failed, min_age=opts.min_age)
+    fate = planner.table_fate(found.healthy_roots, found.unlisted)
+    refuse_other_configs(out, cfg, chash, tables, planner, fate, prune)
+    check_scan_grouping(out, opts.group_by, found)
+    for vid, ref in fate.relocate.items():
+        old = tables[vid]["path"]
+        table = video_table_path(out, vid)
+        rewrite_table(table, table, path=str(ref.path), rel_path=ref.rel_path)
+        log.info("video moved: %s -> %s (table updated, no model work)", old, ref.path,
+                 extra={"event": "video_moved", "video_id": vid})
+    summary.videos_skipped, summary.videos_pending = planner.skipped, planner.pending
+    summary.videos_duplicate, summary.videos_moved = len(planner.duplicates), len(fate.relocate)
+    by_id = {t.ref.video_id: t for t in planner.tasks}
+    log.info("scan plan: %d to scan, %d unchanged, %d known failures, %d pending, %d copies",
+             len(planner.tasks), planner.skipped, len(planner.errors), planner.pending,
+             len(planner.duplicates))
+
+    def on_result(o: Outcome) -> None:
+        _record(out, summary, planner, by_id[o.video_id], o, chash)
+
+    job = Job(str(out), cfg, chash, opts.checkpoint_frames)
+    try:
+        EXECUTORS[opts.executor](job, planner.tasks, on_result, models=models,
+                                 progress=opts.progress, address=opts.address,
+                                 workers=opts.workers)
+    finally:
+        _save_state(out, planner, fate, found, prune, summary)
+    summary.videos_failed = len(summary.failures)
+    # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
+    summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked,
+                                  group_by=opts.group_by)
+    summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
+
+
+def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> None:
+    """UsageError, before any video is scanned, when ``group_by`` cannot be applied to the
+    corpus this scan will build: a grouping with a mode that scales the whole corpus, or a
+    regex that misses a video just found (tables of earlier runs are checked at the build)."""
+    if group_by is None:
+        return
+    spec = check_group_by(group_by, current_meta(out).get("normalize") or DEFAULT_NORMALIZE)
+    if not spec.per_video:
+        for ref in found.refs:
+            spec.key(ref.rel_path, "")
+
+
+def refuse_other_configs(out: Path, cfg: ScanConfig, chash: str, tables: dict[str, dict],
+                         planner: Planner, fate: TableFate, prune: bool) -> None:
+    """StoreError, before any model runs, when OUT would end with tables of two
+    configurations: tables of another configuration that this run neither
+    rescans nor removes."""
+    going = {t.ref.video_id for t in planner.tasks} | set(fate.superseded)
+    if prune:
+        going |= set(fate.prunable)
+    odd = [vid for vid, m in tables.items() if m["config_hash"] != chash and vid not in going]
+    if not odd:
+        return
+    example = tables[odd[0]]
+    stored = read_meta(video_table_path(out, odd[0])).get("config") or {}
+    current = json.loads(json.dumps(cfg.to_dict(), default=str))  # as stored: lists, not tuples
+    diff = config_diff(stored, current)
+    raise StoreError(
+        f"{out} holds {len(odd)} video table(s) made with another configuration "
+        f"(differs in {', '.join(diff) or 'config'}) that this run would not rescan, e.g. "
+        f"{example['path']}; scan their folders in the same run, or use another --out")
+
+
+def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Outcome,
+            chash: str) -> None:
+    """Book one outcome: on failure an error row (and no stale table)."""
+    ref, vid = task.ref, task.ref.video_id
+    if o.disk_full:
+        raise DiskFullError(o.reason)
+    if o.ok:
+        planner.errors.pop(str(ref.path), None)
+        planner.succeeded.add(vid)
+        summary.videos_scanned += 1
+        summary.frames_scanned += o.frames
+        log.info("video finished: %s (%d frames in %.1f s, %.1f frames/s)", ref.path, o.frames,
+                 o.seconds, o.frames / o.seconds if o.seconds else 0.0,
+                 extra={"event": "video_finished", "video_id": vid, "frames": o.frames})
+        return
+    planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, chash)
+    # Whatever table the video had describes a config that is gone.
+    video_table_path(out, vid).unlink(missing_ok=True)
+    log.error("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
+              extra={"event": "video_failed", "video_id": vid, "stage": o.stage})
+
+
+def _save_state(out: Path, planner: Planner, fate: TableFate, found: Discovery, prune: bool,
+                summary: ScanSummary) -> None:
+    """Remove superseded (and with ``prune`` vanished) tables; write errors.parquet
+    and index.parquet."""
+    gone = list(fate.superseded) + (list(fate.prunable) if prune else [])
+    for vid in gone:
+        video_table_path(out, vid).unlink(missing_ok=True)
+        drop_parts(out, vid)
+    if fate.superseded:
+        log.info("replaced %d table(s) whose file now holds other content", len(fate.superseded))
+    if prune:
+        summary.videos_pruned = len(fate.prunable)
+        if fate.prunable:
+            log.info("pruned %d table(s) of videos whose file is gone", len(fate.prunable))
+    seen = planner.seen_paths
+    errors = {p: e for p, e in planner.old_errors.items() if p not in seen
+              and not (prune and below_roots(p, found.healthy_roots)
+                       and not below_roots(p, found.unlisted) and not os.path.lexists(p))}
+    errors.update(planner.errors)
+    summary.failures = sorted((e for p, e in errors.items() if p in seen), key=lambda e: e["path"])
+    done = (set(planner.first) - {t.ref.video_id for t in planner.tasks}) | planner.succeeded
+    index = {p: e for p, e in planner.old_index.items()
+             if p not in seen and e["video_id"] not in gone
+             and video_table_path(out, e["video_id"]).exists()}
+    for ref, fp in planner.identified.values():
+        if ref.video_id in done:
+            entry = index_entry(ref, fp, planner.chash, video_table_path(out, ref.video_id))
+            if entry:
+                index[str(ref.path)] = entry
+    if errors != planner.old_errors:
+        write_errors(out, list(errors.values()))
+    if index != planner.old_index:
+        write_index(out, index)
+
+
+def _log_end(out: Path, s: ScanSummary, status: str) -> None:
+    record = {"event": "end", "run_id": s.run_id, "status": status, "seconds": round(s.seconds, 3),
+              "videos_found": s.videos_found, "videos_scanned": s.videos_scanned,
+              "videos_skipped": s.videos_skipped, "videos_failed": s.videos_failed,
+              "videos_pending": s.videos_pending, "videos_pruned": s.videos_pruned,
+              "videos_duplicate": s.videos_duplicate, "videos_moved": s.videos_moved,
+              "frames_scanned": s.frames_scanned, "fps": round(s.fps, 3)}
+    # A run that stopped on an error says so in that error's one line; this is for the log.
+    level = logging.DEBUG if status == "error" else logging.INFO
+    log.log(level, "scan %s: %d scanned, %d unchanged, %d failed, %d frames in %.1f s", status,
+            s.videos_scanned, s.videos_skipped, s.videos_failed, s.frames_scanned, s.seconds,
+            extra={"event": "scan_finished", **record})
+    try:
+        append_run(out, record)
+    except DiskFullError:
+        if status != "disk_full":
+            raise

@@ -1,0 +1,110 @@
+"""How a chunk is segmented by a network (:class:`NetSegmenter`).
+
+Each frame is resized to the network size with ``cv2.INTER_LINEAR`` on uint8 RGB, scaled to
+[0, 1] and normalised with the model's mean/std. For each scale of ``--seg-scales`` the
+network input is ``seg_size * scale`` (rounded to multiples of 16). The logits are brought
+to the analysis size by an antialiased bilinear resize ("score averaging", not
+nearest-neighbour on labels); with several scales the per-scale softmax probabilities at
+the analysis size are summed. Then the argmax over the model's outputs is taken and the
+class map turns output indices into trainIds (ESPNetv2's index 19, background, becomes 255).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from cornermine.errors import ModelError
+from cornermine.relevance.maps import labels_and_relevant_probability
+from cornermine.segment.base import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    INPUT_ROUNDING,
+    preprocess,
+)
+
+
+class NetSegmenter:
+    """Any network that maps normalised RGB to per-class logits, run in micro-batches.
+
+    run: (n, 3, h, w) float32 on ``device`` -> (n, C, h', w') float32 logits.
+    class_ids: trainId (or 255) for each of the C outputs.
+    seg_size: (w, h) network input at scale 1; scales: multi-scale factors.
+    """
+
+    def __init__(self, run: Callable[[torch.Tensor], torch.Tensor], *, name: str, fingerprint: str,
+                 class_ids: Sequence[int], seg_size: tuple[int, int], scales: Sequence[float] = (1.0,),
+                 mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD,
+                 device: torch.device | str = "cpu", max_batch: int = 4) -> None:
+        self.run = run
+        self.name = name
+        self.fingerprint = fingerprint
+        self.seg_size = tuple(seg_size)
+        self.scales = tuple(scales)
+        self.mean, self.std = tuple(mean), tuple(std)
+        self.device = torch.device(device)
+        self.max_batch = max(1, int(max_batch))
+        self.lut = np.asarray(class_ids, dtype=np.uint8)  # output index -> trainId / 255
+        self.num_outputs = len(class_ids)
+
+    def input_sizes(self) -> list[tuple[int, int]]:
+        """Network input (w, h) per scale; scaled sizes are rounded to multiples of 16."""
+        w, h = self.seg_size
+        out = []
+        for s in self.scales:
+            if s == 1.0:
+                out.append((w, h))
+            else:
+                out.append((max(INPUT_ROUNDING, round(w * s / INPUT_ROUNDING) * INPUT_ROUNDING),
+                            max(INPUT_ROUNDING, round(h * s / INPUT_ROUNDING) * INPUT_ROUNDING)))
+        return out
+
+    @torch.inference_mode()
+    def scores(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]) -> torch.Tensor:
+        """(n, C, out_h, out_w) float32 scores: logits for one scale, summed softmax for several."""
+        total = None
+        for size in self.input_sizes():
+            x = preprocess(frames_rgb, size, self.mean, self.std, self.device)
+            y = self.run(x)
+            if y.ndim != 4 or y.shape[1] != self.num_outputs:
+                raise ModelError(f"{self.name} returned shape {tuple(y.shape)}, expected "
+                                 f"(N, {self.num_outputs}, H, W)")
+            if tuple(y.shape[-2:]) != tuple(out_hw):
+                y = F.interpolate(y, size=out_hw, mode="bilinear", align_corners=False,
+                                  antialias=y.shape[-2] > out_hw[0] or y.shape[-1] > out_hw[1])
+            if len(self.scales) > 1:
+                y = torch.softmax(y, dim=1)
+            total = y if total is None else total + y
+        return total
+
+    def segment(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]) -> np.ndarray:
+        """(N, H, W, 3) uint8 RGB -> (N, out_h, out_w) uint8 trainIds, 255 = void."""
+        return self.segment_soft(frames_rgb, out_hw, None)[0]
+
+    def segment_soft(self, frames_rgb: np.ndarray, out_hw: tuple[int, int],
+                     relevant_ids: Sequence[int] | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(trainIds as :meth:`segment`, (N, out_h, out_w) float32 probability that the pixel
+        is of one of ``relevant_ids``, from the same scores; None when relevant_ids is None).
+
+        The probability is the softmax over all outputs of the logits at the analysis size
+        (for several scales: the mean of their softmax maps), summed over the relevant outputs.
+        """
+        n = len(frames_rgb)
+        out = np.empty((n, *out_hw), dtype=np.uint8)
+        prob = None if relevant_ids is None else np.empty((n, *out_hw), dtype=np.float32)
+        rel = np.isin(self.lut, list(relevant_ids or ()))
+        for i in range(0, n, self.max_batch):
+            scores = self.scores(frames_rgb[i:i + self.max_batch], out_hw)
+            if scores.device.type != "cpu" and prob is None:  # the device's argmax is fast
+                idx, soft = scores.argmax(dim=1).cpu().numpy(), None
+            else:
+                idx, soft = labels_and_relevant_probability(
+                    scores.float().cpu().numpy(), None if prob is None else rel,
+                    logits=len(self.scales) == 1, n_summed=len(self.scales))
+            out[i:i + len(idx)] = self.lut[idx]
+            if prob is not None:
+                prob[i:i + len(idx)] = soft
+        return out, prob

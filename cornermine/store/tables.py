@@ -1,0 +1,255 @@
+"""The Parquet tables of OUT: per-video score tables (and their parts while a video is
+being scanned) and ``errors.parquet``.
+
+A video table is the commit marker of that video: it exists only once complete. Its
+footer carries the metadata (``META_KEY``): source facts, configuration and its hash.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from cornermine.errors import StoreError
+from cornermine.store.files import atomic_file
+from cornermine.store.layout import (
+    ERRORS_FILE,
+    PARTS_DIR,
+    parts_dir,
+    scores_dir,
+    video_table_path,
+)
+
+log = logging.getLogger(__name__)
+
+META_KEY = b"cornermine"
+
+FLOAT_SCORE_COLUMNS = (
+    "eps_prime", "mse", "mse_blur", "psnr", "rel_frac",
+    "sse_rel", "sse_rel_blur", "eps_prime_noblur", "eps_prime_exposure",
+    "eps_prime_soft", "eps_prime_consistent", "eps_prime_ignore", "eps_prime_auto_ignore",
+    "eps_prime_combined", "ignore_frac", "eps_prime_splat",
+)
+# Ablation columns added after cornermine 0.1. A table written without them stays
+# valid: readers (read_video_table) give them nulls until the video is rescanned.
+LATER_COLUMNS = ("eps_prime_exposure", "eps_prime_soft", "eps_prime_consistent",
+                 "eps_prime_ignore", "eps_prime_auto_ignore", "eps_prime_combined", "ignore_frac",
+                 "eps_prime_splat")
+
+VIDEO_SCHEMA = pa.schema(
+    [
+        ("video_id", pa.string()),
+        ("path", pa.string()),
+        ("frame", pa.int64()),
+        ("time_s", pa.float64()),
+        *[(c, pa.float64()) for c in FLOAT_SCORE_COLUMNS],
+        ("patch_eps_prime", pa.list_(pa.float32())),
+        # True: the segmenter ran on this frame; False: its class map was carried from the
+        # previous frame by optical flow (--seg-every); null: not scored, or no segmenter.
+        ("seg_keyframe", pa.bool_()),
+    ]
+)
+
+ERRORS_SCHEMA = pa.schema(
+    [
+        ("video_id", pa.string()),
+        ("path", pa.string()),
+        ("stage", pa.string()),
+        ("reason", pa.string()),
+        ("fingerprint", pa.string()),
+        ("config_hash", pa.string()),
+        ("time", pa.timestamp("s", tz="UTC")),
+    ]
+)
+
+
+def with_meta(schema: pa.Schema, meta: dict) -> pa.Schema:
+    return schema.with_metadata({META_KEY: json.dumps(meta, sort_keys=True, default=str).encode()})
+
+
+def read_meta(path: Path) -> dict:
+    """The cornermine metadata of a Parquet file (reads only the footer)."""
+    return _read_footer(path)[0]
+
+
+def _read_footer(path: Path) -> tuple[dict, pa.Schema]:
+    """(cornermine metadata, schema without metadata) from one read of the footer."""
+    try:
+        schema = pq.read_schema(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise StoreError(f"{path} is not a readable Parquet table: {exc}") from None
+    md = schema.metadata or {}
+    if META_KEY not in md:
+        raise StoreError(f"{path} has no cornermine metadata")
+    return json.loads(md[META_KEY]), schema.remove_metadata()
+
+
+def write_table_atomic(table: pa.Table, path: Path) -> None:
+    """Write ``table`` to ``path`` via a temporary file and a rename."""
+    write_batches_atomic(table.schema, iter(table.to_batches()), path)
+
+
+def write_batches_atomic(schema: pa.Schema, batches: Iterable[pa.RecordBatch | pa.Table],
+                         path: Path) -> int:
+    """Stream batches into ``path`` atomically; returns the number of rows."""
+    rows = 0
+    with atomic_file(path) as tmp, pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
+        for b in batches:
+            t = b if isinstance(b, pa.Table) else pa.Table.from_batches([b], schema=schema)
+            writer.write_table(t.cast(schema) if t.schema != schema else t)
+            rows += t.num_rows
+    return rows
+
+
+# --- parts: progress of one video, committed chunk group by chunk group -----
+
+def part_files(out: Path, video_id: str) -> list[Path]:
+    d = parts_dir(out, video_id)
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.glob("part-*.parquet"))
+
+
+def write_part(out: Path, video_id: str, index: int, table: pa.Table, meta: dict) -> Path:
+    """Commit one group of scored frames of a video being scanned."""
+    path = parts_dir(out, video_id) / f"part-{index:06d}.parquet"
+    write_table_atomic(table.replace_schema_metadata(with_meta(table.schema, meta).metadata), path)
+    return path
+
+
+def drop_parts(out: Path, video_id: str) -> None:
+    d = parts_dir(out, video_id)
+    shutil.rmtree(d, ignore_errors=True)
+    try:
+        d.parent.rmdir()  # only succeeds once no other video is in progress
+    except OSError:
+        pass
+
+
+def finalize_video(out: Path, video_id: str, meta: dict) -> Path:
+    """Concatenate a video's parts into ``scores/<video_id>.parquet`` (streaming)."""
+    parts = part_files(out, video_id)
+    schema = with_meta(VIDEO_SCHEMA, meta)
+
+    def batches() -> Iterator[pa.Table]:
+        for p in parts:
+            yield read_video_table(p)
+
+    path = video_table_path(out, video_id)
+    write_batches_atomic(schema, batches(), path)
+    drop_parts(out, video_id)
+    return path
+
+
+_REQUIRED_META = ("video_id", "path", "rel_path", "kind", "fingerprint", "config_hash", "source",
+                  "patch_grid", "config")
+
+
+def known_schema(schema: pa.Schema) -> bool:
+    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS."""
+    lacking = [n for n in LATER_COLUMNS if n not in schema.names]
+    expected = VIDEO_SCHEMA
+    for name in lacking:
+        expected = expected.remove(expected.get_field_index(name))
+    return schema.remove_metadata().equals(expected)
+
+
+def conform(table: pa.Table) -> pa.Table:
+    """A video table (or part of one) with VIDEO_SCHEMA's columns, in its order:
+    LATER_COLUMNS that an older version did not write become nulls."""
+    cols = [table.column(f.name) if f.name in table.column_names
+            else pa.nulls(table.num_rows, f.type) for f in VIDEO_SCHEMA]
+    return pa.Table.from_arrays(cols, schema=VIDEO_SCHEMA)
+
+
+def read_video_table(path: Path) -> pa.Table:
+    """A whole video table (or part) conformed to VIDEO_SCHEMA (see :func:`conform`)."""
+    return conform(pq.read_table(path))
+
+
+def check_video_table(path: Path) -> dict:
+    """The footer metadata of ``scores/<id>.parquet``, checked.
+
+    StoreError naming the file and what to do when it is not a cornermine
+    video table, has other columns, or lacks metadata. Such a file is never
+    deleted: it may be somebody's data.
+    """
+    def foreign(why: str) -> StoreError:
+        return StoreError(f"{path} is not a cornermine video table ({why}); move it out of "
+                          f"{path.parent} (cornermine never deletes files it did not write)")
+
+    try:
+        meta, schema = _read_footer(path)
+    except StoreError as exc:
+        raise foreign(str(exc).removeprefix(f"{path} ")) from None
+    if not known_schema(schema):
+        raise foreign("its columns differ from cornermine's")
+    missing = [k for k in _REQUIRED_META if k not in meta]
+    if missing:
+        raise foreign(f"its metadata lacks {', '.join(missing)}")
+    return meta
+
+
+def rewrite_table(src: Path, dest: Path, **meta_updates) -> Path:
+    """Write video table ``src`` to ``dest`` (atomically, one row group at a
+    time) with footer fields replaced by ``meta_updates``; the ``video_id`` and
+    ``path`` columns follow the footer. Used when a video moves or is renamed;
+    no model work. ``src`` may equal ``dest``."""
+    meta = {**read_meta(src), **meta_updates}
+    source = pq.ParquetFile(src)
+    constant = {c: meta[c] for c in ("video_id", "path")}
+
+    def batches() -> Iterator[pa.Table]:
+        for i in range(source.num_row_groups):
+            t = conform(source.read_row_group(i))
+            for name, value in constant.items():
+                t = t.set_column(VIDEO_SCHEMA.get_field_index(name), name,
+                                 pa.array([value] * t.num_rows, pa.string()))
+            yield t
+
+    write_batches_atomic(with_meta(VIDEO_SCHEMA, meta), batches(), dest)
+    return dest
+
+
+def video_tables(out: Path) -> list[Path]:
+    """Completed per-video tables, sorted by name."""
+    d = scores_dir(out)
+    if not d.is_dir():
+        return []
+    return sorted(p for p in d.glob("*.parquet") if not p.name.startswith("."))
+
+
+# --- errors -----------------------------------------------------------------
+
+def read_errors(out: Path) -> pa.Table:
+    """The errors table; an unreadable one is reported and treated as empty."""
+    path = Path(out) / ERRORS_FILE
+    if not path.exists():
+        return ERRORS_SCHEMA.empty_table()
+    try:
+        return pq.read_table(path, schema=ERRORS_SCHEMA)
+    except (OSError, pa.ArrowInvalid) as exc:
+        log.warning("ignoring unreadable %s (%s); failed videos will be retried", path, exc)
+        return ERRORS_SCHEMA.empty_table()
+
+
+def write_errors(out: Path, rows: list[dict]) -> None:
+    """Replace ``errors.parquet`` with ``rows`` (dicts with ERRORS_SCHEMA keys)."""
+    now = int(time.time())
+    for r in rows:
+        r.setdefault("time", now)
+    table = pa.Table.from_pylist(rows, schema=ERRORS_SCHEMA)
+    write_table_atomic(table, Path(out) / ERRORS_FILE)
+
+
+def videos_in_progress(out: Path) -> set[str]:
+    """video_ids with a parts folder (one listdir, however large the archive)."""
+    pdir = scores_dir(out) / PARTS_DIR
+    return {d.name for d in pdir.iterdir() if d.is_dir()} if pdir.is_dir() else set()
