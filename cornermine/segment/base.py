@@ -113,15 +113,19 @@ def preprocess(frames_rgb: np.ndarray, size_wh: tuple[int, int], mean: Sequence[
                std: Sequence[float], device: torch.device | str = "cpu") -> torch.Tensor:
     """(N, H, W, 3) uint8 RGB -> (N, 3, h, w) float32 network input at ``size_wh`` = (w, h).
 
-    cv2.INTER_LINEAR resize, then /255, minus mean, over std, all in float32.
+    cv2.INTER_LINEAR resize, then /255, minus mean, over std, all in float32 (the same
+    operations in the same order as torch's, so the same values). Done in numpy on the CPU:
+    torch's elementwise ops on a small tensor cost more in thread hand-offs than in
+    arithmetic while the segmenter's own threads run (about 40 ms a 512x256 frame, vs 3).
     """
     w, h = size_wh
     resized = [f if f.shape[:2] == (h, w) else cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR)
                for f in frames_rgb]
-    x = torch.from_numpy(np.stack(resized)).to(device).permute(0, 3, 1, 2).float().div_(255.0)
-    m = torch.tensor(mean, dtype=torch.float32, device=x.device).view(1, 3, 1, 1)
-    s = torch.tensor(std, dtype=torch.float32, device=x.device).view(1, 3, 1, 1)
-    return x.sub_(m).div_(s).contiguous()
+    x = np.stack(resized).transpose(0, 3, 1, 2).astype(np.float32, order="C")  # (N, 3, h, w)
+    x /= np.float32(255.0)
+    x -= np.asarray(mean, dtype=np.float32).reshape(1, 3, 1, 1)
+    x /= np.asarray(std, dtype=np.float32).reshape(1, 3, 1, 1)
+    return torch.from_numpy(x).to(device)
 
 
 def load_class_map(path: str | Path, num_outputs: int | None = None) -> tuple[int, ...]:
