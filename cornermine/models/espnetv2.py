@@ -285,8 +285,10 @@ class ESPNetv2Seg(nn.Module):
         self.bu_br_l4 = nn.Sequential(nn.BatchNorm2d(d3), nn.PReLU(d3))
         self.bu_dec_l4 = PyramidBlock(d3, d4, last=True)
 
-    def forward_stages(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """All intermediate outputs, keyed as in the reference vectors (``enc_l1`` ... ``logits``)."""
+    def forward_stages(self, x: torch.Tensor, full_resolution: bool = True) -> dict[str, torch.Tensor]:
+        """All intermediate outputs, keyed as in the reference vectors (``enc_l1`` ... ``logits``);
+        without ``full_resolution`` the last decoder output ``dec_l4`` (half the input's sides)
+        is the end, and there is no ``logits``."""
         h, w = x.shape[-2:]
         if h % SIZE_MULTIPLE or w % SIZE_MULTIPLE:
             raise ValueError(f"ESPNetv2 input sides must be multiples of 16, got {w}x{h}")
@@ -312,11 +314,31 @@ class ESPNetv2Seg(nn.Module):
             s[f"merge_l{k}"] = m = merge(skip)
             d = dec(br(m + _up(d, (2 * d.shape[-2], 2 * d.shape[-1]))))
             s[f"dec_l{k}"] = d
-        s["logits"] = _up(d, (h, w))
+        if full_resolution:
+            s["logits"] = _up(d, (h, w))
         return s
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.forward_stages(x)["logits"]
+
+
+class NativeResolution(nn.Module):
+    """ESPNetv2's logits at its own output resolution, half the input's sides, before the
+    final upsampling, so that the caller resizes once, to the size it needs (the analysis
+    size), instead of up to the input size and then down again. The caller upsamples as the
+    network does (bilinear, align_corners=True: :data:`UPSAMPLE_ALIGN_CORNERS`)."""
+
+    output_stride = 2
+
+    def __init__(self, net: ESPNetv2Seg) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net.forward_stages(x, full_resolution=False)["dec_l4"]
+
+
+UPSAMPLE_ALIGN_CORNERS = True  # every resize inside ESPNetv2 (see _up)
 
 
 def espnetv2_s2_city() -> ESPNetv2Seg:

@@ -64,6 +64,10 @@ class ModelCard:
     std: tuple[float, float, float]
     classes: tuple[str, ...]
     class_map: tuple[int, ...]
+    # Wraps the loaded network so that it returns its logits at its own output resolution
+    # (before a final upsampling to the input size), and how to upsample them as it would.
+    native_output: Callable[[nn.Module], nn.Module] | None = None
+    native_align_corners: bool = False
 
 
 MODELS: dict[str, ModelCard] = {
@@ -71,6 +75,8 @@ MODELS: dict[str, ModelCard] = {
         name="espnetv2_s2.city",
         architecture="espnetv2",
         build=espnetv2.espnetv2_s2_city,
+        native_output=espnetv2.NativeResolution,
+        native_align_corners=espnetv2.UPSAMPLE_ALIGN_CORNERS,
         url="https://raw.githubusercontent.com/sacmehta/EdgeNets/master/model/segmentation/"
         "model_zoo/espnetv2/espnetv2_s_2.0_city_1024x512.pth",
         sha256="a72d59699801c7ce8e8b89a53af9097eaaa60dc12180ecde86fd700ba1222fe8",

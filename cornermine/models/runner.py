@@ -39,14 +39,17 @@ class ReadyRunner:
     sha256: str
     runtime: str
     precision: str
+    native: bool = False  # logits at the network's own output resolution (see ModelCard)
+    align_corners: bool = False  # how to upsample them as the network would
 
 
 def pretrained_runner(card: ModelCard, *, runtime: str, precision: str | None,
                       device: torch.device, locations: ModelLocations,
-                      input_sizes: Sequence[tuple[int, int]], explicit_weights: str | None = None
-                      ) -> ReadyRunner:
+                      input_sizes: Sequence[tuple[int, int]], analysis_wh: tuple[int, int],
+                      explicit_weights: str | None = None) -> ReadyRunner:
     """The runner of ``card`` for ``runtime`` (``auto`` resolves by device) and ``precision``
-    (None: the runtime's default), compiled for every (w, h) of ``input_sizes``."""
+    (None: the runtime's default), compiled for every (w, h) of ``input_sizes``; its logits
+    are brought to ``analysis_wh`` = (w, h) by the caller."""
     weights = resolve_weights(card, explicit=explicit_weights, models_dir=locations.models_dir,
                               cache_dir=locations.cache_dir, allow_download=locations.allow_download,
                               packaged_dir=locations.packaged_dir)
@@ -54,12 +57,28 @@ def pretrained_runner(card: ModelCard, *, runtime: str, precision: str | None,
     if explicit_weights and sha != card.sha256:
         log.warning("--seg-weights %s is not the published %s (sha256 %s)", weights, card.name, sha[:12])
     model = loading.fuse_conv_bn(loading.load_strict(card.build(), weights))
+    # The network's own output resolution wherever it is smaller than the analysis size:
+    # then one resize, the network's own kind, replaces up-to-the-input-size-and-down
+    # (labels identical to that path: 100 % at 512x256, 99.74 % at 768x384, on 34 frames
+    # of the shipped clips). Where it equals the analysis size (1024x512), the
+    # up-and-antialiased-down path smooths the logits, and taking them
+    # unresized kept only 99.34 % of the labels, under the 99.5 % asked of a change of
+    # maps, so that path stays there.
+    def upsampled(w: int, h: int) -> bool:  # the native output is smaller on both sides
+        stride = card.native_output.output_stride
+        return w // stride < analysis_wh[0] and h // stride < analysis_wh[1]
+
+    native = card.native_output is not None and all(upsampled(w, h) for w, h in input_sizes)
+    if native:
+        model = card.native_output(model)
+    extra = dict(native=native, align_corners=card.native_align_corners if native else False)
     runtime, precision = runtimes.resolve(runtime, precision, device)
     if runtime == "torch":
         run = loading.module_runner(model, device, precision == "fp16", channels_last=True,
                                     dtype=torch.bfloat16 if precision == "bf16" else None)
-        return ReadyRunner(run, Path(weights), sha, runtime, precision)
-    run = runtimes.ExportedRunner(model, f"{card.name}-{sha[:16]}", runtime, precision,
+        return ReadyRunner(run, Path(weights), sha, runtime, precision, **extra)
+    key = f"{card.name}-{sha[:16]}" + ("-native" if native else "")
+    run = runtimes.ExportedRunner(model, key, runtime, precision,
                                   locations.cache_dir, device, torch.get_num_threads())
     for size in input_sizes:  # export/compile now: a broken runtime fails before any video
         run.runner(size)
@@ -67,4 +86,4 @@ def pretrained_runner(card: ModelCard, *, runtime: str, precision: str | None,
         log.warning("--precision %s: this CPU has no native %s, so %s runs %s", precision,
                     precision, runtime, run.effective_precision)
         precision = run.effective_precision
-    return ReadyRunner(run, Path(weights), sha, runtime, precision)
+    return ReadyRunner(run, Path(weights), sha, runtime, precision, **extra)

@@ -98,10 +98,11 @@ def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
                        std=card.std, device=device, max_batch=batch)
     ready = pretrained_runner(card, runtime=cfg.runtime, precision=cfg.precision, device=device,
                               locations=locations, input_sizes=seg.input_sizes(),
+                              analysis_wh=cfg.size,
                               explicit_weights=cfg.seg_weights)
-    seg.run = ready.run
+    seg.run, seg.align_corners = ready.run, ready.align_corners
     seg.fingerprint = _fingerprint(f"{card.name}@{ready.sha256[:16]}", cfg, ready.runtime,
-                                   ready.precision)
+                                   ready.precision, native=ready.native)
     log.info("segmenter %s from %s on %s (%s, %s)", card.name, ready.weights, device,
              ready.runtime, ready.precision)
     return seg
@@ -150,12 +151,18 @@ def _check_sizes(seg_size: tuple[int, int], name: str) -> None:
         raise UsageError(f"--seg-size {w}x{h}: {name} needs sides that are multiples of {INPUT_ROUNDING}")
 
 
-def _fingerprint(model: str, cfg: ScanConfig, runtime: str, precision: str) -> str:
+def _fingerprint(model: str, cfg: ScanConfig, runtime: str, precision: str,
+                 native: bool = False) -> str:
     """Everything that changes the class maps: weights, input size, scales, class map,
     runtime and precision (eager torch keeps its earlier bare ``fp32``/``fp16`` tag, so
-    tables scanned before runtimes existed still match), and keyframes (``--seg-every``)."""
+    tables scanned before runtimes existed still match), keyframes (``--seg-every``), and
+    whether the logits were resized once from the network's own output resolution
+    (``native``: tagged only where that differs from the network's upsampling to an input
+    size that is the analysis size, so such tables keep matching)."""
     w, h = cfg.seg_size
     parts = [model, f"{w}x{h}", "s" + ",".join(f"{s:g}" for s in cfg.seg_scales)]
+    if native and (tuple(cfg.seg_size) != tuple(cfg.size) or len(cfg.seg_scales) > 1):
+        parts.append("native")
     if cfg.class_map:
         from cornermine.models.registry import sha256_file
 

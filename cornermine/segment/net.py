@@ -38,8 +38,10 @@ class NetSegmenter:
     def __init__(self, run: Callable[[torch.Tensor], torch.Tensor], *, name: str, fingerprint: str,
                  class_ids: Sequence[int], seg_size: tuple[int, int], scales: Sequence[float] = (1.0,),
                  mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD,
-                 device: torch.device | str = "cpu", max_batch: int = 4) -> None:
+                 device: torch.device | str = "cpu", max_batch: int = 4,
+                 align_corners: bool = False) -> None:
         self.run = run
+        self.align_corners = align_corners  # when upsampling logits (as the network would)
         self.name = name
         self.fingerprint = fingerprint
         self.seg_size = tuple(seg_size)
@@ -73,8 +75,9 @@ class NetSegmenter:
                 raise ModelError(f"{self.name} returned shape {tuple(y.shape)}, expected "
                                  f"(N, {self.num_outputs}, H, W)")
             if tuple(y.shape[-2:]) != tuple(out_hw):
-                y = F.interpolate(y, size=out_hw, mode="bilinear", align_corners=False,
-                                  antialias=y.shape[-2] > out_hw[0] or y.shape[-1] > out_hw[1])
+                shrink = y.shape[-2] > out_hw[0] or y.shape[-1] > out_hw[1]
+                y = F.interpolate(y, size=out_hw, mode="bilinear", antialias=shrink,
+                                  align_corners=self.align_corners and not shrink)
             if len(self.scales) > 1:
                 y = torch.softmax(y, dim=1)
             total = y if total is None else total + y
