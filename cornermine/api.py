@@ -111,7 +111,7 @@ def wait_seconds(wait: bool, timeout: float) -> float:
 
 def model_locations(environ: dict | None = None) -> registry.ModelLocations:
     """Where weights are looked for and cached, from ``environ`` (default: this process's
-    environment: ``CORNERMINE_MODELS``, ``CORNERMINE_CACHE``, ``CORNERMINE_OFFLINE``)."""
+    environment: ``CORNERMINE_MODELS``, ``XDG_CACHE_HOME``, ``CORNERMINE_OFFLINE``)."""
     return registry.default_locations(os.environ if environ is None else environ)
 
 

@@ -57,18 +57,20 @@ def pretrained_runner(card: ModelCard, *, runtime: str, precision: str | None,
     if explicit_weights and sha != card.sha256:
         log.warning("--seg-weights %s is not the published %s (sha256 %s)", weights, card.name, sha[:12])
     model = loading.fuse_conv_bn(loading.load_strict(card.build(), weights))
-    # The network's own output resolution wherever it is smaller than the analysis size:
-    # then one resize, the network's own kind, replaces up-to-the-input-size-and-down
-    # (labels identical to that path: 100 % at 512x256, 99.74 % at 768x384, on 34 frames
-    # of the shipped clips). Where it equals the analysis size (1024x512), the
-    # up-and-antialiased-down path smooths the logits, and taking them
-    # unresized kept only 99.34 % of the labels, under the 99.5 % asked of a change of
-    # maps, so that path stays there.
-    def upsampled(w: int, h: int) -> bool:  # the native output is smaller on both sides
+    # One resize of the logits, never up and then down. Where the network's full output is
+    # the analysis size (512x256 for the 512x256 default) it resizes them itself, in its own
+    # graph. Where it is larger but its own output resolution (half the sides) is smaller
+    # (768x384), that output is upsampled once, as the network would, outside: labels 99.74 %
+    # identical to up-then-down on 34 frames of the shipped clips. Where that half-size
+    # output equals the analysis size (1024x512), up-and-antialiased-down smooths the logits
+    # and taking them unresized kept only 99.34 % of the labels, under the 99.5 % asked of a
+    # change of maps, so that path stays there.
+    def native_fits(w: int, h: int) -> bool:
         stride = card.native_output.output_stride
-        return w // stride < analysis_wh[0] and h // stride < analysis_wh[1]
+        larger = w > analysis_wh[0] or h > analysis_wh[1]  # the full output would shrink
+        return larger and w // stride < analysis_wh[0] and h // stride < analysis_wh[1]
 
-    native = card.native_output is not None and all(upsampled(w, h) for w, h in input_sizes)
+    native = card.native_output is not None and all(native_fits(w, h) for w, h in input_sizes)
     if native:
         model = card.native_output(model)
     extra = dict(native=native, align_corners=card.native_align_corners if native else False)

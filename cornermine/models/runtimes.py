@@ -221,8 +221,12 @@ class ExportedRunner:
             except Exception as first:  # noqa: BLE001 - a missing or damaged cache: rebuild it
                 if path.exists():
                     log.warning("cached %s is unreadable (%s); exporting again", path, first)
-                log.info("exporting %s for %s at %dx%d to %s", self.model_key, self.runtime,
-                         *size_wh, path)
+                # Shown on a terminal too (warning level): the first scan on a machine waits
+                # here once, about 15 CPU-seconds at 512x256 and 25 at 1024x512 on a 2-core
+                # EPYC; every later run opens the cached file in about a second.
+                log.warning("first use of %s at %dx%d: exporting and compiling the segmenter "
+                            "once (cached in %s)", self.runtime, *size_wh, path.parent,
+                            extra={"event": "runtime_export"})
                 try:
                     _EXPORTERS[self.runtime](self.model, size_wh, path)
                     self._runners[size_wh] = self._open(path)
