@@ -1,23 +1,26 @@
-"""End-to-end scan throughput: eager torch (before runtimes) vs ``--runtime auto``, keyframes
-``--seg-every K`` for K = 1, 2, 3, the fast preset, and each scan against its models alone.
+"""End-to-end scan throughput in one run: eager torch (before runtimes), the previous default
+(segmentation at 1024x512 under ``--runtime auto``), the current default, keyframes, and the
+fast preset; each scan against its models alone, with its peak memory.
 
-Usage: CORNERMINE_MODELS=../shared/models python bench/scan_throughput.py [VIDEO]
-       [--frames 48] [--seg-size 1024x512] [--segmenter espnetv2]
+Usage: python bench/scan_throughput.py [VIDEO] [--frames 48] [--rows torch,before,default,fast]
+       [--auc before=0.93,default=0.92,fast=0.85]
 
-The first ``--frames`` frames of VIDEO (default: solidWhiteRight of the shared clips) are
+The first ``--frames`` frames of VIDEO (default: solidWhiteRight of the shipped clips) are
 copied to a temporary clip, so that one run stays short on a loaded machine. Every row is
-measured in this one process, on the same frames, one after the other:
+measured on the same frames, one after the other:
 
 * ``scan fps``: ``cornermine.api.scan`` frames/s (model loading included, but any runtime
-  export is cached by a warm-up scan of a 12-frame clip first);
+  export is cached by a warm-up scan of a 12-frame clip first), each scan in a fresh child
+  process so that ``peak MiB`` is that scan's own peak resident memory;
 * ``models fps``: building the segmenter and predictor, then the same segmentation
   (keyframes, flow carry and relevant-class probabilities included) and prediction on the
   same decoded frames, with no decoding, scoring or storing; ``build s`` is the building
-  alone (a scan pays it once per run, so its weight falls with the clip's length);
-* ``vs torch``: scan fps over the eager-torch K = 1 scan (today's default before runtimes);
-* ``scan/models``: 1.0 means decode, scoring and I/O cost nothing (they overlap the models);
-  ``cpu ratio`` is the same in frames per CPU-second of the process (what bounds an archive
-  scan that keeps every core busy, and what a shared machine disturbs least).
+  alone (a scan pays it once per run);
+* ``vs torch``, ``vs before``: scan fps over the eager-torch row and over the previous
+  default; ``cpu`` columns are the same in frames per CPU-second of the scan's process (all
+  threads), which a shared machine disturbs less than wall time;
+* ``AUC``: the mean AUC of the default score on the harder benchmark for that row's
+  settings, as given by ``--auc`` (bench/synthetic_corner_cases.py measures it).
 
 Scan and models-alone alternate ``--repeats`` times per row and the best of each is kept.
 """
@@ -25,6 +28,7 @@ Scan and models-alone alternate ``--repeats`` times per row and the best of each
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import sys
 import tempfile
 import time
@@ -45,7 +49,8 @@ from cornermine.settings import PRESETS  # noqa: E402
 from cornermine.video.decode import iter_chunks, to_analysis_grey  # noqa: E402
 from cornermine.video.discover import discover
 
-DEFAULT_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos" / "solidWhiteRight.mp4"
+DEFAULT_VIDEO = Path(__file__).resolve().parents[1] / "examples" / "data" / "solidWhiteRight.mp4"
+PREVIOUS_SEG_SIZE = (1024, 512)  # the default segmentation size before 512x256
 
 
 def cut(video: Path, frames: int, dest: Path) -> Path:
@@ -66,13 +71,24 @@ def cut(video: Path, frames: int, dest: Path) -> Path:
     return dest
 
 
-def scan_fps(video: Path, cfg: ScanConfig) -> tuple[float, float]:
-    """(frames/s of wall time, frames per CPU-second of this process) of one scan."""
+def _scan_child(video: Path, cfg: ScanConfig, conn) -> None:
     with tempfile.TemporaryDirectory() as out:
         t0, c0 = time.perf_counter(), time.process_time()
         s = scan([video], out, cfg, progress=False)
-        return (s.frames_scanned / (time.perf_counter() - t0),
-                s.frames_scanned / (time.process_time() - c0))
+        conn.send((s.frames_scanned / (time.perf_counter() - t0),
+                   s.frames_scanned / (time.process_time() - c0), peak_rss_mib()))
+
+
+def scan_fps(video: Path, cfg: ScanConfig) -> tuple[float, float, float]:
+    """(frames/s of wall time, frames per CPU-second, peak resident MiB) of one scan, run in
+    a fresh child process (imports and model building included, as a cron scan pays them)."""
+    ctx = multiprocessing.get_context("spawn")
+    here, there = ctx.Pipe()
+    child = ctx.Process(target=_scan_child, args=(video, cfg, there))
+    child.start()
+    result = here.recv()
+    child.join()
+    return result
 
 
 def models_fps(video: Path, cfg: ScanConfig) -> tuple[float, float, float]:
@@ -94,8 +110,8 @@ def models_fps(video: Path, cfg: ScanConfig) -> tuple[float, float, float]:
     built = time.perf_counter() - t0
     for rgb, grey, win, pos in work:
         if len(pos):
-            pred.predict(win)
-            flows = keys.chunk_flows(grey, pos, getattr(pred, "flows", None))
+            _, predictor_flows, _ = pred.forecast(win)
+            flows = keys.chunk_flows(grey, pos, predictor_flows)
             keys.relevance(seg, rgb, pos, (h, w), flows, cfg.relevant_ids)
     return n / (time.perf_counter() - t0), n / (time.process_time() - c0), built
 
@@ -105,49 +121,56 @@ def main() -> None:
     ap.add_argument("video", nargs="?", type=Path, default=DEFAULT_VIDEO)
     ap.add_argument("--frames", type=int, default=48)
     ap.add_argument("--segmenter", default="espnetv2")
-    ap.add_argument("--seg-size", default="1024x512")
     ap.add_argument("--repeats", type=int, default=2,
                     help="alternate scan and models-alone this many times per row; keep the best")
-    ap.add_argument("--rows", default="torch,auto,k2,k3,fast",
-                    help="comma-separated subset of torch,auto,k2,k3,fast (torch is the baseline)")
+    ap.add_argument("--rows", default="torch,before,default,fast",
+                    help="comma-separated subset of torch,before,default,k2,fast")
+    ap.add_argument("--auc", default="", help="ROW=AUC,... from the harder benchmark, printed per row")
     args = ap.parse_args()
+    auc = dict(kv.split("=") for kv in args.auc.split(",") if kv)
     print(machine_line())
     with tempfile.TemporaryDirectory() as tmp:
         clip = cut(args.video, args.frames, Path(tmp) / "clip.mp4")
         warm = cut(args.video, 12, Path(tmp) / "warm.mp4")
-        base = ScanConfig(segmenter=args.segmenter, seg_size=parse_size(args.seg_size))
+        default = ScanConfig(segmenter=args.segmenter)
+        before = default.replace(seg_size=PREVIOUS_SEG_SIZE)
         fast = PRESETS["fast"]
-        rows = {"torch": ("eager torch, K=1 (before)", base.replace(runtime="torch")),
-                "auto": ("auto, K=1 (default)", base),
-                "k2": ("auto, K=2", base.replace(seg_every=2)),
-                "k3": ("auto, K=3", base.replace(seg_every=3)),
-                "fast": ("--preset fast", base.replace(
-                    seg_every=int(fast["seg_every"]), runtime="auto",
+        rows = {"torch": ("eager torch, 1024x512", before.replace(runtime="torch")),
+                "before": ("previous default, 1024x512", before),
+                "default": (f"default, {default.seg_size[0]}x{default.seg_size[1]}", default),
+                "k2": ("default, K=2", default.replace(seg_every=2)),
+                "fast": ("--preset fast", default.replace(
+                    seg_every=int(fast["seg_every"]), runtime=fast["runtime"],
                     seg_size=parse_size(fast["seg_size"])))}
         wanted = args.rows.split(",")
         if any(r not in rows for r in wanted):
             ap.error(f"--rows: choose among {','.join(rows)}")
-        rows = [rows[r] for r in wanted]
         print(f"clip: first {args.frames} frames of {args.video.name}; analysis "
-              f"{base.size[0]}x{base.size[1]}, seg {args.seg_size} (fast: {fast['seg_size']}), "
-              f"segmenter {args.segmenter}, predictor {base.predictor}")
-        print(f"best of {args.repeats}, scan and models-alone alternating; 'cpu' ratios count "
-              "frames per CPU-second of this process (all threads), which a loaded machine "
-              "disturbs less than wall time")
-        print(f"{'scan':<28} {'fingerprint':<28} {'scan fps':>8} {'models fps':>10} "
-              f"{'vs torch':>8} {'scan/models':>11} {'cpu ratio':>9} {'build s':>7}")
-        before = None
-        for label, cfg in rows:
+              f"{default.size[0]}x{default.size[1]}, segmenter {args.segmenter}, predictor "
+              f"{default.predictor}")
+        print(f"best of {args.repeats}, scan and models-alone alternating; 'cpu' columns count "
+              "frames per CPU-second of the scan's process (all threads)")
+        print(f"{'row':<28} {'fingerprint':<34} {'scan fps':>8} {'cpu fps':>7} {'models fps':>10} "
+              f"{'vs torch':>8} {'vs before':>9} {'cpu vs before':>13} {'peak MiB':>8} "
+              f"{'build s':>7} {'AUC':>6}")
+        ref: dict[str, tuple[float, float]] = {}
+        for key in wanted:
+            label, cfg = rows[key]
             scan_fps(warm, cfg)  # warm-up: exports and caches a runtime, warms the caches
             runs = [(scan_fps(clip, cfg), models_fps(clip, cfg)) for _ in range(args.repeats)]
             fps, cpu_fps = (max(r[0][k] for r in runs) for k in (0, 1))
-            alone, cpu_alone = (max(r[1][k] for r in runs) for k in (0, 1))
+            peak = min(r[0][2] for r in runs)
+            alone = max(r[1][0] for r in runs)
             built = min(r[1][2] for r in runs)
-            before = before or fps
+            ref.setdefault("torch", (fps, cpu_fps))
+            if key == "before":
+                ref["before"] = (fps, cpu_fps)
+            b = ref.get("before", (float("nan"), float("nan")))
             fp = build_segmenter(cfg).fingerprint.split(":", 1)[-1]
-            print(f"{label:<28} {fp:<28} {fps:8.2f} {alone:10.2f} {fps / before:8.2f} "
-                  f"{fps / alone:11.2f} {cpu_fps / cpu_alone:9.2f} {built:7.2f}", flush=True)
-        print(f"peak RSS: {peak_rss_mib():.0f} MiB; " + machine_line().split("; ")[-1])
+            print(f"{label:<28} {fp:<34} {fps:8.2f} {cpu_fps:7.2f} {alone:10.2f} "
+                  f"{fps / ref['torch'][0]:8.2f} {fps / b[0]:9.2f} {cpu_fps / b[1]:13.2f} "
+                  f"{peak:8.0f} {built:7.2f} {auc.get(key, '-'):>6}", flush=True)
+        print(machine_line().split("; ")[-1])
 
 
 if __name__ == "__main__":

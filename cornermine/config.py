@@ -91,7 +91,9 @@ class ScanConfig:
     blur: int = 10
     patch: int = 32
     smooth: float = 0.0
-    seg_size: tuple[int, int] = (1024, 512)
+    # Half the network's training size: 4x cheaper than 1024x512 at a mean AUC within 0.01
+    # (docs/benchmarks.md, Speed); --seg-size 1024x512 gives the full-size maps.
+    seg_size: tuple[int, int] = (512, 256)
     seg_scales: tuple[float, ...] = (1.0,)
     seg_weights: str | None = None
     class_map: str | None = None

@@ -167,7 +167,8 @@ EXECUTOR_NAMES = ("local", "ray")
 
 
 # ``--preset NAME``: flag values it stands for; flags the user gives still win.
-# fast: keyframes every 3rd frame, half-size segmentation, the auto runtime (docs/benchmarks.md, Speed,
+# fast: keyframes every 3rd frame, at the default half-size segmentation and the auto runtime
+# (named here so the preset stays what it is if a default moves; docs/benchmarks.md, Speed,
 # gives its measured speed-up and detection cost).
 PRESETS: dict[str, dict[str, str]] = {
     "fast": {"seg_every": "3", "seg_size": "512x256", "runtime": "auto"},
