@@ -227,6 +227,7 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     splat: (N, H, W) the occlusion-aware flow prediction for ``eps_prime_splat``, or None
     (the column is then NaN).
     """
+    splat_is_prediction = splat is predicted  # --predictor flow-splat: one blur, one fit
     pred = np.asarray(predicted, dtype=np.float32)
     act = np.asarray(actual, dtype=np.float32)
     if pred.shape != act.shape or relevant.shape != act.shape or (splat is not None and splat.shape != act.shape):
@@ -271,6 +272,7 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
         eps_prime_combined=weighted_eps(sq_exposure, maps.consistent_soft * keep_combined, weights),
         ignore_frac=ignored.mean(axis=(1, 2), dtype=np.float64),
         eps_prime_splat=(np.full(n, np.nan) if splat is None else
+                         weighted_eps(sq_exposure, relevant, weights) if splat_is_prediction else
                          exposure_eps(blur(splat, blur_kernel), act_blur, relevant, weights)),
     )
 

@@ -99,3 +99,19 @@ def test_eps_prime_splat_is_the_exposure_score_of_the_splat_prediction_or_nan():
     assert np.isnan(score_frames(x_hat, x, rel, 10, 16).eps_prime_splat).all()
     with pytest.raises(ValueError):
         score_frames(x_hat, x, rel, 10, 16, splat=x[:1])
+
+
+def test_a_splat_that_is_the_prediction_is_scored_once_with_the_same_value():
+    """--predictor flow-splat hands the same array as prediction and splat: eps_prime_splat
+    then reuses the prediction's blur and exposure fit, and equals eps_prime_exposure, as a
+    separate computation on an equal copy gives."""
+    from cornermine.score import score_frames
+
+    rng = np.random.default_rng(3)
+    act = rng.integers(0, 256, (2, 32, 64)).astype(np.float32)
+    pred = np.clip(act * 0.9 + 12 + rng.normal(0, 6, act.shape), 0, 255).astype(np.float32)
+    rel = rng.random(act.shape) < 0.3
+    shared = score_frames(pred, act, rel, 5, 16, splat=pred)
+    copied = score_frames(pred, act, rel, 5, 16, splat=pred.copy())
+    np.testing.assert_array_equal(shared.eps_prime_splat, shared.eps_prime_exposure)
+    np.testing.assert_allclose(shared.eps_prime_splat, copied.eps_prime_splat, rtol=1e-12)
