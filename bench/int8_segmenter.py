@@ -5,7 +5,7 @@ Usage: pip install nncf && python bench/int8_segmenter.py [--sizes 512x256,1024x
 
 The ESPNetv2 weights are exported to OpenVINO as a scan exports them, then quantised
 (``nncf.quantize``, mixed preset) with 32 calibration frames (every 7th of solidWhiteRight, every
-3rd of vd_test_video); 40 other frames measure float32 and INT8 one after the other in this
+3rd of vd_test_video); up to 40 other frames (29 of the shipped clips) measure float32 and INT8 in this
 process: CPU ms per frame (both threads) and the share of identical labels. cornermine would
 turn INT8 on only at >= 99.5 % agreement and a faster network.
 """
