@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import json
 import logging
@@ -17,7 +18,7 @@ except ImportError:  # pragma: no cover - Typer on the external click
     from click import get_current_context
 
 from cornermine.api import NORMALIZE_MODES
-from cornermine.errors import CornermineError
+from cornermine.errors import CornermineError, UsageError, disk_full_error, is_disk_full
 
 # One choice type for every command's --normalize, generated from the library's modes.
 NormalizeMode = Enum("NormalizeMode", {m.replace("-", "_"): m for m in NORMALIZE_MODES}, type=str)
@@ -67,6 +68,12 @@ def handle_errors(fn: Callable) -> Callable:
                 raise
             typer.echo(_error_line(exc), err=True)
             raise typer.Exit(exc.exit_code) from None
+        except OSError as exc:  # a last guard: what the library did not name, in one line
+            if _debug_enabled():
+                raise
+            wrapped = os_error(exc)
+            typer.echo(_error_line(wrapped), err=True)
+            raise typer.Exit(wrapped.exit_code) from None
         except KeyboardInterrupt:
             message = "interrupted; committed results are kept"
             if json_logs():
@@ -79,6 +86,19 @@ def handle_errors(fn: Callable) -> Callable:
             raise typer.Exit(130) from None
 
     return wrapper
+
+
+def os_error(exc: OSError) -> CornermineError:
+    """An OSError no command turned into a message, as one: the file it names, what went
+    wrong, and the exit code of its kind (6 disk full, 2 a path that cannot be written or
+    read, else 1)."""
+    where = f"{exc.filename}: " if exc.filename else ""
+    text = f"{where}{exc.strerror or exc}"
+    if is_disk_full(exc):
+        return disk_full_error(exc.filename or "the output")
+    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOENT, errno.ENOTDIR):
+        return UsageError(text)
+    return CornermineError(text)
 
 
 def setup_logging(verbose: bool, quiet: bool, fmt: str = "text") -> None:

@@ -71,7 +71,7 @@ from cornermine.corpus.modes import (
     corpus_schema,
     smooth_eps_prime,
 )
-from cornermine.corpus.read import current_meta
+from cornermine.corpus.read import current_meta, damaged_corpus, damaged_corpus_settings
 from cornermine.errors import LegacyLayoutError, SourceMissing, StoreError, UsageError
 from cornermine.score import (
     causal_robust_standardize,
@@ -81,6 +81,7 @@ from cornermine.score import (
 )
 from cornermine.store.index import tables_digest
 from cornermine.store.layout import CORPUS_FILE
+from cornermine.store.runs import record_settings
 from cornermine.store.tables import (
     check_video_table,
     read_meta,
@@ -340,6 +341,9 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     out = Path(out)
     tables = video_tables(out)
     current = current_meta(out)
+    if not current and damaged_corpus(out):
+        explicit = any(x is not None for x in (smooth, normalize, clip, source, group_by))
+        current = damaged_corpus_settings(out, explicit)
     smooth, mode, clip = resolve_settings(tables, current, smooth, normalize, clip)
     spec = resolve_group_by(current, group_by, mode)
     grouped = mode in GROUPED_MODES and not spec.per_video
@@ -420,6 +424,7 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                                   past=past.setdefault(keys[i], {}) if grouped and mode == "robust-causal" else None)
 
     write_batches_atomic(with_meta(schema, meta), batches(), out / CORPUS_FILE)
+    record_settings(out, meta)
     return meta
 
 

@@ -35,6 +35,7 @@ from cornermine.score import (
     robust_standardize,
     streaming_percentile,
 )
+from cornermine.store.tables import META_KEY, reading
 
 
 @dataclass(frozen=True)
@@ -91,15 +92,17 @@ def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False,
     (:func:`score.causal_robust_standardize`). Patch extremes stay those of the
     raw patch eps'. ``source``: the stored frame column that eps normalises.
     """
-    with pq.ParquetFile(path) as table:  # one footer read for the column check and the read
-        if source not in table.schema_arrow.names:
+    with reading(path), pq.ParquetFile(path) as table:  # one footer read for the check and the read
+        if source not in table.schema_arrow.names or source in absent_columns(table.schema_arrow):
             raise SourceMissing(path)
         cols = list(dict.fromkeys(["eps_prime", source, "patch_eps_prime"])) + (["time_s"] if smooth > 0 else [])
         t = table.read(columns=cols)
     plo, phi = _minmax(pc.list_flatten(t["patch_eps_prime"]))
     n = t.num_rows - t["eps_prime"].null_count
     if t[source].null_count > t["eps_prime"].null_count:
-        raise SourceMissing(path, computed=False)
+        # Only eps_prime_splat is left out by a predictor (one without flow); any other
+        # column with nulls where eps' has values is a table from before that column.
+        raise SourceMissing(path, computed=source not in PREDICTOR_COLUMNS)
     raw = float64_values(t[source])
     smoothed = smooth_eps_prime(raw, float64_values(t["time_s"]), smooth) if smooth > 0 else None
     if not robust:
@@ -119,6 +122,24 @@ def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False,
     return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi, c, s, sc, ss)
 
 
+PREDICTOR_COLUMNS = ("eps_prime_splat",)  # stored only by predictors that compute flow
+
+
+def _read(path: Path, columns: list[str]) -> pa.Table:
+    with reading(path):
+        return pq.read_table(path, columns=columns)
+
+
+def absent_columns(schema: pa.Schema) -> list[str]:
+    """Columns a table holds as nulls because the version that scanned it did not
+    write them (recorded when it was rewritten, :func:`cornermine.store.tables.rewrite_table`)."""
+    md = schema.metadata or {}
+    try:
+        return list(json.loads(md[META_KEY]).get("absent_columns") or []) if META_KEY in md else []
+    except ValueError:
+        return []
+
+
 def fold_extremes(parts: list[Extremes]) -> Extremes:
     """The extremes of the union of tables."""
     lo, hi = combine_extremes([(e.lo, e.hi) for e in parts])
@@ -135,12 +156,12 @@ def column_chunks(tables: list[Path], column: str, smooth: float = 0.0, source: 
     def chunks():
         for p in tables:
             if column == "eps_smooth":
-                t = pq.read_table(p, columns=[source, "time_s"])
+                t = _read(p, [source, "time_s"])
                 yield smooth_eps_prime(float64_values(t[source]), float64_values(t["time_s"]), smooth)
             elif column == "patch_eps_prime":
-                yield float64_values(pc.list_flatten(pq.read_table(p, columns=[column])[column]))
+                yield float64_values(pc.list_flatten(_read(p, [column])[column]))
             else:
-                yield float64_values(pq.read_table(p, columns=[column])[column])
+                yield float64_values(_read(p, [column])[column])
     return chunks
 
 
@@ -231,7 +252,7 @@ def _center_scale(paths: list[Path], n_frames: int, smooth: float, source: str
         return c, s, sc, ss
     raw, smoothed = [], []
     for p in paths:
-        t = pq.read_table(p, columns=list(dict.fromkeys([source, "time_s"])))
+        t = _read(p, list(dict.fromkeys([source, "time_s"])))
         v = t[source].to_numpy(zero_copy_only=False).astype(np.float64)
         raw.append(v)
         if smooth > 0:
@@ -246,7 +267,7 @@ def _causal_extremes(ext: Extremes, paths: list[Path], smooth: float, source: st
     past, past_s = np.empty(0), np.empty(0)
     lo = hi = slo = shi = np.nan
     for p in paths:
-        t = pq.read_table(p, columns=list(dict.fromkeys([source, "time_s"])))
+        t = _read(p, list(dict.fromkeys([source, "time_s"])))
         raw = t[source].to_numpy(zero_copy_only=False).astype(np.float64)
         z, past = causal_standardize_after(past, raw)
         lo, hi = combine_extremes([(lo, hi), nan_range(z)])

@@ -9,6 +9,8 @@ the columns are listed in docs/schema.md.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import logging
 import math
 from pathlib import Path
 from typing import Iterator
@@ -24,9 +26,14 @@ from cornermine.corpus.events import (
     select,
     video_events,
 )
+from cornermine.corpus.groups import DEFAULT_GROUP_BY
+from cornermine.corpus.modes import DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
 from cornermine.store.layout import CORPUS_FILE
-from cornermine.store.tables import read_meta
+from cornermine.store.runs import recorded_settings
+from cornermine.store.tables import read_meta, reading
+
+log = logging.getLogger(__name__)
 
 
 def corpus_path(out: str | Path) -> Path:
@@ -35,6 +42,20 @@ def corpus_path(out: str | Path) -> Path:
     if not path.exists():
         raise StoreError(f"{path} does not exist; run `cornermine scan` first")
     return path
+
+
+def _reading(out: str | Path):
+    """A failed read of the corpus as one line naming it and the command that rebuilds it."""
+    return reading(Path(out) / CORPUS_FILE, f"rebuild it with `cornermine normalize {out}`")
+
+
+def _reads_corpus(fn):
+    """Run ``fn(out, ...)`` under :func:`_reading`."""
+    @functools.wraps(fn)
+    def wrapper(out, *args, **kwargs):
+        with _reading(out):
+            return fn(out, *args, **kwargs)
+    return wrapper
 
 
 def corpus_meta(out: str | Path) -> dict:
@@ -62,9 +83,62 @@ def current_meta(out: str | Path) -> dict:
         return {}
 
 
+def damaged_corpus(out: str | Path) -> str | None:
+    """Why ``OUT/corpus.parquet`` cannot be read (its footer), or None if it is fine or absent."""
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        return None
+    try:
+        read_meta(path)
+    except StoreError as exc:
+        return str(exc)
+    return None
+
+
+def corpus_settings(out: str | Path) -> dict:
+    """The normalisation settings the corpus has: from its metadata, else (a damaged
+    corpus) those recorded in the runs log, else ``{}``."""
+    return current_meta(out) or recorded_settings(out) or {}
+
+
+def damaged_corpus_settings(out: Path, explicit: bool) -> dict:
+    """The settings to rebuild a corpus whose file cannot be read: those the runs log
+    recorded (with a warning); else, when the call names none, a StoreError with the
+    command that rebuilds it (defaults would silently change the ranking)."""
+    why = damaged_corpus(out)
+    recorded = recorded_settings(out)
+    if recorded:
+        log.warning("%s; rebuilt with its recorded settings (%s)", why, settings_phrase(recorded),
+                    extra={"event": "corpus_rebuilt"})
+        return recorded
+    if explicit:
+        log.warning("%s; rebuilt with the settings given", why, extra={"event": "corpus_rebuilt"})
+        return {}
+    defaults = {"normalize": DEFAULT_NORMALIZE, "group_by": DEFAULT_GROUP_BY, "smooth": DEFAULT_SMOOTH,
+                "eps_source_asked": DEFAULT_SOURCE}
+    raise StoreError(f"{why}, and {out} records no settings for it; rebuild it with `cornermine "
+                     f"normalize {out} {settings_phrase(defaults)}`, changing what it was not built with")
+
+
+def settings_phrase(settings: dict | None) -> str:
+    """The flags of ``cornermine normalize`` that rebuild a corpus with ``settings``."""
+    if not settings:
+        return ""
+    flags = [f"--normalize {settings.get('normalize') or 'robust'}"]
+    if settings.get("clip") is not None:
+        flags.append(f"--clip {settings['clip']:g}")
+    flags.append(f"--group-by '{settings.get('group_by') or 'video'}'")
+    flags.append(f"--smooth {float(settings.get('smooth') or 0.0):g}")
+    if settings.get("eps_source_asked"):
+        flags.append(f"--eps-source {settings['eps_source_asked']}")
+    return " ".join(flags)
+
+
 def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
     """The corpus table as a DataFrame (one row per frame)."""
-    return pq.read_table(corpus_path(out), columns=columns).to_pandas()
+    path = corpus_path(out)
+    with _reading(out):
+        return pq.read_table(path, columns=columns).to_pandas()
 
 
 def read_frames(out: str | Path, columns: list[str], only: set[str] | None = None
@@ -75,9 +149,10 @@ def read_frames(out: str | Path, columns: list[str], only: set[str] | None = Non
     path = corpus_path(out)
     meta = corpus_meta(out)
     wanted = list(dict.fromkeys(["video_id", "frame", *columns]))
-    names = pq.read_schema(path).names
     filters = [("video_id", "in", sorted(only))] if only else None
-    df = pq.read_table(path, columns=[c for c in wanted if c in names], filters=filters).to_pandas()
+    with _reading(out):
+        names = pq.read_schema(path).names
+        df = pq.read_table(path, columns=[c for c in wanted if c in names], filters=filters).to_pandas()
     for c in wanted:
         if c not in df:
             df[c] = np.nan
@@ -90,7 +165,13 @@ def read_frames(out: str | Path, columns: list[str], only: set[str] | None = Non
 def iter_video_columns(out: str | Path, columns: list[str]
                        ) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
     """Stream the corpus one video at a time: (video_id, {column: (N,) array})."""
-    pf = pq.ParquetFile(corpus_path(out))
+    path = corpus_path(out)
+    with _reading(out):
+        yield from _iter_video_columns(pq.ParquetFile(path), columns)
+
+
+def _iter_video_columns(pf: pq.ParquetFile, columns: list[str]
+                        ) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
     missing = [c for c in columns if c not in pf.schema_arrow.names]
     if missing:
         raise UsageError(f"the corpus has no column {', '.join(missing)}; "
@@ -115,14 +196,19 @@ def iter_video_columns(out: str | Path, columns: list[str]
 
 def video_series(out: str | Path, video_id: str, columns: list[str]) -> dict[str, np.ndarray]:
     """``columns`` of one video as float64 arrays (reads only its rows)."""
-    t = pq.read_table(corpus_path(out), columns=columns, filters=[("video_id", "==", video_id)])
+    path = corpus_path(out)
+    with _reading(out):
+        t = pq.read_table(path, columns=columns, filters=[("video_id", "==", video_id)])
     return {c: t[c].to_numpy(zero_copy_only=False).astype(np.float64) for c in t.column_names}
 
 
 def corpus_selection(out: str | Path, sel: Selection) -> Selection:
     """``sel`` with its score resolved against OUT's corpus columns (``auto``: eps_smooth
     when the corpus has it, else eps)."""
-    return dataclasses.replace(sel, score=resolve_score(sel.score, pq.read_schema(corpus_path(out)).names))
+    path = corpus_path(out)
+    with _reading(out):
+        names = pq.read_schema(path).names
+    return dataclasses.replace(sel, score=resolve_score(sel.score, names))
 
 
 def find_events(out: str | Path, sel: Selection) -> list[Event]:
@@ -135,6 +221,7 @@ def find_events(out: str | Path, sel: Selection) -> list[Event]:
     return select(per_video, sel)
 
 
+@_reads_corpus
 def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], score: str
                   ) -> tuple[dict[tuple[str, int], np.ndarray], dict[tuple[str, int], float]]:
     """``patch_eps`` (float32, one value per patch) and ``score`` of the frames in
@@ -159,6 +246,7 @@ def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], sco
     return patches, scores
 
 
+@_reads_corpus
 def top_frames(out: str | Path, k: int = 5) -> list[dict]:
     """The k frames with the highest eps in the corpus (ties: first in corpus order).
 

@@ -1,5 +1,8 @@
 """``OUT/runs.jsonl``: one line when a run starts and one when it ends (read by
-``cornermine status``), trimmed to the last :data:`RUNS_KEEP` lines.
+``cornermine status``), and one whenever the corpus is built with other normalisation
+settings than the last recorded ones (``corpus_settings``: so that a damaged
+``corpus.parquet`` is rebuilt as it was). Trimmed to the last :data:`RUNS_KEEP` lines,
+keeping the last settings line.
 """
 
 from __future__ import annotations
@@ -26,7 +29,11 @@ def append_run(out: Path, record: dict) -> None:
     line = json.dumps(record, sort_keys=True, default=str) + "\n"
     try:
         if path.exists() and path.stat().st_size > 4 << 20:
-            lines = path.read_text().splitlines(keepends=True)[-RUNS_KEEP:]
+            every = path.read_text(errors="replace").splitlines(keepends=True)
+            lines = every[-RUNS_KEEP:]
+            kept = [ln for ln in every if f'"event": "{SETTINGS_EVENT}"' in ln][-1:]
+            if kept and kept[0] not in lines:
+                lines = kept + lines
             with atomic_file(path) as tmp:
                 tmp.write_text("".join(lines))
         with open(path, "a") as fh:
@@ -48,3 +55,21 @@ def read_runs(out: Path) -> list[dict]:
         except ValueError:
             continue
     return runs
+
+
+SETTINGS_EVENT = "corpus_settings"
+SETTINGS_KEYS = ("normalize", "clip", "smooth", "eps_source_asked", "group_by")
+
+
+def recorded_settings(out: Path) -> dict | None:
+    """The normalisation settings of the last corpus build (keys :data:`SETTINGS_KEYS`),
+    or None when OUT records none (written by an older version)."""
+    last = next((r for r in reversed(read_runs(out)) if r.get("event") == SETTINGS_EVENT), None)
+    return None if last is None else {k: last.get(k) for k in SETTINGS_KEYS}
+
+
+def record_settings(out: Path, meta: dict) -> None:
+    """Log the settings of a corpus just built, unless they are the recorded ones."""
+    settings = {k: meta.get(k) for k in SETTINGS_KEYS}
+    if recorded_settings(out) != settings:
+        append_run(out, {"event": SETTINGS_EVENT, **settings})

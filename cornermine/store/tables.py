@@ -11,13 +11,14 @@ import json
 import logging
 import shutil
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterable, Iterator
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from cornermine.errors import StoreError
+from cornermine.errors import StoreError, first_line, is_disk_full
 from cornermine.store.files import atomic_file
 from cornermine.store.layout import (
     ERRORS_FILE,
@@ -68,6 +69,22 @@ ERRORS_SCHEMA = pa.schema(
         ("time", pa.timestamp("s", tz="UTC")),
     ]
 )
+
+
+TABLE_HINT = ("it is cornermine's own and cannot be repaired: delete it and run the same scan "
+              "again, which rescans its video")
+
+
+@contextmanager
+def reading(path: Path, hint: str = TABLE_HINT) -> Iterator[None]:
+    """Turn a failed read of the Parquet file ``path`` (damaged inside, truncated) into a
+    one-line StoreError that names the file and what to do (``hint``)."""
+    try:
+        yield
+    except (OSError, pa.ArrowException) as exc:
+        if isinstance(exc, OSError) and is_disk_full(exc):
+            raise
+        raise StoreError(f"{path} is damaged and cannot be read ({first_line(exc)}); {hint}") from None
 
 
 def with_meta(schema: pa.Schema, meta: dict) -> pa.Schema:
@@ -171,7 +188,8 @@ def conform(table: pa.Table) -> pa.Table:
 
 def read_video_table(path: Path) -> pa.Table:
     """A whole video table (or part) conformed to VIDEO_SCHEMA (see :func:`conform`)."""
-    return conform(pq.read_table(path))
+    with reading(path):
+        return conform(pq.read_table(path))
 
 
 def check_video_table(path: Path) -> dict:
@@ -203,12 +221,19 @@ def rewrite_table(src: Path, dest: Path, **meta_updates) -> Path:
     ``path`` columns follow the footer. Used when a video moves or is renamed;
     no model work. ``src`` may equal ``dest``."""
     meta = {**read_meta(src), **meta_updates}
-    source = pq.ParquetFile(src)
+    with reading(src):
+        source = pq.ParquetFile(src)
     constant = {c: meta[c] for c in ("video_id", "path")}
+    # Columns an older version did not write become nulls; the footer says so, so that
+    # a corpus built from them warns instead of taking them for "not computed".
+    absent = set(meta.get("absent_columns") or ()) | {c for c in LATER_COLUMNS if c not in source.schema_arrow.names}
+    if absent:
+        meta["absent_columns"] = sorted(absent)
 
     def batches() -> Iterator[pa.Table]:
         for i in range(source.num_row_groups):
-            t = conform(source.read_row_group(i))
+            with reading(src):
+                t = conform(source.read_row_group(i))
             for name, value in constant.items():
                 t = t.set_column(VIDEO_SCHEMA.get_field_index(name), name,
                                  pa.array([value] * t.num_rows, pa.string()))
