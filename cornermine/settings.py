@@ -22,6 +22,7 @@ from typing import Any, Callable, Mapping
 from cornermine.config import ScanConfig, parse_relevant, parse_scales, parse_size
 from cornermine.corpus.groups import parse_group_by
 from cornermine.errors import UsageError
+from cornermine.video.identity import VERIFY_MODES
 
 CONFIG_FILE = "cornermine.toml"
 ENV_PREFIX = "CORNERMINE_"
@@ -96,6 +97,13 @@ def _group_by(v: Any) -> str | None:
     return str(parse_group_by(v))
 
 
+def _verify(v: Any) -> str:
+    word = _str(v).lower()
+    if word not in VERIFY_MODES:
+        raise ValueError(" or ".join(VERIFY_MODES))
+    return word
+
+
 def _size(v: Any) -> tuple[int, int]:
     if isinstance(v, (list, tuple)) and len(v) == 2:
         v = f"{v[0]}x{v[1]}"
@@ -156,6 +164,7 @@ KEYS: dict[str, Key] = {
     "prune": Key(_bool, False, False),
     "retry_failed": Key(_bool, False, False),
     "min_age": Key(_float, 0.0, False),
+    "verify": Key(_verify, "quick", False),
 }
 assert {k for k, v in KEYS.items() if v.scan_field} <= {f.name for f in fields(ScanConfig)}
 
@@ -254,6 +263,8 @@ def read_config_file(path: Path) -> dict[str, Any]:
         raise UsageError(f"cannot read config file {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"config file {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"config file {path} is not valid TOML: byte {exc.start} is not UTF-8") from None
     odd = [k for k in doc if k not in SECTIONS]
     if odd:
         raise UsageError(f"config file {path}: unknown section or key {odd[0]!r}; "

@@ -167,6 +167,10 @@ def scan_cli(
                         "and not empty)"),
     retry_failed: bool = _flag("retry_failed", "--retry-failed/--no-retry-failed",
                                "Retry unchanged videos that failed to open or decode before"),
+    verify: str = _opt(
+        "verify", "How a file is known to be unchanged: quick (unchanged size, mtime, ctime and "
+        "inode; else its size and first and last MiB) or full (every file hashed in full on "
+        "every run: sees any in-place edit, reads the whole archive)", "quick|full"),
     quiet: bool = quiet_option(),
     as_json: bool = json_option(),
 ) -> None:
@@ -176,6 +180,8 @@ def scan_cli(
     4 OUT is locked by another run, 6 disk full, 2 bad usage, 5 model problem, 1 fatal.
 
     Example: cornermine scan /data/drives --out /data/cm --segmenter none
+
+    Example: cornermine scan /nas/drives --out /data/cm --verify full   (archives edited in place)
     """
     typed = dict(
         out=out, predictor=predictor,
@@ -187,7 +193,7 @@ def scan_cli(
         auto_mask=auto_mask,
         executor=executor, address=address, workers=workers,
         checkpoint_frames=checkpoint_frames, min_age=min_age, wait=wait,
-        wait_timeout=wait_timeout, prune=prune, retry_failed=retry_failed,
+        wait_timeout=wait_timeout, prune=prune, retry_failed=retry_failed, verify=verify,
     )
     # Only typed flags override env and file; a default shown in --help is not "typed".
     flags = {k: (v if given(ctx, k) else None) for k, v in typed.items()}
@@ -206,7 +212,7 @@ def scan_cli(
         prune=st["prune"], wait=wait_seconds(st["wait"], st["wait_timeout"]),
         executor=st["executor"], address=st["address"], workers=st["workers"],
         checkpoint_frames=st["checkpoint_frames"], retry_failed=st["retry_failed"],
-        min_age=st["min_age"], group_by=st["group_by"],
+        min_age=st["min_age"], group_by=st["group_by"], verify=st["verify"],
     )
     emit_summary("scan_summary", format_summary(summary), summary_data(summary), quiet=quiet,
                  as_json=as_json)

@@ -6,7 +6,9 @@ r"""Groups for normalisation: which videos share one median/MAD (or one min-max)
 * ``video`` (the default): each video is its own group, as before;
 * ``folder``: the video's folder in its ``rel_path`` (the path below the scan root,
   which starts with the root's own name: ``archive/car1/front/0001.mp4`` is in
-  ``archive/car1/front``); a video given as a file root has no folder (group ``.``);
+  ``archive/car1/front``); a video given as a file root has no folder (group ``.``).
+  Two folders on disk never share a group: where their rel_path folders read the same
+  (two roots of one name, scanned by different runs), each is keyed by its absolute path;
 * ``depth:N``: the first N folders of ``rel_path`` (``depth:3`` on the path above:
   ``archive/car1/front``); a video with fewer folders is grouped by all of them;
 * ``regex:PATTERN``: :func:`re.search` of a Python regex in ``rel_path`` (``/``
@@ -119,8 +121,19 @@ def check_group_by(group_by: object, mode: str) -> GroupBy:
 
 
 def group_keys(spec: GroupBy, videos: list[dict]) -> list[str]:
-    """The group of each video record (``rel_path`` and ``video_id``), in order."""
-    return [spec.key(v.get("rel_path") or "", v["video_id"]) for v in videos]
+    """The group of each video record (``rel_path``, ``video_id`` and ``path``), in order.
+
+    Under ``folder``, videos whose rel_path folders read the same but lie in different
+    folders on disk (same-named folders below two roots scanned by different runs) are
+    kept apart: their key is then their absolute folder."""
+    keys = [spec.key(v.get("rel_path") or "", v["video_id"]) for v in videos]
+    if spec.kind != "folder":
+        return keys
+    where: dict[str, set[str]] = {}
+    folders = [posixpath.dirname(str(v.get("path") or "").replace("\\", "/")) for v in videos]
+    for k, f in zip(keys, folders):
+        where.setdefault(k, set()).add(f)
+    return [f if len(where[k]) > 1 and f else k for k, f in zip(keys, folders)]
 
 
 def groups_phrase(n: int) -> str:

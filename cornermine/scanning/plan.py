@@ -4,8 +4,9 @@ A video is its content (:func:`video.content_id`); where it lies is an
 attribute. The planner identifies every discovered path, then sorts:
 
 - *done*: a table of that content and configuration exists; skipped. If the
-  table records a path that no longer holds the video (the archive moved),
-  the table is *relocated* to the new path, without model work;
+  table records a path that no longer holds the video (the archive moved), or
+  another rel_path than this run's roots give it, the table is *relocated*,
+  without model work, so that a rescan equals a fresh scan;
 - *duplicate*: a second path of content already found in this run (a copy,
   or one file reached through two roots); it is one video, scanned once;
 - *known failure*: unchanged content that failed at open/decode before; not
@@ -13,10 +14,11 @@ attribute. The planner identifies every discovered path, then sorts:
 - *task*: everything else, scanned.
 
 ``index.parquet`` maps paths to (stats, id), so an unchanged file is
-identified without hashing it. After planning, :meth:`Planner.outcome_for_tables`
-says which existing tables are *superseded* (their path now holds other
-content) and which may be *pruned* (their file is gone, below a root that
-was listed and not empty).
+identified without hashing it (unless ``--verify full``, or a reader flagged
+it). After planning, :meth:`Planner.table_fate` says which existing tables are
+*superseded* (their path now holds other content) and which may be *pruned*
+(their file is gone, below a root that was listed and not empty, and below no
+sub-folder that is empty or could not be listed).
 """
 
 from __future__ import annotations
@@ -28,19 +30,30 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cornermine.errors import StoreError
 from cornermine.scanning.worker import INPUT_STAGES, Task
 from cornermine.store.index import read_index, stat_key
 from cornermine.store.layout import video_table_path
-from cornermine.store.tables import drop_parts, read_errors, videos_in_progress
-from cornermine.video.discover import VideoRef
+from cornermine.store.tables import (
+    drop_parts,
+    read_errors,
+    read_meta,
+    videos_in_progress,
+)
+from cornermine.video.discover import Discovery, VideoRef
 from cornermine.video.identity import (
+    SourceStat,
     file_fingerprint,
+    fingerprint_stat,
     identify,
     same_content,
     source_stat,
 )
 
 log = logging.getLogger(__name__)
+
+
+FUTURE_SLACK_S = 60.0  # an mtime this far ahead of the clock is taken for a wrong clock
 
 
 def error_row(ref: VideoRef, stage: str, reason: str, fingerprint: dict | None, chash: str) -> dict:
@@ -58,16 +71,27 @@ def row_fingerprint(row: dict | None) -> dict:
 
 def entry_fingerprint(entry: dict) -> dict:
     """The fingerprint an index row caches."""
-    return {"size": entry["size"], "mtime_ns": entry["mtime_ns"], "content": entry["content"]}
+    fp = {k: entry.get(k) for k in ("size", "mtime_ns", "ctime_ns", "ino", "content")}
+    if entry.get("full"):
+        fp["full"] = entry["full"]
+    return fp
 
 
 @dataclass
 class TableFate:
-    """What happens to existing tables after planning (video ids)."""
+    """What happens to existing tables after planning (video ids).
+
+    ``relocate``: tables whose recorded path or rel_path this run's roots change;
+    ``superseded``: their path now holds other content; ``prunable``: their file is
+    gone; ``mined``: their "video" lies inside a folder cornermine wrote (scanned by
+    a version that did not recognise it), removed.
+    """
 
     relocate: dict[str, VideoRef] = field(default_factory=dict)  # id -> new location
     superseded: list[str] = field(default_factory=list)
     prunable: list[str] = field(default_factory=list)
+    mined: list[str] = field(default_factory=list)
+    kept_gone: dict[str, Path] = field(default_factory=dict)  # gone, below this protected folder
 
 
 class Planner:
@@ -75,12 +99,17 @@ class Planner:
 
     ``tables``: video_id -> footer facts (``path``, ``config_hash``,
     ``fingerprint``, ...) of every table in OUT, from :func:`store.check_tables`.
+    ``verify``: ``quick`` (unchanged stats mean unchanged content; changed stats are
+    settled by the size and the first and last MiB) or ``full`` (every file hashed in
+    full on every run). ``rechecks``: paths that an export or a report found changed
+    (:func:`cornermine.store.index.flag_changed`): hashed again whatever their stats.
     """
 
     def __init__(self, out: Path, chash: str, tables: dict[str, dict], retry_failed: bool,
-                 min_age: float) -> None:
+                 min_age: float, verify: str = "quick", rechecks: dict[str, Path] | None = None) -> None:
         self.out, self.chash, self.tables = out, chash, tables
         self.retry_failed, self.min_age = retry_failed, min_age
+        self.verify, self.rechecks = verify, rechecks or {}
         self.old_index = read_index(out)
         self.old_errors = {r["path"]: r for r in read_errors(out).to_pylist()}
         self.identified: dict[str, tuple[VideoRef, dict]] = {}  # path -> (ref, fingerprint)
@@ -90,6 +119,7 @@ class Planner:
         self.tasks: list[Task] = []
         self.succeeded: set[str] = set()  # video ids scanned successfully in this run
         self.seen_paths: set[str] = set()
+        self.future: list[str] = []  # paths whose mtime lies ahead of the clock
         self.skipped = self.pending = 0
         self.now = time.time()
 
@@ -100,11 +130,11 @@ class Planner:
         if key is None:
             self.errors[path] = error_row(ref, "discover", "file disappeared", None, self.chash)
             return
-        if self.min_age and self.now - key[1] / 1e9 < self.min_age:
+        if self.min_age and self.age(path, key) < self.min_age:
             self.pending += 1  # probably still being recorded; next run takes it
             return
         entry = self.old_index.get(path)
-        if entry and self.fresh(entry, key):
+        if entry and self.verify != "full" and path not in self.rechecks and self.fresh(entry, key):
             self._place(VideoRef(ref.path, ref.kind, ref.rel_path, entry["video_id"]),
                         entry_fingerprint(entry), done=True)
             return
@@ -117,20 +147,55 @@ class Planner:
         ref = identify(ref, fp)
         table = self.tables.get(ref.video_id)
         done = bool(table and table["config_hash"] == self.chash
-                    and same_content(table["fingerprint"], fp))
+                    and same_content(self._reference(table, entry, ref.video_id), fp))
         self._place(ref, fp, done)
 
-    def fresh(self, entry: dict, key: tuple[int, int]) -> bool:
-        """Whether an index row still describes its path and table, by stats alone."""
-        table = stat_key(video_table_path(self.out, entry["video_id"]))
-        return (entry["config_hash"] == self.chash and (entry["size"], entry["mtime_ns"]) == key
-                and table == (entry["table_size"], entry["table_mtime_ns"]))
+    def age(self, path: str, key: SourceStat) -> float:
+        """Seconds since the video was last written. An mtime ahead of the clock (a
+        recorder with a wrong clock, a copied file from 2099) would keep it pending for
+        ever; its ctime, which the system sets, is taken instead and the path noted."""
+        mtime = key.mtime_ns / 1e9
+        if mtime > self.now + FUTURE_SLACK_S:
+            self.future.append(path)
+            return self.now - key.ctime_ns / 1e9
+        return self.now - mtime
 
-    def _fingerprint(self, ref: VideoRef, key: tuple[int, int]) -> dict:
+    def fresh(self, entry: dict, key: SourceStat) -> bool:
+        """Whether an index row still describes its path and table, by stats alone.
+
+        The source's stats (size, mtime, ctime, inode) must be those the row recorded:
+        an edit whose mtime was put back changes the ctime, a modified copy moved over
+        the file the inode. A table whose own stats changed (OUT copied or restored)
+        is judged by its footer: made from this content and configuration."""
+        if entry["config_hash"] != self.chash or _entry_stat(entry) != key:
+            return False
+        table = video_table_path(self.out, entry["video_id"])
+        if stat_key(table) == (entry["table_size"], entry["table_mtime_ns"]):
+            return True
+        facts = self.tables.get(entry["video_id"])
+        if facts is None:
+            try:
+                facts = read_meta(table)
+            except StoreError:
+                return False
+        return (facts.get("config_hash") == self.chash
+                and same_content(facts.get("fingerprint"), entry_fingerprint(entry)))
+
+    def _reference(self, table: dict, entry: dict | None, vid: str) -> dict:
+        """The fingerprint a file must match to be done: its table's, with the whole-file
+        hash an earlier ``--verify full`` run recorded in the index where the table has none."""
+        fp = table["fingerprint"]
+        if not fp.get("full") and entry and entry.get("video_id") == vid and entry.get("full"):
+            fp = {**fp, "full": entry["full"]}
+        return fp
+
+    def _fingerprint(self, ref: VideoRef, key: SourceStat) -> dict:
+        full = self.verify == "full"
         prev = row_fingerprint(self.old_errors.get(str(ref.path)))
-        if prev and (prev.get("size"), prev.get("mtime_ns")) == key:
+        if prev and fingerprint_stat(prev) == key and (prev.get("full") or not full) \
+                and str(ref.path) not in self.rechecks:
             return prev  # a known failure with unchanged stats: no need to hash it again
-        return file_fingerprint(ref.path)
+        return file_fingerprint(ref.path, full=full)
 
     def _place(self, ref: VideoRef, fp: dict, done: bool) -> None:
         vid, path = ref.video_id, str(ref.path)
@@ -152,10 +217,10 @@ class Planner:
         self.first[vid] = ref
         self.tasks.append(Task(ref, fp))
 
-    def table_fate(self, healthy_roots: list[Path], unlisted: list[Path] = ()) -> TableFate:
-        """Relocations, superseded and prunable tables, given this run's discovery:
-        a table is prunable when its file is gone below a healthy root, and not
-        below a folder that could not be listed."""
+    def table_fate(self, found: Discovery) -> TableFate:
+        """Relocations, superseded, mined and prunable tables, given this run's
+        discovery: a table is prunable when its file is gone below a healthy root, and
+        not below a folder that could not be listed or is empty (``found.protected``)."""
         fate = TableFate()
         id_at = {p: ref.video_id for p, (ref, _) in self.identified.items()}
         tasks = {t.ref.video_id for t in self.tasks}
@@ -164,13 +229,23 @@ class Planner:
             if vid in tasks:
                 continue  # rescanned at its new path anyway
             if vid in self.first:
-                if id_at.get(stored) != vid and not self._still_holds(stored, vid, facts):
-                    fate.relocate[vid] = self.first[vid]
+                ref = self.first[vid]
+                if stored == str(ref.path):
+                    if facts.get("rel_path") != ref.rel_path:
+                        fate.relocate[vid] = ref  # the same file below this run's roots
+                elif id_at.get(stored) == vid or not self._still_holds(stored, vid, facts):
+                    # moved, or a copy that sorts before the recorded path: as a fresh scan
+                    fate.relocate[vid] = ref
             elif stored in id_at:
                 fate.superseded.append(vid)  # its path now holds other content
-            elif (below_roots(stored, healthy_roots) and not below_roots(stored, list(unlisted))
-                  and not os.path.lexists(stored)):
-                fate.prunable.append(vid)
+            elif below_roots(stored, found.tool_folders):
+                fate.mined.append(vid)
+            elif below_roots(stored, found.healthy_roots) and not os.path.lexists(stored):
+                guard = next((f for f in found.protected if below_roots(stored, [f])), None)
+                if guard is None:
+                    fate.prunable.append(vid)
+                else:
+                    fate.kept_gone[vid] = guard
         return fate
 
     def _still_holds(self, path: str, vid: str, facts: dict) -> bool:
@@ -178,12 +253,17 @@ class Planner:
         if not path or not os.path.exists(path):
             return False
         entry = self.old_index.get(path)
-        if entry and entry["video_id"] == vid and stat_key(Path(path)) == (entry["size"], entry["mtime_ns"]):
+        ref = VideoRef(Path(path), facts.get("kind") or "file", facts.get("rel_path") or "")
+        if entry and entry["video_id"] == vid and _entry_stat(entry) == source_stat(ref):
             return True
         try:
             return same_content(file_fingerprint(Path(path)), facts.get("fingerprint"))
         except OSError:
             return False
+
+
+def _entry_stat(entry: dict) -> SourceStat | None:
+    return fingerprint_stat(entry_fingerprint(entry))
 
 
 def below_roots(path: str, roots: list[Path]) -> bool:
@@ -193,9 +273,10 @@ def below_roots(path: str, roots: list[Path]) -> bool:
 
 
 def plan(out: Path, refs: list[VideoRef], rejects: list, chash: str, tables: dict[str, dict], *,
-         retry_failed: bool = False, min_age: float = 0.0) -> Planner:
+         retry_failed: bool = False, min_age: float = 0.0, verify: str = "quick",
+         rechecks: dict[str, Path] | None = None) -> Planner:
     """Identify and classify every discovered (and rejected) video; see :class:`Planner`."""
-    planner = Planner(out, chash, tables, retry_failed, min_age)
+    planner = Planner(out, chash, tables, retry_failed, min_age, verify, rechecks)
     for r in rejects:
         planner.seen_paths.add(str(r.ref.path))
         planner.errors[str(r.ref.path)] = error_row(r.ref, "discover", r.reason, None, chash)

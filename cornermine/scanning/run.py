@@ -22,11 +22,16 @@ from cornermine.config import ScanConfig, config_hash
 from cornermine.corpus.build import build_corpus, config_diff, inventory
 from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.modes import DEFAULT_NORMALIZE
-from cornermine.corpus.read import current_meta, top_frames
+from cornermine.corpus.read import corpus_settings, top_frames
 from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.plan import Planner, TableFate, below_roots, error_row, plan
 from cornermine.scanning.worker import FLUSH_FRAMES, Job, Outcome, Task, build_models
-from cornermine.store.index import index_entry, write_index
+from cornermine.store.index import (
+    clear_rechecks,
+    index_entry,
+    read_rechecks,
+    write_index,
+)
 from cornermine.store.layout import (
     mark_tool_folder,
     sweep_temporaries,
@@ -36,6 +41,7 @@ from cornermine.store.lock import OutLock
 from cornermine.store.runs import append_run
 from cornermine.store.tables import drop_parts, read_meta, rewrite_table, write_errors
 from cornermine.video.discover import Discovery, discover_archive
+from cornermine.video.identity import VERIFY_MODES
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +105,7 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
          progress: bool | None = None, prune: bool = False, wait: float = 0.0,
          executor: str = "local", address: str | None = None, workers: int = 0,
          checkpoint_frames: int = FLUSH_FRAMES, retry_failed: bool = False,
-         min_age: float = 0.0, group_by: str | None = None) -> ScanSummary:
+         min_age: float = 0.0, group_by: str | None = None, verify: str = "quick") -> ScanSummary:
     """Scan every video below ``roots`` into ``out`` and rebuild the corpus.
 
     A video is identified by its content, so a moved archive, a copy or a
@@ -118,12 +124,17 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     run would not rescan. ``group_by`` (``video``, ``folder``, ``depth:N``,
     ``regex:PATTERN``; None keeps the corpus') groups the videos for the corpus'
     per-video normalisation; a grouping the corpus' mode cannot use, or a regex that
-    misses a found video, is a UsageError before any video is scanned.
+    misses a found video, is a UsageError before any video is scanned. ``verify``:
+    ``quick`` (a file whose size, mtime, ctime and inode are unchanged is not read;
+    others are identified by their size and first and last MiB) or ``full`` (every
+    file is hashed in full on every run, so that an in-place edit anywhere is seen).
     """
     from cornermine.scanning.executors import EXECUTORS
 
     if executor not in EXECUTORS:
         raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if verify not in VERIFY_MODES:
+        raise UsageError(f"--verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
     cfg = cfg or ScanConfig()
     for r in roots:  # a missing root leaves no OUT behind
         if not Path(r).exists():
@@ -140,14 +151,16 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
                               run_id=uuid.uuid4().hex[:12])
         append_run(out, {"event": "start", "run_id": summary.run_id, "config_hash": chash,
                          "roots": [str(Path(r).absolute()) for r in roots],
-                         "executor": executor, "videos_found": summary.videos_found})
+                         "executor": executor, "verify": verify,
+                         "videos_found": summary.videos_found})
         status = "error"
         try:
             _scan_locked(summary, out, found, cfg, chash, (predictor, segmenter), prune,
                          ScanOptions(executor=executor, address=address, workers=workers,
                                      checkpoint_frames=checkpoint_frames,
                                      retry_failed=retry_failed, min_age=min_age,
-                                     progress=_show_progress(progress), group_by=group_by))
+                                     progress=_show_progress(progress), group_by=group_by,
+                                     verify=verify))
             status = "partial" if summary.failures else "ok"
         except DiskFullError:
             status = "disk_full"
@@ -170,6 +183,7 @@ class ScanOptions:
     min_age: float = 0.0
     progress: bool = False
     group_by: str | None = None  # for the corpus build after the scan; None keeps the corpus'
+    verify: str = "quick"  # how a file is known to be unchanged: quick | full
 
 
 def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanConfig, chash: str,
@@ -182,19 +196,29 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
     for root, why in found.skipped_roots:
         log.warning("root %s %s: nothing below it is pruned or considered gone", root, why,
                     extra={"event": "root_skipped"})
+    rechecks = read_rechecks(out)
     planner = plan(out, found.refs, found.rejects, chash, tables,
-                   retry_failed=opts.retry_failed, min_age=opts.min_age)
-    fate = planner.table_fate(found.healthy_roots, found.unlisted)
+                   retry_failed=opts.retry_failed, min_age=opts.min_age, verify=opts.verify,
+                   rechecks=rechecks)
+    fate = planner.table_fate(found)
     refuse_other_configs(out, cfg, chash, tables, planner, fate, prune)
     check_scan_grouping(out, opts.group_by, found)
+    _warn_about(planner, fate, prune)
+    moved = 0
     for vid, ref in fate.relocate.items():
-        old = tables[vid]["path"]
+        old = tables[vid]
         table = video_table_path(out, vid)
         rewrite_table(table, table, path=str(ref.path), rel_path=ref.rel_path)
-        log.info("video moved: %s -> %s (table updated, no model work)", old, ref.path,
-                 extra={"event": "video_moved", "video_id": vid})
+        if old["path"] != str(ref.path):
+            moved += 1
+            log.info("video moved: %s -> %s (table updated, no model work)", old["path"], ref.path,
+                     extra={"event": "video_moved", "video_id": vid})
+        else:
+            log.info("%s: rel_path %s -> %s, as this run's roots give it (table updated)",
+                     ref.path, old.get("rel_path"), ref.rel_path,
+                     extra={"event": "video_renamed", "video_id": vid})
     summary.videos_skipped, summary.videos_pending = planner.skipped, planner.pending
-    summary.videos_duplicate, summary.videos_moved = len(planner.duplicates), len(fate.relocate)
+    summary.videos_duplicate, summary.videos_moved = len(planner.duplicates), moved
     by_id = {t.ref.video_id: t for t in planner.tasks}
     log.info("scan plan: %d to scan, %d unchanged, %d known failures, %d pending, %d copies",
              len(planner.tasks), planner.skipped, len(planner.errors), planner.pending,
@@ -210,11 +234,27 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
                                  workers=opts.workers)
     finally:
         _save_state(out, planner, fate, found, prune, summary)
+    # Flags of paths hashed again above (or gone) have done their work; others wait.
+    clear_rechecks([f for p, f in rechecks.items() if p in planner.identified or not os.path.lexists(p)])
     summary.videos_failed = len(summary.failures)
     # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
     summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked,
                                   group_by=opts.group_by)
     summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
+
+
+def _warn_about(planner: Planner, fate: TableFate, prune: bool) -> None:
+    """One warning per odd thing this run met that changes nothing by itself."""
+    for path in planner.future:
+        log.warning("%s has a modification time in the future; its age for --min-age is taken "
+                    "from its change time instead (check the clock of whatever wrote it)", path,
+                    extra={"event": "future_mtime"})
+    if prune and fate.kept_gone:
+        folders = sorted({str(p) for p in fate.kept_gone.values()})
+        log.warning("kept %d table(s) of videos that are gone below a folder that is empty or "
+                    "cannot be listed (not mounted?): %s", len(fate.kept_gone),
+                    ", ".join(folders[:3]) + (" ..." if len(folders) > 3 else ""),
+                    extra={"event": "prune_protected"})
 
 
 def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> None:
@@ -223,7 +263,7 @@ def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> No
     regex that misses a video just found (tables of earlier runs are checked at the build)."""
     if group_by is None:
         return
-    spec = check_group_by(group_by, current_meta(out).get("normalize") or DEFAULT_NORMALIZE)
+    spec = check_group_by(group_by, corpus_settings(out).get("normalize") or DEFAULT_NORMALIZE)
     if not spec.per_video:
         for ref in found.refs:
             spec.key(ref.rel_path, "")
@@ -276,20 +316,25 @@ def _save_state(out: Path, planner: Planner, fate: TableFate, found: Discovery, 
                 summary: ScanSummary) -> None:
     """Remove superseded (and with ``prune`` vanished) tables; write errors.parquet
     and index.parquet."""
-    gone = list(fate.superseded) + (list(fate.prunable) if prune else [])
+    gone = list(fate.superseded) + list(fate.mined) + (list(fate.prunable) if prune else [])
     for vid in gone:
         video_table_path(out, vid).unlink(missing_ok=True)
         drop_parts(out, vid)
     if fate.superseded:
         log.info("replaced %d table(s) whose file now holds other content", len(fate.superseded))
+    if fate.mined:
+        log.warning("removed %d table(s) of files inside folders cornermine wrote (an OUT, an export, "
+                    "a report or a segment DEST), which are never videos", len(fate.mined),
+                    extra={"event": "tables_removed"})
     if prune:
         summary.videos_pruned = len(fate.prunable)
         if fate.prunable:
             log.info("pruned %d table(s) of videos whose file is gone", len(fate.prunable))
     seen = planner.seen_paths
+    # An old failure below a root this run walked, that the walk did not meet again, is
+    # gone or no longer fails (a folder that can be listed now): its row goes too.
     errors = {p: e for p, e in planner.old_errors.items() if p not in seen
-              and not (prune and below_roots(p, found.healthy_roots)
-                       and not below_roots(p, found.unlisted) and not os.path.lexists(p))}
+              and not (below_roots(p, found.healthy_roots) and not below_roots(p, found.protected))}
     errors.update(planner.errors)
     summary.failures = sorted((e for p, e in errors.items() if p in seen), key=lambda e: e["path"])
     done = (set(planner.first) - {t.ref.video_id for t in planner.tasks}) | planner.succeeded

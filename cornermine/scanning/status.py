@@ -10,12 +10,15 @@ import os
 import time
 from pathlib import Path
 
+from cornermine.corpus.build import inventory
 from cornermine.corpus.modes import normalize_name
-from cornermine.errors import StoreError
+from cornermine.corpus.read import settings_phrase
+from cornermine.errors import LegacyLayoutError, StoreError
 from cornermine.scanning.plan import Planner
+from cornermine.store.index import read_rechecks
 from cornermine.store.layout import CORPUS_FILE, check_out_folder
 from cornermine.store.lock import holder_alive, read_holder
-from cornermine.store.runs import read_runs
+from cornermine.store.runs import read_runs, recorded_settings
 from cornermine.store.tables import read_errors, read_meta, video_tables
 from cornermine.video.discover import discover_archive
 from cornermine.video.identity import source_stat
@@ -44,14 +47,22 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
                 and start and r.get("run_id") == start.get("run_id")), None)
     holder = read_holder(out)
     running = holder if holder and holder_alive(holder) is not False else None
-    pending = _pending(out, start, {e["path"] for e in errors}) if start else None
     warnings: list[str] = []
+    legacy = _legacy(out)
+    if legacy:
+        warnings.append(legacy)
+    pending = _pending(out, start, {e["path"] for e in errors}) if start and not legacy else None
     corpus: dict = {}
     if (out / CORPUS_FILE).exists():
         try:
             corpus = read_meta(out / CORPUS_FILE)
         except StoreError as exc:
-            warnings.append(f"{exc}; run `cornermine normalize {out} --force` to rebuild it")
+            recorded = recorded_settings(out)
+            warnings.append(f"{exc}; run `cornermine normalize {out}` to rebuild it with its "
+                            f"recorded settings ({settings_phrase(recorded)})" if recorded else
+                            f"{exc}; rebuild it with `cornermine normalize {out} --normalize MODE "
+                            "--group-by SPEC --smooth SECONDS --eps-source COLUMN`, naming the "
+                            "settings it was built with")
     last = None
     if start:
         state = end["status"] if end else ("running" if running else "interrupted")
@@ -85,19 +96,34 @@ def normalization(meta: dict) -> dict:
             "name": normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))}
 
 
+def _legacy(out: Path) -> str | None:
+    """The warning for an OUT that needs ``cornermine migrate``, or None."""
+    try:
+        inventory(out)
+    except LegacyLayoutError as exc:
+        return str(exc)
+    except StoreError:
+        return None  # a foreign or damaged table: scan names it
+    return None
+
+
 def _pending(out: Path, start: dict, failed: set[str]) -> list[str]:
-    """Paths below the recorded roots that are not known, by their stats alone
-    (no hashing), to be done for the last run's configuration."""
+    """Paths below the recorded roots that the next scan would scan: not known, by their
+    stats alone (no hashing), to be done for the last run's configuration, as the
+    scan's planner decides (:meth:`Planner.fresh`), or flagged as changed by a reader."""
     roots = [r for r in start.get("roots", []) if Path(r).exists()]
     if not roots:
         return []
-    planner = Planner(out, start.get("config_hash"), {}, retry_failed=False, min_age=0.0)
+    planner = Planner(out, start.get("config_hash"), {}, retry_failed=False, min_age=0.0,
+                      rechecks=read_rechecks(out))
     todo = []
     for ref in discover_archive(roots, exclude=[out]).refs:
-        entry, key = planner.old_index.get(str(ref.path)), source_stat(ref)
-        if str(ref.path) in failed or (entry and key and planner.fresh(entry, key)):
+        path = str(ref.path)
+        entry, key = planner.old_index.get(path), source_stat(ref)
+        if path in failed or (entry and key and path not in planner.rechecks
+                              and planner.fresh(entry, key)):
             continue
-        todo.append(str(ref.path))
+        todo.append(path)
     return todo
 
 

@@ -36,6 +36,7 @@ from cornermine.config import ScanConfig
 from cornermine.errors import (
     CornermineError,
     DiskFullError,
+    InputError,
     ModelError,
     VideoFailure,
     disk_full_error,
@@ -61,6 +62,7 @@ from cornermine.store.tables import (
 from cornermine.version import __version__
 from cornermine.video.decode import VideoInfo, iter_chunks, probe, to_analysis_grey
 from cornermine.video.discover import VideoRef
+from cornermine.video.identity import file_fingerprint, same_content
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +123,19 @@ def video_meta(ref: VideoRef, info: VideoInfo, cfg: ScanConfig, chash: str,
         "config_hash": chash,
         "patch_grid": list(patch_grid(h, w, cfg.patch)),
     }
+
+
+def with_whole_hash(ref: VideoRef, fingerprint: dict) -> dict:
+    """``fingerprint`` with ``full`` (sha256 of every byte), which the table records so that
+    ``scan --verify full`` can later tell an edit anywhere in the file. One sequential read,
+    little beside decoding and scoring the whole video; InputError when the file changed
+    since it was planned (the next run takes it)."""
+    if fingerprint.get("full"):
+        return fingerprint
+    now = file_fingerprint(ref.path, full=True)
+    if not same_content(now, fingerprint):
+        raise InputError(f"{ref.path} changed while the scan ran; the next scan takes it")
+    return {**fingerprint, "full": now["full"]}
 
 
 def _resume_point(out: Path, ref: VideoRef, chash: str, fingerprint: dict) -> tuple[int, int]:
@@ -201,6 +216,7 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     t0 = time.perf_counter()
     with stage("open"):
         info = probe(ref, cfg.image_fps)
+        fingerprint = with_whole_hash(ref, fingerprint)
     meta = video_meta(ref, info, cfg, chash, fingerprint)
     w, h = cfg.size
     grid = patch_grid(h, w, cfg.patch)
@@ -215,6 +231,7 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
         ignore = load_ignore_mask(cfg.ignore_mask, cfg.size) if cfg.ignore_mask else None
     relevance = VideoRelevance(cfg, ignore)
     skipped = None  # the last committed chunk, while resuming: (rgb, grey, scoreable positions)
+    vfr_offset = 0.0  # s: how far frame / fps is from the times stored (a variable frame rate)
     # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks).
     chunks = prefetch(((c, to_analysis_grey(c.rgb, cfg.size))
                        for c in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)), PREFETCH)
@@ -224,6 +241,7 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             if item is None:
                 break
             chunk, grey = item
+        vfr_offset = max(vfr_offset, float(np.abs(chunk.time_s - chunk.frame / info.fps).max()))
         new = chunk.frame > last_done  # frames not yet committed
         if new.any() and skipped is not None:  # resumed: the maps of the frame before
             with stage("segment"):
@@ -256,6 +274,12 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             n_parts += 1
             pending, pending_rows = [], 0
     check_complete(ref, info, cfg, frames_seen, last_src)
+    if vfr_offset > 0.5 / info.fps:
+        log.warning("%s has a variable frame rate: time_s follows its container's timestamps "
+                    "(frame / fps would be up to %.2f s off); export cuts --before/--after at its "
+                    "average %.3g frames/s", ref.path, vfr_offset, info.fps,
+                    extra={"event": "variable_frame_rate", "video_id": ref.video_id})
+        meta["variable_frame_rate"] = {"max_offset_s": round(vfr_offset, 6)}
     with stage("store"):
         if pending:
             write_part(out, ref.video_id, n_parts, pa.concat_tables(pending), meta)

@@ -8,6 +8,7 @@ or stale entry falls back to the footer, so losing the index costs time, never r
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import os
 from pathlib import Path
@@ -15,6 +16,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from cornermine.errors import CornermineError
 from cornermine.store.layout import INDEX_FILE
 from cornermine.store.tables import write_table_atomic
 
@@ -30,7 +32,10 @@ INDEX_SCHEMA = pa.schema(
         ("path", pa.string()),        # the key: one row per known location
         ("size", pa.int64()),         # source bytes, as last seen
         ("mtime_ns", pa.int64()),     # source mtime, as last seen
+        ("ctime_ns", pa.int64()),     # source ctime, as last seen (null: an index of 0.2)
+        ("ino", pa.uint64()),         # source inode (image folder: its frame count)
         ("content", pa.string()),     # head+tail hash of the source (video.file_fingerprint)
+        ("full", pa.string()),        # sha256 of every byte (scan --verify full), else null
         ("config_hash", pa.string()),
         ("table_size", pa.int64()),   # stats of scores/<video_id>.parquet when verified
         ("table_mtime_ns", pa.int64()),
@@ -53,8 +58,13 @@ def read_index(out: Path) -> dict[str, dict]:
     if not path.exists():
         return {}
     try:
-        rows = pq.read_table(path, schema=INDEX_SCHEMA).to_pylist()
-    except (OSError, pa.ArrowInvalid) as exc:
+        table = pq.read_table(path)
+        # An index of an older version lacks the newer columns: nulls, so that its rows
+        # match no current stats and each file is hashed once more.
+        rows = pa.Table.from_arrays(
+            [table[f.name].cast(f.type) if f.name in table.column_names else pa.nulls(table.num_rows, f.type)
+             for f in INDEX_SCHEMA], schema=INDEX_SCHEMA).to_pylist()
+    except (OSError, pa.ArrowInvalid, KeyError, pa.ArrowNotImplementedError) as exc:
         log.warning("ignoring unreadable %s (%s); it is rebuilt from the tables", path, exc)
         return {}
     return {r["path"]: r for r in rows}
@@ -73,7 +83,8 @@ def index_entry(ref, fingerprint: dict, chash: str, table: Path) -> dict | None:
         return None
     return {"video_id": ref.video_id, "rel_path": ref.rel_path, "path": str(ref.path),
             "size": fingerprint["size"], "mtime_ns": fingerprint["mtime_ns"],
-            "content": fingerprint["content"], "config_hash": chash,
+            "ctime_ns": fingerprint.get("ctime_ns"), "ino": fingerprint.get("ino"),
+            "content": fingerprint["content"], "full": fingerprint.get("full"), "config_hash": chash,
             "table_size": key[0], "table_mtime_ns": key[1]}
 
 
@@ -84,3 +95,61 @@ def tables_digest(tables: list[Path], extra: str = "") -> str:
     for p in tables:
         h.update(f"{p.name}:{stat_key(p)}\n".encode())
     return h.hexdigest()[:32]
+
+
+# --- recheck flags: sources a reader found changed ----------------------------
+
+RECHECK_DIR = ".recheck"  # OUT/.recheck/<hash of path>.json, one per flagged source
+
+
+def _recheck_file(out: Path, path: str) -> Path:
+    return Path(out) / RECHECK_DIR / f"{hashlib.sha256(path.encode()).hexdigest()[:24]}.json"
+
+
+def flag_changed(out: Path, path: str, video_id: str, reason: str) -> bool:
+    """Record that the source at ``path`` no longer matches its table (an export or a
+    report found it changed), so that the next scan hashes it again whatever its stats
+    say. Written without the lock (one small file per source, created atomically);
+    False, with a warning, when OUT cannot be written (a read-only OUT of a labeller)."""
+    from cornermine.store.files import atomic_file
+
+    target = _recheck_file(out, path)
+    try:
+        with atomic_file(target) as tmp:
+            tmp.write_text(json.dumps({"path": path, "video_id": video_id, "reason": reason}) + "\n")
+    except (OSError, CornermineError) as exc:
+        log.warning("cannot record in %s that %s changed (%s); rescan it with "
+                    "`cornermine scan ... --verify full`", Path(out) / RECHECK_DIR, path, exc)
+        return False
+    return True
+
+
+def read_rechecks(out: Path) -> dict[str, Path]:
+    """source path -> its flag file, for every source flagged by :func:`flag_changed`."""
+    folder = Path(out) / RECHECK_DIR
+    if not folder.is_dir():
+        return {}
+    found = {}
+    for f in sorted(folder.glob("*.json")):
+        if f.name.startswith("."):
+            continue  # a flag being written
+        try:
+            found[json.loads(f.read_text())["path"]] = f
+        except (OSError, ValueError, KeyError, TypeError):
+            found[f"<unreadable flag {f.name}>"] = f  # matches no path; cleared by the scan
+    return found
+
+
+def clear_rechecks(flags: list[Path]) -> None:
+    """Remove flags a scan has acted on, and those a killed reader left half written
+    (call under the lock)."""
+    from cornermine.store.files import sweep_dead_temporaries
+
+    for f in flags:
+        f.unlink(missing_ok=True)
+    if flags:
+        sweep_dead_temporaries(flags[0].parent, [])
+        try:
+            flags[0].parent.rmdir()
+        except OSError:
+            pass

@@ -95,18 +95,43 @@ class Discovery:
     ``rejects``: unreadable videos and folders (recorded as ``discover`` failures).
     ``healthy_roots``: roots that could be listed and hold at least one entry;
     only below those may ``--prune`` conclude that a video is gone, and never
-    below ``unlisted`` folders (sub-folders that could not be listed).
-    ``skipped_roots``: (root, why) for the others.
+    below ``protected`` folders: sub-folders that could not be listed or are empty
+    (an unmounted share below a root looks like an empty folder).
+    ``skipped_roots``: (root, why) for the others. ``tool_folders``: folders cornermine
+    wrote that the walk did not enter (their contents are never videos).
     """
 
     refs: list[VideoRef] = field(default_factory=list)
     rejects: list[Rejected] = field(default_factory=list)
     healthy_roots: list[Path] = field(default_factory=list)
     skipped_roots: list[tuple[Path, str]] = field(default_factory=list)
+    empty_folders: list[Path] = field(default_factory=list)
+    tool_folders: list[Path] = field(default_factory=list)
 
     @property
     def unlisted(self) -> list[Path]:
         return [r.ref.path for r in self.rejects if r.unlisted_folder]
+
+    @property
+    def protected(self) -> list[Path]:
+        """Folders below a root under which nothing is taken for gone."""
+        return self.unlisted + self.empty_folders
+
+
+def root_labels(roots: list[Path]) -> dict[Path, str]:
+    """The name each (resolved) root gives the ``rel_path`` of what lies below it: its
+    own name, or as many of its last path components as keep it apart from the run's
+    other roots (``/a/data`` and ``/b/data`` become ``a/data`` and ``b/data``)."""
+    labels: dict[Path, str] = {}
+    for root in roots:
+        parts = root.parts[1:] or (root.anchor,)
+        for n in range(1, len(parts) + 1):
+            label = "/".join(parts[-n:])
+            clash = [r for r in roots if r != root and "/".join((r.parts[1:] or (r.anchor,))[-n:]) == label]
+            if not clash:
+                break
+        labels[root] = label
+    return labels
 
 
 def discover_archive(roots: Iterable[str | os.PathLike],
@@ -120,24 +145,39 @@ def discover_archive(roots: Iterable[str | os.PathLike],
     :func:`is_tool_folder`) are never entered. Names with a video extension
     that are not regular files (broken symlinks, FIFOs, sockets) and folders
     that cannot be listed are returned as ``rejects``.
+
+    ``rel_path`` starts with the root's label (:func:`root_labels`); a video below two
+    roots of the run takes the longest (deepest) of them.
     """
     found = Discovery()
     refs: dict[str, VideoRef] = {}
     bad: dict[str, Rejected] = {}
     skip = {os.path.realpath(e) for e in exclude}
+    resolved: list[Path] = []
     for root_arg in roots:
         root = Path(root_arg)
         if not root.exists():
             raise UsageError(f"no such file or folder: {root}")
-        root = root.resolve()
+        if root.resolve() not in resolved:
+            resolved.append(root.resolve())
+    labels = root_labels(resolved)
+    # Deepest roots first: a video below two roots keeps the longest one's rel_path.
+    for root in sorted(resolved, key=lambda r: -len(r.parts)):
         if not root.is_dir():
             why = not_regular_reason(root)
             target = bad if why else refs
-            ref = VideoRef(root, "file", root.name)
+            ref = VideoRef(root, "file", labels[root])
             target.setdefault(str(root), Rejected(ref, why) if why else ref)
             found.healthy_roots.append(root)
             continue
-        entries = _walk_root(root, skip, refs, bad)
+        try:
+            names = os.listdir(root)
+        except OSError:
+            names = None
+        if names is not None and (str(root) in skip or is_tool_folder(root, names)):
+            found.skipped_roots.append((root, "is a folder cornermine wrote (an OUT or a DEST)"))
+            continue
+        entries = _walk_root(root, labels[root], skip, refs, bad, found)
         if entries is None:
             found.skipped_roots.append((root, "cannot be listed"))
         elif entries == 0:
@@ -149,7 +189,8 @@ def discover_archive(roots: Iterable[str | os.PathLike],
     return found
 
 
-def _walk_root(root: Path, skip: set[str], refs: dict, bad: dict) -> int | None:
+def _walk_root(root: Path, label: str, skip: set[str], refs: dict, bad: dict,
+               found: Discovery) -> int | None:
     """Add the videos below one root folder; returns how many entries its top
     level holds, or None if it cannot be listed."""
     listed_root: list[int] = []
@@ -158,7 +199,7 @@ def _walk_root(root: Path, skip: set[str], refs: dict, bad: dict) -> int | None:
         folder = Path(exc.filename or root)
         if folder == root:
             return
-        rel = f"{root.name}/{folder.relative_to(root).as_posix()}"
+        rel = f"{label}/{folder.relative_to(root).as_posix()}"
         reason = f"cannot list folder: {exc.strerror or exc}"
         bad.setdefault(str(folder), Rejected(VideoRef(folder, "images", rel), reason, True))
 
@@ -167,15 +208,20 @@ def _walk_root(root: Path, skip: set[str], refs: dict, bad: dict) -> int | None:
         folder = Path(dirpath)
         if folder == root:
             listed_root.append(len(dirnames) + len(filenames))
+        elif not dirnames and not filenames:
+            found.empty_folders.append(folder)
         st = os.stat(dirpath)
-        if ((st.st_dev, st.st_ino) in seen or os.path.realpath(dirpath) in skip
-                or is_tool_folder(folder, dirnames + filenames)):
+        if (st.st_dev, st.st_ino) in seen:
+            dirnames[:] = []
+            continue
+        if os.path.realpath(dirpath) in skip or is_tool_folder(folder, dirnames + filenames):
+            found.tool_folders.append(folder)
             dirnames[:] = []
             continue
         seen.add((st.st_dev, st.st_ino))
         dirnames.sort(key=natural_key)
         rel_dir = folder.relative_to(root).as_posix()
-        prefix = root.name if rel_dir == "." else f"{root.name}/{rel_dir}"
+        prefix = label if rel_dir == "." else f"{label}/{rel_dir}"
         if len(image_files(folder, filenames)) >= 2:
             refs.setdefault(str(folder), VideoRef(folder, "images", prefix))
         for name in sorted(filenames, key=natural_key):
