@@ -63,7 +63,7 @@ from cornermine.scanning.run import (
 from cornermine.scanning.status import status
 from cornermine.segment.build import segmenter_specs
 from cornermine.segment.preview import segment_media
-from cornermine.store.layout import check_out_folder
+from cornermine.store.layout import check_out_folder, check_writable, sweep_temporaries
 from cornermine.store.lock import OutLock
 from cornermine.training.run import TrainConfig, TrainResult, recipe_class, train
 
@@ -97,7 +97,9 @@ def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
         check_mode(mode)
     if group_by is not None:
         parse_group_by(group_by)
+    check_writable(out, "normalize")
     with OutLock(out, wait, command="cornermine normalize"):
+        sweep_temporaries(out)  # what a killed normalize (or scan) left
         return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip,
                             source=source, group_by=group_by)
 

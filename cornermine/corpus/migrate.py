@@ -29,7 +29,7 @@ from cornermine.store.tables import (
     video_tables,
     videos_in_progress,
 )
-from cornermine.video.identity import content_id, file_fingerprint
+from cornermine.video.identity import content_id, file_fingerprint, same_content
 
 log = logging.getLogger(__name__)
 
@@ -65,9 +65,10 @@ def migrate(out: str | Path, *, wait: float = 0.0) -> MigrationSummary:
     as it is. ``index.parquet`` (a cache keyed by the old ids) is dropped and
     rebuilt by the next scan.
     """
-    from cornermine.store.layout import check_out_folder
+    from cornermine.store.layout import check_out_folder, check_writable
 
     out = check_out_folder(out)
+    check_writable(out, "migrate")
     summary = MigrationSummary()
     with OutLock(out, wait, command="cornermine migrate"):
         mark_tool_folder(out, "out")
@@ -76,7 +77,7 @@ def migrate(out: str | Path, *, wait: float = 0.0) -> MigrationSummary:
             meta = check_video_table(table)
             fp = _current_fingerprint(meta)
             vid = content_id(meta["kind"], fp)
-            if table.stem == vid == meta["video_id"] and fp == meta["fingerprint"]:
+            if table.stem == vid == meta["video_id"] and same_content(fp, meta["fingerprint"]):
                 summary.unchanged += 1
                 continue
             target = video_table_path(out, vid)

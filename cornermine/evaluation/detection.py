@@ -59,6 +59,7 @@ from cornermine.evaluation.labels import (
     videos_from_meta,
 )
 from cornermine.progress import Progress
+from cornermine.store.layout import prepare_dest
 
 log = logging.getLogger(__name__)
 
@@ -412,6 +413,8 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
     cfg = cfg or EvalConfig()
     df, meta = load_frames(Path(out))
     labels = load_labels(labels_path, videos_from_meta(meta), cfg.unit)
+    if plot_dir is not None:  # marked, so that a scan never takes the PNGs for a video
+        prepare_dest(plot_dir, "plots", "--plot")
     group_by = str(eval_group_by(cfg, meta))
     rows = score_rows(df, cfg, meta)
     y, events = truth(df, labels)

@@ -42,8 +42,9 @@ def clip_name(rel_path: str, video_id: str, peak_frame: int) -> str:
     return f"{safe_stem(rel_path)}_{video_id}_f{peak_frame:06d}"
 
 
-def check_dest(out: Path, dest: Path) -> None:
-    """Refuse a DEST that is OUT itself or lies inside OUT/scores, or is not a folder."""
+def check_dest(out: Path, dest: Path, subfolders: tuple[str, ...] = ()) -> None:
+    """Refuse a DEST that is OUT itself or lies inside OUT/scores, or is not a folder, or
+    whose sub-folders (clips, overlays, frames and ``subfolders``) link out of it."""
     o, d = Path(out).resolve(), Path(dest).resolve()
     scores = o / SCORES_DIR
     if d == o:
@@ -52,7 +53,7 @@ def check_dest(out: Path, dest: Path) -> None:
         raise UsageError(f"--dest must not lie inside {scores}")
     if d.exists() and not d.is_dir():
         raise UsageError(f"--dest {dest} exists and is not a folder")
-    for sub in (CLIPS_DIR, OVERLAYS_DIR, FRAMES_DIR):
+    for sub in (CLIPS_DIR, OVERLAYS_DIR, FRAMES_DIR, *subfolders):
         p = Path(dest) / sub
         if p.is_symlink() or (p.exists() and d not in p.resolve().parents):
             raise UsageError(f"{p} is a link out of --dest; cornermine only writes inside DEST: "

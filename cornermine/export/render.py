@@ -19,7 +19,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from cornermine.config import ScanConfig
-from cornermine.errors import DiskFullError
+from cornermine.errors import DiskFullError, disk_full_error, is_disk_full
 from cornermine.export.media import ClipWriter, write_image
 from cornermine.export.overlay import draw_overlay, heat_image
 from cornermine.segment.base import relevant_mask
@@ -109,15 +109,22 @@ def _feed(job: RenderJob, rgb: np.ndarray, f: int, mask, geo: Geometry, fps: flo
 def _finish(job: RenderJob) -> None:
     if job.error is None and job.clip_frames == 0:
         job.error = "no frame of the clip range could be decoded"
-    for w in job._writers:
-        if job.error is None:
-            try:
-                w.close()
-            except OSError as exc:
-                job.error = str(exc)
-        else:
-            w.abort()
-    job._writers.clear()
+    try:
+        for w in job._writers:
+            if job.error is None:
+                try:
+                    w.close()
+                except OSError as exc:
+                    w.abort()  # no partial clip under a temporary name either
+                    if is_disk_full(exc):
+                        raise disk_full_error(w.path) from None
+                    job.error = str(exc)
+            else:
+                w.abort()
+    finally:
+        for w in job._writers:
+            w.abort()  # a no-op for a committed writer (its temporary is gone)
+        job._writers.clear()
 
 
 def _abort_all(jobs: list[RenderJob]) -> None:
@@ -178,18 +185,25 @@ def render_video(ref: VideoRef, jobs: list[RenderJob], *, fps: float, image_fps:
                 pending.remove(j)
             if chunk.frame[-1] >= end:
                 break
+    except DiskFullError:
+        _abort_all(pending)
+        raise
     except Exception as exc:  # noqa: BLE001 - one bad video must not end the export
         if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
             _abort_all(pending)
-            raise DiskFullError("no space left on device while writing clips; "
-                                "files already in place are intact") from None
+            where = exc.filename or next((j.clip for j in pending if j.clip is not None), "clips")
+            raise disk_full_error(where) from None
         for j in pending:
             j.error = j.error or f"{type(exc).__name__}: {exc}"
     except BaseException:  # interrupted: remove temporary files, keep finished clips
         _abort_all(pending)
         raise
-    for j in pending:  # the video ended before these clip ranges did
-        _finish(j)
+    try:
+        for j in pending:  # the video ended before these clip ranges did
+            _finish(j)
+    except DiskFullError:
+        _abort_all(pending)
+        raise
 
 
 def render_corpus_videos(meta: dict, jobs: dict[str, list[RenderJob]], *, encoder: str, segmenter,

@@ -11,13 +11,18 @@ Layout of DEST (every path in the manifest is relative to DEST, posix)::
 ``.``, ``_`` and ``-`` only. Re-running an identical export re-encodes nothing
 (each row keeps a ``key`` over everything its files depend on) and yields the
 same files; files listed by the previous manifest but not by the new one are
-removed. Nothing outside DEST is ever written or deleted.
+removed. Before it renders, an export lists what it may write in
+``DEST/.export-journal.json``, so that the files of a killed export that the next
+one does not list are removed by that next one. Nothing outside DEST is ever
+written or deleted.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -29,7 +34,7 @@ from cornermine.corpus.events import (
 )
 from cornermine.corpus.modes import normalize_name
 from cornermine.corpus.read import corpus_meta, corpus_selection, find_events
-from cornermine.errors import StoreError
+from cornermine.errors import DiskFullError, StoreError
 from cornermine.export.config import ExportConfig, ExportSummary
 from cornermine.export.formats import write_formats
 from cornermine.export.manifest import (
@@ -55,8 +60,9 @@ from cornermine.export.plan import (
 )
 from cornermine.export.render import RenderJob, render_corpus_videos
 from cornermine.progress import Progress
-from cornermine.store.files import sweep_dead_temporaries
-from cornermine.store.layout import mark_tool_folder, video_table_path
+from cornermine.store.files import atomic_file, sweep_dead_temporaries
+from cornermine.store.index import flag_changed
+from cornermine.store.layout import prepare_dest, video_table_path
 from cornermine.store.tables import read_meta
 from cornermine.version import __version__
 from cornermine.video.discover import VideoRef
@@ -65,7 +71,8 @@ from cornermine.video.identity import file_fingerprint, same_content
 log = logging.getLogger(__name__)
 
 
-def _source_fingerprint(out: Path, vid: str):
+def table_fingerprint(out: Path, vid: str) -> dict | None:
+    """The fingerprint the table of video ``vid`` was scanned from, or None."""
     try:
         return read_meta(video_table_path(out, vid)).get("fingerprint")
     except StoreError:
@@ -94,9 +101,22 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0,
                              normalize=norm)
     old_rows, old_pending = read_manifest(dest, missing_ok=True, with_pending=True)
-    dest.mkdir(parents=True, exist_ok=True)
-    mark_tool_folder(dest, "export")
-    sweep_dead_temporaries(dest, [dest / CLIPS_DIR, dest / OVERLAYS_DIR, dest / FRAMES_DIR])
+    prepare_dest(dest, "export")
+    trees = [dest / CLIPS_DIR, dest / OVERLAYS_DIR, dest / FRAMES_DIR]
+    sweep_dead_temporaries(dest, trees)
+    try:
+        return _export(out, dest, cfg, rows, meta, norm, (patches, scores), old_rows, old_pending,
+                       progress, t0)
+    except DiskFullError:
+        _remove_own_temporaries(dest, trees)  # the partial clip of this process
+        raise
+
+
+def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: dict, norm: str,
+            frame_scores: tuple[dict, dict], old_rows: list[dict], old_pending: list[str],
+            progress: bool, t0: float) -> ExportSummary:
+    """Render, then write the manifest (see :func:`export`)."""
+    patches, scores = frame_scores
     encoder = resolve_codec(cfg.codec)
     segmenter, seg_fp = overlay_segmenter(meta) if cfg.overlay else (None, "none")
     summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder, normalize=norm)
@@ -106,7 +126,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     fps_of = {}
     for r in rows:
         vid = r["video_id"]
-        fps_of.setdefault(vid, _source_fingerprint(out, vid))
+        fps_of.setdefault(vid, table_fingerprint(out, vid))
         job = clip_job(r, cfg, dest, patches, scores)
         key = row_key(r, cfg, encoder, fps_of[vid], seg_fp, job)
         prev = old.get(r["name"])
@@ -115,9 +135,14 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
             summary.reused += 1
         else:
             todo.setdefault(vid, []).append((r, job, key))
+    # What this export may write, with what a killed one may have left, before rendering:
+    # whatever of it the new manifest does not list goes at the end, or at the next export.
+    journal = read_journal(dest) | {p for items in todo.values() for _, job, _ in items
+                                    for p in job_outputs(job, dest)}
+    write_journal(dest, journal)
     with Progress(sum(map(len, todo.values())), "events", "event", bar=progress,
                   event="event_exported") as tracker:
-        _render_all(meta, todo, fps_of, encoder, segmenter, summary, finished, dest, tracker)
+        _render_all(out, meta, todo, fps_of, encoder, segmenter, summary, finished, dest, tracker)
     final = [finished[r["name"]] for r in rows if r["name"] in finished]
     weights = sample_weights(np.array([r["eps_peak"] for r in final]), cfg.weighting,
                              cfg.max_weight)
@@ -126,12 +151,14 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     keep = {p for r in final for p in row_files(r, dest)}
     stale = [p for r in old_rows for p in row_files(r, dest) if p not in keep]
     stale += [dest / p for p in old_pending if dest / p not in keep]
+    stale += [p for p in journaled_files(dest, journal) if p not in keep]
     write_manifest(dest, final, {"export": _cfg_dict(cfg), "out": str(out.resolve()),
                                  "corpus_config_hash": meta.get("config_hash"),
                                  "normalize": norm,
                                  "cornermine_version": __version__, "format": EXPORT_FORMAT},
                    pending=[p.relative_to(dest).as_posix() for p in stale])
     summary.removed = remove_stale(dest, stale)
+    (dest / JOURNAL).unlink(missing_ok=True)
     if cfg.formats:
         summary.views = write_formats(dest, read_manifest(dest), manifest_meta(dest), cfg.formats)
     summary.rows = read_manifest(dest, as_frame=True)
@@ -139,12 +166,12 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     return summary
 
 
-def _render_all(meta, todo, fps_of, encoder, segmenter, summary, finished, dest,
+def _render_all(out, meta, todo, fps_of, encoder, segmenter, summary, finished, dest,
                 tracker: Progress) -> None:
     """Render every planned clip (one decode per source) and book each row."""
     jobs = {vid: [j for _, j, _ in items] for vid, items in todo.items()}
     rendered = render_corpus_videos(meta, jobs, encoder=encoder, segmenter=segmenter,
-                                    check=lambda ref: _source_problem(ref, fps_of[ref.video_id]))
+                                    check=lambda ref: source_problem(out, ref, fps_of[ref.video_id]))
     for vid, ref, reason in rendered:
         for r, job, key in todo[vid]:
             err = reason or job.error
@@ -159,8 +186,11 @@ def _render_all(meta, todo, fps_of, encoder, segmenter, summary, finished, dest,
             tracker.done(r["name"])
 
 
-def _source_problem(ref: VideoRef, fingerprint) -> str | None:
-    """Why the source cannot be cut any more, or None."""
+def source_problem(out: Path, ref: VideoRef, fingerprint) -> str | None:
+    """Why the source cannot be cut any more, or None: by its size and first and last
+    MiB (an export decodes only its clips, so it never reads whole files). A source that
+    changed since its scan is flagged in OUT (:func:`flag_changed`), so that the next scan
+    rescans it even when its stats look unchanged."""
     if not ref.path.exists():
         return f"source {ref.path} no longer exists"
     if fingerprint is None:
@@ -171,8 +201,59 @@ def _source_problem(ref: VideoRef, fingerprint) -> str | None:
     except OSError as exc:
         return f"cannot read {ref.path}: {exc.strerror}"
     if not same_content(now, fingerprint):
-        return f"{ref.path} changed since it was scanned; rescan it before exporting"
+        flag_changed(out, str(ref.path), ref.video_id, "changed since it was scanned")
+        return f"{ref.path} changed since it was scanned; the next `cornermine scan` rescans it"
     return None
+
+
+# --- the journal: what a running export may leave behind ------------------------
+
+JOURNAL = ".export-journal.json"
+
+
+def job_outputs(job, dest: Path) -> list[str]:
+    """Paths (relative to DEST) that rendering ``job`` may create: its files and its
+    frames folder (whose every file then counts)."""
+    paths = [job.clip, job.overlay, job.peak_still, job.frames_dir]
+    return [p.relative_to(dest).as_posix() for p in paths if p is not None]
+
+
+def read_journal(dest: Path) -> set[str]:
+    """What an earlier export that did not finish may have written (relative paths)."""
+    try:
+        listed = json.loads((dest / JOURNAL).read_text())
+    except (OSError, ValueError):
+        return set()
+    if not isinstance(listed, list):
+        return set()
+    return {p for p in listed if isinstance(p, str) and p and not p.startswith("/")
+            and ".." not in Path(p).parts}
+
+
+def write_journal(dest: Path, paths: set[str]) -> None:
+    with atomic_file(dest / JOURNAL) as tmp:
+        tmp.write_text(json.dumps(sorted(paths)))
+
+
+def journaled_files(dest: Path, journal: set[str]) -> list[Path]:
+    """The files a journal covers: its files, and every file in its frames folders."""
+    found = []
+    for rel in journal:
+        p = dest / rel
+        if p.is_dir() and not p.is_symlink():
+            found += [f for f in p.iterdir() if f.is_file()]
+        elif p.is_file():
+            found.append(p)
+    return found
+
+
+def _remove_own_temporaries(dest: Path, trees: list[Path]) -> None:
+    """Delete this process's ``.*.tmp-<pid>*`` files in DEST (a full disk stopped it)."""
+    mine = f".tmp-{os.getpid()}"
+    for folder in [dest, *[t for t in trees if t.is_dir() and not t.is_symlink()]]:
+        for p in (folder.glob(".*.tmp-*") if folder == dest else folder.rglob(".*.tmp-*")):
+            if mine in p.name and p.is_file() and not p.is_symlink():
+                p.unlink(missing_ok=True)
 
 
 def _cfg_dict(cfg: ExportConfig) -> dict:

@@ -38,11 +38,12 @@ from cornermine.export.media import resolve_codec, thumbnail
 from cornermine.export.overlay import overlay_segmenter
 from cornermine.export.plan import check_dest
 from cornermine.export.render import RenderJob, render_corpus_videos
-from cornermine.export.run import export
+from cornermine.export.run import export, source_problem, table_fingerprint
 from cornermine.report.html import render_page
 from cornermine.report.plots import distribution_plot, timeline_plot
 from cornermine.score import minmax_normalize
 from cornermine.store.files import atomic_file
+from cornermine.store.layout import prepare_dest
 from cornermine.store.tables import read_errors
 from cornermine.version import __version__
 
@@ -127,9 +128,15 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
             patches={} if p is None else {peak: p}, eps={peak: scores.get((vid, peak), float("nan"))},
             vmax=0.0 if p is None else float(np.nanmax(p))))
     seg, _ = overlay_segmenter(meta)
-    for _ in render_corpus_videos(meta, jobs, encoder=resolve_codec("auto"), segmenter=seg):
-        pass
-    return {j.name: j.peak_still for js in jobs.values() for j in js if j.error is None}
+    left_out = set()
+    for vid, ref, reason in render_corpus_videos(
+            meta, jobs, encoder=resolve_codec("auto"), segmenter=seg,
+            check=lambda ref: source_problem(out, ref, table_fingerprint(out, ref.video_id))):
+        if reason:
+            log.warning("report: no thumbnail for %s: %s", ref.path, reason)
+            left_out.add(vid)
+    return {j.name: j.peak_still for vid, js in jobs.items() if vid not in left_out
+            for j in js if j.error is None}
 
 
 def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig,
@@ -155,14 +162,14 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
     ``progress`` draws a bar over the events it exports; without it each is logged."""
     cfg = cfg or ReportConfig()
     out, dest = Path(out), Path(dest)
-    check_dest(out, dest)
+    check_dest(out, dest, ("thumbs",))
     t0 = time.perf_counter()
     meta = corpus_meta(out)
+    prepare_dest(dest, "report")
     sel = corpus_selection(out, cfg.selection)
     cfg = dataclasses.replace(cfg, selection=sel)
     stats = corpus_stats(out, sel.score)
     rows, base = _event_rows(out, dest, meta, cfg, progress)
-    dest.mkdir(parents=True, exist_ok=True)
     missing = [r for r in rows if not (r.get("overlay_peak_path") and (base / r["overlay_peak_path"]).is_file())]
     stills = render_stills(out, meta, missing, dest / "thumbs") if missing else {}
     for r in rows:

@@ -16,6 +16,7 @@ from cornermine.relevance.ignore import StaticPixelEstimator, load_ignore_mask
 from cornermine.segment.base import overlay
 from cornermine.segment.build import build_segmenter
 from cornermine.store.files import atomic_file
+from cornermine.store.layout import prepare_dest, refuse_out_inside
 from cornermine.video.decode import iter_chunks, read_image, to_analysis_grey
 from cornermine.video.discover import IMAGE_EXTS, discover
 
@@ -80,6 +81,7 @@ def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
     draws a bar over the frames; without it each finished frame is logged (INFO).
     """
     source, out = Path(source), Path(out)
+    refuse_out_inside(out)
     if not source.is_file():
         raise UsageError(f"no such image or video file: {source}")
     if not (0.0 <= alpha <= 1.0) or every < 1 or max_frames < 1:
@@ -89,7 +91,7 @@ def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
     static = StaticPixelEstimator() if show_auto else None
     if segmenter.name == "none":
         raise UsageError("cornermine segment needs a segmentation model, not --segmenter none")
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_dest(out, "segment")  # marked, so that a scan never takes the PNGs for a video
     written = []
     total = len(set(frames)) if frames else max_frames  # an upper bound without --frames
     with Progress(total, "frames", "frame", bar=progress, event="frame_segmented") as tracker:

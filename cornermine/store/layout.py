@@ -12,15 +12,17 @@ Layout of OUT::
     .lock                              see cornermine.store.lock
     .cornermine                        the tool marker (TOOL_MARKER)
 
-Discovery never descends into a folder that carries the marker (or, for folders from
-versions that wrote none, looks like an OUT or an export DEST), so a scan never mines its
-own output.
+Every folder cornermine writes carries the marker: OUT, and the DEST of ``export``,
+``report`` and ``segment``. Discovery never descends into a folder that carries it (or,
+for folders from versions that wrote none, looks like an OUT, an export DEST or a report
+DEST), so a scan never mines its own output.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 from pathlib import Path
 from typing import Iterable
 
@@ -50,30 +52,101 @@ def parts_dir(out: Path, video_id: str) -> Path:
     return scores_dir(out) / PARTS_DIR / video_id
 
 
+TOOL_KINDS = ("out", "export", "report", "segment", "plots")
+
+
 def mark_tool_folder(folder: Path, kind: str) -> None:
-    """Leave :data:`video.TOOL_MARKER` in an OUT or export DEST, so that a scan
-    whose root contains it never reads cornermine's own output as videos."""
+    """Leave :data:`TOOL_MARKER` in a folder cornermine writes (``kind``: one of
+    :data:`TOOL_KINDS`), so that a scan whose root contains it never reads cornermine's
+    own output as videos."""
     marker = Path(folder) / TOOL_MARKER
     if not marker.exists():
         with atomic_file(marker) as tmp:
             tmp.write_text(json.dumps({"written_by": "cornermine", "kind": kind}) + "\n")
 
 
-# A file that marks a folder cornermine wrote (an OUT or an export DEST):
+def tool_kind(folder: Path) -> str | None:
+    """The kind a marked folder was written as (``out``, ``export``, ...), ``""`` for a
+    marker that does not say, None without a marker."""
+    marker = Path(folder) / TOOL_MARKER
+    if not marker.is_file():
+        return None
+    try:
+        return str(json.loads(marker.read_text()).get("kind") or "")
+    except (OSError, ValueError, AttributeError):
+        return ""
+
+
+# A file that marks a folder cornermine wrote (an OUT, an export, report or segment DEST):
 # discovery never descends into such a folder, so a scan never eats its own output.
 TOOL_MARKER = ".cornermine"
-# Folders from versions that wrote no marker, recognised by what they hold.
+# Folders from versions that wrote no marker, recognised by what they hold: a file and a folder.
 _OUT_SIGNS = ("runs.jsonl", "scores")
 _DEST_SIGNS = ("manifest.parquet", "clips")
+_REPORT_SIGNS = ("index.html", "thumbs")
 
 
 def is_tool_folder(folder: Path, names: Iterable[str]) -> bool:
-    """Whether ``folder`` (whose entries are ``names``) is an OUT or export DEST."""
+    """Whether ``folder`` (whose entries are ``names``) is a folder cornermine wrote."""
     names = set(names)
     if TOOL_MARKER in names:
         return True
     return any(all(n in names for n in signs) and (folder / signs[1]).is_dir()
-               for signs in (_OUT_SIGNS, _DEST_SIGNS))
+               for signs in (_OUT_SIGNS, _DEST_SIGNS, _REPORT_SIGNS))
+
+
+def is_out_folder(folder: Path) -> bool:
+    """Whether ``folder`` is the OUT of a scan (marked so, or laid out as one)."""
+    folder = Path(folder)
+    kind = tool_kind(folder)
+    if kind is not None:
+        return kind == "out" or (kind == "" and (folder / SCORES_DIR).is_dir())
+    return (folder / RUNS_FILE).is_file() and (folder / SCORES_DIR).is_dir()
+
+
+def prepare_dest(dest: str | Path, kind: str, option: str = "--dest") -> Path:
+    """Create the DEST folder of ``export``, ``report`` or ``segment`` and mark it.
+
+    A one-line UsageError (exit 2) when it cannot be: it exists and is not a folder,
+    cannot be created (``/proc/x``, a read-only disk) or written, is the OUT of a scan,
+    or lies inside an OUT's ``scores/``.
+    """
+    dest = Path(dest)
+    refuse_out_inside(dest, option)
+    if dest.exists() and not dest.is_dir():
+        raise UsageError(f"{option} {dest} exists and is not a folder")
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {option} {dest}: {exc.strerror or exc}") from None
+    if not os.access(dest, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {dest} is not writable")
+    try:
+        mark_tool_folder(dest, kind)  # a full disk passes as DiskFullError (exit 6)
+    except OSError as exc:
+        raise UsageError(f"{option} {dest} is not writable ({exc.strerror or exc})") from None
+    return dest
+
+
+def refuse_out_inside(dest: Path, option: str = "--dest") -> None:
+    """UsageError when ``dest`` is the OUT of a scan or lies inside an OUT's ``scores/``
+    (cornermine would mix its own tables with pictures)."""
+    d = Path(dest).absolute()
+    for folder in (d, *d.parents):
+        if folder.is_dir() and is_out_folder(folder):
+            if folder == d:
+                raise UsageError(f"{option} {dest} is the output folder of a scan; use another "
+                                 "folder (e.g. OUT/segment)")
+            if (folder / SCORES_DIR) in (d, *d.parents):
+                raise UsageError(f"{option} {dest} lies inside {folder / SCORES_DIR}, where only "
+                                 "score tables belong")
+            return
+
+
+def check_writable(out: Path, command: str) -> None:
+    """UsageError (exit 2) when ``command`` could not write OUT, before it starts."""
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UsageError(f"{out} is not writable; {command} rewrites files there")
 
 
 def check_out_folder(out: str | Path) -> Path:

@@ -98,7 +98,11 @@ class OutLock:
     def acquire(self) -> "OutLock":
         if not self.out.is_dir():
             raise UsageError(f"{self.out} is not a folder (no output of a scan to lock)")
-        fd = os.open(lock_path(self.out), os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fd = os.open(lock_path(self.out), os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise UsageError(f"{self.out} is not writable: cannot open {lock_path(self.out)} "
+                             f"({exc.strerror or exc})") from None
         deadline = time.monotonic() + self.wait
         announced = False
         while True:
