@@ -1,12 +1,16 @@
 """Streaming decode: probe a video and yield its frames in chunks at source resolution.
 
-Decoding uses OpenCV's FFmpeg backend; timestamps assume a constant frame rate
-(``time_s = frame / fps``), as dashcam recordings have. ``to_analysis_grey`` brings a
-chunk to the analysis size in greyscale (BT.601, area averaging).
+Decoding uses OpenCV's FFmpeg backend. ``time_s`` is ``frame / fps`` where the
+container's timestamp of the frame agrees with it (within :data:`SNAP_S`: a constant
+frame rate, as dashcam recordings have), else the container's timestamp (a variable
+frame rate, as phones record), so that seconds in the corpus are seconds of the video.
+``to_analysis_grey`` brings a chunk to the analysis size in greyscale (BT.601, area
+averaging).
 """
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,6 +107,37 @@ def read_image(path: Path) -> np.ndarray:
     return img
 
 
+SNAP_S = 1e-3  # a container timestamp this close to frame / fps is taken to be it
+
+
+class FrameClock:
+    """``time_s`` of each decoded frame from its index and the container's timestamp.
+
+    ``frame / fps`` where the two agree within :data:`SNAP_S` (so that constant-rate
+    videos get exact multiples of 1/fps), else the container's timestamp. Timestamps
+    that do not increase (a stream without them reads 0 throughout) are not used for
+    the rest of the video. ``max_offset`` (s): how far ``frame / fps`` was from the
+    timestamps used.
+    """
+
+    def __init__(self, fps: float) -> None:
+        self.fps, self.last, self.usable, self.max_offset = fps, -math.inf, True, 0.0
+
+    def __call__(self, index: int, stamp: float | None) -> float:
+        nominal = index / self.fps
+        if stamp is None or not self.usable:
+            return nominal
+        if not math.isfinite(stamp) or stamp <= self.last:
+            self.usable = False
+            return nominal
+        self.last = stamp
+        offset = abs(stamp - nominal)
+        if offset <= SNAP_S:
+            return nominal
+        self.max_offset = max(self.max_offset, offset)
+        return stamp
+
+
 def keep_frame(index: int, src_fps: float, out_fps: float | None) -> bool:
     """Whether source frame ``index`` survives resampling to ``out_fps``.
 
@@ -125,21 +160,24 @@ def iter_chunks(ref: VideoRef, batch: int = 16, fps: float | None = None,
     """
     info = probe(ref, image_fps)
     src_fps = info.fps
+    clock = FrameClock(src_fps)
     buf: list[np.ndarray] = []
     idx: list[int] = []
+    times: list[float] = []
 
     def flush() -> Chunk:
         chunk = Chunk(
             rgb=np.stack(buf),
             frame=np.asarray(idx, dtype=np.int64),
-            time_s=np.asarray(idx, dtype=np.float64) / src_fps,
+            time_s=np.asarray(times, dtype=np.float64),
         )
         buf.clear()
         idx.clear()
+        times.clear()
         return chunk
 
     shape: tuple[int, ...] | None = None
-    for i, bgr in _decode(ref, src_fps, fps):
+    for i, bgr, stamp in _decode(ref, src_fps, fps):
         if shape is None:
             shape = bgr.shape
         elif bgr.shape != shape:
@@ -147,18 +185,20 @@ def iter_chunks(ref: VideoRef, batch: int = 16, fps: float | None = None,
             bgr = cv2.resize(bgr, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
         buf.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
         idx.append(i)
+        times.append(clock(i, stamp))
         if len(buf) == batch:
             yield flush()
     if buf:
         yield flush()
 
 
-def _decode(ref: VideoRef, src_fps: float, out_fps: float | None) -> Iterator[tuple[int, np.ndarray]]:
-    """(source index, BGR frame) for every kept frame."""
+def _decode(ref: VideoRef, src_fps: float, out_fps: float | None
+            ) -> Iterator[tuple[int, np.ndarray, float | None]]:
+    """(source index, BGR frame, container timestamp in s or None) for every kept frame."""
     if ref.kind == "images":
         for i, f in enumerate(image_files(ref.path, os.listdir(ref.path))):
             if keep_frame(i, src_fps, out_fps):
-                yield i, read_image(f)
+                yield i, read_image(f), None
         return
     cap = _open_capture(ref.path)
     try:
@@ -168,7 +208,8 @@ def _decode(ref: VideoRef, src_fps: float, out_fps: float | None) -> Iterator[tu
                 ok, frame = cap.read()
                 if not ok:
                     break
-                yield i, frame
+                # the presentation time of this frame, from its container (start at 0)
+                yield i, frame, cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
             elif not cap.grab():  # skipped frames are demuxed but not converted
                 break
             i += 1
