@@ -103,7 +103,8 @@ def test_per_frame_labels_ablate_smooth_video_and_plots(scanned):
                  "full eps, exposure change removed [eps_prime_exposure]", "full eps, smoothed 0.2 s"):
         assert name in r.output
     assert "48 evaluated in 1 video(s)" in r.output
-    pngs = sorted(x.name for x in (root / "plots").iterdir())
+    pngs = sorted(x.name for x in (root / "plots").glob("*.png"))
+    assert (root / "plots/.cornermine").exists()  # a scan of root never mines the plots
     assert pngs[0] == "roc.png" and len(pngs) == 2 and pngs[1].startswith("timeline_00_")
     assert all(cv2.imread(str(root / "plots" / n)) is not None for n in pngs)
 
