@@ -1,7 +1,7 @@
 """Synthetic corner cases on mixed footage: does the scan find what it should, and
 ignore the distractors that real dashcam video has?
 
-Clips are cut from real driving videos (default ``../shared/data/videos``) and
+Clips are cut from real driving videos (default ``examples/data``, the shipped clips) and
 rendered from five procedural road cameras of different brightness, texture,
 sensor noise and speed (``corner_scenes.CAMERAS``), so their baseline error
 differs a lot, as in a mixed archive. One real clip and one synthetic camera
@@ -55,7 +55,7 @@ from cornermine.video.decode import iter_chunks, probe
 from cornermine.video.discover import discover
 
 REPO = Path(__file__).resolve().parent.parent
-DEFAULT_VIDEOS = REPO.parent / "shared" / "data" / "videos"
+DEFAULT_VIDEOS = REPO / "examples" / "data"  # the two shipped real clips
 # The dark sedan in frame 20 of the MIT clip vd_test_video.mp4 (1280x720), x0, y0, x1, y1.
 # (ESPNetv2 at 512x256 calls 75-99 % of it "car" when pasted low in solidWhiteRight.)
 DEFAULT_CUTOUT = ("vd_test_video.mp4", 20, (805, 402, 948, 500))

@@ -1,4 +1,9 @@
-"""Shared test helpers: paths to ../shared and small generated videos."""
+"""Shared test helpers: the shipped clips and weights, ../shared, small generated videos.
+
+Every test runs on what a clone holds: the two real clips of ``examples/data`` and the
+ESPNetv2 weights shipped in ``cornermine/models/weights``. Only the reference vectors of
+``../shared/models/espnetv2_reference.npz`` (and the published key list) live outside.
+"""
 
 from __future__ import annotations
 
@@ -10,8 +15,13 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+# The two real dashcam clips shipped with the project (the same files as ../shared/data/videos).
+CLIPS = REPO / "examples" / "data"
+# The ESPNetv2 Cityscapes checkpoint shipped as package data.
+WEIGHTS_DIR = REPO / "cornermine" / "models" / "weights"
+CHECKPOINT = WEIGHTS_DIR / "espnetv2_s_2.0_city_1024x512.pth"
+# Reference material that only CI and developers have beside the clone.
 SHARED = REPO.parent / "shared"
-SHARED_VIDEOS = SHARED / "data" / "videos"
 
 
 def write_video(path: Path, frames, fps: float = 25.0, fourcc: str = "mp4v") -> Path:
@@ -77,7 +87,3 @@ def one_torch_thread():
     yield
     torch.set_num_threads(before)
 
-
-needs_shared_videos = pytest.mark.skipif(
-    not SHARED_VIDEOS.is_dir(), reason="../shared/data/videos is absent (real clips not available)"
-)

@@ -138,9 +138,12 @@ def test_placeholders_are_readable(command):
         assert ugly not in res.output, (command, ugly)
 
 
-def test_shell_completion_is_offered():
+def test_shell_completion_is_offered(monkeypatch):
     res = CliRunner().invoke(app, ["--help"], env={"COLUMNS": "200"})
     assert "--install-completion" in res.output and "--show-completion" in res.output
+    # Name the shell instead of detecting it from the parent processes, which finds none
+    # under cron, nohup or a detached runner.
+    monkeypatch.setenv("_TYPER_COMPLETE_TEST_DISABLE_SHELL_DETECTION", "1")
     res = CliRunner().invoke(app, ["--show-completion", "bash"])
     assert res.exit_code == 0 and "_CORNERMINE_COMPLETE" in res.output.upper()
 

@@ -1,5 +1,5 @@
 """The examples run: mixing mined events into a base set at a ratio, and the sample labels
-CSV evaluates against a scan of the shared clips."""
+CSV evaluates against a scan of the shipped clips."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ import json
 import shutil
 from pathlib import Path
 
-import pytest
 
-from .test_export_cli import SHARED_VIDEOS, cli, scan, two_videos
+from tests.conftest import CLIPS
+
+from .test_export_cli import cli, scan, two_videos
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -32,10 +33,9 @@ def test_train_with_mined_draws_the_asked_share(tmp_path):
     assert abs(share - 0.3) < 0.1  # 200 draws: binomial sd 0.032
 
 
-@pytest.mark.skipif(not SHARED_VIDEOS.is_dir(), reason="needs ../shared/data/videos")
-def test_sample_labels_csv_evaluates_on_the_shared_clips(tmp_path):
+def test_sample_labels_csv_evaluates_on_the_shipped_clips(tmp_path):
     src = tmp_path / "videos"
-    shutil.copytree(SHARED_VIDEOS, src)
+    shutil.copytree(CLIPS, src)
     out = scan(src, tmp_path / "out")
     res = cli("evaluate", out, "--labels", EXAMPLES / "labels_example.csv", "--json")
     rep = json.loads(res.stdout)

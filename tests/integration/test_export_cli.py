@@ -1,4 +1,4 @@
-"""`cornermine export` end to end: real scans of the shared clips, generated videos and an
+"""`cornermine export` end to end: real scans of the shipped clips, generated videos and an
 image-sequence folder; clips are decoded back and compared with their sources."""
 
 from __future__ import annotations
@@ -19,9 +19,8 @@ from cornermine.corpus.events import Selection
 from cornermine.corpus.read import find_events
 from cornermine.store.tables import read_meta
 
-ROOT = Path(__file__).resolve().parents[2]
-SHARED_VIDEOS = ROOT / ".." / "shared" / "data" / "videos"
-MODELS = ROOT / ".." / "shared" / "models"
+from tests.conftest import CLIPS, REPO
+
 runner = CliRunner()
 
 
@@ -86,9 +85,8 @@ def tree_hashes(root: Path) -> dict[str, tuple[str, int]]:
 
 @pytest.fixture(scope="module")
 def shared_out(tmp_path_factory) -> Path:
-    if not SHARED_VIDEOS.is_dir():
-        pytest.skip(f"shared clips not found: {SHARED_VIDEOS}")
-    return scan(SHARED_VIDEOS, tmp_path_factory.mktemp("shared") / "out")
+    """A scan of the two shipped real clips (``examples/data``)."""
+    return scan(CLIPS, tmp_path_factory.mktemp("clips") / "out")
 
 
 @pytest.fixture(scope="module")
@@ -280,7 +278,7 @@ def test_manifest_dataset_example(gen_out, tmp_path):
     out, _ = gen_out
     dest = tmp_path / "ds"
     cli("export", out, "--top", "2", "--min-gap", "0.5", "--dest", dest, "--weighting", "rank")
-    spec = importlib.util.spec_from_file_location("manifest_dataset", ROOT / "examples" / "manifest_dataset.py")
+    spec = importlib.util.spec_from_file_location("manifest_dataset", REPO / "examples" / "manifest_dataset.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     ds = mod.ManifestClipDataset(dest, clip_len=3, size=(32, 16))
@@ -290,10 +288,8 @@ def test_manifest_dataset_example(gen_out, tmp_path):
     assert len(list(mod.weighted_sampler(ds, 5))) == 5
 
 
-@pytest.mark.skipif(not (MODELS / "espnetv2_s_2.0_city_1024x512.pth").exists(),
-                    reason="ESPNetv2 weights not found in ../shared/models")
 def test_overlay_reruns_the_scan_segmenter(tmp_path, monkeypatch):
-    monkeypatch.setenv("CORNERMINE_MODELS", str(MODELS))
+    monkeypatch.delenv("CORNERMINE_MODELS", raising=False)  # the packaged weights
     src = tmp_path / "v"
     src.mkdir()
     make_video(src / "a.mp4", n=12, size=(256, 128), jump=8)

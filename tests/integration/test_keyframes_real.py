@@ -1,4 +1,4 @@
-"""--seg-every on a shared real clip: carried class maps against per-frame segmentation,
+"""--seg-every on a shipped real clip: carried class maps against per-frame segmentation,
 and keyframe scans through the CLI (stored flags, hash, identical resumed output)."""
 
 from __future__ import annotations
@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
-import pytest
 from scipy.stats import spearmanr
 
 from cornermine.config import ScanConfig, config_hash
@@ -20,19 +19,14 @@ from cornermine.segment.build import build_segmenter
 from cornermine.video.decode import iter_chunks, to_analysis_grey
 from cornermine.video.discover import discover
 
-from ..conftest import SHARED, SHARED_VIDEOS, needs_shared_videos
-
-MODELS = SHARED / "models"
+from ..conftest import CLIPS
 
 
-@needs_shared_videos
-@pytest.mark.skipif(not (MODELS / "espnetv2_s_2.0_city_1024x512.pth").exists(),
-                    reason="ESPNetv2 weights not in ../shared/models")
 def test_carried_masks_track_per_frame_segmentation(monkeypatch):
-    monkeypatch.setenv("CORNERMINE_MODELS", str(MODELS))
+    monkeypatch.delenv("CORNERMINE_MODELS", raising=False)  # the packaged weights
     cfg = ScanConfig(size=(256, 128), seg_size=(256, 128), history=2, runtime="torch")
     seg = build_segmenter(cfg)
-    ref = discover([SHARED_VIDEOS / "solidWhiteRight.mp4"])[0]
+    ref = discover([CLIPS / "solidWhiteRight.mp4"])[0]
     chunk = next(iter_chunks(ref, 24))
     grey = to_analysis_grey(chunk.rgb, cfg.size)
     windows, pos = HistoryWindows(cfg.history).push(grey)

@@ -1,5 +1,5 @@
 """Soft / temporally consistent relevance and ignored pixels through the real ``scan`` CLI,
-on a generated dashcam-like video (static hood band) and on the shared real clips."""
+on a generated dashcam-like video (static hood band) and on the shipped real clips."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
-from tests.conftest import SHARED, SHARED_VIDEOS, needs_shared_videos, write_video
+from tests.conftest import CLIPS, write_video
 
 runner = CliRunner()
 NEW = ["eps_prime_soft", "eps_prime_consistent", "eps_prime_ignore", "eps_prime_auto_ignore",
@@ -109,18 +109,11 @@ def test_ignore_mask_from_the_config_file_is_relative_to_it(tmp_path):
     assert (d["ignore_frac"].dropna() >= 0.25 - 1e-9).all()
 
 
-MODELS = SHARED / "models"
-needs_model = pytest.mark.skipif(not (MODELS / "espnetv2_s_2.0_city_1024x512.pth").exists(),
-                                 reason="ESPNetv2 weights not in ../shared/models")
-
-
-@needs_shared_videos
-@needs_model
 @pytest.mark.parametrize("seg_every", [1, 2])
 def test_soft_and_consistent_relevance_on_a_real_clip(tmp_path, monkeypatch, seg_every):
-    monkeypatch.setenv("CORNERMINE_MODELS", str(MODELS))
+    monkeypatch.delenv("CORNERMINE_MODELS", raising=False)  # the packaged weights
     out = tmp_path / "out"
-    res = runner.invoke(app, ["scan", str(SHARED_VIDEOS / "vd_test_video.mp4"), "--out", str(out),
+    res = runner.invoke(app, ["scan", str(CLIPS / "vd_test_video.mp4"), "--out", str(out),
                               "--size", "256x128", "--seg-size", "256x128", "--runtime", "torch",
                               "--seg-every", str(seg_every), "--quiet"])
     assert res.exit_code == 0, res.output
@@ -137,9 +130,8 @@ def test_soft_and_consistent_relevance_on_a_real_clip(tmp_path, monkeypatch, seg
     assert ((s["eps_prime_combined"] >= 0) & (s["ignore_frac"] < 0.5)).all()
 
 
-@needs_model
 def test_segment_overlays_show_the_ignored_region(tmp_path, monkeypatch):
-    monkeypatch.setenv("CORNERMINE_MODELS", str(MODELS))
+    monkeypatch.delenv("CORNERMINE_MODELS", raising=False)  # the packaged weights
     vid = hood_video(tmp_path / "v" / "hood.mp4", n=50)
     top = np.zeros((96, 160), np.uint8)
     top[:12] = 255  # the user ignores the top eighth; the estimate finds the hood

@@ -14,12 +14,7 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from cornermine.score import row_weights
 from cornermine.version import __version__
-from tests.conftest import (
-    SHARED_VIDEOS,
-    needs_shared_videos,
-    sudden_object_frames,
-    textured_background,
-)
+from tests.conftest import CLIPS, sudden_object_frames, textured_background
 
 runner = CliRunner()
 
@@ -31,10 +26,8 @@ def scan(*args):
 
 @pytest.fixture(scope="module")
 def shared_scan(tmp_path_factory):
-    if not SHARED_VIDEOS.is_dir():
-        pytest.skip("../shared/data/videos is absent")
     out = tmp_path_factory.mktemp("shared_scan")
-    res = scan(SHARED_VIDEOS, "--out", out, "--segmenter", "none")
+    res = scan(CLIPS, "--out", out, "--segmenter", "none")
     assert res.exit_code == 0, res.output
     return out, res.output
 
@@ -46,8 +39,7 @@ def test_version():
     assert proc.stdout.strip() == f"cornermine {__version__}"
 
 
-@needs_shared_videos
-def test_scan_shared_clips_writes_tables_and_corpus(shared_scan):
+def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
     out, output = shared_scan
     tables = sorted((out / "scores").glob("*.parquet"))
     assert len(tables) == 2
@@ -69,11 +61,10 @@ def test_scan_shared_clips_writes_tables_and_corpus(shared_scan):
     assert "top frames by eps" in output and "259 frames" in output
 
 
-@needs_shared_videos
 def test_rescan_skips_and_normalize_rebuilds_identically(shared_scan):
     out, _ = shared_scan
     before = pd.read_parquet(out / "corpus.parquet")
-    res = scan(SHARED_VIDEOS, "--out", out, "--segmenter", "none")
+    res = scan(CLIPS, "--out", out, "--segmenter", "none")
     assert res.exit_code == 0 and "skipped 2 unchanged" in res.output
     (out / "corpus.parquet").unlink()
     res = runner.invoke(app, ["normalize", str(out)])
@@ -100,9 +91,8 @@ def _independent_eps_prime(path, size=(128, 64)):
     return ((err**2) * w[None, :, None]).sum(axis=(1, 2))
 
 
-@needs_shared_videos
 def test_last_predictor_without_blur_matches_formula(tmp_path):
-    clip = SHARED_VIDEOS / "vd_test_video.mp4"
+    clip = CLIPS / "vd_test_video.mp4"
     res = scan(clip, "--out", tmp_path, "--predictor", "last", "--blur", "0",
                "--segmenter", "none", "--size", "128x64", "--history", "1")
     assert res.exit_code == 0, res.output
@@ -235,12 +225,11 @@ def test_no_relevant_pixel_means_eps_prime_zero(video_from_frames, tmp_path):
     assert (df["eps"] == 0).all()  # max == min: nothing stands out
 
 
-@needs_shared_videos
 def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
     src = tmp_path / "in"
     src.mkdir()
     (src / "broken.mp4").write_text("not a video")
-    (src / "cut.mp4").write_bytes((SHARED_VIDEOS / "solidWhiteRight.mp4").read_bytes()[:300_000])
+    (src / "cut.mp4").write_bytes((CLIPS / "solidWhiteRight.mp4").read_bytes()[:300_000])
     proc = subprocess.run([sys.executable, "-m", "cornermine", "scan", str(src), "--out",
                            str(tmp_path / "out"), "--segmenter", "none", "--quiet"],
                           capture_output=True, text=True)

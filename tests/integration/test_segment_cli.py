@@ -15,17 +15,10 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 
-SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
-MODELS = SHARED / "models"
-CHECKPOINT = MODELS / "espnetv2_s_2.0_city_1024x512.pth"
-VIDEOS = SHARED / "data" / "videos"
+from tests.conftest import CHECKPOINT
+from tests.conftest import CLIPS as VIDEOS
+
 ROAD, BUILDING, VEGETATION, SKY, CAR = 0, 2, 8, 10, 13
-
-
-def _need(path: Path) -> Path:
-    if not path.exists():
-        pytest.skip(f"shared test material not found: {path} (../shared beside the repo)")
-    return path
 
 
 def _invoke(args, env):
@@ -40,9 +33,9 @@ def shared_cache(tmp_path_factory):
 
 
 @pytest.fixture
-def env_shared(shared_cache):
-    _need(CHECKPOINT)
-    return {"CORNERMINE_MODELS": str(MODELS), "XDG_CACHE_HOME": str(shared_cache),
+def env_packaged(shared_cache):
+    """A user's environment: no CORNERMINE_MODELS, offline; the packaged weights are found."""
+    return {"CORNERMINE_MODELS": None, "XDG_CACHE_HOME": str(shared_cache),
             "CORNERMINE_OFFLINE": "1"}
 
 
@@ -69,10 +62,10 @@ def _share(region: np.ndarray, classes) -> float:
 
 @pytest.mark.parametrize("video,frame,want_car", [("vd_test_video.mp4", 20, True),
                                                   ("solidWhiteRight.mp4", 100, False)])
-def test_overlay_of_a_real_frame(tmp_path, env_shared, video, frame, want_car):
-    src = _need(VIDEOS / video)
+def test_overlay_of_a_real_frame(tmp_path, env_packaged, video, frame, want_car):
+    src = VIDEOS / video
     r = _invoke(["segment", src, "--dest", tmp_path / "seg", "--frames", frame,
-                 "--seg-size", "512x256", "--device", "cpu"], env_shared)
+                 "--seg-size", "512x256", "--device", "cpu"], env_packaged)
     assert r.exit_code == 0, r.output
     lab = _labels(tmp_path / "seg", src.stem, frame)
     h, w = lab.shape
@@ -85,19 +78,19 @@ def test_overlay_of_a_real_frame(tmp_path, env_shared, video, frame, want_car):
     assert not (lab == 19).any()
 
 
-def test_overlay_of_an_image(tmp_path, env_shared):
-    cap = cv2.VideoCapture(str(_need(VIDEOS / "vd_test_video.mp4")))
+def test_overlay_of_an_image(tmp_path, env_packaged):
+    cap = cv2.VideoCapture(str(VIDEOS / "vd_test_video.mp4"))
     ok, bgr = cap.read()
     cap.release()
     assert ok
     cv2.imwrite(str(tmp_path / "frame.jpg"), bgr)
-    r = _invoke(["segment", tmp_path / "frame.jpg", "--dest", tmp_path / "seg", "--seg-size", "256x128"], env_shared)
+    r = _invoke(["segment", tmp_path / "frame.jpg", "--dest", tmp_path / "seg", "--seg-size", "256x128"], env_packaged)
     assert r.exit_code == 0, r.output
     assert _labels(tmp_path / "seg", "frame", 0).shape == bgr.shape[:2]
 
 
-def test_models_list_and_import(tmp_path, env_shared, env_empty):
-    r = _invoke(["models", "list"], env_shared)
+def test_models_list_and_import(tmp_path, env_packaged, env_empty):
+    r = _invoke(["models", "list"], env_packaged)
     assert r.exit_code == 0, r.output
     assert "espnetv2_s2.city" in r.output and str(CHECKPOINT) in r.output
     assert "a72d59699801c7ce8e8b89a53af9097eaaa60dc12180ecde86fd700ba1222fe8" in r.output
@@ -121,7 +114,7 @@ OUT_FLAG = {"scan": "--out", "segment": "--dest"}
 
 @pytest.mark.parametrize("command", ["scan", "segment"])
 def test_offline_without_weights_fails_first_with_one_line(tmp_path, env_empty, command):
-    src = _need(VIDEOS / "vd_test_video.mp4")
+    src = VIDEOS / "vd_test_video.mp4"
     r = _invoke([command, src, OUT_FLAG[command], tmp_path / "out"], env_empty)
     assert r.exit_code == 5
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
@@ -181,12 +174,12 @@ def test_scan_with_a_user_model(tmp_path, env_empty, kind, name):
     assert len(corpus) == 12 and "rel_frac" in corpus.columns
 
 
-def test_scan_with_espnetv2_on_a_real_clip(tmp_path, env_shared):
+def test_scan_with_espnetv2_on_a_real_clip(tmp_path, env_packaged):
     from cornermine import read_corpus
 
-    video = _need(VIDEOS / "vd_test_video.mp4")
+    video = VIDEOS / "vd_test_video.mp4"
     r = _invoke(["scan", video, "--out", tmp_path / "out", "--seg-size", "512x256", "--fps", "5", "--history", "2",
-                 "--device", "cpu", "--quiet"], env_shared)
+                 "--device", "cpu", "--quiet"], env_packaged)
     assert r.exit_code == 0, r.output
     corpus = read_corpus(tmp_path / "out").dropna(subset=["rel_frac"])  # the first frames are unscored
     assert len(corpus) >= 5
@@ -197,7 +190,7 @@ def test_scan_with_espnetv2_on_a_real_clip(tmp_path, env_shared):
 @pytest.mark.parametrize("how", ["env", "flag"])
 def test_missing_models_folder_or_weights_file_is_one_line_naming_it(tmp_path, env_empty,
                                                                      command, how):
-    src = _need(VIDEOS / "vd_test_video.mp4")
+    src = VIDEOS / "vd_test_video.mp4"
     missing = tmp_path / "not-there"
     env = {**env_empty, "CORNERMINE_MODELS": str(missing)} if how == "env" else env_empty
     extra = ["--seg-weights", missing / "w.pth"] if how == "flag" else []

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-SHARED_VIDEOS = REPO.parent / "shared" / "data" / "videos"
 
 
 def load_bench():
@@ -101,7 +100,6 @@ def test_exposure_change_is_really_inserted(tiny):
     assert abs(during.mean() - before.mean()) > 10 > abs(after.mean() - before.mean())
 
 
-@pytest.mark.skipif(not SHARED_VIDEOS.is_dir(), reason="../shared/data/videos is not here")
 def test_script_on_the_real_clips(tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "bench" / "synthetic_corner_cases.py"),
                         "--segmenter", "none", "--size", "128x64", "--seeds", "0", "--cameras", "1",

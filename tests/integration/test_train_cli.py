@@ -22,10 +22,9 @@ from cornermine.models import predae
 from cornermine.store.tables import read_meta
 from cornermine.training.run import TrainConfig, train
 
-from ..conftest import write_video
+from ..conftest import CLIPS, write_video
 
 SIZE = ["--size", "64x32", "--history", "2"]
-SHARED_VIDEOS = Path(__file__).resolve().parents[3] / "shared" / "data" / "videos"
 
 
 def make_video(path: Path, frames: int = 40, seed: int = 0, size=(128, 64), fps: int = 10) -> Path:
@@ -151,12 +150,11 @@ def test_a_scan_uses_the_model_and_refuses_other_settings(videos, model, tmp_pat
     assert "--history" in res.output and "\n" not in res.output.strip()
 
 
-@pytest.mark.skipif(not SHARED_VIDEOS.is_dir(), reason="../shared/data/videos is not present")
 def test_no_videos_is_a_usage_error(tmp_path):
     res = invoke("train", tmp_path, "--model", tmp_path / "m.pt", "--preset", "tiny", *SIZE)
     assert res.exit_code == 2 and "no videos" in res.output
 
 
-def test_a_model_trains_on_the_shared_dashcam_clips(tmp_path):
-    res = train([SHARED_VIDEOS], tmp_path / "m.pt", _tiny(epochs=1, max_steps=3))
+def test_a_model_trains_on_the_shipped_dashcam_clips(tmp_path):
+    res = train([CLIPS], tmp_path / "m.pt", _tiny(epochs=1, max_steps=3))
     assert res.history[0]["steps"] == 3 and res.history[0]["val_frames"] > 0

@@ -1,4 +1,5 @@
-"""Fixtures for model tests: the shared material beside the repository (``../shared``)."""
+"""Fixtures for model tests: the shipped checkpoint and clips, and the reference vectors
+that only ``../shared`` beside the repository holds."""
 
 from __future__ import annotations
 
@@ -8,11 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
-MODELS = SHARED / "models"
-CHECKPOINT = MODELS / "espnetv2_s_2.0_city_1024x512.pth"
-REFERENCE = MODELS / "espnetv2_reference.npz"
-VIDEOS = SHARED / "data" / "videos"
+from tests.conftest import CHECKPOINT, CLIPS, SHARED
+
+REFERENCE = SHARED / "models" / "espnetv2_reference.npz"
 
 
 def need(path: Path) -> Path:
@@ -24,17 +23,14 @@ def need(path: Path) -> Path:
 
 @pytest.fixture(scope="session")
 def checkpoint() -> Path:
-    return need(CHECKPOINT)
-
-
-@pytest.fixture(scope="session")
-def keys_file() -> Path:
-    return need(MODELS / "espnetv2_s_2.0_city_1024x512.keys.txt")
+    """The packaged ESPNetv2 checkpoint (it ships with every clone and install)."""
+    return CHECKPOINT
 
 
 @pytest.fixture(scope="session")
 def videos_dir() -> Path:
-    return need(VIDEOS)
+    """The shipped real clips (``examples/data``)."""
+    return CLIPS
 
 
 @pytest.fixture(scope="session")

@@ -15,6 +15,11 @@ import pytest
 import torch
 
 from cornermine.segment.base import IMAGENET_MEAN, IMAGENET_STD, preprocess
+from tests.models.conftest import REFERENCE
+
+if not REFERENCE.exists():  # one skip for the module, not one per case
+    pytest.skip(f"the reference vectors {REFERENCE} are not here (CI has ../shared beside the "
+                "clone); the shipped checkpoint is tested without them", allow_module_level=True)
 
 CASES = ["swr_f100_512x256", "vd_f20_512x256", "swr_f100_1024x512", "vd_f20_1024x512"]
 STAGES = ["enc_l1", "enc_l2", "enc_l3_0", "enc_l3", "enc_l4_0", "enc_l4", "dec_l1", "merge_l2",

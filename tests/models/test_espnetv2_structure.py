@@ -10,14 +10,10 @@ from cornermine.models.espnetv2 import ESPNetv2Seg
 from cornermine.models.loading import load_strict
 
 
-def test_keys_and_shapes_match_the_published_list(keys_file):
-    listing = keys_file.read_text().splitlines()
-    expected = {}
-    for line in listing:
-        if line.startswith("#") or not line.strip():
-            continue
-        name, _dtype, shape = line.split("\t")
-        expected[name] = tuple(int(s) for s in shape.strip("()").split(",") if s.strip())
+def test_keys_and_shapes_match_the_published_checkpoint(checkpoint):
+    """Every tensor name and shape of the shipped (sha256-verified) upstream checkpoint."""
+    published = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    expected = {k: tuple(v.shape) for k, v in published.items()}
     ours = {k: tuple(v.shape) for k, v in ESPNetv2Seg().state_dict().items()}
     assert ours == expected
     assert len(ours) == 526

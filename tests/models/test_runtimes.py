@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -9,7 +10,7 @@ from torch import nn
 
 from cornermine.errors import UsageError
 from cornermine.models import runtimes
-from cornermine.segment.base import IMAGENET_MEAN, IMAGENET_STD
+from tests.conftest import CLIPS
 
 CPU, CUDA = torch.device("cpu"), torch.device("cuda")
 
@@ -77,10 +78,20 @@ def test_a_damaged_cache_is_rebuilt(tmp_path):
     assert run(torch.zeros(1, 3, 32, 48)).shape == (1, 5, 32, 48)
 
 
+def _clip_frame(name: str, frame: int, size: tuple[int, int]) -> np.ndarray:
+    """Frame ``frame`` of a shipped clip as (H, W, 3) uint8 RGB at ``size`` (W, H), area-resized."""
+    cap = cv2.VideoCapture(str(CLIPS / name))
+    for _ in range(frame + 1):
+        ok, bgr = cap.read()
+        assert ok, (name, frame)
+    cap.release()
+    return cv2.cvtColor(cv2.resize(bgr, size, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
+
+
 @pytest.mark.skipif(not runtimes.installed("openvino"), reason="openvino is not installed")
-def test_openvino_agrees_with_torch_on_real_frames(reference, checkpoint, tmp_path):
-    """The auto choice on CPU: >= 99.5 % of the pixels of the reference frames get torch
-    float32's class (the shared clips' frames 20 and 100 at 512x256)."""
+def test_openvino_agrees_with_torch_on_real_frames(checkpoint, tmp_path):
+    """The auto choice on CPU: >= 99.5 % of the pixels of real frames get torch float32's
+    class (the shipped clips' frames 20 and 100 at 512x256)."""
     from cornermine.config import ScanConfig
     from cornermine.models.registry import ModelLocations
     from cornermine.segment.build import build_segmenter
@@ -90,10 +101,8 @@ def test_openvino_agrees_with_torch_on_real_frames(reference, checkpoint, tmp_pa
                                 locations=locations) for rt in ("torch", "openvino")}
     assert segs["openvino"].fingerprint.endswith(":openvino-fp32")
     assert segs["torch"].fingerprint.endswith(":fp32")
-    mean, std = np.array(IMAGENET_MEAN)[:, None, None], np.array(IMAGENET_STD)[:, None, None]
-    for case in ("vd_f20_512x256", "swr_f100_512x256"):
-        x = reference[f"{case}_input"][0]
-        rgb = np.rint((x * std + mean) * 255).astype(np.uint8).transpose(1, 2, 0)[None]
+    for name, frame in (("vd_test_video.mp4", 20), ("solidWhiteRight.mp4", 100)):
+        rgb = _clip_frame(name, frame, (512, 256))[None]
         maps = {rt: s.segment(rgb, (256, 512)) for rt, s in segs.items()}
         assert (maps["openvino"] == maps["torch"]).mean() >= runtimes.MIN_AGREEMENT
         # soft relevance comes from the same logits, whatever runtime gave them
