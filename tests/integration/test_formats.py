@@ -1,11 +1,15 @@
 """`cornermine export --format labelstudio|cvat|fiftyone`: each view of the manifest is
-loaded back by its tool's own library (label-studio-sdk; an XSD of CVAT for video 1.1 and,
-where installed, datumaro; fiftyone), and survives copying DEST elsewhere."""
+checked against its tool's format (a JSON schema of Label Studio's task import, and
+label-studio-sdk's validator where installed; an XSD of CVAT for video 1.1 and, where
+installed, datumaro; fiftyone), and survives copying DEST elsewhere."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import os
 import shutil
+import subprocess
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -13,6 +17,8 @@ import pandas as pd
 import pytest
 
 from .test_export_cli import cli, scan, two_videos
+
+DATA = Path(__file__).parents[1] / "data"
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +40,6 @@ def export_dir(tmp_path_factory) -> Path:
 
 
 def _has(module: str) -> bool:
-    import importlib.util
-
     return importlib.util.find_spec(module) is not None
 
 
@@ -43,18 +47,36 @@ def _manifest(dest: Path) -> pd.DataFrame:
     return pd.read_parquet(dest / "manifest.parquet")
 
 
-def test_labelstudio_tasks_validate_with_label_studio_sdk(export_dir):
-    sdk = pytest.importorskip("label_studio_sdk.label_interface")
+def _config_tags(config: str) -> tuple[dict, set, set]:
+    """({control name: (tag, toName)}, object names, label values) of a labelling config."""
+    root = ET.fromstring(config)
+    controls = {el.get("name"): (el.tag, el.get("toName")) for el in root.iter()
+                if el.get("toName") is not None}
+    objects = {el.get("name") for el in root.iter() if el.tag == "Video"}
+    labels = {el.get("value") for el in root.iter() if el.tag == "Label"}
+    return controls, objects, labels
+
+
+def test_labelstudio_tasks_follow_label_studio_import_format(export_dir):
+    jsonschema = pytest.importorskip("jsonschema", reason="pip install -e '.[test]'")
     config = (export_dir / "labelstudio" / "config.xml").read_text()
-    li = sdk.LabelInterface(config)
-    li.validate()  # the labelling config passes Label Studio's own schema
     tasks = json.loads((export_dir / "labelstudio" / "tasks.json").read_text())
+    schema = json.loads((DATA / "labelstudio_tasks.schema.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    jsonschema.validate(tasks, schema)
+    controls, objects, labels = _config_tags(config)
+    root = ET.fromstring(config)
+    variables = {el.get("value")[1:] for el in root.iter() if (el.get("value") or "").startswith("$")}
+    variables |= {el.get("framerate")[1:] for el in root.iter() if el.get("framerate")}
     m = _manifest(export_dir)
     assert len(tasks) == len(m) >= 2
     for task, r in zip(tasks, m.itertuples()):
-        assert li.validate_task({"data": task["data"]})
+        assert variables <= set(task["data"])  # every $variable of the config has a value
         (pred,) = task["predictions"]
-        assert li.validate_prediction(pred, return_errors=True) == []
+        for region in pred["result"]:  # each region names a control of the config and its type
+            tag, to_name = controls[region["from_name"]]
+            assert tag.lower() == region["type"] and region["to_name"] == to_name in objects
+            assert set(region["value"].get("labels", []) + region["value"].get("timelinelabels", [])) <= labels
         # the clip is found relative to DEST, wherever DEST now is
         rel = task["data"]["video"].removeprefix("/data/local-files/?d=")
         assert (export_dir / rel).is_file() and rel == r.clip_path
@@ -67,11 +89,22 @@ def test_labelstudio_tasks_validate_with_label_studio_sdk(export_dir):
             peak = next(s for s in seq if s["frame"] == r.peak_frame - r.clip_start_frame + 1)
             assert peak["x"] == pytest.approx(100 * r.box_x0 / r.source_width)
             assert peak["width"] == pytest.approx(100 * (r.box_x1 - r.box_x0) / r.source_width)
+            assert kinds["videorectangle"]["framesCount"] == r.clip_frames
+    if importlib.util.find_spec("label_studio_sdk") is not None:
+        # Label Studio's own validator, where its SDK is installed (the labelstudio-check
+        # extra; it pins OpenCV < 4.13, so the test extra leaves it out)
+        from label_studio_sdk.label_interface import LabelInterface
+
+        li = LabelInterface(config)
+        li.validate()
+        for task in tasks:
+            assert li.validate_task({"data": task["data"]})
+            assert li.validate_prediction(task["predictions"][0], return_errors=True) == []
 
 
 def test_cvat_xml_is_cvat_for_video_1_1(export_dir):
     xmlschema = pytest.importorskip("xmlschema")
-    schema = xmlschema.XMLSchema(str(Path(__file__).parents[1] / "data" / "cvat_video_1_1.xsd"))
+    schema = xmlschema.XMLSchema(str(DATA / "cvat_video_1_1.xsd"))
     m = _manifest(export_dir)
     for r in m.itertuples():
         schema.validate(str(export_dir / "cvat" / f"{r.name}.xml"))
@@ -92,6 +125,60 @@ def test_cvat_xml_is_cvat_for_video_1_1(export_dir):
         attrs = {a.get("name"): a.text for a in peak.findall("attribute")}
         assert float(attrs["eps_peak"]) == pytest.approx(r.eps_peak)
     assert len(list((export_dir / "cvat").glob("*.xml"))) == len(m)
+
+
+def test_cvat_label_definition_declares_every_track_attribute(export_dir):
+    """A task upload keeps a track's attributes only where the task's label declares them."""
+    (label,) = json.loads((export_dir / "cvat" / "labels.json").read_text())
+    assert label["name"] == "corner case" and label["type"] == "rectangle"
+    for a in label["attributes"]:  # CVAT's attribute spec, as its label editor and API take it
+        assert set(a) == {"name", "mutable", "input_type", "default_value", "values"}
+        assert a["input_type"] in {"checkbox", "radio", "number", "text", "select"}
+        assert isinstance(a["values"], list) and a["mutable"] is False
+    declared = {a["name"] for a in label["attributes"]}
+    for xml in (export_dir / "cvat").glob("*.xml"):
+        root = ET.parse(xml).getroot()
+        assert {b.get("name") for b in root.iter("attribute") if b.get("name")} == declared
+        assert {a.findtext("name") for a in root.iter("attribute") if a.find("name") is not None} == declared
+
+
+def test_cvat_bulk_script_creates_one_project_and_a_task_per_clip_and_resumes(export_dir, tmp_path):
+    script = export_dir / "cvat" / "create_tasks.sh"
+    assert os.access(script, os.X_OK)
+    assert subprocess.run(["sh", "-n", str(script)]).returncode == 0
+    # A stand-in for cvat-cli (no CVAT server here) that logs its arguments, checks that
+    # the files they name exist, and prints a new id as cvat-cli does; the third call fails.
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "cvat-cli").write_text(
+        "#!/bin/sh\nn=$(($(wc -l < \"$CALLS\") + 1))\necho \"$*\" >> \"$CALLS\"\n"
+        "[ \"$n\" = \"$FAIL_AT\" ] && exit 1\n"
+        "for f in \"$@\"; do case \"$f\" in cvat/*|clips/*) [ -f \"$f\" ] || exit 3;; esac; done\n"
+        "echo \"$((100 + n))\"\n")
+    (bin_dir / "cvat-cli").chmod(0o755)
+    calls = tmp_path / "calls.txt"
+    calls.touch()
+    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "CALLS": str(calls),
+           "CVAT_CLI_ARGS": "--server-host http://cvat.local --auth me"}
+    first = subprocess.run(["sh", str(script)], env={**env, "FAIL_AT": "3"}, capture_output=True, text=True)
+    assert first.returncode != 0  # stopped at the failing call, what was created is recorded
+    again = subprocess.run(["sh", str(script)], env={**env, "FAIL_AT": "0"}, capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    log = calls.read_text().splitlines()
+    m = _manifest(export_dir)
+    assert log[0] == "--server-host http://cvat.local --auth me project create " \
+        f"cornermine {export_dir.name} --labels cvat/labels.json"
+    tasks = [ln for ln in log if " task create " in ln]
+    assert len(tasks) == len(m) + 1  # one retried after the failure, none twice once created
+    for name in m["name"]:
+        done = [ln for ln in tasks if ln.split(" task create ")[1].startswith(f"{name} local ")]
+        assert done and done[-1].endswith(f"local clips/{name}.mp4 --project_id 101 --annotation_path "
+                                          f"cvat/{name}.xml --annotation_format CVAT 1.1")
+    record = (export_dir / "cvat" / "created.txt").read_text().split("\n")
+    assert record[0] == "project 101" and len([r for r in record if r.startswith("task ")]) == len(m)
+    rerun = subprocess.run(["sh", str(script)], env={**env, "FAIL_AT": "0"}, capture_output=True, text=True)
+    assert rerun.returncode == 0 and len(calls.read_text().splitlines()) == len(log)  # nothing new
+    (export_dir / "cvat" / "created.txt").unlink()
 
 
 def test_cvat_xml_loads_in_datumaro(export_dir):

@@ -90,7 +90,8 @@ def test_overlay_of_an_image(tmp_path, env_packaged):
 
 
 def test_models_list_and_import(tmp_path, env_packaged, env_empty):
-    r = _invoke(["models", "list"], env_packaged)
+    # env_empty hides the packaged copy for the whole test: name its folder instead
+    r = _invoke(["models", "list"], {**env_packaged, "CORNERMINE_MODELS": str(CHECKPOINT.parent)})
     assert r.exit_code == 0, r.output
     assert "espnetv2_s2.city" in r.output and str(CHECKPOINT) in r.output
     assert "a72d59699801c7ce8e8b89a53af9097eaaa60dc12180ecde86fd700ba1222fe8" in r.output

@@ -1,18 +1,26 @@
-"""CVAT view: ``DEST/cvat/<name>.xml`` in "CVAT for video 1.1" format, one per clip.
+"""CVAT view: ``DEST/cvat/<name>.xml`` in "CVAT for video 1.1" format, one per clip,
+the label definition ``labels.json`` and the bulk-creation script ``create_tasks.sh``.
 
-A CVAT video task holds exactly one video, so each clip gets its own
-annotation file: create a task from ``clips/<name>.mp4`` (label
-``corner case``, or the project's labels imported from the file) and upload
-``cvat/<name>.xml`` with *Upload annotations -> CVAT 1.1*. The event is one
-``interpolation`` track of the peak-patch box, keyframed at the event's first
-frame, peak and last frame and set ``outside`` right after it; its scores ride
-along as attributes. Frames are 0-based clip frames, boxes in source pixels.
-An event without a peak patch gets a whole-frame box. Files of earlier
+A CVAT video task holds exactly one video, so each clip gets its own annotation
+file. The event is one ``interpolation`` track of the peak-patch box, keyframed
+at the event's first frame, peak and last frame and set ``outside`` right after
+it; its scores ride along as attributes. Frames are 0-based clip frames, boxes
+in source pixels. An event without a peak patch gets a whole-frame box.
+
+CVAT keeps a track's attributes on an annotation upload only where the task's
+label declares them, so ``labels.json`` is the label ``corner case`` with its
+score attributes in the JSON that CVAT's label editor (*Raw*) and its
+``--labels`` / task API take. ``create_tasks.sh`` creates one project with that
+label and one task per clip in it, uploading each clip's XML, with ``cvat-cli``
+(``pip install cvat-cli``); it records what it created in ``created.txt``, so a
+rerun after a failure resumes instead of creating duplicates. Files of earlier
 exports that the manifest no longer lists are removed from DEST/cvat.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -20,6 +28,59 @@ from cornermine.export.formats.common import LABEL, ClipEvent, score_fields, wri
 
 FOLDER = "cvat"
 ATTRIBUTES = ("eps_peak", "eps_mean", "rank", "video_id", "peak_frame")
+LABELS_FILE, SCRIPT_FILE = "labels.json", "create_tasks.sh"
+COLOR = "#d62728"
+
+
+def label_spec() -> list[dict]:
+    """CVAT's label specification: ``corner case``, a rectangle label whose score
+    attributes are read-only text (CVAT's number attributes hold integers in a range)."""
+    return [{"name": LABEL, "color": COLOR, "type": "rectangle", "attributes": [
+        {"name": name, "mutable": False, "input_type": "text", "default_value": "", "values": [""]}
+        for name in ATTRIBUTES]}]
+
+
+SCRIPT = """#!/bin/sh
+# Create the CVAT tasks of this export: one project with the label `corner case` and its
+# score attributes (cvat/labels.json), then one task per clip in it, each with its
+# annotations (cvat/<name>.xml, CVAT 1.1). Needs cvat-cli (pip install cvat-cli).
+#   CVAT_ACCESS_TOKEN=<personal access token> sh cvat/create_tasks.sh
+# Server and login go to cvat-cli through CVAT_CLI_ARGS, e.g.
+#   CVAT_CLI_ARGS="--server-host https://cvat.example.com --auth me" sh cvat/create_tasks.sh
+# CVAT_PROJECT_ID=N adds the tasks to an existing project (it must have the label above);
+# CVAT_PROJECT_NAME names a new one (default: cornermine <this folder's name>).
+# What was created is recorded in cvat/created.txt; a rerun skips it, so after a failure
+# run the script again to resume.
+set -eu
+cd "$(dirname "$0")/.."
+cli() {{ cvat-cli ${{CVAT_CLI_ARGS:-}} "$@"; }}
+record=cvat/created.txt
+touch "$record"
+project="${{CVAT_PROJECT_ID:-$(awk '$1 == "project" {{ id = $2 }} END {{ print id }}' "$record")}}"
+if [ -z "$project" ]; then
+  out=$(cli project create "${{CVAT_PROJECT_NAME:-cornermine $(basename "$PWD")}}" \\
+        --labels cvat/labels.json)
+  project=$(echo "$out" | tail -n 1)
+  echo "project $project" >> "$record"
+fi
+task() {{
+  if awk -v n="$1" '$1 == "task" && $2 == n {{ found = 1 }} END {{ exit !found }}' "$record"; then
+    return 0
+  fi
+  out=$(cli task create "$1" local "clips/$1.mp4" --project_id "$project" \\
+        --annotation_path "cvat/$1.xml" --annotation_format "CVAT 1.1")
+  echo "task $1 $(echo "$out" | tail -n 1)" >> "$record"
+}}
+{tasks}
+echo "CVAT project $project: {n} task(s) in $record"
+"""
+
+
+def bulk_script(names: list[str]) -> str:
+    """The shell script that creates a project and one task per clip ``names``."""
+    quote = lambda t: "'" + t.replace("'", "'\\''") + "'"  # noqa: E731
+    return SCRIPT.format(n=len(names),
+                         tasks="\n".join(f"task {quote(n)}" for n in names))
 
 
 def _sub(parent: ET.Element, tag: str, text=None, **attrs) -> ET.Element:
@@ -70,7 +131,8 @@ def document(r: dict) -> ET.Element:
 
 
 def write(dest: Path, rows: list[dict], meta: dict) -> list[Path]:
-    """Write one XML per row into DEST/cvat and drop the XML files of earlier exports."""
+    """Write one XML per row, ``labels.json`` and ``create_tasks.sh`` into DEST/cvat and
+    drop the XML files of earlier exports."""
     folder = Path(dest) / FOLDER
     written = []
     for r in rows:
@@ -82,4 +144,7 @@ def write(dest: Path, rows: list[dict], meta: dict) -> list[Path]:
     for old in folder.glob("*.xml"):
         if old not in keep and old.is_file() and not old.is_symlink():
             old.unlink()
-    return written
+    written.append(write_text(folder / LABELS_FILE, json.dumps(label_spec(), indent=1) + "\n"))
+    script = write_text(folder / SCRIPT_FILE, bulk_script([r["name"] for r in rows]))
+    os.chmod(script, 0o755)
+    return written + [script]

@@ -20,8 +20,10 @@ so nothing is copied and a copied DEST still loads::
 
 This dataset type is used rather than ``fo.types.FiftyOneDataset`` because
 writing needs no database: FiftyOne's bundled MongoDB (``fiftyone-db``) is
-fetched from mongodb.org when that package is built, which fails where only
-package registries are reachable.
+downloaded when that package is built, which fails where only package
+registries are reachable. Loading with ``fo.Dataset.from_dir`` does need that
+database (docs/labelling.md says how to get it offline); the importer
+``FiftyOneVideoLabelsDatasetImporter`` reads the samples without one.
 """
 
 from __future__ import annotations

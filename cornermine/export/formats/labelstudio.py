@@ -12,8 +12,10 @@ VideoRectangle + Labels). Label Studio counts frames from 1 and places boxes
 in percent of the frame. The video URL is ``/data/local-files/?d=`` plus the
 clip's path relative to DEST: start Label Studio with
 ``LABEL_STUDIO_LOCAL_FILES_SERVING_ENABLED=true`` and
-``LABEL_STUDIO_LOCAL_FILES_DOCUMENT_ROOT=<DEST>`` (and a Local Storage whose
-path is DEST), wherever DEST has been copied to.
+``LABEL_STUDIO_LOCAL_FILES_DOCUMENT_ROOT=<DEST>``, wherever DEST has been copied
+to, and add a Local Storage at ``<DEST>/clips`` (Label Studio refuses one at the
+document root itself); ``examples/labelstudio_import.py`` does that and the
+import through Label Studio's API.
 """
 
 from __future__ import annotations
