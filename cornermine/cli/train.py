@@ -52,8 +52,9 @@ def train_cli(
     arch: str = _O(_d("arch"), metavar="|".join(learned_kinds()),
                    help="ae (the predictive autoencoder), prednet (Lotter et al.) or flowres "
                    "(a residual over the flow prediction)."),
-    preset: str = _O(_d("preset"), metavar="paper|small",
-                     help="Model size: paper (ae ~7.2 M, prednet 6.9 M parameters) or small (CPU)."),
+    preset: str = _O(_d("preset"), metavar="auto|paper|small",
+                     help="Model size: paper (ae ~7.2 M, prednet 6.9 M parameters) or small "
+                     "(ae 87 k, prednet 0.77 M); auto: paper on a GPU, small on a CPU."),
     schedule: str = _O(
         _d("schedule"), metavar="fast|paper",
         help="fast: Adam, minutes on a CPU for small data. paper: SGD batch 3, "
@@ -103,7 +104,7 @@ def train_cli(
                       seed=seed, device=device, max_steps=max_steps, arch=arch,
                       upper_weight=upper_weight)
     set_quiet(quiet)
-    log.info("%s preset %s: %s", arch, preset, parameter_line(cfg))
+    log.info("%s preset %s: %s", arch, cfg.preset, parameter_line(cfg))
     result = train(videos, model, cfg, resume=resume, progress=show_progress(quiet))
     last = result.history[-1] if result.history else {}
     nan = float("nan")

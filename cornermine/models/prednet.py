@@ -34,6 +34,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.utils.checkpoint import checkpoint
 
 from cornermine.errors import ModelError, UsageError
 from cornermine.models.checkpoint import (
@@ -193,12 +194,22 @@ class PredNet(nn.Module):
         """frames (B, T, H, W) float 0..255 -> (predictions (B, T, H, W) 0..255, errors (B, T, L)).
 
         predictions[:, t] is made from frames[:, :t]; the one at t = 0 from nothing.
+        While gradients are recorded, each time step is checkpointed: autograd keeps only
+        the state between steps (R, c, E of every layer) and recomputes a step's gates,
+        convolutions and poolings in the backward pass, which is what made training memory
+        grow with T x batch x frame size (about 12 GB for batch 4 at 512x256). The
+        gradients are the same; a step costs one more forward.
         """
         b, t, h, w = frames.shape
         state = self.initial_state(b, h, w, frames.device)
+        keep_graph = torch.is_grad_enabled() and self.training
         preds, errors = [], []
         for k in range(t):
-            p, e, state = self.step(frames[:, k:k + 1] / 255.0, state)
+            x = frames[:, k:k + 1] / 255.0
+            if keep_graph:
+                p, e, state = checkpoint(self.step, x, state, use_reentrant=False)
+            else:
+                p, e, state = self.step(x, state)
             preds.append(p[:, 0])
             errors.append(e)
         return torch.stack(preds, dim=1) * 255.0, torch.stack(errors, dim=1)

@@ -24,11 +24,10 @@ from typing import Sequence
 import numpy as np
 import torch
 import torch.nn.functional as F
-from tqdm import tqdm
-
 from cornermine.config import ScanConfig
 from cornermine.errors import UsageError
 from cornermine.models import checkpoint, predae
+from cornermine.progress import Progress
 from cornermine.predict.registry import PREDICTORS, import_object, learned_kinds
 from cornermine.training.samples import readable_videos, sample_stream
 from cornermine.video.discover import discover
@@ -46,6 +45,8 @@ FAST_LR = 2e-4  # Adam, generator and discriminator (betas 0.5, 0.999)
 class TrainConfig:
     """How to train. ``size`` is (W, H) pixels; ``fps`` None keeps the source rate.
 
+    ``preset`` "auto" is "paper" where ``device`` resolves to CUDA and "small" on a CPU,
+    where the paper sizes take hours per epoch (docs/models.md has the figures).
     batch None takes the schedule's default (paper 3, fast 4); lr None the fast
     schedule's Adam rate FAST_LR (the paper schedule fixes its own). ``arch`` "prednet"
     trains PredNet instead (batch 4, Adam 1e-3, see ``train_prednet``), with
@@ -60,7 +61,7 @@ class TrainConfig:
     history: int = ScanConfig.history
     fps: float | None = ScanConfig.fps
     image_fps: float = ScanConfig.image_fps
-    preset: str = "paper"
+    preset: str = "auto"
     residual: bool = True
     schedule: str = "fast"
     epochs: int = 5
@@ -77,6 +78,8 @@ class TrainConfig:
     upper_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.preset == "auto":  # stored resolved, so a checkpoint names what it trained
+            object.__setattr__(self, "preset", auto_preset(self.device))
         recipe_class(self.arch).check_config(self)
         if self.history < 1:
             raise UsageError(f"the predictor needs --history >= 1, got {self.history}")
@@ -114,6 +117,11 @@ class TrainResult:
     history: list[dict]
     generator_parameters: int
     discriminator_parameters: int
+
+
+def auto_preset(device: str) -> str:
+    """The model size ``--preset auto`` trains on ``device``: paper on CUDA, small on a CPU."""
+    return "paper" if predae.pick_device(device).type == "cuda" else "small"
 
 
 # --- schedules ----------------------------------------------------------------------------
@@ -295,7 +303,8 @@ def train(videos: Sequence[str | Path], out: str | Path, cfg: TrainConfig, *,
 
     Runs epochs ``[done, cfg.epochs)``, checkpointing after each. With
     ``resume`` the run continues from the checkpoint already at ``out``.
-    ``progress`` shows one tqdm bar per epoch on stderr.
+    ``progress`` shows one bar per epoch on stderr; without it every optimiser step is
+    logged (INFO) with its losses, so a run without a terminal still shows it advancing.
     """
     out = Path(out)
     refs, counts = readable_videos(discover(videos), cfg)
@@ -319,18 +328,16 @@ def train(videos: Sequence[str | Path], out: str | Path, cfg: TrainConfig, *,
         rng = np.random.default_rng([cfg.seed, epoch])
         recipe.train_mode(True)
         sums, k = dict.fromkeys(recipe.loss_keys, 0.0), 0
-        bar = tqdm(total=steps, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="step",
-                   disable=not progress, leave=True)
-        for x, y in sample_stream(refs, counts, cfg, "train", rng):
-            losses = recipe.step(x.to(device), y.to(device), epoch + k / steps)
-            for key in sums:
-                sums[key] += losses[key]
-            k += 1
-            bar.update(1)
-            bar.set_postfix({key: f"{v:.3g}" for key, v in losses.items()})
-            if k >= steps:
-                break
-        bar.close()
+        with Progress(steps, f"epoch {epoch + 1}/{cfg.epochs}", "step", bar=progress,
+                      event="train_step") as bar:
+            for x, y in sample_stream(refs, counts, cfg, "train", rng):
+                losses = recipe.step(x.to(device), y.to(device), epoch + k / steps)
+                for key in sums:
+                    sums[key] += losses[key]
+                k += 1
+                bar.done(", ".join(f"{key} {v:.3g}" for key, v in losses.items()))
+                if k >= steps:
+                    break
         recipe.train_mode(False)
         record = {"epoch": epoch + 1, "steps": k, **recipe.rates(epoch),
                   **{f"train_{key}": v / max(k, 1) for key, v in sums.items()},
