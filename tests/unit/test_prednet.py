@@ -143,3 +143,41 @@ def test_sequence_loss_weights_layer_0_by_1_upper_layers_by_the_weight_and_drops
 def test_learning_rate_is_1e3_then_1e4_for_the_second_half():
     cfg = TrainConfig(size=SIZE, arch="prednet", preset="tiny", epochs=4)
     assert [prednet_lr(cfg, e) for e in (0, 1.9, 2, 3.5)] == pytest.approx([1e-3, 1e-3, 1e-4, 1e-4])
+
+
+def test_checkpointed_steps_give_the_gradients_of_the_plain_graph(monkeypatch):
+    """Training checkpoints every time step (bounded memory); the gradients stay the same."""
+    from cornermine.models import prednet as module
+
+    torch.manual_seed(0)
+    model = _model("tiny").train()
+    x = torch.rand(2, 5, 16, 32) * 255
+    calls = []
+    real = module.checkpoint
+    monkeypatch.setattr(module, "checkpoint", lambda *a, **k: calls.append(1) or real(*a, **k))
+
+    def grads():
+        model.zero_grad()
+        preds, errors = model(x)
+        (errors[:, 1:, 0].mean() + preds.mean() / 255).backward()
+        return [p.grad.clone() for p in model.parameters()]
+
+    with_ckpt = grads()
+    assert len(calls) == 5  # one checkpoint per time step
+    monkeypatch.setattr(module, "checkpoint", lambda fn, *a, **k: fn(*a))  # the plain graph
+    plain = grads()
+    for a, b in zip(with_ckpt, plain):
+        torch.testing.assert_close(a, b)
+    calls.clear()
+    monkeypatch.setattr(module, "checkpoint", lambda *a, **k: calls.append(1) or real(*a, **k))
+    with torch.no_grad():
+        model(x)
+    model.eval()
+    model(x)
+    assert calls == []  # nothing to keep without gradients, or in eval mode
+
+
+def test_auto_preset_is_small_on_a_cpu():
+    cfg = TrainConfig(size=(64, 32), arch="prednet", device="cpu")
+    assert cfg.preset == "small" and cfg.to_dict()["preset"] == "small"
+    assert TrainConfig(size=(64, 32), arch="prednet", device="cpu", preset="paper").preset == "paper"
