@@ -40,6 +40,7 @@ from cornermine.corpus.modes import (
     NORMALIZE_MODES,
     check_mode,
     not_the_papers,
+    range_text,
 )
 from cornermine.corpus.read import read_corpus, top_frames
 from cornermine.evaluation.detection import EvalConfig, EvalReport, evaluate
@@ -73,7 +74,7 @@ __all__ = [
     "PREDICTORS", "ReportConfig", "SCORE_COLUMNS", "ScanOptions", "ScanSummary", "Selection",
     "build_report", "check_out", "download_model", "evaluate", "evaluate_predictors", "export",
     "format_table", "groups_phrase", "import_model", "learned_kinds", "list_models",
-    "model_locations", "migrate", "normalize", "not_the_papers", "predictor_specs",
+    "model_locations", "migrate", "normalize", "not_the_papers", "predictor_specs", "range_text",
     "read_corpus", "recipe_class", "resolve_models", "scan", "segment_media", "segmenter_specs",
     "status", "top_frames", "train", "TrainConfig", "TrainResult", "wait_seconds",
 ]

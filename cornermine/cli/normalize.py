@@ -13,6 +13,7 @@ from cornermine.api import (
     GROUP_BY_HELP,
     groups_phrase,
     not_the_papers,
+    range_text,
 )
 from cornermine.api import normalize as api_normalize
 from cornermine.cli.common import NormalizeMode, emit_summary, handle_errors
@@ -60,10 +61,10 @@ def normalize_cli(
     if meta.get("clip") is not None:
         extra += f"; {meta['clip']:g}th percentile -> 1"
         if meta.get("eps_prime_q") is not None:
-            extra += f" (eps' {meta['eps_prime_q']:.4g})"
+            extra += f" ({meta['eps_source']} {meta['eps_prime_q']:.4g})"
     text = (f"normalised {meta['n_videos']} video(s), {meta['n_frames']} frames "
-            f"({meta['n_scored_frames']} scored) per {meta['normalize']}{groups}; eps' range "
-            f"[{meta['eps_prime_min']:.4g}, {meta['eps_prime_max']:.4g}]{extra} "
+            f"({meta['n_scored_frames']} scored) per {meta['normalize']}{groups}; "
+            f"{range_text(meta)}{extra} "
             f"-> {Path(out) / 'corpus.parquet'}; eps from {meta['eps_source']}")
     unlike = not_the_papers(meta["eps_source"], meta["normalize"], meta.get("smooth") or 0.0, meta.get("clip"),
                             meta.get("group_by"))

@@ -19,6 +19,7 @@ from cornermine.api import (
     GROUP_BY_HELP,
     ScanSummary,
     predictor_specs,
+    range_text,
     scan,
     segmenter_specs,
     wait_seconds,
@@ -36,8 +37,7 @@ def format_summary(s: ScanSummary) -> str:
         f"failed {s.videos_failed}: {s.frames_scanned} frames in {s.seconds:.1f} s "
         f"({s.fps:.1f} frames/s)",
         f"corpus: {c.get('n_videos', 0)} video(s), {c.get('n_frames', 0)} frames, "
-        f"{c.get('n_scored_frames', 0)} scored; eps' range "
-        f"[{_num(c.get('eps_prime_min'))}, {_num(c.get('eps_prime_max'))}]"
+        f"{c.get('n_scored_frames', 0)} scored; {range_text(c)}"
         f" -> {s.out / 'corpus.parquet'}",
     ]
     if s.videos_pending:
@@ -51,10 +51,12 @@ def format_summary(s: ScanSummary) -> str:
     if s.videos_pruned:
         lines.append(f"pruned {s.videos_pruned} table(s) of videos that no longer exist")
     if s.top:
-        lines.append("top frames by eps:")
-        lines.append(f"  {'eps':>6}  {'time_s':>8}  {'frame':>6}  path")
+        col = s.top[0]["score"]
+        lines.append(f"top events by {col} (as `cornermine export --top {len(s.top)}` selects them), "
+                     "peak frame:")
+        lines.append(f"  {col:>10}  {'time_s':>8}  {'frame':>6}  path")
         for r in s.top:
-            lines.append(f"  {r['eps']:6.3f}  {r['time_s']:8.2f}  {r['frame']:6d}  {r['path']}")
+            lines.append(f"  {r[col]:10.3f}  {r['time_s']:8.2f}  {int(r['frame']):6d}  {r['path']}")
     for f in s.failures:
         lines.append(f"FAILED {f['path']} ({f['stage']}): {f['reason']}")
     if s.failures:
@@ -71,10 +73,6 @@ def summary_data(s: ScanSummary) -> dict:
             "videos_moved": s.videos_moved, "frames_scanned": s.frames_scanned,
             "seconds": round(s.seconds, 3), "fps": round(s.fps, 3), "corpus": s.corpus,
             "top": s.top, "failures": s.failures}
-
-
-def _num(x) -> str:
-    return "nan" if x is None else f"{x:.4g}"
 
 
 # Settings whose default None is typed as a word that the parser reads back as None.

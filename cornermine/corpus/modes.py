@@ -120,6 +120,27 @@ def not_the_papers(source: str | None, normalize: str | None, smooth: float = 0.
     return out
 
 
+def range_label(meta: dict) -> str:
+    """What the corpus' ``eps_prime_min``/``eps_prime_max`` are the range of, in words:
+    the stored column eps normalises (``eps_source``), raw under the min-max and quantile
+    modes, and standardised per video (or group) by median/MAD under the robust modes, where
+    it is no longer in eps' units and can be negative."""
+    source = meta.get("eps_source") or PAPER_SOURCE
+    mode = meta.get("normalize") or "corpus"
+    if mode in ROBUST_MODES:
+        per = "group" if (meta.get("group_by") or DEFAULT_GROUP_BY) != DEFAULT_GROUP_BY else "video"
+        causal = " of the frames before" if mode == "robust-causal" else ""
+        return f"{source} standardised by its {per}'s median/MAD{causal}"
+    return source
+
+
+def range_text(meta: dict) -> str:
+    """``"<range_label> range [lo, hi]"`` of a corpus' metadata."""
+    lo, hi = meta.get("eps_prime_min"), meta.get("eps_prime_max")
+    num = lambda x: "nan" if x is None else f"{x:.4g}"  # noqa: E731
+    return f"{range_label(meta)} range [{num(lo)}, {num(hi)}]"
+
+
 def check_mode(mode: str) -> str:
     """``mode`` if it is a normalisation mode; else a UsageError listing them."""
     if mode not in NORMALIZE_MODES:

@@ -22,18 +22,25 @@ from cornermine.corpus.events import (
     Selection,
     resolve_score,
     select,
+    sort_key,
     video_events,
 )
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
-from cornermine.store.layout import CORPUS_FILE
-from cornermine.store.tables import read_meta
+from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, SCORES_DIR
+from cornermine.store.tables import read_errors, read_meta
 
 
 def corpus_path(out: str | Path) -> Path:
-    """``OUT/corpus.parquet``; StoreError (with what to run) if there is none."""
+    """``OUT/corpus.parquet``. Where there is none: UsageError (exit 2, a bad path) when
+    OUT was never scanned, StoreError naming ``cornermine normalize`` when its score
+    tables are there but the corpus is gone."""
     path = Path(out) / CORPUS_FILE
     if not path.exists():
-        raise StoreError(f"{path} does not exist; run `cornermine scan` first")
+        if (Path(out) / SCORES_DIR).is_dir():
+            raise StoreError(f"{path} does not exist; run `cornermine normalize {out}` to "
+                             "rebuild it from the stored scores")
+        raise UsageError(f"{out} is not the output of a scan (it has no {CORPUS_FILE}); give "
+                         "the --out folder of `cornermine scan`, or run `cornermine scan` first")
     return path
 
 
@@ -45,9 +52,11 @@ def corpus_meta(out: str | Path) -> dict:
         raise UsageError(f"OUT {out} is not a folder; give the --out folder of a scan")
     meta = read_meta(corpus_path(out))
     if not meta.get("n_scored_frames"):
+        failed = read_errors(out).num_rows
+        why = (f"{failed} failed, listed in {Path(out) / ERRORS_FILE}" if failed else
+               "none failed: the scan found no video")
         raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
-                          f"({meta.get('n_videos', 0)} video(s); failed ones are listed in "
-                          f"{Path(out) / 'errors.parquet'}); nothing to do")
+                          f"({meta.get('n_videos', 0)} video(s); {why}); nothing to do")
     return meta
 
 
@@ -159,36 +168,44 @@ def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], sco
     return patches, scores
 
 
-def top_frames(out: str | Path, k: int = 5) -> list[dict]:
-    """The k frames with the highest eps in the corpus (ties: first in corpus order).
+def top_frames(out: str | Path, k: int = 5, score: str = "auto") -> list[dict]:
+    """The peak frames of the k events that ``cornermine export --top k`` selects with its
+    default event settings, best first: the same column (``score`` resolved as export
+    resolves it, :func:`resolve_score`: ``auto`` is ``eps_smooth`` where the corpus has it)
+    and the same greedy temporal NMS (:func:`cornermine.corpus.events.video_events`), so the
+    scan's list is the export's. Each row holds path, frame (the peak), time_s, eps,
+    eps_prime, the score column, ``score`` (its name) and the event's start/end frames.
 
-    Reads only the row groups (one per video) whose eps maximum, from the
-    Parquet statistics, can still beat the k-th best so far, so that an
-    archive of 10,000 videos costs a few row groups, not the whole corpus.
+    Reads only the row groups (one per video) whose maximum, from the Parquet statistics,
+    can still beat the k-th best event so far (an event's peak is its video's maximum at
+    best), so that an archive of 10,000 videos costs a few row groups, not the whole corpus.
     """
-    cols = ["path", "frame", "time_s", "eps", "eps_prime"]
     pf = pq.ParquetFile(corpus_path(out))
     md = pf.metadata
     names = [md.schema.column(j).path for j in range(md.num_columns)]
-    j = names.index("eps")
-    groups, start = [], 0
+    col = resolve_score(score, names)
+    if col not in names:
+        raise UsageError(f"the corpus has no column {col}")
+    cols = list(dict.fromkeys(["video_id", "path", "frame", "time_s", "eps", "eps_prime", col]))
+    j = names.index(col)
+    groups = []
     for i in range(md.num_row_groups):
-        rg = md.row_group(i)
-        st = rg.column(j).statistics
-        if st is not None and st.null_count == rg.num_rows:
-            pass  # no scored frame in this group
-        elif st is not None and st.has_min_max:
-            groups.append((float(st.max), i, start))
-        else:
-            groups.append((math.inf, i, start))
-        start += rg.num_rows
-    best: pd.DataFrame | None = None
-    for hi, i, first in sorted(groups, key=lambda g: (-g[0], g[1])):
-        if best is not None and len(best) >= k and hi < best["eps"].iloc[-1]:
+        st = md.row_group(i).column(j).statistics
+        if st is not None and st.null_count == md.row_group(i).num_rows:
+            continue  # no scored frame in this group
+        groups.append((float(st.max) if st is not None and st.has_min_max else math.inf, i))
+    sel = Selection(top=k, score=col)
+    best: list[tuple[Event, dict]] = []
+    for hi, i in sorted(groups, key=lambda g: (-g[0], g[1])):
+        if len(best) >= k and hi < best[-1][0].eps_peak:
             break
         df = pf.read_row_group(i, columns=cols).to_pandas()
-        df["_pos"] = np.arange(first, first + len(df))
-        rows = df.dropna(subset=["eps"])
-        best = rows if best is None else pd.concat([best, rows])
-        best = best.sort_values(["eps", "_pos"], ascending=[False, True]).head(k)
-    return [] if best is None else best.drop(columns="_pos").to_dict("records")
+        for vid, g in df.groupby("video_id", sort=False):
+            at = dict(zip(g["frame"].astype(int), g.index))
+            for e in video_events(vid, g["frame"].to_numpy(), g["time_s"].to_numpy(),
+                                  g[col].to_numpy(np.float64), sel):
+                row = df.loc[at[e.peak_frame]].drop(labels="video_id").to_dict()
+                best.append((e, {**row, "score": col, "start_frame": e.start_frame,
+                                 "end_frame": e.end_frame}))
+        best = sorted(best, key=lambda b: sort_key(b[0]))[:k]
+    return [row for _, row in best]

@@ -3,7 +3,8 @@
 ``DEST/index.html`` embeds every picture as a base64 data URI (plots as PNG,
 thumbnails as JPEG) and loads nothing from the network; only the clip links point
 to files. By default the report runs the export itself (``--top`` events, clips
-only) into ``DEST/clips``; with ``export_dir`` it reads that export's manifest
+only) into DEST (clips in ``DEST/clips``, the manifest beside ``index.html``, so
+DEST can be passed as ``--export`` later); with ``export_dir`` it reads that export's manifest
 instead and links to its clips. Thumbnails are that export's overlay stills when it
 has them, else rendered into ``DEST/thumbs`` from the stored patch scores, with the
 segmenter run on the peak frame of each shown event only (never on every clip frame).
@@ -138,7 +139,7 @@ def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig,
     if cfg.export_dir is not None:
         base = Path(cfg.export_dir)
         return read_manifest(base)[: cfg.selection.top], base
-    base = dest / "clips"
+    base = dest  # clips in DEST/clips, the manifest beside index.html: DEST is an export too
     # Clips only: overlay videos would segment every clip frame; the stills below
     # segment one frame per event. Overlay videos are ``export --overlay``'s job.
     summary = export(out, base, ExportConfig(cfg.selection, overlay=False), progress=progress)

@@ -17,7 +17,7 @@ import urllib.parse
 from pathlib import Path
 
 from cornermine.corpus.groups import DEFAULT_GROUP_BY, GROUPED_MODES
-from cornermine.corpus.modes import not_the_papers
+from cornermine.corpus.modes import not_the_papers, range_text
 from cornermine.report.review import (
     REVIEW_CSS,
     REVIEW_JS,
@@ -105,7 +105,17 @@ def _duration(seconds: float) -> str:
     return f"{seconds:.1f} s"
 
 
-def _stats_block(meta: dict, stats: dict, rows: list, errors: int) -> str:
+def ranking_phrase(meta: dict, score: str) -> str:
+    """The column the events are ranked by and the smoothing it really used: the corpus'
+    ``smooth`` (which a scan without ``--smooth`` leaves at the default), not the scan
+    setting stored in its config."""
+    smooth = float(meta.get("smooth") or 0.0)
+    if score == "eps_smooth" and smooth > 0:
+        return f"ranked by {score} (causal moving average over {smooth:g} s)"
+    return f"ranked by {score} (no smoothing)"
+
+
+def _stats_block(meta: dict, stats: dict, rows: list, errors: int, score: str) -> str:
     cfg = meta.get("config") or {}
     cards = [
         _stat(meta.get("n_videos", 0), "videos"), _stat(f"{stats['frames']:,}", "frames"),
@@ -113,11 +123,10 @@ def _stats_block(meta: dict, stats: dict, rows: list, errors: int) -> str:
         _stat(len(rows), "events shown"), _stat(errors, "failed videos"),
     ]
     conf = ", ".join(f"<code>{esc(k)}={esc(cfg.get(k))}</code>" for k in
-                     ("predictor", "segmenter", "size", "history", "blur", "patch", "smooth"))
-    rng = (f"eps' range [{meta.get('eps_prime_min', float('nan')):.4g}, "
-           f"{meta.get('eps_prime_max', float('nan')):.4g}]")
+                     ("predictor", "segmenter", "size", "history", "blur", "patch"))
     return (f'<div class="stats">{"".join(cards)}</div>'
-            f'<div class="config">Scan: {conf}; {esc(rng)}; config hash '
+            f'<div class="config">Scan: {conf}; {esc(ranking_phrase(meta, score))}; '
+            f'{esc(range_text(meta))}; config hash '
             f'<code>{esc(meta.get("config_hash"))}</code></div>')
 
 
@@ -170,7 +179,7 @@ def render_page(*, out: Path, dest: Path, base: Path, meta: dict, stats: dict, r
 <p>{esc(Path(out).resolve())} &middot; generated {esc(when)} by cornermine {esc(version)}</p></header>
 <main>
 <h2>Corpus</h2>
-{_stats_block(meta, stats, rows, errors)}
+{_stats_block(meta, stats, rows, errors, score)}
 <h2>Score distribution<small>{esc(score)} over every scored frame (log scale);
 normalised {esc(norm)}</small></h2>
 <div class="panel"><img src="{distribution}" alt="distribution of {esc(score)}"></div>

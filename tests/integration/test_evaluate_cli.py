@@ -141,7 +141,7 @@ def test_bad_flags_and_missing_scan(scanned, tmp_path):
     assert evaluate(out, "--labels", lab, "--normalize", "frame").exit_code == 2
     assert evaluate(out, "--labels", tmp_path / "none.csv").exit_code == 2
     r = evaluate(tmp_path, "--labels", lab)
-    assert r.exit_code == 1 and "run `cornermine scan` first" in r.output
+    assert r.exit_code == 2 and "run `cornermine scan` first" in r.output  # a bad path
 
 
 def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned, tmp_path):

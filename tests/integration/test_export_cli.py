@@ -301,3 +301,20 @@ def test_overlay_reruns_the_scan_segmenter(tmp_path, monkeypatch):
     r = pd.read_parquet(dest / "manifest.parquet").iloc[0]
     assert len(decode(dest / r["overlay_path"])) == r["clip_frames"]
     assert read_meta(out / "corpus.parquet")["config"]["segmenter"] == "espnetv2"
+
+
+def test_export_of_a_folder_never_scanned_is_a_bad_path(tmp_path):
+    (tmp_path / "never").mkdir()
+    res = cli("export", tmp_path / "never", "--top", "5", "--dest", tmp_path / "d", ok=False)
+    lines = res.output.strip().splitlines()
+    assert res.exit_code == 2 and len(lines) == 1  # exit 2: a bad path, as the exit-code table says
+    assert "is not the output of a scan" in lines[0] and not (tmp_path / "d").exists()
+
+
+def test_export_of_an_empty_corpus_names_no_missing_errors_file(tmp_path):
+    (tmp_path / "none").mkdir()
+    scan(tmp_path / "none", tmp_path / "out")  # no video at all: nothing failed
+    assert not (tmp_path / "out" / "errors.parquet").exists()
+    res = cli("export", tmp_path / "out", "--top", "5", "--dest", tmp_path / "d")
+    assert "holds no scored frame" in res.output and "none failed: the scan found no video" in res.output
+    assert "errors.parquet" not in res.output and not (tmp_path / "d").exists()

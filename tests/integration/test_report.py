@@ -4,6 +4,7 @@ no network resources, and file names are escaped."""
 from __future__ import annotations
 
 import html
+import json
 import re
 import shutil
 import subprocess
@@ -11,6 +12,7 @@ import tempfile
 from pathlib import Path
 from urllib.parse import unquote
 
+import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
@@ -71,8 +73,24 @@ def test_report_is_self_contained_and_escaped(report):
     # players and links point to clips that exist next to the page
     links = re.findall(r'(?:href|src)="([^"]+\.mp4)"', page)
     assert links and all((report.parent / html.unescape(unquote(link))).is_file() for link in links)
+    # the report's own export lands where the docs say: DEST/clips/<name>.mp4
+    assert all(html.unescape(unquote(link)).startswith("clips/") and "/clips/" not in link
+               for link in links)
+    assert sorted(p.name for p in (report.parent / "clips").iterdir()) == \
+        sorted(Path(html.unescape(unquote(link))).name for link in set(links))
     assert page.count("<video controls") == page.count('class="event"')
     assert page.count('class="event"') >= 2 and page.count('class="panel timeline"') == 2
+
+
+def test_report_header_names_the_smoothing_and_range_it_used(report):
+    page = html.unescape(report.read_text())
+    meta = json.loads(pq.read_schema(report.parent.parent / "out" / "corpus.parquet").metadata[b"cornermine"])
+    assert meta["config"]["smooth"] == 0.0 and meta["smooth"] == 0.12  # the scan left it to the corpus
+    header = page.split('<div class="config">')[1].split("</div>")[0]
+    assert "ranked by eps_smooth (causal moving average over 0.12 s)" in header
+    assert "smooth=0.0" not in header and "eps' range" not in header
+    assert "eps_prime_splat standardised by its video's median/MAD range [" in header
+    assert "causal moving average over 0.12 s" in page.split(header)[1]  # the caption agrees
 
 
 def test_report_rejects_dest_in_scores(report):
@@ -173,7 +191,7 @@ def test_review_round_trip_in_chromium(report, tmp_path):
                                     "end_frame", "start_s", "end_s", "eps_peak", "verdict", "note"]
     assert review["verdict"].tolist() == ["accept", "reject"]
     assert review["note"].iloc[0] == 'car, "cut in"'
-    manifest = pd.read_parquet(report.parent / "clips" / "manifest.parquet")
+    manifest = pd.read_parquet(report.parent / "manifest.parquet")
     first = manifest.iloc[0]
     assert (review["video_id"].iloc[0], review["peak_frame"].iloc[0]) == (first.video_id, first.peak_frame)
     assert review["start_frame"].iloc[0] == first.start_frame

@@ -58,7 +58,32 @@ def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
     assert meta["cornermine_version"] == __version__
     grid = np.stack(corpus.dropna(subset=["eps"])["patch_eps"].to_numpy())
     assert grid.shape[1] == 8 * 16 and grid.min() == 0.0 and grid.max() == pytest.approx(1.0)
-    assert "top frames by eps" in output and "259 frames" in output
+    assert "259 frames" in output
+
+
+def test_scan_summary_prints_the_range_it_names_and_the_exports_top_events(shared_scan):
+    out, output = shared_scan
+    corpus = pd.read_parquet(out / "corpus.parquet")
+    meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
+    # robust: the range is that of eps_prime_splat standardised per video, and it says so
+    assert meta["normalize"] == "robust" and meta["eps_source"] == "eps_prime_splat"
+    line = next(ln for ln in output.splitlines() if ln.startswith("corpus:"))
+    label = "eps_prime_splat standardised by its video's median/MAD range ["
+    assert label in line and "eps' range" not in line
+    lo, hi = (float(x) for x in line.split(label)[1].split("]")[0].split(", "))
+    assert lo == pytest.approx(meta["eps_prime_min"], rel=1e-3) and lo < 0  # standardised: can be < 0
+    assert hi == pytest.approx(meta["eps_prime_max"], rel=1e-3)
+    raw = corpus["eps_prime_splat"].dropna()
+    assert raw.min() >= 0 and lo < raw.min()  # not the raw column's range
+    # the listed peaks are the events `export --top 5` selects, in its order and column
+    head = output.splitlines().index(next(ln for ln in output.splitlines() if ln.startswith("top events")))
+    assert output.splitlines()[head].startswith("top events by eps_smooth")
+    listed = [int(ln.split()[2]) for ln in output.splitlines()[head + 2:head + 7]]
+    res = runner.invoke(app, ["export", str(out), "--top", "5", "--dest", str(out.parent / "x"),
+                              "--dry-run", "--json"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)["rows"]
+    assert listed == [r["peak_frame"] for r in rows] and len(listed) == 5
 
 
 def test_rescan_skips_and_normalize_rebuilds_identically(shared_scan):
