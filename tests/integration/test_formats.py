@@ -125,6 +125,8 @@ def test_cvat_xml_is_cvat_for_video_1_1(export_dir):
         attrs = {a.get("name"): a.text for a in peak.findall("attribute")}
         assert float(attrs["eps_peak"]) == pytest.approx(r.eps_peak)
     assert len(list((export_dir / "cvat").glob("*.xml"))) == len(m)
+    if _has("datumaro"):
+        _check_in_datumaro(export_dir)
 
 
 def test_cvat_label_definition_declares_every_track_attribute(export_dir):
@@ -181,10 +183,11 @@ def test_cvat_bulk_script_creates_one_project_and_a_task_per_clip_and_resumes(ex
     (export_dir / "cvat" / "created.txt").unlink()
 
 
-def test_cvat_xml_loads_in_datumaro(export_dir):
-    # datumaro is what CVAT itself imports annotations with; it pins pandas ~=2.3 and
-    # pyarrow ~=25, so it is not in the test extra: `pip install datumaro` to run this.
-    dm = pytest.importorskip("datumaro")
+def _check_in_datumaro(export_dir: Path) -> None:
+    """datumaro is what CVAT itself imports annotations with; it pins pandas ~=2.3 and
+    pyarrow ~=25, so no extra pulls it: `pip install datumaro` adds this check."""
+    import datumaro as dm
+
     m = _manifest(export_dir)
     r = m.iloc[0]
     one = export_dir.parent / "cvat_one"
@@ -202,8 +205,13 @@ def test_cvat_xml_loads_in_datumaro(export_dir):
     assert float(peak.attributes["eps_peak"]) == pytest.approx(r["eps_peak"])
 
 
-def test_fiftyone_dataset_loads_with_fiftyone(export_dir):
-    pytest.importorskip("fiftyone")
+def test_fiftyone_dataset_loads_with_fiftyone_or_names_its_extra(export_dir, tmp_path):
+    if not _has("fiftyone"):  # the view is written by fiftyone itself: without it, one line
+        out = export_dir.parent.parent / "out"
+        res = cli("export", out, "--top", "1", "--dest", tmp_path / "x", "--format", "fiftyone", ok=False)
+        assert res.exit_code == 2 and "pip install 'cornermine[fiftyone]'" in res.output
+        assert len(res.output.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+        return
     from fiftyone.utils.data.importers import FiftyOneVideoLabelsDatasetImporter
 
     m = _manifest(export_dir)
