@@ -52,8 +52,7 @@ def format_summary(s: ScanSummary) -> str:
         lines.append(f"pruned {s.videos_pruned} table(s) of videos that no longer exist")
     if s.top:
         col = s.top[0]["score"]
-        lines.append(f"top events by {col} (as `cornermine export --top {len(s.top)}` selects them), "
-                     "peak frame:")
+        lines.append(f"top events by {col}, as `cornermine export` selects them (peak frame):")
         lines.append(f"  {col:>10}  {'time_s':>8}  {'frame':>6}  path")
         for r in s.top:
             lines.append(f"  {r[col]:10.3f}  {r['time_s']:8.2f}  {int(r['frame']):6d}  {r['path']}")
