@@ -9,6 +9,7 @@ import importlib.util
 import json
 import os
 import shutil
+import socket
 import subprocess
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -238,3 +239,18 @@ def test_unknown_format_is_a_one_line_usage_error(export_dir, tmp_path):
     out = export_dir.parent.parent / "out"
     res = cli("export", out, "--top", "1", "--dest", tmp_path / "x", "--format", "coco", ok=False)
     assert res.exit_code == 2 and "--format must be one of" in res.output
+
+
+def test_labelstudio_import_helper_names_a_missing_view_and_an_unreachable_server(export_dir, tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location(
+        "labelstudio_import", Path(__file__).parents[2] / "examples" / "labelstudio_import.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    with socket.socket() as sock:  # a port that nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        url = f"http://127.0.0.1:{sock.getsockname()[1]}"
+    assert mod.main([str(tmp_path), "--url", url, "--token", "t"]) == 2
+    assert "--format labelstudio" in capsys.readouterr().err
+    # the first request fails with one line, before anything is created
+    assert mod.main([str(export_dir), "--url", url, "--token", "a" * 40]) == 1
+    assert f"Label Studio refused: POST {url}/api/projects" in capsys.readouterr().err
