@@ -84,14 +84,19 @@ def test_tables_an_older_version_mined_from_a_report_are_removed(tmp_path):
     _scan(root, "--out", out)
     rep = root / "rep"
     assert invoke(["report", out, "--dest", rep, "--top", 12]).exit_code == 0
-    # As cornermine 0.2 left it: no marker, so its stills were scanned as a video.
-    hidden = [rep / ".cornermine", rep / "index.html"]
-    for p in hidden:
-        p.rename(p.with_name(p.name + ".away"))
+    # As cornermine 0.2 left it: no marker, and its own export one folder down (an export
+    # DEST of its own, rep/clips/ then), so nothing marked rep and its stills were scanned.
+    (rep / "export").mkdir()
+    moves = [(rep / ".cornermine", rep / ".cornermine.away"),
+             (rep / "index.html", rep / "index.html.away"),
+             (rep / "manifest.parquet", rep / "export" / "manifest.parquet"),
+             (rep / "clips", rep / "export" / "clips")]
+    for a, b in moves:
+        a.rename(b)
     _scan(root, "--out", out)
     assert _meta(out)["n_videos"] == 5
-    for p in hidden:
-        p.with_name(p.name + ".away").rename(p)
+    for a, b in moves:
+        b.rename(a)
     r = _scan(root, "--out", out)
     assert "removed 1 table(s) of files inside folders cornermine wrote" in r.stderr
     fresh = tmp_path / "fresh"
