@@ -1,0 +1,6 @@
+"""What objects and the camera do, beyond the pixel error: per-frame cues computed from the class
+maps and the optical flow the scan already has.
+
+``objects`` tracks the connected components of the relevant mask with the flow and scores how
+far each object departs from its own recent track (pure maths on arrays, no I/O).
+"""
