@@ -48,9 +48,9 @@ consecutive frames only, a vanished or merged track is dropped at once, and trac
 enter any score or ordering. A tracker that starts afresh 3 frames before t therefore gives
 frame t exactly the same result (ids aside: those are counters of one tracker).
 
-Cost, measured once with ``time.process_time`` over 50 frames of examples/data at 512x256
-(with about 4 tracks alive, on a loaded 2-core machine, so noisy): about 3 ms per frame, mostly
-the remap and the connected components.
+Cost, measured once with ``time.process_time`` over the first 40 frames of
+examples/data/solidWhiteRight.mp4 at 512x256 (ESPNetv2 masks, DIS flow; 2-10 tracks alive, on
+a loaded 2-core machine, so noisy): about 5 ms per frame.
 """
 
 from __future__ import annotations
