@@ -73,6 +73,7 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
     offsets = pa.array(np.arange(frames + 1, dtype=np.int32) * cells)
     cols["patch_eps_prime"] = pa.ListArray.from_arrays(offsets, flat, mask=pa.array(~valid))
     cols["seg_keyframe"] = pa.array([None] * frames, pa.bool_())  # --segmenter none
+    cols["objects"] = pa.array([None] * frames, VIDEO_SCHEMA.field("objects").type)
     return pa.Table.from_pydict(cols, schema=VIDEO_SCHEMA)
 
 

@@ -57,6 +57,7 @@ from cornermine.corpus.groups import (
     group_label,
     parse_group_by,
 )
+from cornermine.cues.ego import shock_level
 from cornermine.corpus.modes import (
     DEFAULT_CLIP,
     DEFAULT_NORMALIZE,
@@ -148,7 +149,8 @@ def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: b
             s = robust_standardize(s, own.smooth_center, own.smooth_scale)
         s = scale(s, ext.smooth_lo, ext.smooth_hi)
         table = table.append_column("eps_smooth", pa.array(s, pa.float64(), from_pandas=True))
-    return table
+    ego = shock_level(float64_values(table["ego_shock"]))
+    return table.append_column("ego", pa.array(ego, pa.float64(), from_pandas=True))
 
 
 def _causal(values: np.ndarray, past: dict | None, name: str) -> np.ndarray:

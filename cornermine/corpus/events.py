@@ -31,7 +31,8 @@ import numpy as np
 
 from cornermine.errors import UsageError
 
-SCORE_COLUMNS = ("auto", "eps", "eps_smooth")  # auto: eps_smooth when the corpus has it, else eps
+# auto: eps_smooth when the corpus has it, else eps; ego: the ego-motion shock (a separate kind)
+SCORE_COLUMNS = ("auto", "eps", "eps_smooth", "ego")
 WEIGHTINGS = ("eps", "rank", "uniform")
 # Default bound on the spread of sample weights: largest / smallest.
 DEFAULT_MAX_WEIGHT = 10.0

@@ -43,7 +43,7 @@ PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
 DEFAULT_SOURCE = "eps_prime_splat"  # the stored column that eps and eps_smooth normalise
 # Where a table lacks a source (scanned before it existed, or a predictor that does not
 # compute it), the whole corpus falls back along this chain, ending at the paper's eps'.
-SOURCE_FALLBACK = {"eps_prime_splat": "eps_prime_exposure"}
+SOURCE_FALLBACK = {"eps_fused": "eps_prime_splat", "eps_prime_splat": "eps_prime_exposure"}
 DEFAULT_NORMALIZE = "robust"  # per-video median/MAD (the paper: corpus min-max)
 DEFAULT_SMOOTH = 0.12  # seconds of eps_smooth in a new corpus (3 frames at 25 fps)
 
@@ -82,16 +82,19 @@ def check_source(source: str) -> str:
     """``source`` if it is a stored per-frame score column; else a UsageError listing them."""
     from cornermine.store.tables import FLOAT_SCORE_COLUMNS
 
-    allowed = [c for c in FLOAT_SCORE_COLUMNS if c.startswith("eps_prime") or c in ("mse", "mse_blur",
-                                                                                    "sse_rel", "sse_rel_blur")]
+    allowed = [c for c in FLOAT_SCORE_COLUMNS if c.startswith("eps_prime") or c in (
+        "mse", "mse_blur", "sse_rel", "sse_rel_blur", "sem_js", "obj_max", "obj_sum", "ego_shock",
+        "eps_fused")]
     if source not in allowed:
         raise UsageError(f"--eps-source must be one of {', '.join(allowed)}, got {source!r}")
     return source
 
 
 def corpus_schema(smooth: float = 0.0) -> pa.Schema:
-    """The corpus columns: the video columns, eps, patch_eps, and eps_smooth when smoothing."""
-    return CORPUS_SCHEMA.append(pa.field("eps_smooth", pa.float64())) if smooth > 0 else CORPUS_SCHEMA
+    """The corpus columns: the video columns, eps, patch_eps, eps_smooth when smoothing, and
+    ``ego`` (the ego-motion shock in [0, 1), :func:`cornermine.cues.ego.shock_level`)."""
+    schema = CORPUS_SCHEMA.append(pa.field("eps_smooth", pa.float64())) if smooth > 0 else CORPUS_SCHEMA
+    return schema.append(pa.field("ego", pa.float64()))
 
 
 def normalize_name(mode: str | None, clip: float | None = None, group_by: str | None = None) -> str:

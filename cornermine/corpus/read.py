@@ -256,6 +256,33 @@ def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], sco
 
 
 @_reads_corpus
+def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]]
+                  ) -> dict[tuple[str, int], list[tuple]]:
+    """The stored top tracked objects of the frames in ``ranges`` (video_id -> [(lo, hi)],
+    frames inclusive), keyed by (video_id, frame): lists of (x0, y0, x1, y1, score, event),
+    the box as fractions of the frame. Empty for a corpus built before objects were stored."""
+    pf = pq.ParquetFile(corpus_path(out))
+    if "objects" not in pf.schema_arrow.names:
+        return {}
+    found: dict[tuple[str, int], list[tuple]] = {}
+    for b in pf.iter_batches(batch_size=1 << 14, columns=["video_id", "frame", "objects"]):
+        vids = b.column(0).to_numpy(zero_copy_only=False)
+        frames = b.column(1).to_numpy()
+        hit = np.zeros(len(vids), dtype=bool)
+        for vid in set(np.unique(vids).tolist()) & ranges.keys():
+            same = vids == vid
+            for lo, hi in ranges[vid]:
+                hit |= same & (frames >= lo) & (frames <= hi)
+        objects = b.column(2)
+        for i in np.flatnonzero(hit).tolist():
+            top = objects[i].as_py()
+            if top:
+                found[(vids[i], int(frames[i]))] = [
+                    (o["x0"], o["y0"], o["x1"], o["y1"], o["score"], o["event"]) for o in top]
+    return found
+
+
+@_reads_corpus
 def top_frames(out: str | Path, k: int = 5, score: str = "auto") -> list[dict]:
     """The peak frames of the k events that ``cornermine export --top k`` selects with its
     default event settings, best first: the same column (``score`` resolved as export

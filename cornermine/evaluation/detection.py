@@ -78,6 +78,11 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("full eps, ignore mask + automatic static pixels removed", "eps_prime_auto_ignore"),
     ("combined: exposure + soft consistent relevance + ignored", "eps_prime_combined"),
     ("exposure removed, occlusion-aware flow prediction", "eps_prime_splat"),
+    ("semantic prediction error (flow-carried class map vs this one)", "sem_js"),
+    ("objects: the most unpredictable tracked road user", "obj_max"),
+    ("objects: summed over the tracked road users", "obj_sum"),
+    ("ego-motion shock (camera jolt)", "ego_shock"),
+    ("combined: robust z of pixel + object + semantic", "eps_fused"),
 )
 ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is configured
 

@@ -12,6 +12,7 @@ log = logging.getLogger(__name__)
 
 MASK_COLOUR = (0, 255, 255)  # RGB cyan outline of the relevant-class mask
 BOX_COLOUR = (80, 255, 80)
+OBJECT_COLOUR = (255, 64, 255)  # RGB magenta boxes of the tracked objects (cornermine.cues)
 
 
 def overlay_segmenter(meta: dict):
@@ -42,13 +43,16 @@ def heat_image(patch_scores: np.ndarray, grid: tuple[int, int], patch: int,
 
 
 def draw_overlay(rgb: np.ndarray, heat: np.ndarray | None, vmax: float, mask: np.ndarray | None,
-                 box: tuple[int, int, int, int] | None, label: str) -> np.ndarray:
+                 box: tuple[int, int, int, int] | None, label: str,
+                 objects: list[tuple] | None = None) -> np.ndarray:
     """The review picture of one frame.
 
     rgb: (H, W, 3) uint8 RGB. heat: (H, W) patch eps at source size or None;
     it is shown with the inferno colour map, opacity rising with heat / vmax.
     mask: (h, w) bool relevant-class mask at any size (outlined in cyan) or
     None. box: (x0, y0, x1, y1) source pixels of the peak patch or None.
+    objects: the frame's top tracked objects (x0, y0, x1, y1 as fractions of the frame,
+    score, event), boxed in magenta with their score and event, or None.
     """
     h, w = rgb.shape[:2]
     out = np.ascontiguousarray(rgb).copy()
@@ -65,6 +69,12 @@ def draw_overlay(rgb: np.ndarray, heat: np.ndarray | None, vmax: float, mask: np
     if box is not None:
         cv2.rectangle(out, box[:2], (box[2] - 1, box[3] - 1), BOX_COLOUR, max(1, h // 180))
     scale = max(0.4, h / 900)
+    for x0, y0, x1, y1, score, event in objects or ():
+        p0 = (int(round(x0 * w)), int(round(y0 * h)))
+        p1 = (max(p0[0], int(round(x1 * w)) - 1), max(p0[1], int(round(y1 * h)) - 1))
+        cv2.rectangle(out, p0, p1, OBJECT_COLOUR, max(1, h // 270))
+        cv2.putText(out, f"{event} {score:.2f}", (p0[0], max(p0[1] - 4, 12)),
+                    cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, OBJECT_COLOUR, 1, cv2.LINE_AA)
     (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
     cv2.rectangle(out, (0, 0), (tw + 12, th + base + 12), (0, 0, 0), -1)
     cv2.putText(out, label, (6, th + 6), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1,

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cornermine.corpus.events import Event, patch_box, peak_patch
-from cornermine.corpus.read import frame_patches
+from cornermine.corpus.read import frame_objects, frame_patches
 from cornermine.errors import UsageError
 from cornermine.export.config import ExportConfig
 from cornermine.export.render import Geometry, RenderJob, frame_path
@@ -97,11 +97,14 @@ def plan_rows(out: Path, events: list[Event], meta: dict, cfg: ExportConfig):
                if rc[0] >= 0 else (-1, -1, -1, -1))
         r.update(patch_row=rc[0], patch_col=rc[1], box_x0=box[0], box_y0=box[1], box_x1=box[2],
                  box_y1=box[3])
-    return rows, Geometry(analysis, p, grid, (0, 0)), patches, scores
+    objects = frame_objects(out, ranges) if cfg.overlay else {}
+    return rows, Geometry(analysis, p, grid, (0, 0)), patches, scores, objects
 
 
-def clip_job(r: dict, cfg: ExportConfig, dest: Path, patches: dict, scores: dict) -> RenderJob:
+def clip_job(r: dict, cfg: ExportConfig, dest: Path, patches: dict, scores: dict,
+             objects: dict | None = None) -> RenderJob:
     name, vid = r["name"], r["video_id"]
+    objects = objects or {}
     box = None if r["patch_row"] < 0 else (r["box_x0"], r["box_y0"], r["box_x1"], r["box_y1"])
     job = RenderJob(name, r["clip_start_frame"], r["clip_end_frame"], r["peak_frame"], box,
               clip=dest / CLIPS_DIR / f"{name}.mp4")
@@ -111,6 +114,7 @@ def clip_job(r: dict, cfg: ExportConfig, dest: Path, patches: dict, scores: dict
         rng = range(job.clip_start, job.clip_end + 1)
         job.patches = {f: patches[(vid, f)] for f in rng if (vid, f) in patches}
         job.eps = {f: scores[(vid, f)] for f in rng if (vid, f) in scores}
+        job.objects = {f: objects[(vid, f)] for f in rng if (vid, f) in objects}
         peak = job.patches.get(job.peak_frame)
         pool = [peak] if peak is not None and peak.size else list(job.patches.values())
         job.vmax = max((float(np.nanmax(a)) for a in pool if a.size), default=0.0)
@@ -130,6 +134,8 @@ def row_key(r: dict, cfg: ExportConfig, encoder: str, fingerprint, seg_fp: str, 
     for f in sorted(job.patches):
         h.update(job.patches[f].tobytes())
     h.update(json.dumps(sorted(job.eps.items()), default=str).encode())
+    if job.objects:
+        h.update(json.dumps(sorted(job.objects.items()), default=str).encode())
     return h.hexdigest()[:32]
 
 

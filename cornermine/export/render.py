@@ -50,6 +50,7 @@ class RenderJob:
     patches: dict[int, np.ndarray] = field(default_factory=dict)
     vmax: float = 0.0
     eps: dict[int, float] = field(default_factory=dict)
+    objects: dict[int, list[tuple]] = field(default_factory=dict)  # frame -> top tracked objects
     # filled while rendering
     written_frames: list[Path] = field(default_factory=list)
     clip_frames: int = 0
@@ -84,7 +85,7 @@ def _overlay_frame(job: RenderJob, rgb: np.ndarray, f: int, mask, geo: Geometry)
     label = f"frame {f}" + ("" if e is None or np.isnan(e) else f"  eps {e:.3f}")
     if f == job.peak_frame:
         label += "  PEAK"
-    return draw_overlay(rgb, heat, job.vmax, mask, job.box, label)
+    return draw_overlay(rgb, heat, job.vmax, mask, job.box, label, job.objects.get(f))
 
 
 def _feed(job: RenderJob, rgb: np.ndarray, f: int, mask, geo: Geometry, fps: float, encoder: str) -> None:

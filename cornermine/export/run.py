@@ -95,7 +95,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     meta = corpus_meta(out)
     cfg = dataclasses.replace(cfg, selection=corpus_selection(out, cfg.selection))
     events = find_events(out, cfg.selection)
-    rows, geo, patches, scores = plan_rows(out, events, meta, cfg)
+    rows, geo, patches, scores, objects = plan_rows(out, events, meta, cfg)
     norm = normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))
     if dry_run:
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0,
@@ -105,7 +105,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     trees = [dest / CLIPS_DIR, dest / OVERLAYS_DIR, dest / FRAMES_DIR]
     sweep_dead_temporaries(dest, trees)
     try:
-        return _export(out, dest, cfg, rows, meta, norm, (patches, scores), old_rows, old_pending,
+        return _export(out, dest, cfg, rows, meta, norm, (patches, scores, objects), old_rows, old_pending,
                        progress, t0)
     except DiskFullError:
         _remove_own_temporaries(dest, trees)  # the partial clip of this process
@@ -113,10 +113,10 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
 
 
 def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: dict, norm: str,
-            frame_scores: tuple[dict, dict], old_rows: list[dict], old_pending: list[str],
+            frame_scores: tuple[dict, dict, dict], old_rows: list[dict], old_pending: list[str],
             progress: bool, t0: float) -> ExportSummary:
     """Render, then write the manifest (see :func:`export`)."""
-    patches, scores = frame_scores
+    patches, scores, objects = frame_scores  # per (video_id, frame)
     encoder = resolve_codec(cfg.codec)
     segmenter, seg_fp = overlay_segmenter(meta) if cfg.overlay else (None, "none")
     summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder, normalize=norm)
@@ -127,7 +127,7 @@ def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: di
     for r in rows:
         vid = r["video_id"]
         fps_of.setdefault(vid, table_fingerprint(out, vid))
-        job = clip_job(r, cfg, dest, patches, scores)
+        job = clip_job(r, cfg, dest, patches, scores, objects)
         key = row_key(r, cfg, encoder, fps_of[vid], seg_fp, job)
         prev = old.get(r["name"])
         if prev and prev.get("key") == key and all(p.is_file() for p in row_files(prev, dest)):

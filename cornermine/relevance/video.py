@@ -28,7 +28,7 @@ import numpy as np
 
 from cornermine.config import ScanConfig
 from cornermine.relevance.ignore import StaticPixelEstimator
-from cornermine.relevance.keyframes import Keyframes
+from cornermine.relevance.keyframes import ChunkFlows, Keyframes
 from cornermine.relevance.maps import (
     consistent,
     warp_to_current,
@@ -45,6 +45,9 @@ class ChunkRelevance:
     computed: np.ndarray | None  # (M,) bool: segmenter ran (None: no segmenter)
     maps: RelevanceMaps
     dis_calls: int = 0
+    labels: np.ndarray | None = None  # (M, h, w) uint8 trainIds (None: no segmenter)
+    frames: np.ndarray | None = None  # (M,) int64 frame numbers among the video's kept frames
+    flows: ChunkFlows | None = None  # flows back to each frame's predecessor, computed once
 
 
 class VideoRelevance:
@@ -81,12 +84,12 @@ class VideoRelevance:
             soft = hard.astype(np.float32)
         return labels, hard, soft, computed, flows
 
-    def replay(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray) -> None:
+    def replay(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray
+               ) -> ChunkRelevance | None:
         """Rebuild the previous-frame state from the last chunk before a resumed one (already
-        :meth:`observe`-d); ``pos`` are the positions that chunk's frames would be scored at."""
-        if len(pos):
-            _, hard, soft, _, _ = self._maps(segmenter, rgb, grey, pos, None)
-            self._prev = (self._chunk_start + int(pos[-1]), hard[-1], soft[-1])
+        :meth:`observe`-d); ``pos`` are the positions that chunk's frames would be scored at.
+        Returns that chunk's relevance (for the cues, which replay it too), None without frames."""
+        return self.chunk(segmenter, rgb, grey, pos) if len(pos) else None
 
     def chunk(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray,
               predictor_flows: np.ndarray | None = None) -> ChunkRelevance:
@@ -112,4 +115,5 @@ class VideoRelevance:
         maps = RelevanceMaps(soft=soft, consistent=cons, consistent_soft=cons_soft,
                              ignore_user=self.ignore_user, ignore_auto=self._auto[pos],
                              auto_in_combined=self.cfg.auto_mask)
-        return ChunkRelevance(hard, None if labels is None else computed, maps, flows.dis_calls)
+        return ChunkRelevance(hard, None if labels is None else computed, maps, flows.dis_calls,
+                              labels, self._chunk_start + np.asarray(pos, dtype=np.int64), flows)

@@ -28,6 +28,7 @@ from cornermine.corpus.modes import QUANTILE_MODES, normalize_name
 from cornermine.corpus.read import (
     corpus_meta,
     corpus_selection,
+    frame_objects,
     frame_patches,
     iter_video_columns,
     video_series,
@@ -119,6 +120,7 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
     for r in rows:
         ranges.setdefault(r["video_id"], []).append((r["peak_frame"], r["peak_frame"]))
     patches, scores = frame_patches(out, ranges, rows[0]["score"] if rows else "eps")
+    objects = frame_objects(out, ranges)
     jobs: dict[str, list[RenderJob]] = {}
     for r in rows:
         vid, peak = r["video_id"], r["peak_frame"]
@@ -127,7 +129,8 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
         jobs.setdefault(vid, []).append(RenderJob(
             r["name"], peak, peak, peak, box, peak_still=folder / f"{r['name']}.jpg",
             patches={} if p is None else {peak: p}, eps={peak: scores.get((vid, peak), float("nan"))},
-            vmax=0.0 if p is None else float(np.nanmax(p))))
+            vmax=0.0 if p is None else float(np.nanmax(p)),
+            objects={peak: objects[(vid, peak)]} if (vid, peak) in objects else {}))
     seg, _ = overlay_segmenter(meta)
     left_out = set()
     for vid, ref, reason in render_corpus_videos(

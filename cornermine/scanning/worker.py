@@ -33,6 +33,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cornermine.config import ScanConfig
+from cornermine.cues.fuse import FUSED_INPUTS, fused_score
+from cornermine.cues.video import CueScores, VideoCues
 from cornermine.errors import (
     CornermineError,
     DiskFullError,
@@ -52,11 +54,14 @@ from cornermine.segment.base import Segmenter
 from cornermine.segment.build import build_segmenter
 from cornermine.store.tables import (
     FLOAT_SCORE_COLUMNS,
+    OBJECT_TYPE,
     VIDEO_SCHEMA,
+    WHOLE_VIDEO_COLUMNS,
     drop_parts,
     finalize_video,
     part_files,
     read_meta,
+    read_part_columns,
     write_part,
 )
 from cornermine.version import __version__
@@ -156,11 +161,12 @@ def _resume_point(out: Path, ref: VideoRef, chash: str, fingerprint: dict) -> tu
 
 
 def _rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarray,
-          scores, grid: tuple[int, int], computed: np.ndarray | None = None) -> pa.Table:
+          scores, grid: tuple[int, int], computed: np.ndarray | None = None,
+          cues: CueScores | None = None) -> pa.Table:
     """Arrow rows for one chunk; frames without a prediction get null scores.
 
     computed: (len(scored),) bool, whether the segmenter ran on each scored frame (None:
-    no segmenter, so ``seg_keyframe`` stays null)."""
+    no segmenter, so ``seg_keyframe`` stays null). cues: the scored frames' cue columns."""
     n = len(frames)
     cols: dict[str, pa.Array] = {
         "video_id": pa.array([ref.video_id] * n, pa.string()),
@@ -171,8 +177,9 @@ def _rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarr
     unscored = ~np.isin(np.arange(n), scored)
     for name in FLOAT_SCORE_COLUMNS:
         full = np.full(n, np.nan)
-        if scores is not None:
-            full[scored] = getattr(scores, name)
+        source = cues if name in CueScores.COLUMNS else scores
+        if source is not None and name not in WHOLE_VIDEO_COLUMNS:  # those: at finalize
+            full[scored] = getattr(source, name)
         # null, never NaN (unscored frames are NaN here too): a column the predictor does not
         # compute (eps_prime_splat without flow) reads as missing, and normalisation falls
         # back as for an older table
@@ -189,6 +196,11 @@ def _rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarr
         key[scored] = computed
     cols["seg_keyframe"] = pa.array(key, pa.bool_(),
                                     mask=unscored if computed is not None else np.ones(n, bool))
+    objects: list = [None] * n
+    if cues is not None:
+        for j, top in zip(scored, cues.objects):
+            objects[j] = [dict(zip(("x0", "y0", "x1", "y1", "score", "event"), o)) for o in top]
+    cols["objects"] = pa.array(objects, pa.list_(OBJECT_TYPE))
     return pa.Table.from_pydict(cols, schema=VIDEO_SCHEMA)
 
 
@@ -230,6 +242,7 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     with stage("open"):
         ignore = load_ignore_mask(cfg.ignore_mask, cfg.size) if cfg.ignore_mask else None
     relevance = VideoRelevance(cfg, ignore)
+    cues = VideoCues(h, w, cfg.relevant_ids)
     skipped = None  # the last committed chunk, while resuming: (rgb, grey, scoreable positions)
     vfr_offset = 0.0  # s: how far frame / fps is from the times stored (a variable frame rate)
     # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks).
@@ -245,7 +258,10 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
         new = chunk.frame > last_done  # frames not yet committed
         if new.any() and skipped is not None:  # resumed: the maps of the frame before
             with stage("segment"):
-                relevance.replay(segmenter, *skipped)
+                replayed = relevance.replay(segmenter, *skipped)
+            if replayed is not None:
+                with stage("score"):
+                    cues.chunk(replayed)  # rebuilds the cues' state; its rows are committed
             skipped = None
         with stage("score"):
             relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
@@ -260,12 +276,13 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
         if not new.any():
             skipped = (chunk.rgb, grey, scoreable)
             continue
-        scores, computed = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter, relevance,
-                                        prediction.flows, prediction.splat)
+        scores, computed, cue_scores = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter,
+                                                    relevance, cues, prediction.flows,
+                                                    prediction.splat)
         sel = np.flatnonzero(new)
         scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
         pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid,
-                             computed))
+                             computed, cue_scores))
         pending_rows += len(sel)
         scored_total += len(pos)
         if pending_rows >= flush_frames:
@@ -284,23 +301,27 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
         if pending:
             write_part(out, ref.video_id, n_parts, pa.concat_tables(pending), meta)
         meta["frames"] = frames_seen  # kept frames, after --fps resampling
-        path = finalize_video(out, ref.video_id, meta)
+        columns = read_part_columns(out, ref.video_id, list(FUSED_INPUTS))
+    with stage("score"):
+        whole = {"eps_fused": fused_score(columns)}
+    with stage("store"):
+        path = finalize_video(out, ref.video_id, meta, whole)
     return VideoResult(ref, path, frames_seen, scored_total, time.perf_counter() - t0)
 
 
 def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter, relevance: VideoRelevance,
-                 flows: np.ndarray | None, splat: np.ndarray | None = None):
+                 cues: VideoCues, flows: np.ndarray | None, splat: np.ndarray | None = None):
     """(scores of the frames at ``pos`` of one chunk (``pred`` their x_hat) or None if none,
-    (M,) bool "segmenter ran" per scored frame or None without a segmenter).
-    flows: the flow predictor's flows for these frames, which --seg-every and temporal
-    consistency reuse; splat: its occlusion-aware predictions (``eps_prime_splat``)."""
+    (M,) bool "segmenter ran" per scored frame or None without a segmenter, their cues).
+    flows: the flow predictor's flows for these frames, which --seg-every, temporal
+    consistency and the cues reuse; splat: its occlusion-aware predictions (``eps_prime_splat``)."""
     if not len(pos):
-        return None, None
+        return None, None, None
     with stage("segment"):
         rel = relevance.chunk(segmenter, rgb, grey, pos, flows)
     with stage("score"):
         return (score_frames(pred, grey[pos], rel.mask, cfg.blur, cfg.patch, rel.maps, splat),
-                rel.computed)
+                rel.computed, cues.chunk(rel))
 
 
 def build_models(cfg: ScanConfig, threads: int | None = None

@@ -15,6 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterable, Iterator
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -37,12 +38,21 @@ FLOAT_SCORE_COLUMNS = (
     "sse_rel", "sse_rel_blur", "eps_prime_noblur", "eps_prime_exposure",
     "eps_prime_soft", "eps_prime_consistent", "eps_prime_ignore", "eps_prime_auto_ignore",
     "eps_prime_combined", "ignore_frac", "eps_prime_splat",
+    "sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "eps_fused",
 )
 # Ablation columns added after cornermine 0.1. A table written without them stays
 # valid: readers (read_video_table) give them nulls until the video is rescanned.
 LATER_COLUMNS = ("eps_prime_exposure", "eps_prime_soft", "eps_prime_consistent",
                  "eps_prime_ignore", "eps_prime_auto_ignore", "eps_prime_combined", "ignore_frac",
-                 "eps_prime_splat")
+                 "eps_prime_splat", "sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock",
+                 "eps_fused", "objects")
+# Columns computed from a whole video's other columns when its parts are joined
+# (:func:`finalize_video`): the parts hold them as nulls.
+WHOLE_VIDEO_COLUMNS = ("eps_fused",)
+# One frame's most unpredictable tracked objects (cornermine.cues): box as fractions of the
+# analysis width and height, score as obj_max, event as cues.objects.TrackedObject.event.
+OBJECT_TYPE = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
+                         ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
 
 VIDEO_SCHEMA = pa.schema(
     [
@@ -55,6 +65,8 @@ VIDEO_SCHEMA = pa.schema(
         # True: the segmenter ran on this frame; False: its class map was carried from the
         # previous frame by optical flow (--seg-every); null: not scored, or no segmenter.
         ("seg_keyframe", pa.bool_()),
+        # the frame's top tracked objects, highest score first (empty: none; null: not scored)
+        ("objects", pa.list_(OBJECT_TYPE)),
     ]
 )
 
@@ -150,14 +162,35 @@ def drop_parts(out: Path, video_id: str) -> None:
         pass
 
 
-def finalize_video(out: Path, video_id: str, meta: dict) -> Path:
-    """Concatenate a video's parts into ``scores/<video_id>.parquet`` (streaming)."""
+def read_part_columns(out: Path, video_id: str, columns: list[str]) -> dict:
+    """name -> (N,) float64 of the committed parts of a video being scanned, in frame order
+    (nulls as NaN): what :data:`WHOLE_VIDEO_COLUMNS` are computed from."""
+    tables = []
+    for p in part_files(out, video_id):
+        with reading(p):
+            tables.append(conform(pq.read_table(p)).select(columns))
+    t = pa.concat_tables(tables) if tables else VIDEO_SCHEMA.empty_table().select(columns)
+    return {c: t[c].to_numpy(zero_copy_only=False).astype("float64") for c in columns}
+
+
+def finalize_video(out: Path, video_id: str, meta: dict, whole: dict | None = None) -> Path:
+    """Concatenate a video's parts into ``scores/<video_id>.parquet`` (streaming).
+
+    whole: name -> (N,) values of :data:`WHOLE_VIDEO_COLUMNS` for all the video's rows in
+    order (NaN: null), which replace the parts' nulls."""
     parts = part_files(out, video_id)
     schema = with_meta(VIDEO_SCHEMA, meta)
 
     def batches() -> Iterator[pa.Table]:
+        row = 0
         for p in parts:
-            yield read_video_table(p)
+            t = read_video_table(p)
+            for name, values in (whole or {}).items():
+                v = values[row:row + t.num_rows]
+                i = VIDEO_SCHEMA.get_field_index(name)
+                t = t.set_column(i, name, pa.array(v, pa.float64(), mask=np.isnan(v)))
+            row += t.num_rows
+            yield t
 
     path = video_table_path(out, video_id)
     write_batches_atomic(schema, batches(), path)

@@ -49,6 +49,7 @@ def _table(out, vid, eps_prime, fps=10.0, config=None, rel_path=None):
     cols["patch_eps_prime"] = pa.array([None if m else [float(e)] for m, e in zip(mask, eps_prime)],
                                        pa.list_(pa.float32()))
     cols["seg_keyframe"] = pa.array([None] * n, pa.bool_())  # no segmenter
+    cols["objects"] = pa.array([None] * n, VIDEO_SCHEMA.field("objects").type)
     name = vid
     fingerprint = {"size": n, "mtime_ns": 0, "content": name}
     vid = content_id("file", fingerprint)  # tables are named by content

@@ -1,0 +1,62 @@
+"""The combined score: one number per frame from the pixel, object and semantic columns.
+
+Each ingredient is first put on its video's own scale, the robust z-score
+(v - median) / robust sigma of :func:`cornermine.score.robust_center_scale`, because the
+columns have unrelated units (grey levels squared, weighted 1 - IoU, bits). Only the part of a
+z-score above 0 counts: a column that finds a frame unusually *quiet* must not cancel one that
+finds it unusually surprising. The combined score is the weighted sum of those parts.
+No I/O; every array is one video's (N,) frames in order, NaN where a frame is unscored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cornermine.score import robust_center_scale, robust_standardize
+
+
+def positive_robust_z(values: np.ndarray) -> np.ndarray:
+    """(N,) max(0, (v - median) / robust sigma) over the finite values of one video; NaN stays NaN."""
+    v = np.asarray(values, dtype=np.float64)
+    center, scale = robust_center_scale(v)
+    if not np.isfinite(center):
+        return np.full(len(v), np.nan)
+    return np.maximum(robust_standardize(v, center, scale), 0.0)
+
+
+def fuse(columns: dict[str, np.ndarray], weights: dict[str, float]) -> np.ndarray:
+    """(N,) sum over ``weights`` of weight * :func:`positive_robust_z` (column).
+
+    columns: name -> (N,) one video's values; a frame is NaN when any weighted ingredient is
+    NaN there (unscored). weights: name -> weight >= 0.
+    """
+    parts = [w * positive_robust_z(columns[name]) for name, w in weights.items() if w]
+    if not parts:
+        raise ValueError("fuse needs at least one column with a weight > 0")
+    return np.sum(parts, axis=0)
+
+
+# The combined score's ingredients and weights, chosen on the harder bench (docs/benchmarks.md).
+FUSED_WEIGHTS = {"eps_prime_splat": 1.0, "obj_max": 1.0, "sem_js": 1.0}
+# A predictor without flow stores no eps_prime_splat: its pixel ingredient is then this one.
+PIXEL_FALLBACK = {"eps_prime_splat": "eps_prime_exposure"}
+FUSED_INPUTS = tuple(dict.fromkeys([*FUSED_WEIGHTS, *PIXEL_FALLBACK.values()]))  # columns it reads
+
+
+def fused_score(columns: dict[str, np.ndarray], weights: dict[str, float] | None = None) -> np.ndarray:
+    """(N,) the stored ``eps_fused`` of one video: :func:`fuse` of ``weights`` (default
+    FUSED_WEIGHTS), an ingredient with no finite value (not computed: a predictor without flow,
+    a scan without a segmenter) replaced by its PIXEL_FALLBACK or left out. NaN where unscored."""
+    weights = dict(FUSED_WEIGHTS if weights is None else weights)
+    use = {}
+    for name, w in weights.items():
+        values = columns.get(name)
+        if values is None or not np.isfinite(values).any():
+            name = PIXEL_FALLBACK.get(name, "")
+            values = columns.get(name)
+            if values is None or not np.isfinite(values).any():
+                continue
+        use[name] = w
+    if not use:
+        return np.full(len(next(iter(columns.values()))), np.nan)
+    return fuse(columns, use)

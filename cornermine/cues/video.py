@@ -1,0 +1,107 @@
+"""One video's cues, chunk by chunk: semantic prediction error, tracked objects and ego-motion.
+
+State carried across the chunks of a video (so memory stays flat in its length): the previous
+scored frame's class map and relevant-class probability (semantic error), its fitted camera
+motion (ego shock) and the object tracker's tracks (at most 3 boxes each). A frame whose
+predecessor was not scored (the first of a video) has nothing to compare with: its cues are
+0.0 (no evidence of surprise), as is the ego shock of a frame whose predecessor had no motion.
+Without a segmenter (``--segmenter none``) the semantic and object cues are NaN.
+A resumed scan replays the last committed chunk through :meth:`VideoCues.chunk` first
+(``worker``), which rebuilds this state exactly when a chunk holds at least 3 frames
+(``--batch`` >= 3; the default is 16).
+
+The flows are the ones relevance already computed (:class:`cornermine.relevance.keyframes.ChunkFlows`):
+the cues cost no extra flow.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cornermine.cues.ego import fit_camera_motion, motion_shock, motion_size
+from cornermine.cues.semantic import semantic_error
+from cornermine.relevance.maps import warp_to_current
+
+TOP_OBJECTS = 3  # objects stored per frame (box, score) for export and report
+
+
+@dataclass(frozen=True)
+class CueScores:
+    """Cue columns of M scored frames (float64; 0.0 where a frame has no scored predecessor,
+    NaN where the cue needs a segmenter that the scan does not have).
+
+    sem_js: (M,) row-weighted Jensen-Shannon divergence between the flow-carried previous class
+    map and this one (:mod:`cornermine.cues.semantic`). obj_max, obj_sum: (M,) the highest and
+    the summed weighted unpredictability of the tracked objects (:mod:`cornermine.cues.objects`).
+    ego_motion: (M,) camera motion, px/frame; ego_shock: (M,) its change from the previous frame,
+    px/frame^2 (:mod:`cornermine.cues.ego`). objects: M tuples of the frame's top objects as
+    (x0, y0, x1, y1, score, event), box as fractions of the analysis width and height.
+    """
+
+    sem_js: np.ndarray
+    obj_max: np.ndarray
+    obj_sum: np.ndarray
+    ego_motion: np.ndarray
+    ego_shock: np.ndarray
+    objects: list[tuple]
+
+    COLUMNS = ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock")
+
+
+class VideoCues:
+    """The cues of one video; ``relevant_ids`` are the trainIds that count as road users."""
+
+    def __init__(self, height: int, width: int, relevant_ids: tuple[int, ...]) -> None:
+        self.hw = (height, width)
+        self.relevant_ids = tuple(relevant_ids)
+        self._tracker = None  # built on the first class map (none without a segmenter)
+        self._prev: tuple[int, np.ndarray | None, np.ndarray | None, np.ndarray] | None = None
+
+    def chunk(self, rel) -> CueScores:
+        """Cues of the M scored frames of one chunk, in order.
+
+        rel: :class:`cornermine.relevance.video.ChunkRelevance` of those frames (its labels,
+        relevant-class probability ``maps.soft``, hard mask, frame numbers and flows).
+        """
+        h, w = self.hw
+        m = len(rel.frames)
+        out = {c: np.zeros(m) for c in CueScores.COLUMNS}
+        if rel.labels is None:
+            out.update(sem_js=np.full(m, np.nan), obj_max=np.full(m, np.nan),
+                       obj_sum=np.full(m, np.nan))
+        objects: list[tuple] = []
+        if rel.labels is not None and self._tracker is None:
+            from cornermine.cues.objects import ObjectTracker
+
+            self._tracker = ObjectTracker(h, w, keep=TOP_OBJECTS)
+        for i in range(m):
+            frame = int(rel.frames[i])
+            prev = self._prev if self._prev is not None and self._prev[0] == frame - 1 else None
+            flow = rel.flows.back(i) if prev is not None else None
+            labels = None if rel.labels is None else rel.labels[i]
+            soft = rel.maps.soft[i]
+            affine = fit_camera_motion(flow, ~rel.mask[i]) if flow is not None else None
+            if affine is not None:
+                out["ego_motion"][i] = motion_size(affine, h, w)
+                if prev[3] is not None:
+                    out["ego_shock"][i] = motion_shock(affine, prev[3], h, w)
+            if labels is not None and flow is not None and prev[1] is not None:
+                carried = warp_to_current(prev[1], flow, nearest=True)
+                carried_soft = warp_to_current(prev[2], flow, nearest=False)
+                out["sem_js"][i] = semantic_error(labels[None], soft[None], carried[None],
+                                                  carried_soft[None], self.relevant_ids)[0]
+            if self._tracker is not None and labels is not None:
+                result = self._tracker.step(rel.mask[i], flow)
+                if flow is not None:
+                    out["obj_max"][i], out["obj_sum"][i] = result.score_max, result.score_sum
+                objects.append(tuple((o.box[0] / w, o.box[1] / h, o.box[2] / w, o.box[3] / h,
+                                      o.score, o.event) for o in result.top))
+            else:
+                objects.append(())
+            self._prev = (frame, labels, soft, affine)
+        if self._prev is not None and m:  # copies: the chunk's arrays are not kept alive
+            f, lab, sft, aff = self._prev
+            self._prev = (f, None if lab is None else lab.copy(), sft.copy(), aff)
+        return CueScores(objects=objects, **out)
