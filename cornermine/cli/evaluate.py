@@ -31,6 +31,24 @@ def _f(x, fmt: str = ".3f") -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
+def _of(hits, n) -> str:
+    """``6/10``, or n/a without a count."""
+    return "n/a" if hits is None or n is None else f"{hits}/{n}"
+
+
+def event_lines(r: EvalReport) -> list[str]:
+    """The event view: best frame per labelled video, recall and precision of the top-k events."""
+    if not r.n_events:
+        return [f"events: none labelled{'' if r.top is None else f'; top {r.top}: no recall to measure'}"]
+    k = f"top {r.event_top}" + ("" if r.top is not None else " (k = labelled events)")
+    top_k = (f"events: {r.n_events} labelled; {k}, min gap {r.min_gap_s:g} s: recall "
+             f"{_f(r.event_recall)} ({r.events_recalled}/{r.n_events}), precision "
+             f"{_f(r.event_precision)}")
+    best = (f"  best frame in an event: {r.best_frame_hits} of {r.best_frame_videos} videos "
+            f"({_f(r.best_frame_share)})  (each labelled video's highest-scoring frame)")
+    return [top_k, best]
+
+
 def format_report(r: EvalReport) -> str:
     """The terminal table."""
     smooth = f", causal moving average over {r.smooth_s:g} s" if r.smooth_s else ""
@@ -49,18 +67,22 @@ def format_report(r: EvalReport) -> str:
         lines.append(f"  at theta {r.theta:g}: FAR {_f(r.far)}, FRR {_f(r.frr)}  (flagged: score > theta)")
     lines.append(f"  for FAR <= {r.target_far:g}: theta {_f(at['theta'], '.6g')} gives FAR {_f(at['far'])}, "
                  f"FRR {_f(at['frr'])}")
-    if r.top is not None:
-        lines.append(f"events: {r.n_events} labelled; top {r.top} (min gap {r.min_gap_s:g} s): recall "
-                     f"{_f(r.event_recall)} ({r.events_recalled}/{r.n_events}), precision "
-                     f"{_f(r.event_precision)}")
+    lines += event_lines(r)
     if r.ablation:
         lines.append(f"ablation (each min-max normalised per {r.normalize}):")
-        head = f"  {'score':<38} {'AUC':>6} {'AP':>6} {'FRR@FAR':>8}"
-        lines.append(head + (f" {'recall@' + str(r.top):>10}" if r.top is not None else ""))
+        w = max(38, *(len(f"{a.name} [{a.column}]") for a in r.ablation))
+        head = f"  {'score':<{w}} {'AUC':>6} {'AP':>6} {'FRR@FAR':>8}"
+        events = r.event_top is not None
+        if events:
+            head += f" {'recall@' + str(r.event_top):>10} {'prec@' + str(r.event_top):>9} {'best frame':>10}"
+        lines.append(head)
         for a in r.ablation:
             name = f"{a.name} [{a.column}]"
-            row = f"  {name:<38} {_f(a.auc):>6} {_f(a.ap):>6} {_f(a.frr_at_target_far):>8}"
-            lines.append(row + (f" {_f(a.event_recall):>10}" if r.top is not None else ""))
+            row = f"  {name:<{w}} {_f(a.auc):>6} {_f(a.ap):>6} {_f(a.frr_at_target_far):>8}"
+            if events:
+                row += (f" {_f(a.event_recall):>10} {_f(a.event_precision):>9}"
+                        f" {_of(a.best_frame_hits, a.best_frame_videos):>10}")
+            lines.append(row)
     lines += [f"plot: {p}" for p in r.plots]
     return "\n".join(lines)
 
@@ -69,8 +91,9 @@ _V = EvalConfig
 
 
 @handle_errors
-@selection_options(None, ("top", "min_gap", "per_video_max", "extent"), optional=True,
-                   top_help="Event recall at this top-k budget (export's selection).")
+@selection_options(None, ("top", "min_gap", "per_video_max", "extent"), optional=True, spacing=True,
+                   top_help="Event recall and precision at this top-k budget (export's selection); "
+                            "default: k = the number of labelled events.")
 def evaluate_cli(
     out: Path = out_argument(),
     labels: Path = typer.Option(..., "--labels", "-l", metavar="PATH",
@@ -92,6 +115,7 @@ def evaluate_cli(
     target_far: float = typer.Option(field_default(_V, "target_far"), metavar="FAR",
                                      help="Report the smallest theta whose FAR is at most this."),
     selection: Selection = None,
+    spacing: Selection = None,
     ablate: bool = typer.Option(field_default(_V, "ablate"), "--ablate",
                                 help="Also score by each ingredient of eps."),
     only_labelled: bool = typer.Option(field_default(_V, "only_labelled"), "--only-labelled",
@@ -108,14 +132,16 @@ def evaluate_cli(
                                         help="Write roc.png and score timelines into this folder."),
     quiet: bool = quiet_option("no progress bars, no table"),
 ) -> None:
-    """Frame-level ROC AUC, AP, FAR/FRR and event recall of OUT's scores against LABELS.
+    """Frame-level ROC AUC, AP, FAR/FRR and the event view (best frame per video, top-k event
+    recall and precision) of OUT's scores against LABELS.
 
     Example: cornermine evaluate /data/cm --labels incidents.csv --unit seconds --top 50 --ablate
     """
     cfg = EvalConfig(unit=unit.value if unit else None, normalize=normalize.value, clip=clip,
                      smooth=smooth,
                      theta=theta, target_far=target_far, selection=selection, ablate=ablate,
-                     only_labelled=only_labelled, eps_source=eps_source, group_by=group_by)
+                     only_labelled=only_labelled, eps_source=eps_source, group_by=group_by,
+                     spacing=spacing)
     set_quiet(quiet)
     report = evaluate(out, labels, cfg, plot_dir=plot, progress=show_progress(quiet))
     if as_json:  # kept as the indented document it always was

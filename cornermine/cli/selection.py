@@ -41,12 +41,15 @@ def _typer_type(hint: Any) -> Any:
 
 
 def selection_options(default: Selection | None, fields: tuple[str, ...], *,
-                      optional: bool = False, top_help: str | None = None) -> Callable:
+                      optional: bool = False, top_help: str | None = None,
+                      spacing: bool = False) -> Callable:
     """Decorator: replace a command's ``selection`` parameter by one option per field.
 
     ``default`` gives each option's default and the fields a command does not offer;
     ``None`` means the dataclass defaults. With ``optional``, no ``--top`` and no
-    ``--threshold`` gives ``selection=None`` instead of an error.
+    ``--threshold`` gives ``selection=None`` instead of an error. With ``spacing``, the
+    command's ``spacing`` parameter also receives the other options (``--min-gap`` ...) as
+    a top-k ``Selection`` with ``top=1``, for a k that the command finds itself.
     """
     hints = typing.get_type_hints(Selection)
 
@@ -67,10 +70,16 @@ def selection_options(default: Selection | None, fields: tuple[str, ...], *,
                 name, inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=_typer_type(hints[name]),
                 default=typer.Option(default_of(name), *flags, metavar=placeholder, help=text)))
         params[at:at + 1] = added
+        if spacing:
+            params = [p for p in params if p.name != "spacing"]
 
         @functools.wraps(fn)
         def command(*args, **kwargs):
             given = {name: kwargs.pop(name) for name in fields}
+            if spacing:
+                rest = {k: v for k, v in given.items() if k not in ("top", "threshold")}
+                kwargs["spacing"] = (Selection(top=1, **rest) if default is None else
+                                     dataclasses.replace(default, top=1, threshold=None, **rest))
             if optional and given.get("top") is None and given.get("threshold") is None:
                 kwargs["selection"] = None
             elif default is None:

@@ -1,5 +1,6 @@
 """Detection quality against labels: frame-level ROC AUC / AP, FAR / FRR at theta,
-theta at a target FAR, event recall at a top-k budget, and ablations.
+theta at a target FAR, the event view (is each labelled video's best frame inside a
+labelled event; recall and precision of the top-k events), and ablations.
 
 The metric functions at the top are pure (arrays in, numbers out). A frame is
 *flagged* at theta when ``score > theta`` (strictly), the same rule as
@@ -79,6 +80,9 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("combined: exposure + soft consistent relevance + ignored", "eps_prime_combined"),
     ("exposure removed, occlusion-aware flow prediction", "eps_prime_splat"),
 )
+# The spacing of the event view's top-k events without --top (its k is then the number of
+# labelled events): the Selection defaults, as export --top uses them.
+DEFAULT_SPACING = Selection(top=1)
 ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is configured
 
 
@@ -163,6 +167,100 @@ def event_hits(labelled: list[tuple[str, int, int]], peaks: list[tuple[str, int]
     return hit_events, hit_peaks
 
 
+def best_frames(video_ids: np.ndarray, frames: np.ndarray, scores: np.ndarray) -> dict:
+    """{video_id: its best frame}: the frame of the highest finite score, the earliest
+    frame among equal highest scores (the one ``export --top 1 --per-video-max 1`` takes).
+
+    video_ids, frames, scores: (N,) aligned, in any order; NaN scores are never best,
+    and a video without a finite score is absent.
+    """
+    v, f = np.asarray(video_ids), np.asarray(frames)
+    s = np.asarray(scores, dtype=np.float64)
+    ok = np.isfinite(s)
+    if not ok.any():
+        return {}
+    v, f, s = v[ok], f[ok], s[ok]
+    names, code = np.unique(v, return_inverse=True)
+    order = np.lexsort((f, -s, code))  # by video, then score descending, then frame
+    first = order[np.unique(code[order], return_index=True)[1]]
+    ids = names.tolist()  # plain str, not numpy scalars
+    return {ids[code[i]]: int(f[i]) for i in first}
+
+
+def best_frame_hits(video_ids: np.ndarray, frames: np.ndarray, scores: np.ndarray,
+                    labelled: list[tuple[str, int, int]]) -> tuple[int, int]:
+    """(videos whose best frame lies inside one of their labelled events, videos that hold
+    a labelled event and a finite score): what a curator sees opening each video's top frame.
+
+    video_ids, frames, scores: (N,) as in :func:`best_frames`; labelled: (video_id,
+    start_frame, end_frame), both frames included. A video counts once, however many
+    labelled events it holds.
+    """
+    best = best_frames(video_ids, frames, scores)
+    videos = {v for v, _, _ in labelled if v in best}
+    hits = sum(any(v == lv and a <= best[v] <= b for lv, a, b in labelled) for v in videos)
+    return hits, len(videos)
+
+
+def top_events(video_ids: np.ndarray, frames: np.ndarray, times: np.ndarray, scores: np.ndarray,
+               sel: Selection) -> list[tuple[str, int]]:
+    """(video_id, peak_frame) of the events ``sel`` picks over all videos, best first,
+    as ``cornermine export`` picks them. Arrays (N,) aligned; times in seconds; NaN
+    scores are never selected."""
+    v = np.asarray(video_ids)
+    f, t, s = np.asarray(frames), np.asarray(times, dtype=np.float64), np.asarray(scores, dtype=np.float64)
+    names, code = np.unique(v, return_inverse=True)
+    rows = np.split(np.argsort(code, kind="stable"), np.cumsum(np.bincount(code))[:-1])
+    per_video = (video_events(vid, f[i], t[i], s[i], sel) for vid, i in zip(names.tolist(), rows))
+    return [(e.video_id, e.peak_frame) for e in select(per_video, sel)]
+
+
+@dataclass(frozen=True)
+class EventView:
+    """The event-level figures of one score. ``top``: the k of the top-k events (None: none
+    were selected, as without labelled events); counts are numbers of events or videos."""
+
+    n_events: int  # labelled events
+    best_frame_hits: int  # videos whose best frame lies in one of their labelled events
+    best_frame_videos: int  # videos holding a labelled event
+    top: int | None
+    events_recalled: int | None  # labelled events holding the peak of a top-k event
+    peaks_in_event: int | None  # top-k events whose peak lies in a labelled event
+    n_peaks: int | None  # top-k events selected (fewer than k when the videos run out)
+    peaks: tuple[tuple[str, int], ...] = field(default=(), compare=False)  # (video_id, peak_frame)
+
+    @property
+    def best_frame_share(self) -> float:
+        return self.best_frame_hits / self.best_frame_videos if self.best_frame_videos else math.nan
+
+    @property
+    def recall(self) -> float | None:
+        if self.top is None:
+            return None
+        return self.events_recalled / self.n_events if self.n_events else math.nan
+
+    @property
+    def precision(self) -> float | None:
+        if self.top is None:
+            return None
+        return self.peaks_in_event / self.n_peaks if self.n_peaks else math.nan
+
+
+def event_view(video_ids: np.ndarray, frames: np.ndarray, times: np.ndarray, scores: np.ndarray,
+               labelled: list[tuple[str, int, int]], sel: Selection | None) -> EventView:
+    """Best frame per video and top-k recall / precision of one score (arrays (N,) aligned,
+    times in seconds). ``sel``: the top-k selection; None takes k = the number of labelled
+    events with the :class:`Selection` defaults (no events then, without labelled events)."""
+    hits, videos = best_frame_hits(video_ids, frames, scores, labelled)
+    if sel is None and labelled:
+        sel = Selection(top=len(labelled))
+    if sel is None:
+        return EventView(len(labelled), hits, videos, None, None, None, None)
+    peaks = top_events(video_ids, frames, times, scores, sel)
+    recalled, inside = event_hits(labelled, peaks)
+    return EventView(len(labelled), hits, videos, sel.top, recalled, inside, len(peaks), tuple(peaks))
+
+
 # The pure per-group arithmetic lives in :mod:`cornermine.corpus.groups`; the benches call it by this name.
 minmax_by_video = normalize_by_group
 
@@ -175,7 +273,10 @@ class EvalConfig:
     ``target_far`` on the normalised score in [0, 1]. ``eps_source``: the stored column
     the main score normalises (None: the corpus' ``eps_source``, else the default).
     ``group_by``: what "per video" means in the per-video modes (:mod:`cornermine.corpus.groups`;
-    None: the corpus' ``group_by`` where the mode groups, else ``video``)."""
+    None: the corpus' ``group_by`` where the mode groups, else ``video``).
+    ``selection``: the top-k events of the event view; None takes k = the number of
+    labelled events, spaced by ``spacing`` (its ``min_gap``, ``per_video_max`` and
+    ``extent``; its ``top`` is replaced)."""
 
     unit: str | None = None
     normalize: str = DEFAULT_NORMALIZE
@@ -188,6 +289,7 @@ class EvalConfig:
     only_labelled: bool = False
     eps_source: str | None = None
     group_by: str | None = None
+    spacing: Selection = DEFAULT_SPACING
 
     def __post_init__(self) -> None:
         check_mode(self.normalize)
@@ -205,11 +307,21 @@ class EvalConfig:
             raise UsageError(f"--target-far must lie in [0, 1), got {self.target_far}")
         if self.selection is not None and self.selection.top is None:
             raise UsageError("evaluate measures event recall at a --top K budget, not at a threshold")
+        if self.spacing.top is None:
+            raise UsageError("evaluate spaces its top-k events as --top does, not as a threshold")
+
+    def event_selection(self, n_events: int) -> Selection | None:
+        """The top-k selection of the event view: ``selection``, else k = ``n_events``
+        (None without labelled events)."""
+        if self.selection is not None:
+            return self.selection
+        return dataclasses.replace(self.spacing, top=n_events) if n_events else None
 
 
 @dataclass
 class ScoreRow:
-    """Metrics of one way of scoring the frames."""
+    """Metrics of one way of scoring the frames: frame-level AUC / AP / FRR, and the event
+    view (:class:`EventView`; None without labelled events)."""
 
     name: str
     column: str
@@ -218,6 +330,11 @@ class ScoreRow:
     ap: float
     frr_at_target_far: float
     event_recall: float | None = None
+    events_recalled: int | None = None
+    event_precision: float | None = None
+    best_frame_hits: int | None = None
+    best_frame_videos: int | None = None
+    best_frame_share: float | None = None
 
 
 @dataclass
@@ -241,7 +358,7 @@ class EvalReport:
     frr: float | None
     target_far: float
     at_target_far: dict
-    top: int | None
+    top: int | None  # --top as given (None: k is the number of labelled events, see event_top)
     min_gap_s: float | None
     n_events: int
     events_recalled: int | None
@@ -252,6 +369,10 @@ class EvalReport:
     eps_source: str = DEFAULT_SOURCE
     not_the_papers: list[str] = field(default_factory=list)  # main-score settings unlike the paper's
     group_by: str = DEFAULT_GROUP_BY  # what "per video" meant (``--group-by``)
+    event_top: int | None = None  # the k of the top-k events measured (--top, else n_events)
+    best_frame_hits: int | None = None  # videos whose best frame lies in a labelled event
+    best_frame_videos: int | None = None  # videos holding a labelled event
+    best_frame_share: float | None = None
 
     def to_dict(self) -> dict:
         return _json_safe(asdict(self))
@@ -294,13 +415,11 @@ def truth(df: pd.DataFrame, labels: Labels) -> tuple[np.ndarray, list[tuple[str,
     return y, events
 
 
-def detected_peaks(df: pd.DataFrame, score: np.ndarray, cfg: EvalConfig, name: str) -> list[tuple[str, int]]:
-    """(video_id, peak_frame) of the top-k events that ``cornermine export`` would pick."""
-    sel = dataclasses.replace(cfg.selection, score=name)
-    per_video = (video_events(vid, df["frame"].to_numpy()[idx], df["time_s"].to_numpy()[idx],
-                              score[idx], sel)
-                 for vid, idx in df.groupby("video_id", sort=False).indices.items())
-    return [(e.video_id, e.peak_frame) for e in select(per_video, sel)]
+def score_events(df: pd.DataFrame, score: np.ndarray, keep: np.ndarray, events: list,
+                 sel: Selection | None) -> EventView:
+    """The event view of one score of a :func:`load_frames` table, on the frames ``keep``."""
+    return event_view(df["video_id"].to_numpy(), df["frame"].to_numpy(), df["time_s"].to_numpy(),
+                      np.where(keep, score, np.nan), events, sel)
 
 
 @dataclass(frozen=True)
@@ -382,13 +501,14 @@ def main_source(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> str:
 def _row_metrics(r: Scored, y: np.ndarray, keep: np.ndarray, cfg: EvalConfig, df: pd.DataFrame,
                  events: list) -> ScoreRow:
     s, t = r.values[keep], y[keep]
-    recall = None
-    if cfg.selection is not None and events:
-        name = "eps_smooth" if r.smooth_s > 0 else "eps"
-        hits, _ = event_hits(events, detected_peaks(df, np.where(keep, r.values, np.nan), cfg, name))
-        recall = hits / len(events)
-    return ScoreRow(r.name, r.column, r.smooth_s, roc_auc(s, t), average_precision(s, t),
-                    theta_at_far(s, t, cfg.target_far).frr, recall)
+    row = ScoreRow(r.name, r.column, r.smooth_s, roc_auc(s, t), average_precision(s, t),
+                   theta_at_far(s, t, cfg.target_far).frr)
+    if events:
+        ev = score_events(df, r.values, keep, events, cfg.event_selection(len(events)))
+        row.event_recall, row.events_recalled, row.event_precision = ev.recall, ev.events_recalled, ev.precision
+        row.best_frame_hits, row.best_frame_videos = ev.best_frame_hits, ev.best_frame_videos
+        row.best_frame_share = ev.best_frame_share
+    return row
 
 
 def _scored_events(events: list, df: pd.DataFrame, keep: np.ndarray) -> list:
@@ -435,13 +555,10 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         for r in rows[1:]:
             ablation.append(_row_metrics(r, y, keep, cfg, df, events))
             tracker.done(r.name)
-    recalled = precision = None
-    peaks: list[tuple[str, int]] = []
     top = cfg.selection.top if cfg.selection is not None else None
-    if top is not None:
-        peaks = detected_peaks(df, np.where(keep, main.values, np.nan), cfg, score_name)
-        recalled, hit_peaks = event_hits(events, peaks)
-        precision = hit_peaks / len(peaks) if peaks else math.nan
+    sel = cfg.event_selection(len(events))
+    ev = score_events(df, main.values, keep, events, sel)
+    peaks = list(ev.peaks)
     report = EvalReport(
         out=str(out), labels={"path": str(labels_path), "form": labels.form, "rows": len(labels.table)},
         normalize=normalize_name(cfg.normalize, cfg.clip, group_by), group_by=group_by, score=score_name,
@@ -450,10 +567,12 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         n_videos=int(df["video_id"][in_scope].nunique()), n_frames=int(keep.sum()),
         n_positive=int(t.sum()), n_negative=int((~t).sum()), n_excluded_null=int((in_scope & ~keep).sum()),
         auc=roc_auc(s, t), ap=average_precision(s, t), theta=cfg.theta, far=far, frr=frr,
-        target_far=cfg.target_far, at_target_far=asdict(at), top=top, min_gap_s=cfg.selection.min_gap if cfg.selection else None,
-        n_events=len(events), events_recalled=recalled,
-        event_recall=(recalled / len(events) if events else math.nan) if top is not None else None,
-        event_precision=precision,
+        target_far=cfg.target_far, at_target_far=asdict(at), top=top,
+        min_gap_s=sel.min_gap if sel is not None else None, event_top=sel.top if sel is not None else None,
+        n_events=len(events), events_recalled=ev.events_recalled, event_recall=ev.recall,
+        event_precision=ev.precision, best_frame_hits=ev.best_frame_hits if events else None,
+        best_frame_videos=ev.best_frame_videos if events else None,
+        best_frame_share=ev.best_frame_share if events else None,
         ablation=ablation,
     )
     if plot_dir is not None:

@@ -70,7 +70,42 @@ def test_intervals_json_report(scanned):
     assert rep["n_positive"] == 9 + 7  # frames 30..38 of a; 1.60..1.84 s = frames 40..46 of b
     assert rep["auc"] > 0.9 and 0 < rep["ap"] <= 1
     assert rep["n_events"] == 2 and rep["event_recall"] == 1.0
+    assert rep["top"] == rep["event_top"] == 2 and rep["min_gap_s"] == 0.5
+    assert rep["events_recalled"] == 2 and 0 < rep["event_precision"] <= 1
+    assert rep["best_frame_videos"] == 2 and rep["best_frame_share"] == rep["best_frame_hits"] / 2
     assert 0 <= rep["far"] <= 1 and 0 <= rep["frr"] <= 1
+
+
+def test_event_view_without_top_takes_k_from_the_labels(scanned):
+    """Without --top the top-k events have k = the labelled events, spaced by --min-gap; the
+    best frame of each labelled video is that of its stored eps' (per-video min-max keeps the
+    order within a video), for the main score and its ablation row alike."""
+    root, out = scanned
+    lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1] + 1},frames\n"
+                            "b.mp4,40,46,frames\n")
+    flags = ["--labels", lab, "--normalize", "video", "--smooth", "0", "--eps-source", "eps_prime",
+             "--min-gap", "0.5", "--ablate"]
+    r = evaluate(out, *flags, "--json")
+    assert r.exit_code == 0, r.output
+    rep = json.loads(r.stdout)
+    assert rep["top"] is None and rep["event_top"] == rep["n_events"] == 2 and rep["min_gap_s"] == 0.5
+    df = pq.read_table(out / "corpus.parquet", columns=["path", "frame", "eps_prime"]).to_pandas().dropna()
+    best = {p.split("/")[-1]: int(g.loc[g["eps_prime"].idxmax(), "frame"]) for p, g in df.groupby("path")}
+    hits = int(EVENT[0] <= best["a.mp4"] <= EVENT[1] + 1) + int(40 <= best["b.mp4"] <= 46)
+    assert (rep["best_frame_hits"], rep["best_frame_videos"]) == (hits, 2)
+    row = next(a for a in rep["ablation"] if a["column"] == "eps_prime" and a["smooth_s"] == 0)
+    assert (row["best_frame_hits"], row["best_frame_videos"]) == (hits, 2)
+    assert (row["events_recalled"], row["event_precision"]) == (rep["events_recalled"], rep["event_precision"])
+    assert all(a["best_frame_videos"] == 2 and a["event_recall"] is not None for a in rep["ablation"])
+    # the same as --top 2 given
+    given = json.loads(evaluate(out, *flags, "--top", "2", "--json").stdout)
+    assert given["top"] == 2
+    assert {k: given[k] for k in ("events_recalled", "event_precision", "best_frame_hits")} == \
+           {k: rep[k] for k in ("events_recalled", "event_precision", "best_frame_hits")}
+    text = evaluate(out, *flags).output
+    assert "top 2 (k = labelled events), min gap 0.5 s: recall" in text
+    assert f"best frame in an event: {hits} of 2 videos" in text
+    assert "recall@2" in text and "prec@2" in text and f"{hits}/2" in text
 
 
 def test_theta_matches_the_corpus_eps(scanned):

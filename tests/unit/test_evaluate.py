@@ -10,11 +10,15 @@ from cornermine.errors import UsageError
 from cornermine.evaluation.detection import (
     EvalConfig,
     average_precision,
+    best_frame_hits,
+    best_frames,
     event_hits,
+    event_view,
     far_frr,
     minmax_by_video,
     roc_auc,
     theta_at_far,
+    top_events,
 )
 
 # Negatives 0.1 0.2 0.3 0.4, positives 0.35 0.5.
@@ -86,6 +90,77 @@ def test_event_hits_peak_inside_span():
     peaks = [("a", 20), ("a", 46), ("b", 3), ("c", 12)]
     # a:10-20 has peak 20 (ends included); a:40-45 has none (46 is outside); b has 3.
     assert event_hits(labelled, peaks) == (2, 2)
+
+
+# Three videos of 6 frames at 1 fps (frames 0..5, times 0..5 s), rows shuffled per video.
+VIDS = np.array(["a"] * 6 + ["b"] * 6 + ["c"] * 6)
+FRAMES = np.tile(np.arange(6), 3)
+TIMES = FRAMES.astype(float)
+SCORES3 = np.array([
+    0.1, 0.9, 0.2, 0.3, 0.8, 0.1,          # a: best frame 1, a second peak at 4
+    0.5, 0.1, 0.1, 0.7, np.nan, 0.7,       # b: 0.7 at frames 3 and 5 tie -> frame 3
+    np.nan, 0.2, 0.95, 0.1, 0.1, 0.3,      # c: best frame 2
+])
+LABELLED = [("a", 4, 5), ("b", 2, 3), ("c", 2, 2)]
+
+
+def test_best_frames_take_the_earliest_of_tied_maxima_and_skip_nan():
+    order = np.random.default_rng(0).permutation(len(VIDS))  # rows in any order
+    best = best_frames(VIDS[order], FRAMES[order], SCORES3[order])
+    assert best == {"a": 1, "b": 3, "c": 2}
+    assert best_frames(np.array(["x", "x"]), np.array([0, 1]), np.array([np.nan, np.nan])) == {}
+
+
+def test_best_frame_hits_count_each_labelled_video_once():
+    # a: best frame 1 is outside 4..5 (the event holds only the second peak); b: 3 is in 2..3;
+    # c: 2 is in 2..2 -> 2 of 3 videos.
+    assert best_frame_hits(VIDS, FRAMES, SCORES3, LABELLED) == (2, 3)
+    # two events of b, its best frame in the second: b still counts once, as a hit
+    assert best_frame_hits(VIDS, FRAMES, SCORES3, [("b", 0, 0), ("b", 3, 4)]) == (1, 1)
+    # a video without a finite score holds no best frame and is not counted
+    assert best_frame_hits(VIDS, FRAMES, np.where(VIDS == "c", np.nan, SCORES3), LABELLED) == (1, 2)
+
+
+def test_top_events_are_exports_greedy_nms_over_all_videos():
+    # min gap 1 s, extent 1 (an event is its peak): peaks by score c2 0.95, a1 0.9,
+    # a4 0.8 (3 s after a1), then b3 0.7 (b5 ties, later)
+    sel = Selection(top=4, min_gap=1.0, extent=1.0)
+    assert top_events(VIDS, FRAMES, TIMES, SCORES3, sel) == [("c", 2), ("a", 1), ("a", 4), ("b", 3)]
+    # a 4 s gap suppresses every frame closer than 4 s to a peak: a1 leaves only a5 (0.1),
+    # b3 and c2 leave nothing of their videos -> c2, a1, b3, a5
+    sel = Selection(top=4, min_gap=4.0, extent=1.0)
+    assert top_events(VIDS, FRAMES, TIMES, SCORES3, sel) == [("c", 2), ("a", 1), ("b", 3), ("a", 5)]
+    assert all(type(v) is str for v, _ in top_events(VIDS, FRAMES, TIMES, SCORES3, sel))
+
+
+def test_event_view_takes_k_from_the_labels_without_a_selection():
+    # k = 3 labelled events, the Selection defaults (2 s gap, extent 0.5): c2 0.95, a1 0.9
+    # (each alone: its neighbours lie below half its peak), then a4 0.8, 3 s after a1
+    ev = event_view(VIDS, FRAMES, TIMES, SCORES3, LABELLED, None)
+    assert ev.top == 3 and ev.peaks == (("c", 2), ("a", 1), ("a", 4))
+    # recalled: a 4..5 (peak 4) and c 2..2 (peak 2); b 2..3 is missed -> 2 of 3
+    # peaks inside an event: c2 and a4; a1 is not -> precision 2/3
+    assert (ev.events_recalled, ev.peaks_in_event, ev.n_peaks) == (2, 2, 3)
+    assert ev.recall == pytest.approx(2 / 3) and ev.precision == pytest.approx(2 / 3)
+    assert (ev.best_frame_hits, ev.best_frame_videos, ev.best_frame_share) == (2, 3, pytest.approx(2 / 3))
+    # a given --top K is used as it is
+    ev = event_view(VIDS, FRAMES, TIMES, SCORES3, LABELLED, Selection(top=1))
+    assert ev.top == 1 and ev.peaks == (("c", 2),) and ev.recall == pytest.approx(1 / 3) and ev.precision == 1
+    # without labelled events and without --top: no top-k, no best frame
+    ev = event_view(VIDS, FRAMES, TIMES, SCORES3, [], None)
+    assert ev.top is None and ev.recall is None and ev.precision is None
+    assert ev.best_frame_videos == 0 and math.isnan(ev.best_frame_share)
+
+
+def test_eval_config_event_selection():
+    assert EvalConfig().event_selection(0) is None
+    assert EvalConfig().event_selection(7) == Selection(top=7)
+    spaced = EvalConfig(spacing=Selection(top=1, min_gap=0.5, per_video_max=2))
+    assert spaced.event_selection(7) == Selection(top=7, min_gap=0.5, per_video_max=2)
+    given = Selection(top=50, min_gap=1.0)
+    assert EvalConfig(selection=given, spacing=Selection(top=1, min_gap=9)).event_selection(7) == given
+    with pytest.raises(UsageError, match="threshold"):
+        EvalConfig(spacing=Selection(threshold=0.5))
 
 
 def test_minmax_by_video():
