@@ -129,3 +129,32 @@ def test_robust_per_source_groups_the_stretches_of_a_real_video(tiny):
     by = {(r["normalize"], r["column"], r["smooth_s"], r["negative"]): r["auc"] for r in res.records}
     pairs = [(a, by[(ct.SOURCE_MODE, *k[1:])]) for k, a in by.items() if k[0] == "robust"]
     assert pairs and all(a == b or (a != a and b != b) for a, b in pairs)
+
+
+def test_event_view_beside_the_auc_and_several_positive_kinds(tiny):
+    bench, res, work = tiny
+    ct = bench.ct
+    n_rel = sum(e["kind"] == "relevant" for e in res.events)
+    pooled = [r for r in res.records if r["negative"] == "all" and r["positive"] == "all"]
+    assert pooled and all(r["n_events"] == r["top_k"] == n_rel == 4 for r in pooled)
+    assert all(0 <= r["best_frame_hits"] <= 4 and r["clip_best_clips"] == 4 and r["n_peaks"] == 4
+               for r in pooled)
+    # one positive event per clip: the event's best frame is its clip's
+    assert all(r["best_frame_hits"] == r["clip_best_hits"] for r in pooled)
+    assert "event view (4 positive events" in ct.event_table(res.records)
+    # the crossings at constant velocity counted as a second positive kind
+    events = [bench.Inserted(**e) for e in res.events]
+    n_cv = sum(e.kind == "constvel" for e in events)
+    recs = ct.auc_records(work / "out", lambda c, f: bench.frame_kinds(c, f, events), 3, modes=("video",),
+                          windows=(0.0,), positive_kinds=("relevant", "constvel"))
+    assert {r["positive"] for r in recs} == {"all", "relevant", "constvel"}
+    assert "constvel" not in {r["negative"] for r in recs}
+    by = {(r["column"], r["positive"], r["negative"]): r for r in recs}
+    for col in {r["column"] for r in recs}:
+        both, rel, cv = (by[(col, k, "all")] for k in ("all", "relevant", "constvel"))
+        assert both["n_events"] == both["top_k"] == rel["n_events"] + cv["n_events"] == n_rel + n_cv
+        for count in ("best_frame_hits", "events_recalled"):
+            assert both[count] == rel[count] + cv[count]
+        assert 0 <= rel["auc"] <= 1 and 0 <= cv["auc"] <= 1
+    text = ct.event_table(recs, markdown=True)
+    assert "constvel: AUC / best / recall" in text and "| video: recall / precision |" in text
