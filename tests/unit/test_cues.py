@@ -115,3 +115,106 @@ def test_fuse_weights_and_nan():
     assert np.isnan(got[4])
     with pytest.raises(ValueError):
         fuse({"a": a}, {"a": 0.0})
+
+
+# --- one video's cues across chunks (cornermine.cues.video) ---------------------------------
+
+CAR = 13
+
+
+class BrightSegmenter:
+    """Labels only: "car" wherever the frame is brighter than 240, "person" from 200 to 240,
+    road elsewhere."""
+
+    name = fingerprint = "bright"
+
+    def segment(self, frames, out_hw):
+        grey = frames[..., 0]
+        return np.where(grey > 240, CAR, np.where(grey > 200, PERSON, 0)).astype(np.uint8)
+
+
+PERSON = 11
+
+
+def _square_video(n=20, h=64, w=128, jump_at=12, turn_at=16):
+    """A car (bright square) driving right 2 px a frame over still texture, that jumps 14 px
+    down at frame ``jump_at`` (an object that departs from its track) and is a person from
+    frame ``turn_at`` on (a change of class, as a rider falling off becomes a person)."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    back = cv2.GaussianBlur(rng.integers(20, 160, (h, w), np.uint8), (5, 5), 0)
+    frames = []
+    for t in range(n):
+        f = back.copy()
+        x, y = 20 + 2 * t, 24 + (14 if t >= jump_at else 0)
+        f[y:y + 12, x:x + 14] = 255 if t < turn_at else 220
+        frames.append(f)
+    grey = np.stack(frames)
+    return np.repeat(grey[..., None], 3, axis=3), grey
+
+
+def _cues_over(cfg, chunks, replay_before=None):
+    from cornermine.cues.video import VideoCues
+    from cornermine.relevance.video import VideoRelevance
+
+    rel, cues = VideoRelevance(cfg), VideoCues(cfg.size[1], cfg.size[0], cfg.relevant_ids)
+    out, seen = [], 0
+    for k, (rgb, grey) in enumerate(chunks):
+        pos = np.arange(max(0, cfg.history - seen), len(grey))
+        if replay_before is not None and k == replay_before:  # resume: chunk k-1 is committed
+            prgb, pgrey = chunks[k - 1]
+            cues.chunk(rel.replay(BrightSegmenter(), prgb, pgrey, np.arange(len(pgrey))))
+        rel.observe(grey)
+        seen += len(grey)
+        if replay_before is None or k >= replay_before:
+            out.append(cues.chunk(rel.chunk(BrightSegmenter(), rgb, grey, pos)))
+    return out
+
+
+def test_video_cues_find_the_jump_and_a_resumed_scan_gets_the_same_cues():
+    from cornermine.config import ScanConfig
+
+    cfg = ScanConfig(size=(128, 64), history=2, segmenter="x", patch=16)
+    rgb, grey = _square_video()
+    chunks = [(rgb[i:i + 5], grey[i:i + 5]) for i in range(0, 20, 5)]
+    full = _cues_over(cfg, chunks)
+    obj = np.concatenate([c.obj_max for c in full])  # frames 2..19
+    sem = np.concatenate([c.sem_js for c in full])
+    assert obj[0] == 0.0 and sem[0] == 0.0  # frame 2: nothing to compare with
+    assert int(np.argmax(obj)) + 2 == 12  # the jump is the most unpredictable object frame
+    assert int(np.argmax(sem)) + 2 == 16  # the change of class: the most unpredicted map
+    assert sem[16 - 2] > 3 * np.median(sem)
+    assert obj[12 - 2] > 5 * np.median(obj)
+    top = [o for c in full for o in c.objects][12 - 2][0]
+    assert top[5] in ("moved", "appeared", "vanished", "merged", "split")
+    x0, y0, x1, y1 = top[:4]  # fractions of the frame: the square after the jump
+    assert x0 == pytest.approx((20 + 24) / 128, abs=0.05) and y0 == pytest.approx(38 / 64, abs=0.05)
+    shock = np.concatenate([c.ego_shock for c in full])
+    assert np.nanmax(shock) < 0.5  # the camera never moves
+    resumed = _cues_over(cfg, chunks, replay_before=2)
+    for a, b in zip(full[2:], resumed):
+        for col in ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock"):
+            np.testing.assert_array_equal(getattr(a, col), getattr(b, col))
+        assert a.objects == b.objects
+
+
+def test_without_a_segmenter_the_object_and_semantic_cues_are_missing():
+    from cornermine.config import ScanConfig
+    from cornermine.cues.video import VideoCues
+    from cornermine.relevance.video import VideoRelevance
+    from cornermine.segment.base import NoSegmenter
+
+    cfg = ScanConfig(size=(128, 64), history=2, segmenter="none", patch=16)
+    rgb, grey = _square_video(8)
+    rel, cues = VideoRelevance(cfg), VideoCues(64, 128, cfg.relevant_ids)
+    rel.observe(grey)
+    got = cues.chunk(rel.chunk(NoSegmenter(), rgb, grey, np.arange(2, 8)))
+    assert np.isnan(got.sem_js).all() and np.isnan(got.obj_max).all()
+    assert np.isfinite(got.ego_motion).all() and got.objects == [()] * 6
+
+
+def test_shock_level_by_hand():
+    assert ego.shock_level(np.array([0.0]))[0] == 0.0
+    assert ego.shock_level(np.array([2.0]))[0] == pytest.approx(1 - math.exp(-1))
+    assert np.isnan(ego.shock_level(np.array([np.nan]))[0])
