@@ -6,18 +6,27 @@ rendered from five procedural road cameras of different brightness, texture,
 sensor noise and speed (``corner_scenes.CAMERAS``), so their baseline error
 differs a lot, as in a mixed archive. One real clip and one synthetic camera
 are seen past a hood with a wiper. Every clip has a car ahead for its whole
-length and one inserted event of each kind, in random order:
+length, one inserted event of each of the original kinds, in random order, and a
+share of the object-behaviour kinds (``corner_scenes.BEHAVIOUR_KINDS``, each dealt to one
+real stretch and ``BEHAVIOUR_REPS`` synthetic cameras per seed, so the scan stays short):
 
-* ``relevant`` (positive): a car cut out of a real frame appears suddenly low in
-  the image, moves erratically and vanishes;
+* positives: ``relevant`` (a car cut out of a real frame appears suddenly low in
+  the image, moves erratically and vanishes), ``fall`` (a pedestrian or cyclist
+  falls over within 1-2 frames), ``stop`` (a crossing car or pedestrian stops dead),
+  ``touch`` (two road users converge and touch, one jolts away), ``cutin`` (a near car
+  cuts in within 2-3 frames);
 * negatives: ``constvel`` (a car entering and crossing at constant velocity),
   ``occlusion`` (a large vehicle passing close at constant speed), ``shake``
   (camera jitter over 3-5 frames), ``shadow`` (a vehicle-shaped shadow
   flickering on the road, no vehicle in view), ``exposure`` (brightness ramping over 2-4 frames,
-  with the car ahead in view), ``wiper`` (hood clips: the wiper sweeps).
+  with the car ahead in view), ``wiper`` (hood clips: the wiper sweeps), ``dense``
+  (3-5 road users crossing at once at constant velocities), ``overtake`` (a cyclist at the
+  roadside overtaken at a normal speed), ``turn`` (the car ahead changes lane smoothly);
+  and ``context``: the normal motion of a behaviour's object before and after its label.
 
-Per seed it writes the clips, ``labels.csv`` (relevant events) and
-``inserted.csv`` (every event), scans them (``cornermine.api.scan``), and
+Per seed it writes the clips, ``labels.csv`` (every positive event, from its first
+abnormal frame) and ``inserted.csv`` (every event: the frames showing it and, for a
+positive, its label), scans them (``cornermine.api.scan``), and
 computes the AUC of every stored ablation score, raw and causally smoothed,
 under corpus, per-video and robust normalisation, against each negative kind
 alone (``corner_tables``). Over several seeds it prints mean±sd and the machine.
@@ -34,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import inspect
 import json
 import os
 import sys
@@ -59,8 +69,20 @@ DEFAULT_VIDEOS = REPO / "examples" / "data"  # the two shipped real clips
 # The dark sedan in frame 20 of the MIT clip vd_test_video.mp4 (1280x720), x0, y0, x1, y1.
 # (ESPNetv2 at 512x256 calls 75-99 % of it "car" when pasted low in solidWhiteRight.)
 DEFAULT_CUTOUT = ("vd_test_video.mp4", 20, (805, 402, 948, 500))
+# A road user to cut out by its segmentation (video, frame, box x0, y0, x1, y1, classes):
+# none by default, because neither shipped clip holds one. Both are highways; ESPNetv2 at
+# 1024x512 calls a few hundred pixels "person" or "bicycle" in many frames (e.g.
+# solidWhiteRight frame 120, (813, 175, 888, 271); vd_test_video frame 16, (42, 405, 80, 457)),
+# but every such box, looked at, is a roadside tree, fence or the guard rail. So the rider
+# and the pedestrian are drawn (corner_scenes.drawn_cyclist / drawn_person) unless
+# ``--rider-cutout`` names one in your own footage.
+DEFAULT_RIDER_CUTOUT = None
+RIDER_CLASSES = ("person", "rider", "motorcycle", "bicycle")
 FPS = 25.0  # of the synthetic cameras
-CHECKED_KINDS = ("relevant", "constvel", "occlusion", "shadow")
+REAL_HORIZON = 0.5  # horizon row / height of the real clips (solidWhiteRight ~0.47, vd_test ~0.6)
+BEHAVIOUR_REPS = 2  # synthetic cameras per seed that get each object-behaviour kind (and one real stretch)
+CHECKED_KINDS = ("relevant", "fall", "stop", "touch", "cutin", "constvel", "occlusion", "shadow",
+                 "dense", "overtake", "turn")
 Inserted = cs.Inserted
 plan_events = cs.plan_events
 
@@ -100,75 +122,112 @@ class BenchResult:
 
 def fit_kinds(name: str, kinds: list[str], available: int, history: int, rng) -> tuple[list[Inserted], int]:
     """Plan every kind; while the clip would need more than ``available`` frames, drop a
-    random negative kind (the positive stays)."""
+    random kind, never the last positive one."""
     kinds = list(kinds)
     while True:
         events, need = plan_events(name, kinds, history, rng)
-        if need <= available or len(kinds) == 1:
+        n_pos = sum(k in cs.POSITIVE_KINDS for k in kinds)
+        droppable = [i for i, k in enumerate(kinds) if k not in cs.POSITIVE_KINDS or n_pos > 1]
+        if need <= available or not droppable:
             return events, need
-        kinds.pop(int(rng.integers(1, len(kinds))))
+        kinds.pop(droppable[int(rng.integers(0, len(droppable)))])
+
+
+def deal_kinds(n_clips: int, kinds, reps: int, rng) -> list[list[str]]:
+    """``reps`` copies of each of ``kinds`` dealt over ``n_clips`` clips: each in turn (in a
+    random order per copy) to a clip without it that has fewest so far (ties at random)."""
+    hands: list[list[str]] = [[] for _ in range(n_clips)]
+    for _ in range(reps):
+        for kind in rng.permutation(list(kinds)):
+            free = [i for i in range(n_clips) if kind not in hands[i]]
+            if not free:
+                continue
+            fewest = min(len(hands[i]) for i in free)
+            pick = [i for i in free if len(hands[i]) == fewest]
+            hands[pick[int(rng.integers(0, len(pick)))]].append(str(kind))
+    return hands
 
 
 def plan_clips(videos: list[Path], seed: int, history: int, cameras=cs.CAMERAS,
-               real_clips_per_video: int = 2) -> list[ClipSpec]:
+               real_clips_per_video: int = 2, behaviour_reps: int = BEHAVIOUR_REPS) -> list[ClipSpec]:
     """The clips of one seed: ``real_clips_per_video`` stretches of each real video (the
-    second of each seen past a hood) and one clip per camera."""
+    second of each seen past a hood) and one clip per camera. Each holds the original
+    kinds (``relevant`` and the first negatives) and its share of the behaviour kinds
+    (``deal_kinds``: each once over the real stretches, ``behaviour_reps`` times over the
+    cameras); a real stretch too short for all drops kinds at random (``fit_kinds``)."""
     rng = np.random.default_rng(seed)
     base = ["relevant", "constvel", "occlusion", "shake", "shadow", "exposure"]
-    specs = []
+    slots = []  # (name, video, camera, lo, hi, hood)
     for v in videos:
         n_src = probe(discover([v])[0]).frame_count or 0
         k = max(1, min(real_clips_per_video, n_src // 70))
         for c in range(k):
-            hood = c % 2 == 1
-            lo, hi = c * n_src // k, (c + 1) * n_src // k
-            name = f"{v.stem}_c{c}.mp4"
-            events, need = fit_kinds(name, base + (["wiper"] if hood else []), hi - lo, history, rng)
-            if need > hi - lo:
-                continue  # too short even for the positive alone
-            first = lo + int(rng.integers(0, hi - lo - need + 1))
-            specs.append(ClipSpec(name, "real", v, None, first, need, hood, tuple(events)))
-    for cam in cameras:
-        name = f"{cam.name}.mp4"
-        events, need = plan_events(name, base + (["wiper"] if cam.hood else []), history, rng)
-        specs.append(ClipSpec(name, "synthetic", None, cam, 0, need, cam.hood, tuple(events)))
+            slots.append((f"{v.stem}_c{c}.mp4", v, None, c * n_src // k, (c + 1) * n_src // k, c % 2 == 1))
+    # the real stretches, short, often drop some of theirs: the cameras get every copy
+    hands = deal_kinds(len(slots), cs.BEHAVIOUR_KINDS, 1, rng)
+    hands += deal_kinds(len(cameras), cs.BEHAVIOUR_KINDS, behaviour_reps, rng)
+    slots += [(f"{cam.name}.mp4", None, cam, 0, None, cam.hood) for cam in cameras]
+    specs = []
+    for (name, v, cam, lo, hi, hood), extra in zip(slots, hands):
+        kinds = base + (["wiper"] if hood else []) + extra
+        if v is None:
+            events, need = plan_events(name, kinds, history, rng)
+            specs.append(ClipSpec(name, "synthetic", None, cam, 0, need, hood, tuple(events)))
+            continue
+        events, need = fit_kinds(name, kinds, hi - lo, history, rng)
+        if need > hi - lo:
+            continue  # too short even for one positive alone
+        first = lo + int(rng.integers(0, hi - lo - need + 1))
+        specs.append(ClipSpec(name, "real", v, None, first, need, hood, tuple(events)))
     return specs
 
 
-def render_clip(spec: ClipSpec, dest: Path, sprite, alpha, synth_wh: tuple[int, int], seed: int,
-                index: int) -> dict:
-    """Write one clip as MP4 (mp4v). Returns {event index: (composite rgb, object mask)}
-    for the middle frame of each checked event."""
+def clip_plan(spec: ClipSpec, sprites: cs.Sprites, synth_wh: tuple[int, int], seed: int, index: int):
+    """(background frames (an iterator of RGB frames), fps, (W, H), sensor noise sigma, hood
+    or None, FramePlan with the car ahead, noise generator) of one clip."""
     rng = np.random.default_rng([seed, index, 1])
     noise_rng = np.random.default_rng([seed, index, 2])
     if spec.video is not None:
         frames = cs.real_frames(spec.video, spec.first, spec.n_frames)
         fps = cv2.VideoCapture(str(spec.video)).get(cv2.CAP_PROP_FPS) or FPS
         info = probe(discover([spec.video])[0])
-        wh, noise = (info.width, info.height), 0.0
+        wh, noise, horizon = (info.width, info.height), 0.0, REAL_HORIZON
     else:
         scene = cs.RoadScene(spec.camera, rng, *synth_wh)
         frames = (scene.frame(t, noise_rng) for t in range(spec.n_frames))
-        fps, wh, noise = FPS, synth_wh, spec.camera.noise
+        fps, wh, noise, horizon = FPS, synth_wh, spec.camera.noise, scene.horizon / synth_wh[1]
     hood = cs.hood_overlay(*wh, rng) if spec.hood else None
     floor = (hood[2] / wh[1] - 0.02) if hood else 0.98
-    plan = cs.plan_frames(list(spec.events), wh, sprite, alpha, floor, rng)
-    ahead = cs.traffic(spec.n_frames, wh, sprite, alpha, rng)
+    ahead = cs.traffic(spec.n_frames, wh, *sprites.car, rng)
+    plan = cs.plan_frames(list(spec.events), wh, sprites, floor, rng, ahead=ahead, horizon=horizon)
+    return frames, fps, wh, noise, hood, plan, noise_rng
+
+
+def event_mask(plan: cs.FramePlan, f: int, k: int, hw: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the pixels of event ``k``'s objects (alpha > 0.5) and shadows in frame ``f``."""
+    mask = np.zeros(hw, bool)
+    for kk, spr, alp, cx, cy in plan.pastes.get(f, []):
+        if kk == k:
+            mask |= cs.paste_alpha(np.zeros(hw, np.float32), alp, cx, cy) > 0.5
+    for kk, m, _ in plan.shadows.get(f, []):
+        if kk == k:
+            mask |= m > 0.5
+    return mask
+
+
+def render_clip(spec: ClipSpec, dest: Path, sprites: cs.Sprites, synth_wh: tuple[int, int], seed: int,
+                index: int) -> dict:
+    """Write one clip as MP4 (mp4v). Returns {event index: (composite rgb, object mask)}
+    for the checked frame of each checked event (``FramePlan.checks``)."""
+    frames, fps, wh, noise, hood, plan, noise_rng = clip_plan(spec, sprites, synth_wh, seed, index)
     tmp = dest.with_name(f".{dest.stem}.tmp.mp4")
     writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, wh)
     checks = {}
     for f, rgb in enumerate(frames):
-        out = cs.compose(rgb, f, plan, ahead[f], hood, noise, noise_rng)
+        out = cs.compose(rgb, f, plan, plan.ahead[f], hood, noise, noise_rng)
         if f in plan.checks and plan.checks[f][1] in CHECKED_KINDS:
             k = plan.checks[f][0]
-            mask = np.zeros(out.shape[:2], bool)
-            for kk, spr, alp, cx, cy in plan.pastes.get(f, []):
-                if kk == k:
-                    mask |= cs.paste(np.zeros_like(out), np.full_like(spr, 255), alp, cx, cy)[..., 0] > 127
-            for kk, m, _ in plan.shadows.get(f, []):
-                if kk == k:
-                    mask |= m > 0.5
-            checks[k] = (out, mask)
+            checks[k] = (out, event_mask(plan, f, k, out.shape[:2]))
         writer.write(cv2.cvtColor(out, cv2.COLOR_RGB2BGR))
     writer.release()
     os.replace(tmp, dest)
@@ -185,27 +244,57 @@ def load_sprite(cutout, videos: list[Path]):
     return (*cs.drawn_sprite(), "drawn car")
 
 
+def load_sprites(cutout, videos: list[Path], rider_cutout=DEFAULT_RIDER_CUTOUT,
+                 cfg: ScanConfig | None = None) -> cs.Sprites:
+    """The car (``load_sprite``), the rider (segmented out of ``rider_cutout`` = (video name,
+    frame, box, class names) when that video is among ``videos`` and ``cfg`` names a
+    segmenter, else drawn) and the drawn pedestrian."""
+    rgb, alpha, car_name = load_sprite(cutout, videos)
+    rider, rider_name = cs.drawn_cyclist(), "drawn cyclist"
+    if rider_cutout is not None and cfg is not None and cfg.segmenter != "none":
+        from cornermine.config import CITYSCAPES_CLASSES
+        from cornermine.segment.build import build_segmenter
+
+        name, frame, box, classes = rider_cutout
+        src = next((v for v in videos if v.name == name), None)
+        if src is not None:
+            ids = tuple(CITYSCAPES_CLASSES.index(c) for c in classes)
+            rider = cs.segmented_sprite(src, frame, box, ids, build_segmenter(cfg), cfg.seg_size[::-1])
+            rider_name = f"rider segmented from {name} frame {frame}"
+    return cs.Sprites((rgb, alpha), rider, cs.drawn_person(), f"{car_name}, {rider_name}, drawn pedestrian")
+
+
 def write_labels(events: list[Inserted], work: Path) -> Path:
-    """labels.csv: relevant events, first visible frame .. first frame after they vanished;
-    inserted.csv: every event as inserted (frames showing it)."""
+    """labels.csv: every positive event, from its first abnormal frame to its label's end
+    (``relevant``: first visible frame .. first frame after it vanished); inserted.csv: every
+    event as inserted (frames showing it, and a positive's label frames)."""
     with open(work / "inserted.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["path", "kind", "start", "end", "unit"])
-        w.writerows([e.clip, e.kind, e.start, e.end, "frames"] for e in events)
+        w.writerow(["path", "kind", "start", "end", "label_start", "label_end", "unit"])
+        for e in events:
+            span = cs.label_span(e) or ("", "")
+            w.writerow([e.clip, e.kind, e.start, e.end, *span, "frames"])
     path = work / "labels.csv"
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["path", "start", "end", "unit"])
-        w.writerows([e.clip, e.start, e.end + 1, "frames"] for e in events if e.kind == "relevant")
+        w.writerows([e.clip, *cs.label_span(e), "frames"] for e in events if cs.label_span(e))
     return path
 
 
 def frame_kinds(clips: np.ndarray, frames: np.ndarray, events: list[Inserted]) -> np.ndarray:
     """(N,) kind of each frame (clip file name, frame index): the event it belongs to
-    (first visible frame .. first frame after it vanished), else ``background``."""
+    (first visible frame .. the frame after it), else ``background``. A positive event's
+    frames outside its label (``corner_scenes.label_span``) are ``context``."""
     kinds = np.full(len(frames), "background", dtype=object)
     for e in events:
-        kinds[(clips == e.clip) & (frames >= e.start) & (frames <= e.end + 1)] = e.kind
+        clip = clips == e.clip
+        span = cs.label_span(e)
+        if span is None:
+            kinds[clip & (frames >= e.start) & (frames <= e.end + 1)] = e.kind
+            continue
+        kinds[clip & (frames >= e.start) & (frames <= max(e.end + 1, span[1]))] = cs.CONTEXT_KIND
+        kinds[clip & (frames >= span[0]) & (frames <= span[1])] = e.kind
     return kinds
 
 
@@ -239,8 +328,8 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
                   predictor: str = "flow", cameras=cs.CAMERAS, real_clips_per_video: int = 2,
                   synth_size: tuple[int, int] = (640, 360), size: tuple[int, int] = (512, 256),
                   seg_size: tuple[int, int] = (512, 256), cutout=DEFAULT_CUTOUT,
-                  windows=ct.SMOOTH_WINDOWS, modes=ct.NORMALIZE_MODES, runtime: str = "auto",
-                  progress: bool = False) -> BenchResult:
+                  rider_cutout=DEFAULT_RIDER_CUTOUT, windows=ct.SMOOTH_WINDOWS, modes=ct.NORMALIZE_MODES,
+                  runtime: str = "auto", progress: bool = False) -> BenchResult:
     """One seed: make the clips and labels in ``work``, scan them, compute the AUC records."""
     from cornermine.api import scan
 
@@ -250,10 +339,10 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
                      runtime=runtime)
     load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
-    sprite, alpha, sprite_name = load_sprite(cutout, videos)
+    sprites = load_sprites(cutout, videos, rider_cutout, cfg)
     specs = plan_clips(videos, seed, cfg.history, cameras, real_clips_per_video)
     (work / "clips").mkdir(parents=True, exist_ok=True)
-    checks = {s.name: render_clip(s, work / "clips" / s.name, sprite, alpha, synth_size, seed, i)
+    checks = {s.name: render_clip(s, work / "clips" / s.name, sprites, synth_size, seed, i)
               for i, s in enumerate(specs)}
     events = [e for s in specs for e in s.events]
     write_labels(events, work)
@@ -271,7 +360,7 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
         clips=[{"name": s.name, "group": s.group, "hood": s.hood, "frames": s.n_frames,
                 "source": s.video.name if s.video else s.camera.name} for s in specs],
         n_frames=summary.frames_scanned, events=[asdict(e) for e in events], records=records,
-        object_check=check, sprite=sprite_name, seg_size=seg_size,
+        object_check=check, sprite=sprites.name, seg_size=seg_size,
         seconds={"make_clips": t1 - t0, "scan": t2 - t1, "evaluate": t3 - t2,
                  "object_check": t4 - t3, "total": t4 - t0},
         load=(load_start, os.getloadavg()[0]))
@@ -281,9 +370,21 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
 
 def seed_records(work: Path, events: list[Inserted], group: dict[str, str], seed: int, modes,
                  windows) -> list[dict]:
-    """The AUC records of one seed's scan in ``work/out``; group: clip name -> source group."""
-    return ct.auc_records(work / "out", lambda c, f: frame_kinds(c, f, events), seed, modes, windows,
-                          groups_of=lambda c: np.array([group[x] for x in c], dtype=object))
+    """The AUC records of one seed's scan in ``work/out``; group: clip name -> source group.
+    Every positive kind is positive: passed as ``positive_kinds`` where the tables take it,
+    else (an older ``corner_tables``, one positive kind) renamed ``relevant``."""
+    def groups_of(c):
+        return np.array([group[x] for x in c], dtype=object)
+
+    if "positive_kinds" in inspect.signature(ct.auc_records).parameters:
+        return ct.auc_records(work / "out", lambda c, f: frame_kinds(c, f, events), seed, modes, windows,
+                              groups_of=groups_of, positive_kinds=cs.POSITIVE_KINDS)
+
+    def as_relevant(c, f):
+        kinds = frame_kinds(c, f, events)
+        return np.where(np.isin(kinds, cs.POSITIVE_KINDS), "relevant", kinds).astype(object)
+
+    return ct.auc_records(work / "out", as_relevant, seed, modes, windows, groups_of=groups_of)
 
 
 def rescore_benchmark(work: Path, windows=ct.SMOOTH_WINDOWS, modes=ct.NORMALIZE_MODES) -> BenchResult:
@@ -321,15 +422,16 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
     records = [rec for r in results for rec in r.records]
     agg = ct.aggregate(records)
     kinds = ct.negative_kinds(records)
-    n_pos = sum(e["kind"] == "relevant" for r in results for e in r.events)
-    n_ev = {k: sum(e["kind"] == k for r in results for e in r.events) for k in cs.NEGATIVE_KINDS}
+    n_of = {k: sum(e["kind"] == k for r in results for e in r.events) for k in cs.KINDS}
+    n_pos = sum(n_of[k] for k in cs.POSITIVE_KINDS)
     seeds = ", ".join(str(r.seed) for r in results)
     lines = [
         f"synthetic corner cases, seeds {seeds}: {len(r0.clips)} clips per seed "
         f"({sum(c['group'] == 'real' for c in r0.clips)} real, "
         f"{sum(c['group'] == 'synthetic' for c in r0.clips)} synthetic), "
-        f"{sum(r.n_frames for r in results)} frames; {n_pos} positive events, negatives "
-        + ", ".join(f"{k} {v}" for k, v in n_ev.items()) + f" ({r0.sprite})",
+        f"{sum(r.n_frames for r in results)} frames; {n_pos} positive events ("
+        + ", ".join(f"{k} {n_of[k]}" for k in cs.POSITIVE_KINDS) + "), negatives "
+        + ", ".join(f"{k} {n_of[k]}" for k in cs.NEGATIVE_KINDS) + f" ({r0.sprite})",
         f"predictor {r0.predictor}, segmenter {r0.segmenter} at seg size "
         f"{r0.seg_size[0]}x{r0.seg_size[1]}; AUC mean±sd over {len(results)} seed(s)", ""]
     best = ct.best_setting(agg, kinds)
@@ -375,6 +477,13 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
     return "\n".join(lines)
 
 
+def parse_cutout(spec: str) -> tuple[str, int, tuple[int, int, int, int], tuple[str, ...]]:
+    """``VIDEO:FRAME:X0,Y0,X1,Y1`` -> (video file name, frame, box, the rider classes)."""
+    name, frame, box = spec.rsplit(":", 2)
+    x0, y0, x1, y1 = (int(v) for v in box.split(","))
+    return name, int(frame), (x0, y0, x1, y1), RIDER_CLASSES
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -390,6 +499,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seg-size", default="512x256", help="segmentation input size WxH")
     ap.add_argument("--runtime", default="auto", help="segmenter runtime (auto | torch | openvino ...)")
     ap.add_argument("--drawn", action="store_true", help="insert the drawn car instead of the cut-out")
+    ap.add_argument("--rider-cutout", default=None, metavar="VIDEO:FRAME:X0,Y0,X1,Y1",
+                    help="segment the rider out of this box of a frame of one of --videos (default: drawn)")
     ap.add_argument("--windows", default=",".join(f"{w:g}" for w in ct.SMOOTH_WINDOWS),
                     help="smoothing windows in seconds, comma-separated (0 = unsmoothed)")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
@@ -423,6 +534,7 @@ def main(argv: list[str] | None = None) -> int:
             cameras=cs.CAMERAS[:args.cameras], real_clips_per_video=args.clips_per_video,
             synth_size=parse_size(args.synth_size), size=parse_size(args.size),
             seg_size=parse_size(args.seg_size), cutout=None if args.drawn else DEFAULT_CUTOUT,
+            rider_cutout=parse_cutout(args.rider_cutout) if args.rider_cutout else DEFAULT_RIDER_CUTOUT,
             runtime=args.runtime, windows=windows))
         print(f"seed {seed}: {results[-1].seconds['total']:.0f} s", file=sys.stderr, flush=True)
     text = format_results(results, args.markdown)
