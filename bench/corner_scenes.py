@@ -213,7 +213,7 @@ def class_cutout(rgb: np.ndarray, labels: np.ndarray, class_ids: tuple[int, ...]
     Raises ValueError when the box holds none of those classes."""
     x0, y0, x1, y1 = box
     mask = np.isin(labels, class_ids).astype(np.uint8)
-    n, comp, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    _n, comp, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     inside = np.unique(comp[y0:y1, x0:x1])
     inside = inside[inside > 0]
     if not len(inside):
@@ -260,8 +260,8 @@ def drawn_sprites() -> Sprites:
 
 def at_scale(sprite: np.ndarray, alpha: np.ndarray, factor: float) -> tuple[np.ndarray, np.ndarray]:
     """The sprite resized by ``factor`` (at least 2x2 pixels)."""
-    w = max(2, int(round(alpha.shape[1] * factor)))
-    h = max(2, int(round(alpha.shape[0] * factor)))
+    w = max(2, round(alpha.shape[1] * factor))
+    h = max(2, round(alpha.shape[0] * factor))
     interp = cv2.INTER_AREA if factor < 1 else cv2.INTER_LINEAR
     return cv2.resize(sprite, (w, h), interpolation=interp), cv2.resize(alpha, (w, h), interpolation=interp)
 
@@ -272,7 +272,7 @@ def rotated(sprite: np.ndarray, alpha: np.ndarray, degrees: float) -> tuple[np.n
     h, w = alpha.shape
     m = cv2.getRotationMatrix2D((w / 2, h / 2), degrees, 1.0)
     c, s = abs(m[0, 0]), abs(m[0, 1])
-    nw, nh = int(math.ceil(h * s + w * c)), int(math.ceil(h * c + w * s))
+    nw, nh = math.ceil(h * s + w * c), math.ceil(h * c + w * s)
     m[0, 2] += nw / 2 - w / 2
     m[1, 2] += nh / 2 - h / 2
     rgb = cv2.warpAffine(sprite, m, (nw, nh), flags=cv2.INTER_LINEAR, borderValue=0)
@@ -282,7 +282,7 @@ def rotated(sprite: np.ndarray, alpha: np.ndarray, degrees: float) -> tuple[np.n
 
 def scaled(sprite: np.ndarray, alpha: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
     """The sprite resized to ``width`` pixels (aspect kept)."""
-    h = max(2, int(round(width * alpha.shape[0] / alpha.shape[1])))
+    h = max(2, round(width * alpha.shape[0] / alpha.shape[1]))
     return (cv2.resize(sprite, (width, h), interpolation=cv2.INTER_AREA),
             cv2.resize(alpha, (width, h), interpolation=cv2.INTER_AREA))
 
@@ -291,7 +291,7 @@ def paste(frame: np.ndarray, sprite: np.ndarray, alpha: np.ndarray, cx: float, c
     """Alpha-blend ``sprite`` centred at (cx, cy) pixels into a copy of ``frame`` (clipped)."""
     out = frame.astype(np.float32)
     h, w = alpha.shape
-    x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
+    x0, y0 = round(cx - w / 2), round(cy - h / 2)
     fx0, fy0 = max(0, x0), max(0, y0)
     fx1, fy1 = min(frame.shape[1], x0 + w), min(frame.shape[0], y0 + h)
     if fx1 <= fx0 or fy1 <= fy0:
@@ -541,7 +541,7 @@ def paste_alpha(canvas: np.ndarray, alpha: np.ndarray, cx: float, cy: float) -> 
     """``alpha`` written into a copy of the (H, W) ``canvas``, centred at (cx, cy), clipped."""
     out = canvas.copy()
     h, w = alpha.shape
-    x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
+    x0, y0 = round(cx - w / 2), round(cy - h / 2)
     fx0, fy0, fx1, fy1 = max(0, x0), max(0, y0), min(out.shape[1], x0 + w), min(out.shape[0], y0 + h)
     if fx1 > fx0 and fy1 > fy0:
         out[fy0:fy1, fx0:fx1] = np.maximum(out[fy0:fy1, fx0:fx1], alpha[fy0 - y0:fy1 - y0, fx0 - x0:fx1 - x0])
@@ -624,7 +624,7 @@ def _turn(ev: Inserted, W: int, ahead: list, rng) -> dict:
     for i, f in enumerate(range(ev.start, ev.end + 1)):
         u = (i + 1) / n
         spr, alp, x, y = ahead[f]
-        w = max(2, int(round(alp.shape[1] * (1 + widen * math.sin(math.pi * u)))))
+        w = max(2, round(alp.shape[1] * (1 + widen * math.sin(math.pi * u))))
         out[f] = [(cv2.resize(spr, (w, alp.shape[0])), cv2.resize(alp, (w, alp.shape[0])),
                    x + shift * (1 - math.cos(math.pi * u)) / 2, y)]
         ahead[f] = None

@@ -61,7 +61,7 @@ import corner_tables as ct  # noqa: E402
 from machine import machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig, parse_size
-from cornermine.video.decode import iter_chunks, probe
+from cornermine.video.decode import probe
 from cornermine.video.discover import discover
 
 REPO = Path(__file__).resolve().parent.parent
@@ -203,8 +203,9 @@ def clip_plan(spec: ClipSpec, sprites: cs.Sprites, synth_wh: tuple[int, int], se
     return frames, fps, wh, noise, hood, plan, noise_rng
 
 
-def event_mask(plan: cs.FramePlan, f: int, k: int, hw: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool: the pixels of event ``k``'s objects (alpha > 0.5) and shadows in frame ``f``."""
+def event_mask(plan: cs.FramePlan, f: int, k: int, hw: tuple[int, int], hood=None) -> np.ndarray:
+    """(H, W) bool: the pixels of event ``k``'s objects (alpha > 0.5) and shadows in frame
+    ``f``, less those behind the ``hood`` (``corner_scenes.hood_overlay``) if any."""
     mask = np.zeros(hw, bool)
     for kk, spr, alp, cx, cy in plan.pastes.get(f, []):
         if kk == k:
@@ -212,7 +213,7 @@ def event_mask(plan: cs.FramePlan, f: int, k: int, hw: tuple[int, int]) -> np.nd
     for kk, m, _ in plan.shadows.get(f, []):
         if kk == k:
             mask |= m > 0.5
-    return mask
+    return mask if hood is None else mask & (hood[1] < 0.5)
 
 
 def render_clip(spec: ClipSpec, dest: Path, sprites: cs.Sprites, synth_wh: tuple[int, int], seed: int,
@@ -227,7 +228,7 @@ def render_clip(spec: ClipSpec, dest: Path, sprites: cs.Sprites, synth_wh: tuple
         out = cs.compose(rgb, f, plan, plan.ahead[f], hood, noise, noise_rng)
         if f in plan.checks and plan.checks[f][1] in CHECKED_KINDS:
             k = plan.checks[f][0]
-            checks[k] = (out, event_mask(plan, f, k, out.shape[:2]))
+            checks[k] = (out, event_mask(plan, f, k, out.shape[:2], hood))
         writer.write(cv2.cvtColor(out, cv2.COLOR_RGB2BGR))
     writer.release()
     os.replace(tmp, dest)
@@ -432,8 +433,8 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
         f"{sum(r.n_frames for r in results)} frames; {n_pos} positive events ("
         + ", ".join(f"{k} {n_of[k]}" for k in cs.POSITIVE_KINDS) + "), negatives "
         + ", ".join(f"{k} {n_of[k]}" for k in cs.NEGATIVE_KINDS) + f" ({r0.sprite})",
-        f"predictor {r0.predictor}, segmenter {r0.segmenter} at seg size "
-        f"{r0.seg_size[0]}x{r0.seg_size[1]}; AUC mean±sd over {len(results)} seed(s)", ""]
+        (f"predictor {r0.predictor}, segmenter {r0.segmenter} at seg size "
+        f"{r0.seg_size[0]}x{r0.seg_size[1]}; AUC mean±sd over {len(results)} seed(s)"), ""]
     best = ct.best_setting(agg, kinds)
     for mode in ct.NORMALIZE_MODES:
         if not any(k[0] == mode for k in agg):

@@ -1,6 +1,7 @@
 """Scene planning of the synthetic bench (bench/corner_scenes.py): the object-behaviour kinds."""
 
 import importlib.util
+import itertools
 import sys
 from pathlib import Path
 
@@ -71,14 +72,14 @@ def test_class_cutout_takes_the_component_in_the_box():
 
 def test_rotated_by_90_degrees_swaps_the_sides():
     spr = np.full((10, 30, 3), 200, np.uint8)
-    spr2, alpha = cs.rotated(spr, np.ones((10, 30), np.float32), 90)
+    _spr2, alpha = cs.rotated(spr, np.ones((10, 30), np.float32), 90)
     assert abs(alpha.shape[0] - 30) <= 2 and abs(alpha.shape[1] - 10) <= 2
 
 
 @pytest.mark.parametrize("kind", cs.BEHAVIOUR_KINDS)
 def test_every_behaviour_is_planned_over_its_frames_only(kind):
     for seed in range(4):
-        ev, plan, need = planned(kind, seed)
+        ev, plan, _need = planned(kind, seed)
         span = cs.label_span(ev)
         if kind in cs.POSITIVE_KINDS:
             # labelled from the first abnormal frame, not the first visible one; inside the event
@@ -144,13 +145,13 @@ def test_cutin_is_sharp_and_overtake_grows_smoothly():
         assert cut_steps.min() > 2 * lead_step
         ev, plan, _ = planned("overtake", seed)
         w = [centres(plan, f)[0][2] for f in range(ev.start, ev.end + 1)]
-        assert all(b >= a for a, b in zip(w, w[1:])) and w[-1] > 4 * w[0]
+        assert all(b >= a for a, b in itertools.pairwise(w)) and w[-1] > 4 * w[0]
         first_alpha = plan.pastes[ev.start][0][2].max()
         assert first_alpha == pytest.approx(0.25, abs=0.01)  # fades in
 
 
 def test_turn_moves_the_car_ahead_and_dense_holds_several():
-    ev, plan, need = planned("turn", 1)
+    ev, plan, _need = planned("turn", 1)
     assert all(plan.ahead[f] is None for f in range(ev.start, ev.end + 1))
     widths = [centres(plan, f)[0][2] for f in range(ev.start, ev.end + 1)]
     mid = len(widths) // 2
