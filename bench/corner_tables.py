@@ -141,7 +141,8 @@ def event_figures(video: np.ndarray, frames: np.ndarray, times: np.ndarray, scor
 
 
 def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=SMOOTH_WINDOWS,
-                groups_of=None, positive_kinds=POSITIVE_KINDS, spacing: Selection = EVENT_SPACING) -> list[dict]:
+                groups_of=None, positive_kinds=POSITIVE_KINDS, spacing: Selection = EVENT_SPACING,
+                derived=()) -> list[dict]:
     """AUC of positive frames against each negative kind alone, for every stored score,
     and the event view (:func:`event_figures`) beside each pooled AUC.
 
@@ -152,10 +153,14 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
     every negative frame. With several positive kinds present, each kind also gets its AUC
     against all negatives (``positive`` the kind). ``spacing``: min gap, per-video max and
     extent of the top-k events (its top is replaced by the number of positive events).
+    derived: (name, column, fn) scores computed from the stored ones, ``fn(df) -> (N,)`` on the
+    frames of ``evaluate``'s table (``bench/fusion_search.py`` measures combinations so).
     """
     import pyarrow.parquet as pq
 
     df, _ = _ev.load_frames(out)
+    for _, col, fn in derived:
+        df[col] = fn(df)
     paths = pq.read_table(Path(out) / "corpus.parquet", columns=["video_id", "path"]).to_pandas()
     clip_of = dict(zip(paths["video_id"], (Path(p).name for p in paths["path"])))
     clips = df["video_id"].map(clip_of).to_numpy()
@@ -171,7 +176,7 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
     per_kind = present if len(present) > 1 else []
     events = positive_events(video, frames, kinds, positive_kinds)
     recs = []
-    for name, col in stored_columns(df):
+    for name, col in [*stored_columns(df), *((n, c) for n, c, _ in derived)]:
         for s in windows:
             raw = _ev.smooth_by_video(df, col, s) if s > 0 else df[col].to_numpy(np.float64)
             for mode in modes:
