@@ -84,7 +84,7 @@ def check_source(source: str) -> str:
 
     allowed = [c for c in FLOAT_SCORE_COLUMNS if c.startswith("eps_prime") or c in (
         "mse", "mse_blur", "sse_rel", "sse_rel_blur", "sem_js", "obj_max", "obj_sum", "ego_shock",
-        "eps_fused")]
+        "feat_err", "eps_fused")]
     if source not in allowed:
         raise UsageError(f"--eps-source must be one of {', '.join(allowed)}, got {source!r}")
     return source

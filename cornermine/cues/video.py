@@ -1,11 +1,15 @@
-"""One video's cues, chunk by chunk: semantic prediction error, tracked objects and ego-motion.
+"""One video's cues, chunk by chunk: semantic and feature-space prediction error, tracked
+objects and ego-motion.
 
 State carried across the chunks of a video (so memory stays flat in its length): the previous
-scored frame's class map and relevant-class probability (semantic error), its fitted camera
-motion (ego shock) and the object tracker's tracks (at most 3 boxes each). A frame whose
-predecessor was not scored (the first of a video) has nothing to compare with: its cues are
-0.0 (no evidence of surprise), as is the ego shock of a frame whose predecessor had no motion.
-Without a segmenter (``--segmenter none``) the semantic and object cues are NaN.
+scored frame's class map and relevant-class probability (semantic error), its segmenter
+features (feature error), its fitted camera motion (ego shock) and the object tracker's
+tracks (at most 3 boxes each). A frame whose predecessor was not scored (the first of a
+video) has nothing to compare with: its cues are 0.0 (no evidence of surprise), as is the
+ego shock of a frame whose predecessor had no motion. Without a segmenter (``--segmenter
+none``) the semantic and object cues are NaN; ``feat_err`` is NaN also where the segmenter
+gives no features (users' own models) and where this frame's or its predecessor's class map
+was carried (``--seg-every`` > 1: no network ran there).
 A resumed scan replays the last committed chunk through :meth:`VideoCues.chunk` first
 (``worker``), which rebuilds this state exactly when a chunk holds at least 3 frames
 (``--batch`` >= 3; the default is 16).
@@ -21,8 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cornermine.cues.ego import fit_camera_motion, motion_shock, motion_size
+from cornermine.cues.features import frame_feature_error
 from cornermine.cues.semantic import semantic_error
 from cornermine.relevance.maps import warp_to_current
+from cornermine.segment.base import relevant_mask
 
 TOP_OBJECTS = 3  # objects stored per frame (box, score) for export and report
 
@@ -36,7 +42,9 @@ class CueScores:
     map and this one (:mod:`cornermine.cues.semantic`). obj_max, obj_sum: (M,) the highest and
     the summed weighted unpredictability of the tracked objects (:mod:`cornermine.cues.objects`).
     ego_motion: (M,) camera motion, px/frame; ego_shock: (M,) its change from the previous frame,
-    px/frame^2 (:mod:`cornermine.cues.ego`). objects: M tuples of the frame's top objects as
+    px/frame^2 (:mod:`cornermine.cues.ego`). feat_err: (M,) row-weighted cosine distance of
+    the flow-carried previous segmenter features to this frame's on relevant cells
+    (:mod:`cornermine.cues.features`). objects: M tuples of the frame's top objects as
     (x0, y0, x1, y1, score, event), box as fractions of the analysis width and height.
     """
 
@@ -45,9 +53,10 @@ class CueScores:
     obj_sum: np.ndarray
     ego_motion: np.ndarray
     ego_shock: np.ndarray
+    feat_err: np.ndarray
     objects: list[tuple]
 
-    COLUMNS = ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock")
+    COLUMNS = ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "feat_err")
 
 
 class VideoCues:
@@ -57,20 +66,24 @@ class VideoCues:
         self.hw = (height, width)
         self.relevant_ids = tuple(relevant_ids)
         self._tracker = None  # built on the first class map (none without a segmenter)
-        self._prev: tuple[int, np.ndarray | None, np.ndarray | None, np.ndarray] | None = None
+        # (frame, labels, soft, affine, features) of the last scored frame
+        self._prev: tuple | None = None
 
     def chunk(self, rel) -> CueScores:
         """Cues of the M scored frames of one chunk, in order.
 
         rel: :class:`cornermine.relevance.video.ChunkRelevance` of those frames (its labels,
-        relevant-class probability ``maps.soft``, hard mask, frame numbers and flows).
+        relevant-class probability ``maps.soft``, hard mask, frame numbers, flows and the
+        segmenter's features).
         """
         h, w = self.hw
         m = len(rel.frames)
         out = {c: np.zeros(m) for c in CueScores.COLUMNS}
+        out["feat_err"] = np.full(m, np.nan)
         if rel.labels is None:
             out.update(sem_js=np.full(m, np.nan), obj_max=np.full(m, np.nan),
                        obj_sum=np.full(m, np.nan))
+        feats_all = rel.features
         objects: list[tuple] = []
         if rel.labels is not None and self._tracker is None:
             from cornermine.cues.objects import ObjectTracker
@@ -87,11 +100,23 @@ class VideoCues:
                 out["ego_motion"][i] = motion_size(affine, h, w)
                 if prev[3] is not None:
                     out["ego_shock"][i] = motion_shock(affine, prev[3], h, w)
+            carried = None
             if labels is not None and flow is not None and prev[1] is not None:
                 carried = warp_to_current(prev[1], flow, nearest=True)
                 carried_soft = warp_to_current(prev[2], flow, nearest=False)
                 out["sem_js"][i] = semantic_error(labels[None], soft[None], carried[None],
                                                   carried_soft[None], self.relevant_ids)[0]
+            # features only where the network ran on this frame (not a carried class map)
+            feats = None
+            if feats_all is not None and (rel.computed is None or rel.computed[i]):
+                feats = feats_all[i]
+            if feats is not None:
+                if prev is None or flow is None:
+                    out["feat_err"][i] = 0.0  # nothing to compare with, as the other cues
+                elif prev[4] is not None and carried is not None:
+                    out["feat_err"][i] = frame_feature_error(
+                        feats, prev[4], flow, rel.mask[i],
+                        relevant_mask(carried, self.relevant_ids, carried.shape))
             if self._tracker is not None and labels is not None:
                 result = self._tracker.step(rel.mask[i], flow)
                 if flow is not None:
@@ -100,8 +125,9 @@ class VideoCues:
                                       o.score, o.event) for o in result.top))
             else:
                 objects.append(())
-            self._prev = (frame, labels, soft, affine)
+            self._prev = (frame, labels, soft, affine, feats)
         if self._prev is not None and m:  # copies: the chunk's arrays are not kept alive
-            f, lab, sft, aff = self._prev
-            self._prev = (f, None if lab is None else lab.copy(), sft.copy(), aff)
+            f, lab, sft, aff, ft = self._prev
+            self._prev = (f, None if lab is None else lab.copy(), sft.copy(), aff,
+                          None if ft is None else ft.copy())
         return CueScores(objects=objects, **out)

@@ -83,6 +83,7 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("objects: the most unpredictable tracked road user", "obj_max"),
     ("objects: summed over the tracked road users", "obj_sum"),
     ("ego-motion shock (camera jolt)", "ego_shock"),
+    ("feature-space prediction error (encoder features)", "feat_err"),
     ("combined: robust z of pixel + object + semantic", "eps_fused"),
 )
 # The spacing of the event view's top-k events without --top (its k is then the number of

@@ -340,6 +340,30 @@ class NativeResolution(nn.Module):
 
 UPSAMPLE_ALIGN_CORNERS = True  # every resize inside ESPNetv2 (see _up)
 
+# The level handed over for the feature-space prediction error (cornermine.cues.features):
+# the encoder's output at 1/8 of the input (256 channels), before the decoder mixes in the
+# class scores. On 22 frame pairs of the shipped clips at 512x256 it separated road users
+# carried 12 px off their flow from the noise of normal frames best of the 1/8 and 1/16
+# levels (3.3x the noise, vs 3.0 merge_l2, 2.4 dec_l2, 1.8 enc_l4, 1.6 dec_l1).
+FEATURE_LEVEL = "enc_l3"
+
+
+class WithFeatures(nn.Module):
+    """ESPNetv2's logits and one level of its features from the same forward pass.
+
+    forward: (N, 3, H, W) -> ((N, 20, H, W) logits, or (N, 20, H/2, W/2) with ``native``
+    as :class:`NativeResolution`; (N, C, h, w) features of ``level``, a key of
+    :meth:`ESPNetv2Seg.forward_stages`).
+    """
+
+    def __init__(self, net: ESPNetv2Seg, level: str = FEATURE_LEVEL, native: bool = False) -> None:
+        super().__init__()
+        self.net, self.level, self.native = net, level, native
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        s = self.net.forward_stages(x, full_resolution=not self.native)
+        return s["dec_l4" if self.native else "logits"], s[self.level]
+
 
 def espnetv2_s2_city() -> ESPNetv2Seg:
     """The s = 2.0, 20-output Cityscapes variant (weights: ``registry.MODELS['espnetv2_s2.city']``)."""

@@ -59,24 +59,30 @@ def load_strict(model: nn.Module, path: str | Path) -> nn.Module:
 
 class TorchRunner:
     """Runs an ``nn.Module``/ScriptModule/exported module; optional float16 (CUDA only)
-    or bfloat16 (``dtype``): the input is cast to it, the logits come back float32."""
+    or bfloat16 (``dtype``): the input is cast to it, the logits come back float32.
+    ``all_outputs``: a module that returns a tuple gives all of it (each float32), not just
+    its first entry (a pretrained model's (logits, features))."""
 
     def __init__(self, module: Callable, device: torch.device, half: bool = False,
                  static_shape: tuple[int | None, int | None, int | None] = (None, None, None),
-                 channels_last: bool = False, dtype: torch.dtype | None = None) -> None:
+                 channels_last: bool = False, dtype: torch.dtype | None = None,
+                 all_outputs: bool = False) -> None:
         self.module = module
         self.device = device
         self.half = half
         self.dtype = torch.float16 if half else dtype
         self.static_shape = static_shape
         self.channels_last = channels_last
+        self.all_outputs = all_outputs
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, ...]:
         if self.dtype is not None:
             x = x.to(self.dtype)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         y = self.module(x)
+        if self.all_outputs and isinstance(y, (tuple, list)):
+            return tuple(t.float() for t in y)
         if isinstance(y, (tuple, list)):
             y = y[0]
         elif isinstance(y, dict):
@@ -105,17 +111,19 @@ def fuse_conv_bn(model: nn.Module) -> nn.Module:
 
 
 def module_runner(model: nn.Module, device: torch.device, half: bool,
-                  channels_last: bool = False, dtype: torch.dtype | None = None) -> TorchRunner:
+                  channels_last: bool = False, dtype: torch.dtype | None = None,
+                  all_outputs: bool = False) -> TorchRunner:
     """A runner for an eager model, moved to ``device`` (float16 when ``half``, else
     ``dtype`` such as bfloat16 if given; NHWC memory layout when ``channels_last``, which
-    is faster for ESPNetv2's depthwise convs)."""
+    is faster for ESPNetv2's depthwise convs; ``all_outputs`` as :class:`TorchRunner`)."""
     model = model.eval().to(device)
     dtype = torch.float16 if half else dtype
     if dtype is not None:
         model = model.to(dtype)
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
-    return TorchRunner(model, device, half, channels_last=channels_last, dtype=dtype)
+    return TorchRunner(model, device, half, channels_last=channels_last, dtype=dtype,
+                       all_outputs=all_outputs)
 
 
 def load_torchscript(path: str | Path, device: torch.device) -> TorchRunner:

@@ -68,6 +68,10 @@ class ModelCard:
     # (before a final upsampling to the input size), and how to upsample them as it would.
     native_output: Callable[[nn.Module], nn.Module] | None = None
     native_align_corners: bool = False
+    # Wraps the loaded network (level, native) so that it returns (logits, features of that
+    # level) from one call, for the feature-space prediction error; None: no features.
+    feature_output: Callable[[nn.Module, str, bool], nn.Module] | None = None
+    feature_level: str | None = None
 
 
 MODELS: dict[str, ModelCard] = {
@@ -77,6 +81,8 @@ MODELS: dict[str, ModelCard] = {
         build=espnetv2.espnetv2_s2_city,
         native_output=espnetv2.NativeResolution,
         native_align_corners=espnetv2.UPSAMPLE_ALIGN_CORNERS,
+        feature_output=espnetv2.WithFeatures,
+        feature_level=espnetv2.FEATURE_LEVEL,
         url="https://raw.githubusercontent.com/sacmehta/EdgeNets/master/model/segmentation/"
         "model_zoo/espnetv2/espnetv2_s_2.0_city_1024x512.pth",
         sha256="a72d59699801c7ce8e8b89a53af9097eaaa60dc12180ecde86fd700ba1222fe8",

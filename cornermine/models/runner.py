@@ -1,5 +1,6 @@
 """A ready runner for a pretrained segmentation model: the one place that turns a model
-card, a runtime and a precision into something that maps normalised RGB to logits.
+card, a runtime and a precision into something that maps normalised RGB to logits (and,
+for a card that can, one level of the network's features from the same call).
 
 Weights are found (or fetched) and verified by :mod:`cornermine.models.registry`, loaded
 strictly, their batch norms folded into the convolutions (exact up to float rounding,
@@ -30,7 +31,8 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ReadyRunner:
-    """run: (n, 3, h, w) float32 normalised RGB -> (n, C, h', w') float32 logits;
+    """run: (n, 3, h, w) float32 normalised RGB -> (n, C, h', w') float32 logits, or with
+    ``feature_level`` the pair (logits, (n, C_f, h_f, w_f) float32 features of that level);
     weights: the file loaded and its sha256; runtime and precision as they run (a CPU
     without native bf16 runs fp32 under an exported runtime)."""
 
@@ -41,15 +43,18 @@ class ReadyRunner:
     precision: str
     native: bool = False  # logits at the network's own output resolution (see ModelCard)
     align_corners: bool = False  # how to upsample them as the network would
+    feature_level: str | None = None  # the features run hands over beside the logits
 
 
 def pretrained_runner(card: ModelCard, *, runtime: str, precision: str | None,
                       device: torch.device, locations: ModelLocations,
                       input_sizes: Sequence[tuple[int, int]], analysis_wh: tuple[int, int],
-                      explicit_weights: str | None = None) -> ReadyRunner:
+                      explicit_weights: str | None = None, features: bool = True) -> ReadyRunner:
     """The runner of ``card`` for ``runtime`` (``auto`` resolves by device) and ``precision``
     (None: the runtime's default), compiled for every (w, h) of ``input_sizes``; its logits
-    are brought to ``analysis_wh`` = (w, h) by the caller."""
+    are brought to ``analysis_wh`` = (w, h) by the caller. With ``features`` and a card that
+    has a ``feature_output``, it also returns the card's ``feature_level`` (an exported model
+    with two outputs, cached under its own name)."""
     weights = resolve_weights(card, explicit=explicit_weights, models_dir=locations.models_dir,
                               cache_dir=locations.cache_dir, allow_download=locations.allow_download,
                               packaged_dir=locations.packaged_dir)
@@ -71,15 +76,22 @@ def pretrained_runner(card: ModelCard, *, runtime: str, precision: str | None,
         return larger and w // stride < analysis_wh[0] and h // stride < analysis_wh[1]
 
     native = card.native_output is not None and all(native_fits(w, h) for w, h in input_sizes)
-    if native:
+    level = card.feature_level if features and card.feature_output is not None else None
+    if level is not None:
+        model = card.feature_output(model, level, native)
+    elif native:
         model = card.native_output(model)
-    extra = dict(native=native, align_corners=card.native_align_corners if native else False)
+    extra = dict(native=native, align_corners=card.native_align_corners if native else False,
+                 feature_level=level)
     runtime, precision = runtimes.resolve(runtime, precision, device)
     if runtime == "torch":
         run = loading.module_runner(model, device, precision == "fp16", channels_last=True,
-                                    dtype=torch.bfloat16 if precision == "bf16" else None)
+                                    dtype=torch.bfloat16 if precision == "bf16" else None,
+                                    all_outputs=level is not None)
         return ReadyRunner(run, Path(weights), sha, runtime, precision, **extra)
-    key = f"{card.name}-{sha[:16]}" + ("-native" if native else "")
+    # A two-output model is another file: a logits-only cache is never read as one.
+    key = (f"{card.name}-{sha[:16]}" + ("-native" if native else "")
+           + (f"-feat-{level}" if level is not None else ""))
     run = runtimes.ExportedRunner(model, key, runtime, precision,
                                   locations.cache_dir, device, torch.get_num_threads())
     for size in input_sizes:  # export/compile now: a broken runtime fails before any video

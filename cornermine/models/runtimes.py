@@ -4,6 +4,8 @@
 fp32|bf16|fp16`` the arithmetic. Every runtime is wrapped as a *runner* (see
 :mod:`cornermine.models.loading`): (n, 3, h, w) float32 normalised RGB -> (n, C, h', w')
 float32 logits, so :class:`cornermine.segment.net.NetSegmenter` does not care which one runs.
+A model with several outputs (logits and features) is exported with all of them, and its
+runner returns them as a tuple of float32 tensors, in the module's order.
 
 ``auto`` takes the first *installed* entry of :data:`AUTO_ORDER` for the device. The order
 is a measured constant, not a timing taken at run time (which would make a scan's
@@ -166,10 +168,15 @@ class OpenVinoRunner:
         names = {ov.Type.f32: "fp32", ov.Type.bf16: "bf16", ov.Type.f16: "fp16"}
         self.effective = names.get(got, precision)
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        self.outputs = len(self.compiled.outputs)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, ...]:
         xs = x.detach().cpu().numpy()
-        out = [np.array(self.request.infer({0: xs[i:i + 1]})[0]) for i in range(len(xs))]
-        return torch.from_numpy(np.concatenate(out)).float()
+        per_frame = []
+        for i in range(len(xs)):
+            res = self.request.infer({0: xs[i:i + 1]})
+            per_frame.append([np.array(res[k]) for k in range(self.outputs)])  # copies
+        return _stacked(per_frame, torch.device("cpu"))
 
 
 class OnnxRuntimeRunner:
@@ -188,10 +195,19 @@ class OnnxRuntimeRunner:
         self.device = device
         self.effective = precision
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, ...]:
         xs = x.detach().cpu().numpy().astype(np.float32, copy=False)
-        out = [self.session.run(None, {self.input_name: xs[i:i + 1]})[0] for i in range(len(xs))]
-        return torch.from_numpy(np.concatenate(out)).float().to(self.device)
+        return _stacked([self.session.run(None, {self.input_name: xs[i:i + 1]})
+                         for i in range(len(xs))], self.device)
+
+
+def _stacked(per_frame: list[list[np.ndarray]], device: torch.device
+             ) -> torch.Tensor | tuple[torch.Tensor, ...]:
+    """One frame's outputs per entry -> each output over all frames as a float32 tensor on
+    ``device``: the tensor alone for a one-output model, else a tuple in the model's order."""
+    outs = tuple(torch.from_numpy(np.concatenate([f[k] for f in per_frame])).float().to(device)
+                 for k in range(len(per_frame[0])))
+    return outs[0] if len(outs) == 1 else outs
 
 
 _EXPORTERS: dict[str, Callable] = {"openvino": _export_openvino, "onnxruntime": _export_onnx}

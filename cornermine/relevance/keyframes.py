@@ -97,25 +97,27 @@ class Keyframes:
         (``flows[j]`` goes from x at pos[j]-1 back to pos[j]-2), or None.
         ``computed[i]`` is True where the segmenter ran, False where the map was carried.
         """
-        maps, _, computed = self.relevance(segmenter, rgb, pos, out_hw,
-                                           self.chunk_flows(grey, pos, predictor_flows), None)
+        maps, _, computed, _ = self.relevance(segmenter, rgb, pos, out_hw,
+                                              self.chunk_flows(grey, pos, predictor_flows), None)
         return maps, computed
 
     def relevance(self, segmenter, rgb: np.ndarray, pos: np.ndarray, out_hw: tuple[int, int],
                   flows: ChunkFlows, relevant_ids: tuple[int, ...] | None
-                  ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray]:
-        """(class maps, relevant-class probability maps (M, h, w) float32 or None, computed).
+                  ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray | None]:
+        """(class maps, relevant-class probability maps (M, h, w) float32 or None, computed,
+        features (M, h_f, w_f, C_f) float32 or None).
 
         As :meth:`maps`; with ``relevant_ids`` the probability maps come from the same
-        segmenter calls (:func:`cornermine.segment.segment_with_probability`) and are carried
-        to the frames between keyframes by the same flows, bilinearly.
+        segmenter calls (:func:`cornermine.segment.base.segment_with_features`) and are carried
+        to the frames between keyframes by the same flows, bilinearly. Features, where the
+        segmenter gives them, exist on keyframes only (the rows of carried frames are NaN).
         """
-        from cornermine.segment.base import segment_with_probability
+        from cornermine.segment.base import segment_with_features
 
         def run(frames):
             if relevant_ids is None:
-                return segmenter.segment(frames, out_hw), None
-            return segment_with_probability(segmenter, frames, out_hw, relevant_ids)
+                return segmenter.segment(frames, out_hw), None, None
+            return segment_with_features(segmenter, frames, out_hw, relevant_ids)
 
         m = len(pos)
         key = np.zeros(m, dtype=bool)
@@ -123,20 +125,23 @@ class Keyframes:
         gaps = np.flatnonzero(np.diff(pos) != 1) + 1  # a non-consecutive frame starts afresh
         key[gaps] = True
         if self.every == 1 or segmenter.name == "none":
-            maps, soft = run(rgb[pos])
-            return maps, soft, np.ones(m, dtype=bool)
-        seg, seg_soft = run(rgb[pos[key]])
+            maps, soft, feats = run(rgb[pos])
+            return maps, soft, np.ones(m, dtype=bool), feats
+        seg, seg_soft, seg_feats = run(rgb[pos[key]])
         if seg is None:
-            return None, None, np.ones(m, dtype=bool)
+            return None, None, np.ones(m, dtype=bool), None
         out = np.empty((m, *out_hw), dtype=np.uint8)
         out[key] = seg
-        soft = None
+        soft = feats = None
         if seg_soft is not None:
             soft = np.empty((m, *out_hw), dtype=np.float32)
             soft[key] = seg_soft
+        if seg_feats is not None:  # no features where no network ran
+            feats = np.full((m, *seg_feats.shape[1:]), np.nan, dtype=np.float32)
+            feats[key] = seg_feats
         for i in np.flatnonzero(~key):
             flow = flows.back(i)
             out[i] = propagate(out[i - 1], flow)
             if soft is not None:
                 soft[i] = warp_to_current(soft[i - 1], flow, nearest=False)
-        return out, soft, key
+        return out, soft, key, feats

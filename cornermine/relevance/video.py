@@ -48,6 +48,9 @@ class ChunkRelevance:
     labels: np.ndarray | None = None  # (M, h, w) uint8 trainIds (None: no segmenter)
     frames: np.ndarray | None = None  # (M,) int64 frame numbers among the video's kept frames
     flows: ChunkFlows | None = None  # flows back to each frame's predecessor, computed once
+    # (M, h_f, w_f, C_f) float32 segmenter features (NaN rows: map carried; None: the
+    # segmenter gives none), for the feature-space prediction error
+    features: np.ndarray | None = None
 
 
 class VideoRelevance:
@@ -77,12 +80,12 @@ class VideoRelevance:
 
     def _maps(self, segmenter, rgb, grey, pos, predictor_flows):
         flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, self._before)
-        labels, soft, computed = self.keyframes.relevance(
+        labels, soft, computed, features = self.keyframes.relevance(
             segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids)
         hard = relevant_mask(labels, self.cfg.relevant_ids, (len(pos), *self.out_hw))
         if soft is None:  # no segmenter: every pixel is relevant with probability 1
             soft = hard.astype(np.float32)
-        return labels, hard, soft, computed, flows
+        return labels, hard, soft, computed, flows, features
 
     def replay(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray
                ) -> ChunkRelevance | None:
@@ -98,8 +101,8 @@ class VideoRelevance:
         rgb: (N, H, W, 3) uint8 source frames; grey: (N, h, w) uint8; pos: (M,) increasing
         positions; predictor_flows: the flow predictor's flows for these frames, or None.
         """
-        labels, hard, soft, computed, flows = self._maps(segmenter, rgb, grey, pos,
-                                                         predictor_flows)
+        labels, hard, soft, computed, flows, features = self._maps(segmenter, rgb, grey, pos,
+                                                                   predictor_flows)
         cons, cons_soft = hard.copy(), soft.copy()
         prev = self._prev
         for i, p in enumerate(pos):
@@ -116,4 +119,5 @@ class VideoRelevance:
                              ignore_user=self.ignore_user, ignore_auto=self._auto[pos],
                              auto_in_combined=self.cfg.auto_mask)
         return ChunkRelevance(hard, None if labels is None else computed, maps, flows.dis_calls,
-                              labels, self._chunk_start + np.asarray(pos, dtype=np.int64), flows)
+                              labels, self._chunk_start + np.asarray(pos, dtype=np.int64), flows,
+                              features)

@@ -95,6 +95,18 @@ def segment_with_probability(segmenter: Segmenter, frames_rgb: np.ndarray,
     return labels, relevant_mask(labels, relevant_ids, labels.shape).astype(np.float32)
 
 
+def segment_with_features(segmenter: Segmenter, frames_rgb: np.ndarray,
+                          out_hw: tuple[int, int], relevant_ids: tuple[int, ...]
+                          ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """(as :func:`segment_with_probability`, (N, h_f, w_f, C_f) float32 features from the
+    same network calls or None): a network segmenter with a feature level gives them
+    (:meth:`NetSegmenter.segment_features`); users' own models and ``none`` give None."""
+    with_features = getattr(segmenter, "segment_features", None)
+    if with_features is not None:
+        return with_features(frames_rgb, out_hw, relevant_ids)
+    return (*segment_with_probability(segmenter, frames_rgb, out_hw, relevant_ids), None)
+
+
 def colorize(labels: np.ndarray) -> np.ndarray:
     """(..., H, W) uint8 trainIds -> (..., H, W, 3) uint8 RGB Cityscapes colours."""
     return PALETTE[labels]

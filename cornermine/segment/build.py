@@ -60,7 +60,7 @@ def segmenter_specs(with_none: bool = True) -> str:
 
 
 def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = None,
-                    max_batch: int | None = None) -> Segmenter:
+                    max_batch: int | None = None, features: bool = True) -> Segmenter:
     """Turn ``cfg.segmenter`` into a ready segmenter; weights are resolved and loaded here,
     so a missing model fails before any video is decoded.
 
@@ -70,6 +70,8 @@ def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = No
     max_batch: frames per forward pass (default 1 on CPU, where larger batches only
         thrash the cache: 16 frames at 1024x512 ran 2.4 fps at 4 vs 3.0-3.5 fps at 1;
         ``cfg.batch`` on CUDA).
+    features: a pretrained model also hands over its features for the feature-space
+        prediction error (``NetSegmenter.feature_level``); users' models never do.
     """
     spec = cfg.segmenter
     if spec == "none":
@@ -86,11 +88,11 @@ def build_segmenter(cfg: ScanConfig, *, locations=None, threads: int | None = No
     if spec not in registry.ALIASES and spec not in registry.MODELS:
         raise UsageError(f"unknown --segmenter {spec!r}; choose {segmenter_specs()}")
     return _build_pretrained(cfg, registry.get_card(spec), device, batch,
-                             locations or registry.default_locations())
+                             locations or registry.default_locations(), features)
 
 
 def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
-                      locations) -> NetSegmenter:
+                      locations, features: bool = True) -> NetSegmenter:
     _check_sizes(cfg.seg_size, card.name)
     class_ids = load_class_map(cfg.class_map, len(card.class_map)) if cfg.class_map else card.class_map
     seg = NetSegmenter(None, name=card.name, fingerprint="", class_ids=class_ids,
@@ -99,8 +101,9 @@ def _build_pretrained(cfg: ScanConfig, card, device: torch.device, batch: int,
     ready = pretrained_runner(card, runtime=cfg.runtime, precision=cfg.precision, device=device,
                               locations=locations, input_sizes=seg.input_sizes(),
                               analysis_wh=cfg.size,
-                              explicit_weights=cfg.seg_weights)
+                              explicit_weights=cfg.seg_weights, features=features)
     seg.run, seg.align_corners = ready.run, ready.align_corners
+    seg.feature_level = ready.feature_level
     seg.fingerprint = _fingerprint(f"{card.name}@{ready.sha256[:16]}", cfg, ready.runtime,
                                    ready.precision, native=ready.native)
     log.info("segmenter %s from %s on %s (%s, %s)", card.name, ready.weights, device,

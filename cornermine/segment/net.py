@@ -7,6 +7,10 @@ to the analysis size by an antialiased bilinear resize ("score averaging", not
 nearest-neighbour on labels); with several scales the per-scale softmax probabilities at
 the analysis size are summed. Then the argmax over the model's outputs is taken and the
 class map turns output indices into trainIds (ESPNetv2's index 19, background, becomes 255).
+
+A network that also hands over one level of its features (``feature_level``: its runner
+returns (logits, features) from one call) gives them from the first of the scales, as they
+come out (float32, no resize): :meth:`NetSegmenter.segment_features`.
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ from cornermine.segment.base import (
 class NetSegmenter:
     """Any network that maps normalised RGB to per-class logits, run in micro-batches.
 
-    run: (n, 3, h, w) float32 on ``device`` -> (n, C, h', w') float32 logits.
+    run: (n, 3, h, w) float32 on ``device`` -> (n, C, h', w') float32 logits; with
+    ``feature_level`` set, -> (logits, (n, C_f, h_f, w_f) float32 features of that level).
     class_ids: trainId (or 255) for each of the C outputs.
     seg_size: (w, h) network input at scale 1; scales: multi-scale factors.
     """
@@ -39,8 +44,9 @@ class NetSegmenter:
                  class_ids: Sequence[int], seg_size: tuple[int, int], scales: Sequence[float] = (1.0,),
                  mean: Sequence[float] = IMAGENET_MEAN, std: Sequence[float] = IMAGENET_STD,
                  device: torch.device | str = "cpu", max_batch: int = 4,
-                 align_corners: bool = False) -> None:
+                 align_corners: bool = False, feature_level: str | None = None) -> None:
         self.run = run
+        self.feature_level = feature_level  # None: run gives logits only
         self.align_corners = align_corners  # when upsampling logits (as the network would)
         self.name = name
         self.fingerprint = fingerprint
@@ -64,13 +70,21 @@ class NetSegmenter:
                             max(INPUT_ROUNDING, round(h * s / INPUT_ROUNDING) * INPUT_ROUNDING)))
         return out
 
-    @torch.inference_mode()
     def scores(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]) -> torch.Tensor:
         """(n, C, out_h, out_w) float32 scores: logits for one scale, summed softmax for several."""
-        total = None
+        return self._scores_and_features(frames_rgb, out_hw)[0]
+
+    @torch.inference_mode()
+    def _scores_and_features(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]
+                             ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(:meth:`scores`, (n, C_f, h_f, w_f) features of the first scale or None)."""
+        total = features = None
         for size in self.input_sizes():
             x = preprocess(frames_rgb, size, self.mean, self.std, self.device)
             y = self.run(x)
+            if self.feature_level is not None:
+                y, f = y
+                features = f if features is None else features
             if y.ndim != 4 or y.shape[1] != self.num_outputs:
                 raise ModelError(f"{self.name} returned shape {tuple(y.shape)}, expected "
                                  f"(N, {self.num_outputs}, H, W)")
@@ -81,7 +95,7 @@ class NetSegmenter:
             if len(self.scales) > 1:
                 y = torch.softmax(y, dim=1)
             total = y if total is None else total + y
-        return total
+        return total, features
 
     def segment(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]) -> np.ndarray:
         """(N, H, W, 3) uint8 RGB -> (N, out_h, out_w) uint8 trainIds, 255 = void."""
@@ -95,12 +109,24 @@ class NetSegmenter:
         The probability is the softmax over all outputs of the logits at the analysis size
         (for several scales: the mean of their softmax maps), summed over the relevant outputs.
         """
+        return self.segment_features(frames_rgb, out_hw, relevant_ids)[:2]
+
+    def segment_features(self, frames_rgb: np.ndarray, out_hw: tuple[int, int],
+                         relevant_ids: Sequence[int] | None
+                         ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(as :meth:`segment_soft`, (N, h_f, w_f, C_f) float32 channels-last features of
+        ``feature_level`` from the same network calls, or None without a feature level)."""
         n = len(frames_rgb)
         out = np.empty((n, *out_hw), dtype=np.uint8)
         prob = None if relevant_ids is None else np.empty((n, *out_hw), dtype=np.float32)
+        feats = None
         rel = np.isin(self.lut, list(relevant_ids or ()))
         for i in range(0, n, self.max_batch):
-            scores = self.scores(frames_rgb[i:i + self.max_batch], out_hw)
+            scores, f = self._scores_and_features(frames_rgb[i:i + self.max_batch], out_hw)
+            if f is not None:
+                if feats is None:
+                    feats = np.empty((n, *f.shape[2:], f.shape[1]), dtype=np.float32)
+                feats[i:i + len(f)] = f.permute(0, 2, 3, 1).float().cpu().numpy()
             if scores.device.type != "cpu" and prob is None:  # the device's argmax is fast
                 idx, soft = scores.argmax(dim=1).cpu().numpy(), None
             else:
@@ -110,4 +136,4 @@ class NetSegmenter:
             out[i:i + len(idx)] = self.lut[idx]
             if prob is not None:
                 prob[i:i + len(idx)] = soft
-        return out, prob
+        return out, prob, feats

@@ -38,14 +38,14 @@ FLOAT_SCORE_COLUMNS = (
     "sse_rel", "sse_rel_blur", "eps_prime_noblur", "eps_prime_exposure",
     "eps_prime_soft", "eps_prime_consistent", "eps_prime_ignore", "eps_prime_auto_ignore",
     "eps_prime_combined", "ignore_frac", "eps_prime_splat",
-    "sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "eps_fused",
+    "sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "feat_err", "eps_fused",
 )
 # Ablation columns added after cornermine 0.1. A table written without them stays
 # valid: readers (read_video_table) give them nulls until the video is rescanned.
 LATER_COLUMNS = ("eps_prime_exposure", "eps_prime_soft", "eps_prime_consistent",
                  "eps_prime_ignore", "eps_prime_auto_ignore", "eps_prime_combined", "ignore_frac",
                  "eps_prime_splat", "sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock",
-                 "eps_fused", "objects")
+                 "feat_err", "eps_fused", "objects")
 # Columns computed from a whole video's other columns when its parts are joined
 # (:func:`finalize_video`): the parts hold them as nulls.
 WHOLE_VIDEO_COLUMNS = ("eps_fused",)

@@ -136,6 +136,23 @@ class BrightSegmenter:
 PERSON = 11
 
 
+class FeatureSegmenter(BrightSegmenter):
+    """BrightSegmenter with features on 8 x 8 cells, channels-last: the share of each class
+    band (car, person, road) and the mean grey level, as a network's encoder might give."""
+
+    def segment_features(self, frames, out_hw, relevant_ids):
+        labels = self.segment(frames, out_hw)
+        soft = np.isin(labels, relevant_ids).astype(np.float32)
+        n, h, w = labels.shape
+        bands = np.stack([labels == CAR, labels == PERSON, labels == 0,
+                          frames[..., 0] / 255.0], axis=-1).astype(np.float32)
+        cells = bands.reshape(n, h // 8, 8, w // 8, 8, 4).mean(axis=(2, 4))
+        return labels, soft, cells
+
+
+PERSON = 11
+
+
 def _square_video(n=20, h=64, w=128, jump_at=12, turn_at=16):
     """A car (bright square) driving right 2 px a frame over still texture, that jumps 14 px
     down at frame ``jump_at`` (an object that departs from its track) and is a person from
@@ -154,7 +171,7 @@ def _square_video(n=20, h=64, w=128, jump_at=12, turn_at=16):
     return np.repeat(grey[..., None], 3, axis=3), grey
 
 
-def _cues_over(cfg, chunks, replay_before=None):
+def _cues_over(cfg, chunks, replay_before=None, seg=BrightSegmenter):
     from cornermine.cues.video import VideoCues
     from cornermine.relevance.video import VideoRelevance
 
@@ -164,11 +181,11 @@ def _cues_over(cfg, chunks, replay_before=None):
         pos = np.arange(max(0, cfg.history - seen), len(grey))
         if replay_before is not None and k == replay_before:  # resume: chunk k-1 is committed
             prgb, pgrey = chunks[k - 1]
-            cues.chunk(rel.replay(BrightSegmenter(), prgb, pgrey, np.arange(len(pgrey))))
+            cues.chunk(rel.replay(seg(), prgb, pgrey, np.arange(len(pgrey))))
         rel.observe(grey)
         seen += len(grey)
         if replay_before is None or k >= replay_before:
-            out.append(cues.chunk(rel.chunk(BrightSegmenter(), rgb, grey, pos)))
+            out.append(cues.chunk(rel.chunk(seg(), rgb, grey, pos)))
     return out
 
 
@@ -192,11 +209,45 @@ def test_video_cues_find_the_jump_and_a_resumed_scan_gets_the_same_cues():
     assert x0 == pytest.approx((20 + 24) / 128, abs=0.05) and y0 == pytest.approx(38 / 64, abs=0.05)
     shock = np.concatenate([c.ego_shock for c in full])
     assert np.nanmax(shock) < 0.5  # the camera never moves
+    assert np.isnan(np.concatenate([c.feat_err for c in full])).all()  # labels only: no features
     resumed = _cues_over(cfg, chunks, replay_before=2)
     for a, b in zip(full[2:], resumed):
-        for col in ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock"):
+        for col in ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "feat_err"):
             np.testing.assert_array_equal(getattr(a, col), getattr(b, col))
         assert a.objects == b.objects
+
+
+def test_feature_error_finds_the_change_of_class_and_resumes_the_same():
+    from cornermine.config import ScanConfig
+
+    cfg = ScanConfig(size=(128, 64), history=2, segmenter="x", patch=16)
+    rgb, grey = _square_video()
+    chunks = [(rgb[i:i + 5], grey[i:i + 5]) for i in range(0, 20, 5)]
+    full = _cues_over(cfg, chunks, seg=FeatureSegmenter)
+    feat = np.concatenate([c.feat_err for c in full])  # frames 2..19
+    assert np.isfinite(feat).all() and (feat >= 0).all()
+    assert feat[0] == 0.0  # frame 2: nothing to compare with
+    # the change of class is the most unpredicted frame; the jump is not (the flow follows
+    # the square, so its carried features land where it went: that is the tracker's cue)
+    assert int(np.argmax(feat)) + 2 == 16 and feat[16 - 2] > 10 * np.median(feat)
+    # the other cues do not change with features at hand
+    plain = _cues_over(cfg, chunks)
+    for a, b in zip(full, plain):
+        np.testing.assert_array_equal(a.sem_js, b.sem_js)
+    resumed = _cues_over(cfg, chunks, replay_before=2, seg=FeatureSegmenter)
+    for a, b in zip(full[2:], resumed):
+        np.testing.assert_array_equal(a.feat_err, b.feat_err)
+
+
+def test_feature_error_is_missing_where_class_maps_were_carried():
+    from cornermine.config import ScanConfig
+
+    cfg = ScanConfig(size=(128, 64), history=2, segmenter="x", patch=16, seg_every=2)
+    rgb, grey = _square_video(10)
+    got = _cues_over(cfg, [(rgb, grey)], seg=FeatureSegmenter)[0].feat_err  # frames 2..9
+    # keyframes at 2, 4, ...: the first has no predecessor (0); the carried frames and the
+    # keyframes after one have no features to compare
+    assert got[0] == 0.0 and np.isnan(got[1:]).all()
 
 
 def test_without_a_segmenter_the_object_and_semantic_cues_are_missing():
