@@ -75,8 +75,23 @@ def test_preprocess_matches_reference_input(reference, videos_dir, video, frame,
     assert np.array_equal(x.numpy(), reference[f"{case}_input"])
 
 
+def test_feature_output_is_the_reference_encoder_level(espnetv2_model, reference):
+    """WithFeatures: the logits of the plain forward and the reference enc_l3, from one call;
+    its native variant ends at dec_l4 as NativeResolution does."""
+    from cornermine.models.espnetv2 import NativeResolution, WithFeatures
+
+    x = torch.from_numpy(reference["synthetic_64x128_input"])
+    with torch.inference_mode():
+        logits, feats = WithFeatures(espnetv2_model)(x)
+        assert torch.equal(logits, espnetv2_model(x))
+        native, feats2 = WithFeatures(espnetv2_model, native=True)(x)
+        assert torch.equal(native, NativeResolution(espnetv2_model)(x)) and torch.equal(feats, feats2)
+    ref = reference["synthetic_64x128_stage_enc_l3"]
+    assert feats.shape == ref.shape and np.abs(feats.numpy() - ref).max() <= 1e-4
+
+
 @pytest.mark.parametrize("case", ["vd_f20_512x256", "swr_f100_512x256"])
-def test_segmenter_pipeline_matches_reference(reference, checkpoint, case):
+def test_segmenter_pipeline_matches_reference(reference, checkpoint, espnetv2_model, case):
     """build_segmenter (BN folded, channels_last) on the uint8 image inside ``*_input``."""
     from cornermine.config import ScanConfig
     from cornermine.models.registry import ModelLocations
@@ -98,3 +113,12 @@ def test_segmenter_pipeline_matches_reference(reference, checkpoint, case):
     _check_argmax(logits, reference[f"{case}_argmax"])
     labels = seg.segment(rgb[None], (h, w))[0]
     assert np.array_equal(labels, np.where(logits.argmax(0) == 19, 255, logits.argmax(0)))
+    # the same call hands over the encoder features, channels-last, as forward_stages has them
+    assert seg.feature_level == "enc_l3"
+    labels2, _, feats = seg.segment_features(rgb[None], (h, w), tuple(range(11, 19)))
+    assert np.array_equal(labels2[0], labels)
+    assert feats.shape == (1, h // 8, w // 8, 256) and feats.dtype == np.float32
+    with torch.inference_mode():
+        want = espnetv2_model.forward_stages(preprocess(rgb[None], (w, h), IMAGENET_MEAN,
+                                                        IMAGENET_STD))["enc_l3"][0]
+    assert np.abs(feats[0] - want.permute(1, 2, 0).numpy()).max() <= 1e-3  # BN folded

@@ -68,6 +68,29 @@ def test_export_is_cached_and_matches_torch(runtime, tmp_path, monkeypatch):
     assert torch.allclose(again(x), want, atol=1e-4)
 
 
+class TwoOutputs(Tiny):
+    """Tiny's output and its conv features at half the size, as (logits, features)."""
+
+    def forward(self, x):
+        y = self.conv(x)
+        return y, nn.functional.avg_pool2d(y, 2)
+
+
+@pytest.mark.parametrize("runtime", ["openvino", "onnxruntime"])
+def test_a_two_output_model_exports_both_outputs(runtime, tmp_path):
+    if not runtimes.installed(runtime):
+        pytest.skip(f"{runtime} is not installed")
+    model = TwoOutputs().eval()
+    x = torch.randn(2, 3, 32, 48)
+    got = runtimes.ExportedRunner(model, "two-0", runtime, "fp32", tmp_path, CPU, 1)(x)
+    with torch.inference_mode():
+        want = model(x)
+    assert isinstance(got, tuple) and len(got) == 2
+    for g, w in zip(got, want):
+        assert g.shape == w.shape and g.dtype == torch.float32
+        assert torch.allclose(g, w, atol=1e-4)
+
+
 def test_a_damaged_cache_is_rebuilt(tmp_path):
     if not runtimes.installed("openvino"):
         pytest.skip("openvino is not installed")
@@ -110,3 +133,30 @@ def test_openvino_agrees_with_torch_on_real_frames(checkpoint, tmp_path):
         assert np.array_equal(soft["torch"][0], maps["torch"])
         assert np.abs(soft["openvino"][1] - soft["torch"][1]).mean() < 1e-3
         assert 0 < soft["torch"][1].mean() < 1
+
+
+@pytest.mark.skipif(not runtimes.installed("openvino"), reason="openvino is not installed")
+def test_openvino_feature_model_is_cached_apart_and_gives_torchs_features(checkpoint, tmp_path):
+    """The two-output export (logits + enc_l3) has its own cache file, the same class maps
+    as the logits-only export, and torch float32's features."""
+    from cornermine.config import ScanConfig
+    from cornermine.models.registry import ModelLocations
+    from cornermine.segment.build import build_segmenter
+
+    locations = ModelLocations(checkpoint.parent, tmp_path, allow_download=False)
+    cfg = ScanConfig(size=(256, 128), seg_size=(256, 128), device="cpu", runtime="openvino")
+    with_f = build_segmenter(cfg, locations=locations)
+    plain = build_segmenter(cfg, locations=locations, features=False)
+    torch_f = build_segmenter(cfg.replace(runtime="torch"), locations=locations)
+    names = sorted(p.name for p in (tmp_path / "runtimes").glob("*.xml"))
+    assert len(names) == 2 and sum("-feat-enc_l3-" in n for n in names) == 1
+    assert with_f.feature_level == "enc_l3" and plain.feature_level is None
+    assert with_f.fingerprint == plain.fingerprint  # the class maps do not change
+    rgb = _clip_frame("vd_test_video.mp4", 20, (256, 128))[None]
+    rel = tuple(range(11, 19))
+    la, sa, fa = with_f.segment_features(rgb, (128, 256), rel)
+    lb, sb, fb = plain.segment_features(rgb, (128, 256), rel)
+    lt, _, ft = torch_f.segment_features(rgb, (128, 256), rel)
+    assert fb is None and fa.shape == ft.shape == (1, 16, 32, 256)
+    assert (la == lb).mean() >= 0.9999 and np.abs(sa - sb).max() < 1e-4
+    assert np.abs(fa - ft).max() <= 1e-3 * np.abs(ft).max()

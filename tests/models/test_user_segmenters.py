@@ -82,6 +82,8 @@ def test_user_model_kinds_agree_with_eager(tmp_path, kind, suffix):
     assert labels.shape == (3, *OUT) and labels.dtype == np.uint8
     assert not (labels == 19).any()  # output 19 becomes void
     np.testing.assert_array_equal(labels, _expected(net, cfg))
+    assert seg.feature_level is None  # users' own models hand over no features
+    assert seg.segment_features(_frames(), OUT, (11, 13))[2] is None
 
 
 def test_static_export_runs_frame_by_frame_and_checks_size(tmp_path):
