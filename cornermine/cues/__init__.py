@@ -2,5 +2,7 @@
 maps and the optical flow the scan already has.
 
 ``objects`` tracks the connected components of the relevant mask with the flow and scores how
-far each object departs from its own recent track (pure maths on arrays, no I/O).
+far each object departs from its own recent track (pure maths on arrays, no I/O);
+``semantic`` and ``features`` compare frame t with frame t-1 carried by the flow, on the
+class maps and on the segmenter's own features.
 """

@@ -13,7 +13,7 @@ from cornermine.cli.main import app
 from tests.conftest import CLIPS
 
 runner = CliRunner()
-CUES = ["sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "eps_fused"]
+CUES = ["sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "feat_err", "eps_fused"]
 EVENTS = {"moved", "appeared", "vanished", "merged", "split"}
 
 
@@ -39,6 +39,7 @@ def test_a_real_scan_stores_every_cue(real_out):
     assert (s[CUES] >= 0).all().all()
     assert s["sem_js"].iloc[0] == 0.0 and s["obj_max"].iloc[0] == 0.0  # nothing to compare with
     assert (s["sem_js"].iloc[1:] > 0).all()  # segmentation always changes a little
+    assert s["feat_err"].iloc[0] == 0.0 and (s["feat_err"].iloc[1:] > 0).all()  # so do features
     assert (s["obj_sum"] >= s["obj_max"] - 1e-9).all()
     assert s["ego_motion"].between(0.0, 20.0).all()  # pixels per frame at 256x128
     np.testing.assert_allclose(s["ego"], 1 - np.exp(-s["ego_shock"] / 2.0))

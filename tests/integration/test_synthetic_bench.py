@@ -47,7 +47,7 @@ def test_table_has_every_kind_score_and_mode(tiny):
     assert not {r["negative"] for r in recs} & set(cs.POSITIVE_KINDS)  # every positive kind is positive
     # every score evaluate --ablate knows is stored by a current scan, so every one is a row,
     # except the cues that need a segmenter (this tiny run has none)
-    needs_segmenter = {"sem_js", "obj_max", "obj_sum"}
+    needs_segmenter = {"sem_js", "obj_max", "obj_sum", "feat_err"}
     assert {r["column"] for r in recs} == {c for _, c in ct.ABLATIONS} - needs_segmenter
     assert "mse" in {r["column"] for r in recs}
     assert {r["normalize"] for r in recs} == set(ct.NORMALIZE_MODES)
