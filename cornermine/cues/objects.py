@@ -77,6 +77,18 @@ BORDER_MARGIN = 2.0  # px: a box this near the image edge touches the border
 BORDER_ENTRY = 0.1  # an object entering across the border is normal traffic: a tenth counts
 
 EVENTS = ("moved", "appeared", "vanished", "merged", "split")
+# How merges and splits are scored: "union" (the default) compares the merged box with the union
+# of the merged tracks' predicted boxes and the union of the split parts with the parent's
+# prediction, so that a segmentation that breaks up and rejoins (or one road user passing
+# behind another) costs only what the whole moved unforeseen; "each" scores every merged
+# track and every part on its own against the merged box / the parent's prediction.
+TOPOLOGY = ("union", "each")
+
+
+def box_union(boxes: Sequence[Sequence[float]]) -> Box:
+    """The smallest box holding every box of ``boxes`` (non-empty)."""
+    return (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes),
+            max(b[3] for b in boxes))
 
 
 @dataclass(frozen=True)
@@ -248,9 +260,11 @@ class ObjectTracker:
     """
 
     def __init__(self, height: int, width: int, *, min_area: int = MIN_AREA,
-                 keep: int = KEEP) -> None:
+                 keep: int = KEEP, topology: str = "union") -> None:
+        if topology not in TOPOLOGY:
+            raise ValueError(f"topology must be one of {TOPOLOGY}, got {topology!r}")
         self.height, self.width = int(height), int(width)
-        self.min_area, self.keep = int(min_area), int(keep)
+        self.min_area, self.keep, self.topology = int(min_area), int(keep), topology
         self._next_id = 0
         self.reset()
 
@@ -316,10 +330,20 @@ class ObjectTracker:
         for j in np.flatnonzero(prev_of_cur >= 0):
             i, box = int(prev_of_cur[j]), boxes[j]
             track = self._tracks[i]
-            if j in merged_into:
+            if j in merged_into and self.topology == "union":
+                preds = [predicted[k] for k in [i, *merged_into[j]] if predicted[k] is not None]
+                objects.append(TrackedObject(box, scored(box_union(preds), box) if preds else 0.0,
+                                             "merged", track.track_id))
+                tracks[j] = _Track(track.track_id, (box,))
+            elif j in merged_into:
                 for k in [i, *merged_into[j]]:
                     objects.append(TrackedObject(box, scored(predicted[k], box), "merged",
                                                  self._tracks[k].track_id))
+                tracks[j] = _Track(track.track_id, (box,))
+            elif i in split_from and self.topology == "union":
+                whole = box_union([box, *(boxes[k] for k in split_from[i])])
+                objects.append(TrackedObject(whole, scored(predicted[i], whole), "split",
+                                             track.track_id))
                 tracks[j] = _Track(track.track_id, (box,))
             elif i in split_from:
                 objects.append(TrackedObject(box, scored(predicted[i], box), "split",
@@ -332,8 +356,9 @@ class ObjectTracker:
         for i, parts in split_from.items():
             for j in parts:
                 new = _Track(self._new_id(), (boxes[j],))
-                objects.append(TrackedObject(boxes[j], scored(predicted[i], boxes[j]), "split",
-                                             new.track_id))
+                if self.topology == "each":
+                    objects.append(TrackedObject(boxes[j], scored(predicted[i], boxes[j]),
+                                                 "split", new.track_id))
                 tracks[j] = new
         for j in appeared:
             box, new = boxes[j], _Track(self._new_id(), (boxes[j],))

@@ -175,8 +175,8 @@ def test_a_vanishing_track_scores_with_its_predicted_box():
     assert t.step(mask_of(), uniform_flow(0, 0)).score_max == 0.0
 
 
-def test_two_squares_merging_score_each_track_against_the_merged_box():
-    t = ObjectTracker(H, W, min_area=4)
+def _merge_two_squares(topology):
+    t = ObjectTracker(H, W, min_area=4, topology=topology)
     ys = (40, 48)
     t.step(mask_of((20, *ys[:1], 28, ys[1]), (40, ys[0], 48, ys[1])), None)
     for step in (1, 2, 3):  # A moves right 2 px a frame, B left 2 px
@@ -184,6 +184,11 @@ def test_two_squares_merging_score_each_track_against_the_merged_box():
         flow = uniform_flow(-2, 0)
         flow[:, 34:, 0] = 2  # B's pixels (right of the meeting column) came from the right
         f = t.step(mask_of((a, ys[0], a + 8, ys[1]), (b, ys[0], b + 8, ys[1])), flow)
+    return f
+
+
+def test_two_squares_merging_score_each_track_against_the_merged_box():
+    f = _merge_two_squares("each")
     # at step 3 A is [26, 34) and B [34, 42): adjacent, one component [26, 42)
     merged = (26, 40, 42, 48)
     assert f.count == 1 and len(f.top) == 2
@@ -193,12 +198,40 @@ def test_two_squares_merging_score_each_track_against_the_merged_box():
     assert f.score_max == pytest.approx(each) and f.score_sum == pytest.approx(2 * each)
 
 
-def test_a_square_splitting_scores_each_part_against_the_parent_prediction():
+def _split_a_square(topology):
+    t = ObjectTracker(H, W, min_area=4, topology=topology)
+    still = uniform_flow(0, 0)
+    for flow in (None, still, still):
+        t.step(mask_of((20, 40, 36, 48)), flow)
+    return t.step(mask_of((20, 40, 27, 48), (29, 40, 36, 48)), still)
+
+
+def test_merges_and_splits_that_keep_the_whole_where_predicted_cost_nothing_by_default():
+    # the union of the two predicted boxes is the merged box [26, 42) x [40, 48): 1 - IoU = 0
+    f = _merge_two_squares("union")
+    assert f.count == 1 and f.score_max == 0.0 and f.top == ()
+    # the parts of a still square, [20, 27) and [29, 36), span its predicted box exactly
+    f = _split_a_square("union")
+    assert f.count == 2 and f.score_max == 0.0 and f.score_sum == 0.0
+    with pytest.raises(ValueError):
+        ObjectTracker(H, W, topology="both")
+
+
+def test_a_split_whose_parts_leave_the_prediction_scores_their_union():
     t = ObjectTracker(H, W, min_area=4)
     still = uniform_flow(0, 0)
     for flow in (None, still, still):
         t.step(mask_of((20, 40, 36, 48)), flow)
-    f = t.step(mask_of((20, 40, 27, 48), (29, 40, 36, 48)), still)
+    # one part stays, the other is pushed 4 px right: union [20, 40) x [40, 48) = 160 px,
+    # predicted [20, 36) = 128 px inside it: 1 - 128/160
+    f = t.step(mask_of((20, 40, 27, 48), (31, 40, 40, 48)), still)
+    whole = (20, 40, 40, 48)
+    assert [o.event for o in f.top] == ["split"] and f.top[0].box == whole
+    assert f.score_max == pytest.approx((1 - 128 / 160) * weight(whole))
+
+
+def test_a_square_splitting_scores_each_part_against_the_parent_prediction():
+    f = _split_a_square("each")
     assert f.count == 2 and [o.event for o in f.top] == ["split", "split"]
     # predicted [20, 36) x 8 rows = 128 px; each part 56 px inside it
     part = (1 - 56 / 128) * weight((20, 40, 27, 48))
