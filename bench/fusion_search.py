@@ -28,7 +28,7 @@ from machine import machine_line  # noqa: E402
 
 from cornermine.cues.fuse import fuse  # noqa: E402
 
-PIXEL, OBJECT, SEMANTIC, EGO = "eps_prime_splat", "obj_max", "sem_js", "ego_shock"
+PIXEL, OBJECT, SEMANTIC, EGO, FEATURE = "eps_prime_splat", "obj_max", "sem_js", "ego_shock", "feat_err"
 CANDIDATES = {  # name -> weights of fuse()
     "pixel + objects": {PIXEL: 1.0, OBJECT: 1.0},
     "pixel + semantic": {PIXEL: 1.0, SEMANTIC: 1.0},
@@ -37,8 +37,11 @@ CANDIDATES = {  # name -> weights of fuse()
     "pixel + 2 objects + semantic": {PIXEL: 1.0, OBJECT: 2.0, SEMANTIC: 1.0},
     "pixel + objects + semantic + ego": {PIXEL: 1.0, OBJECT: 1.0, SEMANTIC: 1.0, EGO: 1.0},
     "objects + semantic": {OBJECT: 1.0, SEMANTIC: 1.0},
+    "pixel + features": {PIXEL: 1.0, FEATURE: 1.0},
+    "pixel + objects + features": {PIXEL: 1.0, OBJECT: 1.0, FEATURE: 1.0},
+    "pixel + objects + semantic + features": {PIXEL: 1.0, OBJECT: 1.0, SEMANTIC: 1.0, FEATURE: 1.0},
 }
-SHOWN = ("mse", "eps_prime", PIXEL, OBJECT, "obj_sum", SEMANTIC, EGO, "eps_fused")
+SHOWN = ("mse", "eps_prime", PIXEL, OBJECT, "obj_sum", SEMANTIC, FEATURE, EGO, "eps_fused")
 
 
 def fused_per_video(weights: dict[str, float]):
@@ -53,9 +56,13 @@ def fused_per_video(weights: dict[str, float]):
 def seed_records(work: Path) -> list[dict]:
     from synthetic_corner_cases import Inserted, frame_kinds
 
+    import pyarrow.parquet as pq
+
     data = json.loads((work / "result.json").read_text())
     events = [Inserted(**e) for e in data["events"]]
-    derived = [(name, "fuse:" + name, fused_per_video(w)) for name, w in CANDIDATES.items()]
+    stored = set(pq.read_schema(work / "out" / "corpus.parquet").names)
+    derived = [(name, "fuse:" + name, fused_per_video(w)) for name, w in CANDIDATES.items()
+               if all(c in stored for c in w)]
     return ct.auc_records(work / "out", lambda c, f: frame_kinds(c, f, events), data["seed"],
                           modes=("robust",), windows=(0.0, 0.12), positive_kinds=cs.POSITIVE_KINDS,
                           derived=derived)
@@ -95,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     records = [r for s in seeds for r in seed_records(args.work / f"seed{s}")]
     print(f"combined scores on the harder bench, seeds {', '.join(map(str, seeds))}, normalize robust")
     print(table(records, args.markdown))
-    print(ct.event_table([r for r in records if r["smooth_s"] in (0.0, 0.12)], args.markdown))
+    shown = [r for r in records if r["column"] in SHOWN or r["column"].startswith("fuse:")]
+    print(ct.event_table(shown, args.markdown))
     print(machine_line())
     return 0
 

@@ -36,8 +36,10 @@ def fuse(columns: dict[str, np.ndarray], weights: dict[str, float]) -> np.ndarra
     return np.sum(parts, axis=0)
 
 
-# The combined score's ingredients and weights, chosen on the harder bench (docs/benchmarks.md).
-FUSED_WEIGHTS = {"eps_prime_splat": 1.0, "obj_max": 1.0, "sem_js": 1.0}
+# The combined score's ingredients and weights: the best of the combinations that
+# bench/fusion_search.py measured on the harder bench (docs/benchmarks.md, "Defaults"); it does not
+# beat eps_prime_splat alone there, so it is stored and selectable, not the default.
+FUSED_WEIGHTS = {"eps_prime_splat": 1.0, "obj_max": 0.5, "sem_js": 0.5}
 # A predictor without flow stores no eps_prime_splat: its pixel ingredient is then this one.
 PIXEL_FALLBACK = {"eps_prime_splat": "eps_prime_exposure"}
 FUSED_INPUTS = tuple(dict.fromkeys([*FUSED_WEIGHTS, *PIXEL_FALLBACK.values()]))  # columns it reads
