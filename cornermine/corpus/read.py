@@ -230,14 +230,11 @@ def find_events(out: str | Path, sel: Selection) -> list[Event]:
     return select(per_video, sel)
 
 
-@_reads_corpus
-def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], score: str
-                  ) -> tuple[dict[tuple[str, int], np.ndarray], dict[tuple[str, int], float]]:
-    """``patch_eps`` (float32, one value per patch) and ``score`` of the frames in
-    ``ranges`` (video_id -> [(lo, hi)], frames inclusive), keyed by (video_id, frame)."""
-    patches, scores = {}, {}
+def _rows_in_ranges(out: str | Path, columns: list[str], ranges: dict[str, list[tuple[int, int]]]):
+    """(batch, positions) of the corpus rows whose frame lies in ``ranges`` (video_id ->
+    [(lo, hi)], frames inclusive), a batch of ``["video_id", "frame", *columns]`` at a time."""
     pf = pq.ParquetFile(corpus_path(out))
-    for b in pf.iter_batches(batch_size=1 << 14, columns=["video_id", "frame", score, "patch_eps"]):
+    for b in pf.iter_batches(batch_size=1 << 14, columns=["video_id", "frame", *columns]):
         vids = b.column(0).to_numpy(zero_copy_only=False)
         frames = b.column(1).to_numpy()
         hit = np.zeros(len(vids), dtype=bool)
@@ -245,9 +242,19 @@ def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], sco
             same = vids == vid
             for lo, hi in ranges[vid]:
                 hit |= same & (frames >= lo) & (frames <= hi)
+        yield b, vids, frames, np.flatnonzero(hit).tolist()
+
+
+@_reads_corpus
+def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], score: str
+                  ) -> tuple[dict[tuple[str, int], np.ndarray], dict[tuple[str, int], float]]:
+    """``patch_eps`` (float32, one value per patch) and ``score`` of the frames in
+    ``ranges`` (video_id -> [(lo, hi)], frames inclusive), keyed by (video_id, frame)."""
+    patches, scores = {}, {}
+    for b, vids, frames, rows in _rows_in_ranges(out, [score, "patch_eps"], ranges):
         eps = b.column(2).to_numpy(zero_copy_only=False)
         lists = b.column(3)
-        for i in np.flatnonzero(hit).tolist():
+        for i in rows:
             key = (vids[i], int(frames[i]))
             scores[key] = float(eps[i])
             if lists[i].is_valid:
@@ -261,20 +268,12 @@ def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]]
     """The stored top tracked objects of the frames in ``ranges`` (video_id -> [(lo, hi)],
     frames inclusive), keyed by (video_id, frame): lists of (x0, y0, x1, y1, score, event),
     the box as fractions of the frame. Empty for a corpus built before objects were stored."""
-    pf = pq.ParquetFile(corpus_path(out))
-    if "objects" not in pf.schema_arrow.names:
+    if "objects" not in pq.read_schema(corpus_path(out)).names:
         return {}
     found: dict[tuple[str, int], list[tuple]] = {}
-    for b in pf.iter_batches(batch_size=1 << 14, columns=["video_id", "frame", "objects"]):
-        vids = b.column(0).to_numpy(zero_copy_only=False)
-        frames = b.column(1).to_numpy()
-        hit = np.zeros(len(vids), dtype=bool)
-        for vid in set(np.unique(vids).tolist()) & ranges.keys():
-            same = vids == vid
-            for lo, hi in ranges[vid]:
-                hit |= same & (frames >= lo) & (frames <= hi)
+    for b, vids, frames, rows in _rows_in_ranges(out, ["objects"], ranges):
         objects = b.column(2)
-        for i in np.flatnonzero(hit).tolist():
+        for i in rows:
             top = objects[i].as_py()
             if top:
                 found[(vids[i], int(frames[i]))] = [

@@ -84,7 +84,7 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("objects: summed over the tracked road users", "obj_sum"),
     ("ego-motion shock (camera jolt)", "ego_shock"),
     ("feature-space prediction error (encoder features)", "feat_err"),
-    ("combined: robust z of pixel + object + semantic", "eps_fused"),
+    ("combined: robust z of pixel + objects/2 + semantic/2", "eps_fused"),
 )
 # The spacing of the event view's top-k events without --top (its k is then the number of
 # labelled events): the Selection defaults, as export --top uses them.
