@@ -141,11 +141,10 @@ def drawn_sprite(width: int = 200) -> tuple[np.ndarray, np.ndarray]:
     return img, a.astype(np.float32) / 255.0
 
 
-def drawn_cyclist(height: int = 200) -> tuple[np.ndarray, np.ndarray]:
-    """A cyclist seen from the side, facing right (wheels, frame, rider in a yellow
-    jacket and a helmet), (rgb (h, w, 3) uint8, alpha (h, w) float32): the drawn
-    road user for when no segmented rider is available."""
-    h, w = height, int(height * 1.05)
+def _sketch(h: int, w: int):
+    """(rgb canvas, alpha canvas, pt, line) for drawing a sprite in fractions of its size:
+    ``pt(x, y)`` is the pixel at fractions x, y; ``line(p0, p1, colour, width)`` draws on both
+    canvases (colour on the rgb one, opaque on the alpha one), width a fraction of the height."""
     img = np.zeros((h, w, 3), np.uint8)
     a = np.zeros((h, w), np.uint8)
 
@@ -155,6 +154,16 @@ def drawn_cyclist(height: int = 200) -> tuple[np.ndarray, np.ndarray]:
     def line(p0, p1, colour, width):
         for canvas, c in ((img, colour), (a, 255)):
             cv2.line(canvas, pt(*p0), pt(*p1), c, max(1, int(width * h)), cv2.LINE_AA)
+
+    return img, a, pt, line
+
+
+def drawn_cyclist(height: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """A cyclist seen from the side, facing right (wheels, frame, rider in a yellow
+    jacket and a helmet), (rgb (h, w, 3) uint8, alpha (h, w) float32): the drawn
+    road user for when no segmented rider is available."""
+    h, w = height, int(height * 1.05)
+    img, a, pt, line = _sketch(h, w)
 
     r = 0.19
     for x in (0.2, 0.8):  # tyres, rims and hubs
@@ -180,15 +189,7 @@ def drawn_person(height: int = 200) -> tuple[np.ndarray, np.ndarray]:
     """A pedestrian seen from the front (head, blue coat, arms, dark trousers, shoes),
     (rgb (h, w, 3) uint8, alpha (h, w) float32)."""
     h, w = height, int(height * 0.42)
-    img = np.zeros((h, w, 3), np.uint8)
-    a = np.zeros((h, w), np.uint8)
-
-    def pt(x, y):
-        return int(x * w), int(y * h)
-
-    def line(p0, p1, colour, width):
-        for canvas, c in ((img, colour), (a, 255)):
-            cv2.line(canvas, pt(*p0), pt(*p1), c, max(1, int(width * h)), cv2.LINE_AA)
+    img, a, pt, line = _sketch(h, w)
 
     for x in (0.38, 0.62):
         line((x, 0.52), (x + (x - 0.5) * 0.4, 0.95), (45, 45, 55), 0.07)  # legs
