@@ -24,7 +24,7 @@ def overlay_segmenter(meta: dict):
     from cornermine.segment.build import build_segmenter
 
     scfg = ScanConfig.from_dict(meta["config"])
-    seg = build_segmenter(scfg)
+    seg = build_segmenter(scfg, features=False)  # masks only: no feature-output export
     used = dict(meta["config"].get("model_fingerprints") or {}).get("segmenter")
     if used and used != seg.fingerprint:
         log.warning("segmenter %s differs from the scan's (%s); overlay masks may not match "

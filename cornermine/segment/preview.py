@@ -86,7 +86,7 @@ def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
         raise UsageError(f"no such image or video file: {source}")
     if not (0.0 <= alpha <= 1.0) or every < 1 or max_frames < 1:
         raise UsageError("--alpha must lie in 0..1, --every and --max-frames must be >= 1")
-    segmenter = build_segmenter(cfg, locations=locations)  # fails before decoding anything
+    segmenter = build_segmenter(cfg, locations=locations, features=False)  # fails before decoding
     user = load_ignore_mask(cfg.ignore_mask, cfg.size) if cfg.ignore_mask else None
     static = StaticPixelEstimator() if show_auto else None
     if segmenter.name == "none":
