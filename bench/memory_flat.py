@@ -1,9 +1,10 @@
 """Peak memory of a scan does not grow with video length.
 
-Usage: python bench/memory_flat.py [--frames 300 1200 4800]
+Usage: python bench/memory_flat.py [--frames 300 1200 4800] [--default]
 
 Writes synthetic 640x360 videos of increasing length, scans each in a fresh
-subprocess (segmenter none, predictor last) and prints the child's peak RSS.
+subprocess (segmenter none, predictor last; with ``--default`` the default scan: ESPNetv2,
+the flow predictor and every cue) and prints the child's own peak resident memory (VmHWM).
 """
 
 from __future__ import annotations
@@ -21,10 +22,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_line  # noqa: E402
 
 CHILD = """
-import resource, sys
+import sys
+sys.path.insert(0, sys.argv[4])
+from machine import peak_rss_mib
 from cornermine import ScanConfig, scan
-s = scan([sys.argv[1]], sys.argv[2], ScanConfig(segmenter="none", predictor="last"), progress=False)
-print(s.frames_scanned, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+cfg = ScanConfig() if sys.argv[3] == "default" else ScanConfig(segmenter="none", predictor="last")
+s = scan([sys.argv[1]], sys.argv[2], cfg, progress=False)
+print(s.frames_scanned, peak_rss_mib())
 """
 
 
@@ -40,14 +44,17 @@ def write_video(path: Path, frames: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, nargs="+", default=[300, 1200, 4800])
+    ap.add_argument("--default", action="store_true", help="the default scan instead of the fast one")
     args = ap.parse_args()
+    kind = "default" if args.default else "fast"
+    here = str(Path(__file__).resolve().parent)
     print(machine_line())
     print(f"{'frames':>7} {'peak RSS MiB':>13}")
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.frames:
             video = Path(tmp) / f"v{n}.mp4"
             write_video(video, n)
-            out = subprocess.run([sys.executable, "-c", CHILD, str(video), f"{tmp}/out{n}"],
+            out = subprocess.run([sys.executable, "-c", CHILD, str(video), f"{tmp}/out{n}", kind, here],
                                  capture_output=True, text=True, check=True).stdout.split()
             print(f"{int(out[0]):7d} {float(out[1]):13.0f}")
 
