@@ -46,6 +46,9 @@ def flow_to_grid(flow: np.ndarray, grid_hw: tuple[int, int]) -> np.ndarray:
     return cells / np.array([w / gw, h / gh], dtype=np.float32)
 
 
+REMAP_CHANNELS = 64  # channels per cv2.remap call, within every OpenCV's limit
+
+
 def warp_features(features: np.ndarray, flow_cells: np.ndarray) -> np.ndarray:
     """(gh, gw, C) float32: frame t-1's features carried to frame t, ``features`` sampled at
     q + flow_cells(q) for each cell q (bilinear, borders replicated).
@@ -54,10 +57,16 @@ def warp_features(features: np.ndarray, flow_cells: np.ndarray) -> np.ndarray:
     """
     gh, gw = features.shape[:2]
     ys, xs = np.mgrid[0:gh, 0:gw].astype(np.float32)
-    src = np.ascontiguousarray(features, dtype=np.float32)
-    out = cv2.remap(src, xs + flow_cells[..., 0], ys + flow_cells[..., 1],
-                    interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(features.shape)  # cv2 drops a channel axis of length 1
+    map_x, map_y = xs + flow_cells[..., 0], ys + flow_cells[..., 1]
+    src = np.asarray(features, dtype=np.float32).reshape(gh, gw, -1)
+    out = np.empty_like(src)
+    # OpenCV 5 takes at most 128 channels per image (OpenCV 4: 512): remap in slices
+    for c in range(0, src.shape[2], REMAP_CHANNELS):
+        part = np.ascontiguousarray(src[..., c:c + REMAP_CHANNELS])
+        warped = cv2.remap(part, map_x, map_y, interpolation=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE)
+        out[..., c:c + REMAP_CHANNELS] = warped.reshape(part.shape)  # cv2 drops a 1-channel axis
+    return out.reshape(features.shape)
 
 
 def cosine_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -81,3 +81,16 @@ def test_frame_feature_error_follows_the_flow():
     # relevant in the carried mask only counts too
     none = np.zeros_like(relevant)
     assert ft.frame_feature_error(now, prev, still, none, relevant) == pytest.approx(want, rel=1e-5)
+
+
+def test_warp_features_with_more_channels_than_one_opencv_call_takes():
+    from cornermine.cues.features import warp_features
+
+    rng = np.random.default_rng(0)
+    f = rng.random((4, 6, 300)).astype(np.float32)  # OpenCV 5 remaps at most 128 channels at once
+    np.testing.assert_array_equal(warp_features(f, np.zeros((4, 6, 2), np.float32)), f)
+    one_right = np.zeros((4, 6, 2), np.float32)
+    one_right[..., 0] = 1.0  # each cell came from the cell to its right
+    got = warp_features(f, one_right)
+    np.testing.assert_allclose(got[:, :-1], f[:, 1:], rtol=1e-6)
+    np.testing.assert_allclose(got[:, -1], f[:, -1], rtol=1e-6)  # border replicated
