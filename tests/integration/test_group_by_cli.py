@@ -115,7 +115,9 @@ def test_bad_group_by_is_one_line_and_keeps_the_corpus(scanned):
     before = (out / "corpus.parquet").read_bytes()
     for args, words in [(["--group-by", "depth:0"], "N >= 1"),
                         (["--group-by", "regex:("], "not a valid Python regex"),
-                        (["--group-by", "regex:^arch/camA/"], "does not match video 'arch/camB/b1.mp4'"),
+                        # the first video of the corpus it misses: the corpus is in video_id
+                        # (content) order, which the encoder's bytes decide (b1 or b2)
+                        (["--group-by", "regex:^arch/camA/"], "does not match video 'arch/camB/b"),
                         (["--group-by", "camera"], "must be one of video, folder, depth:N, regex:PATTERN"),
                         (["--normalize", "corpus", "--group-by", "folder"], "needs a per-group --normalize")]:
         r = cli("normalize", out, *args)
