@@ -33,6 +33,7 @@ alone (``corner_tables``). Over several seeds it prints mean±sd and the machine
 
     python bench/synthetic_corner_cases.py --seeds 0,1,2          # ESPNetv2 at 512x256
     python bench/synthetic_corner_cases.py --segmenter none --seeds 0 --synth-size 320x180
+    python bench/synthetic_corner_cases.py --seeds 0,1,2 --seg-size 1024x512 --seg-every 2
     python bench/synthetic_corner_cases.py --work DIR --rescore   # new tables, same scans
 
 Use it on your own recordings and models (``--videos``): if a score does not
@@ -117,6 +118,7 @@ class BenchResult:
     seg_size: tuple[int, int]
     seconds: dict = field(default_factory=dict)
     load: tuple[float, float] = (0.0, 0.0)  # 1-minute load average at the start and end
+    seg_every: int = 1  # K: the segmenter runs on every K-th frame (--seg-every)
 
 
 def fit_kinds(name: str, kinds: list[str], available: int, history: int, rng) -> tuple[list[Inserted], int]:
@@ -329,14 +331,14 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
                   synth_size: tuple[int, int] = (640, 360), size: tuple[int, int] = (512, 256),
                   seg_size: tuple[int, int] = (512, 256), cutout=DEFAULT_CUTOUT,
                   rider_cutout=DEFAULT_RIDER_CUTOUT, windows=ct.SMOOTH_WINDOWS, modes=ct.NORMALIZE_MODES,
-                  runtime: str = "auto", progress: bool = False) -> BenchResult:
+                  runtime: str = "auto", seg_every: int = 1, progress: bool = False) -> BenchResult:
     """One seed: make the clips and labels in ``work``, scan them, compute the AUC records."""
     from cornermine.api import scan
 
     work = Path(work)
     segmenter = pick_segmenter(segmenter)
     cfg = ScanConfig(predictor=predictor, segmenter=segmenter, size=size, seg_size=seg_size,
-                     runtime=runtime)
+                     runtime=runtime, seg_every=seg_every)
     load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
     sprites = load_sprites(cutout, videos, rider_cutout, cfg)
@@ -360,7 +362,7 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
         clips=[{"name": s.name, "group": s.group, "hood": s.hood, "frames": s.n_frames,
                 "source": s.video.name if s.video else s.camera.name} for s in specs],
         n_frames=summary.frames_scanned, events=[asdict(e) for e in events], records=records,
-        object_check=check, sprite=sprites.name, seg_size=seg_size,
+        object_check=check, sprite=sprites.name, seg_size=seg_size, seg_every=seg_every,
         seconds={"make_clips": t1 - t0, "scan": t2 - t1, "evaluate": t3 - t2,
                  "object_check": t4 - t3, "total": t4 - t0},
         load=(load_start, os.getloadavg()[0]))
@@ -425,7 +427,7 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
         + ", ".join(f"{k} {n_of[k]}" for k in cs.POSITIVE_KINDS) + "), negatives "
         + ", ".join(f"{k} {n_of[k]}" for k in cs.NEGATIVE_KINDS) + f" ({r0.sprite})",
         (f"predictor {r0.predictor}, segmenter {r0.segmenter} at seg size "
-        f"{r0.seg_size[0]}x{r0.seg_size[1]}; AUC mean±sd over {len(results)} seed(s)"), ""]
+        f"{r0.seg_size[0]}x{r0.seg_size[1]}, keyframes every {r0.seg_every}; AUC mean±sd over {len(results)} seed(s)"), ""]
     best = ct.best_setting(agg, kinds)
     for mode in ct.NORMALIZE_MODES:
         if not any(k[0] == mode for k in agg):
@@ -491,6 +493,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", default="512x256", help="analysis size WxH")
     ap.add_argument("--seg-size", default="512x256", help="segmentation input size WxH")
     ap.add_argument("--runtime", default="auto", help="segmenter runtime (auto | torch | openvino ...)")
+    ap.add_argument("--seg-every", type=int, default=1, metavar="K",
+                    help="segment every K-th frame and carry the class maps by flow between (scan's --seg-every)")
     ap.add_argument("--drawn", action="store_true", help="insert the drawn car instead of the cut-out")
     ap.add_argument("--rider-cutout", default=None, metavar="VIDEO:FRAME:X0,Y0,X1,Y1",
                     help="segment the rider out of this box of a frame of one of --videos (default: drawn)")
@@ -528,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
             synth_size=parse_size(args.synth_size), size=parse_size(args.size),
             seg_size=parse_size(args.seg_size), cutout=None if args.drawn else DEFAULT_CUTOUT,
             rider_cutout=parse_cutout(args.rider_cutout) if args.rider_cutout else DEFAULT_RIDER_CUTOUT,
-            runtime=args.runtime, windows=windows))
+            runtime=args.runtime, seg_every=args.seg_every, windows=windows))
         print(f"seed {seed}: {results[-1].seconds['total']:.0f} s", file=sys.stderr, flush=True)
     text = format_results(results, args.markdown)
     (work / "tables.txt").write_text(text + "\n")
