@@ -269,8 +269,9 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
     keep_all = keep_user & keep_auto
     keep_combined = keep_all if maps.auto_in_combined else keep_user
     ignored = ~np.broadcast_to(keep_all, act.shape)
+    eps_prime = (rows_blur * weights).sum(axis=1)
     return FrameScores(
-        eps_prime=(rows_blur * weights).sum(axis=1),
+        eps_prime=eps_prime,
         patch_eps_prime=patch_sums(rel_sq_blur * weights.astype(np.float32)[None, :, None], patch),
         mse=mse,
         mse_blur=sq_blur.mean(axis=(1, 2), dtype=np.float64),
@@ -282,7 +283,9 @@ def score_frames(predicted: np.ndarray, actual: np.ndarray, relevant: np.ndarray
         eps_prime_exposure=weighted_eps(sq_exposure, relevant, weights),
         eps_prime_soft=weighted_eps(sq_blur, maps.soft, weights),
         eps_prime_consistent=weighted_eps(sq_blur, maps.consistent, weights),
-        eps_prime_ignore=weighted_eps(sq_blur, relevant & keep_user, weights),
+        # Without a user mask this is eq. 6 itself, the same sums in the same order.
+        eps_prime_ignore=(eps_prime.copy() if maps.ignore_user is None else
+                          weighted_eps(sq_blur, relevant & keep_user, weights)),
         eps_prime_auto_ignore=weighted_eps(sq_blur, relevant & keep_all, weights),
         eps_prime_combined=weighted_eps(sq_exposure, maps.consistent_soft * keep_combined, weights),
         ignore_frac=ignored.mean(axis=(1, 2), dtype=np.float64),
