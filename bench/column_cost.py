@@ -18,13 +18,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import machine_line  # noqa: E402
+from machine import best_cpu_ms, machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig  # noqa: E402
 from cornermine.relevance.keyframes import Keyframes  # noqa: E402
@@ -46,17 +45,6 @@ from cornermine.video.decode import iter_chunks, to_analysis_grey  # noqa: E402
 from cornermine.video.discover import discover  # noqa: E402
 
 DEFAULT_VIDEO = Path(__file__).resolve().parents[1] / "examples" / "data" / "solidWhiteRight.mp4"
-
-
-def best_cpu_ms(fn, n_frames: int, repeats: int) -> float:
-    """Best CPU milliseconds per frame of ``fn()`` over ``repeats`` calls (one warm-up first)."""
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        c = time.process_time()
-        fn()
-        best = min(best, time.process_time() - c)
-    return 1000.0 * best / n_frames
 
 
 def chunk_inputs(video: Path, n: int, cfg: ScanConfig):
@@ -164,9 +152,9 @@ def main(argv: list[str] | None = None) -> int:
         ("eps_prime_splat (own blur and exposure fit)",
          lambda: exposure_eps(blur(np.asarray(splat, dtype=np.float32), k), s["act_blur"], rel, weights)),
     ]
-    step_ms = [(name, best_cpu_ms(fn, n, args.repeats), used) for name, fn, used in steps]
-    column_ms = [(name, best_cpu_ms(fn, n, args.repeats)) for name, fn in columns]
-    whole = best_cpu_ms(lambda: score_frames(pred, act_u8, rel, k, p, maps, splat), n, args.repeats)
+    step_ms = [(name, best_cpu_ms(fn, n, args.repeats, warm_up=True), used) for name, fn, used in steps]
+    column_ms = [(name, best_cpu_ms(fn, n, args.repeats, warm_up=True)) for name, fn in columns]
+    whole = best_cpu_ms(lambda: score_frames(pred, act_u8, rel, k, p, maps, splat), n, args.repeats, warm_up=True)
     shared, own = sum(ms for _, ms, _ in step_ms), sum(ms for _, ms in column_ms)
     print(machine_line())
     print(f"clip: frames 1-{n} of {args.video.name}; analysis {cfg.size[0]}x{cfg.size[1]}, blur {k}, "

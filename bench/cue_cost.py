@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import machine_line  # noqa: E402
+from machine import best_cpu_ms, machine_line  # noqa: E402
 
 from cornermine.config import ScanConfig  # noqa: E402
 from cornermine.cues.ego import fit_camera_motion, motion_shock, motion_size  # noqa: E402
@@ -41,15 +40,6 @@ from cornermine.video.decode import iter_chunks, to_analysis_grey  # noqa: E402
 from cornermine.video.discover import discover  # noqa: E402
 
 DEFAULT_VIDEO = Path(__file__).resolve().parents[1] / "examples" / "data" / "solidWhiteRight.mp4"
-
-
-def best_cpu_ms(fn, n_frames: int, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        c = time.process_time()
-        fn()
-        best = min(best, time.process_time() - c)
-    return 1000.0 * best / n_frames
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import platform
 import resource
+import time
 
 
 def cpu_model() -> str:
@@ -46,3 +47,17 @@ def peak_rss_mib() -> float:
         pass
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 2**20 if platform.system() == "Darwin" else peak / 1024
+
+
+def best_cpu_ms(fn, n_frames: int, repeats: int, warm_up: bool = False) -> float:
+    """Best CPU milliseconds per frame of ``fn()`` (which handles ``n_frames`` frames) over
+    ``repeats`` calls, after one untimed call if ``warm_up``. CPU time (``time.process_time``,
+    all threads of this process) is what a loaded machine disturbs least."""
+    if warm_up:
+        fn()
+    best = float("inf")
+    for _ in range(repeats):
+        c = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c)
+    return 1000.0 * best / n_frames
