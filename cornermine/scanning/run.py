@@ -36,6 +36,7 @@ from cornermine.store.layout import (
     mark_tool_folder,
     sweep_temporaries,
     video_table_path,
+    writable_folder,
 )
 from cornermine.store.lock import OutLock
 from cornermine.store.runs import append_run
@@ -89,16 +90,7 @@ def resolve_models(cfg: ScanConfig):
 
 def check_out(out: str | Path) -> Path:
     """OUT as an absolute path, created if needed; UsageError if it cannot be a folder."""
-    out = Path(out).expanduser().absolute()
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise UsageError(f"--out {out} is not writable")
-    return out
+    return writable_folder(Path(out).expanduser().absolute(), "--out")
 
 
 def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = None, *,

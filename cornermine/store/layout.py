@@ -104,6 +104,20 @@ def is_out_folder(folder: Path) -> bool:
     return (folder / RUNS_FILE).is_file() and (folder / SCORES_DIR).is_dir()
 
 
+def writable_folder(path: Path, option: str) -> Path:
+    """``path``, created with its parents if needed: a one-line UsageError (exit 2) naming
+    ``option`` when it exists and is not a folder, cannot be created, or cannot be written."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path} exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {option} {path}: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {path} is not writable")
+    return path
+
+
 def prepare_dest(dest: str | Path, kind: str, option: str = "--dest") -> Path:
     """Create the DEST folder of ``export``, ``report`` or ``segment`` and mark it.
 
@@ -113,14 +127,7 @@ def prepare_dest(dest: str | Path, kind: str, option: str = "--dest") -> Path:
     """
     dest = Path(dest)
     refuse_out_inside(dest, option)
-    if dest.exists() and not dest.is_dir():
-        raise UsageError(f"{option} {dest} exists and is not a folder")
-    try:
-        dest.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {option} {dest}: {exc.strerror or exc}") from None
-    if not os.access(dest, os.W_OK | os.X_OK):
-        raise UsageError(f"{option} {dest} is not writable")
+    writable_folder(dest, option)
     try:
         mark_tool_folder(dest, kind)  # a full disk passes as DiskFullError (exit 6)
     except OSError as exc:
