@@ -4,6 +4,7 @@ running the real CLI, and comparing whole output folders."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
@@ -40,6 +42,37 @@ def make_video(path: Path, frames: int = 30, seed: int = 0, size=(160, 96), fps:
 def invoke(args, env=None):
     """Run the CLI in-process; returns click's Result (exit_code, stdout, stderr)."""
     return CliRunner().invoke(app, [str(a) for a in args], env=env or {})
+
+
+def scan_fast(*args, code=(0,)):
+    """``cornermine scan ARGS`` in-process with the FAST settings; asserts its exit code."""
+    r = invoke(["scan", *args, *FAST])
+    assert r.exit_code in code, r.output
+    return r
+
+
+def forbid(monkeypatch, module, name: str, why: str = "here") -> None:
+    """Make ``module.name`` fail the test if it is called (work that must not happen)."""
+    def boom(*a, **k):
+        raise AssertionError(f"{name} must not run {why}")
+    monkeypatch.setattr(module, name, boom)
+
+
+def mount_tmpfs(mnt: Path, size: str) -> Path:
+    """Mount a fresh tmpfs of ``size`` (e.g. ``1m``) on the new folder ``mnt``, or skip the test
+    where that cannot be done (it needs root and ``mount``). Unmount it with :func:`unmount`."""
+    mnt.mkdir()
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a tmpfs needs root")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    return mnt
+
+
+def unmount(mnt: Path) -> None:
+    subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 def cli_env(**extra) -> dict:

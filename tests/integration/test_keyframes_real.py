@@ -3,10 +3,7 @@ and keyframe scans through the CLI (stored flags, hash, identical resumed output
 
 from __future__ import annotations
 
-from pathlib import Path
 
-import numpy as np
-import pyarrow.parquet as pq
 from scipy.stats import spearmanr
 
 from cornermine.config import ScanConfig, config_hash

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 
 import pyarrow.parquet as pq
 import pytest
@@ -16,8 +15,10 @@ from .ops_common import (
     assert_same_tables,
     invoke,
     make_video,
+    mount_tmpfs,
     stray_files,
     tables,
+    unmount,
 )
 
 ARGS = ["--segmenter", "none", "--predictor", "last", "--size", "128x64", "--history", "8"]
@@ -162,16 +163,9 @@ def test_bad_paths_are_refused_up_front(tmp_path):
 @pytest.fixture
 def small_disk(tmp_path):
     """A 1 MiB tmpfs, so that the disk really fills up (needs root and mount)."""
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    if os.geteuid() != 0 or shutil.which("mount") is None:
-        pytest.skip("mounting a small tmpfs needs root")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
-                       capture_output=True, text=True)
-    if r.returncode:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
+    mnt = mount_tmpfs(tmp_path / "disk", "1m")
     yield mnt
-    subprocess.run(["umount", "-l", str(mnt)], check=False)
+    unmount(mnt)
 
 
 def _fill(disk, leave: int) -> None:

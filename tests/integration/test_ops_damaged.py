@@ -27,18 +27,15 @@ from .ops_common import (
     cli_env,
     invoke,
     make_video,
+    mount_tmpfs,
+    scan_fast,
     tables,
+    unmount,
 )
 from .test_ops_badinput import _fill, small_disk  # noqa: F401 - the fixture
 from .test_ops_identity import _make_legacy
 
 N = 24
-
-
-def _scan(*args, code=(0,)):
-    r = invoke(["scan", *args, *FAST])
-    assert r.exit_code in code, r.output
-    return r
 
 
 def _one_line(r, code, *words):
@@ -73,18 +70,13 @@ def _damage_inside(path):
 @pytest.fixture
 def read_only(tmp_path):
     """A tmpfs remounted read-only: writes fail with EROFS, for root too (needs mount)."""
-    mnt = tmp_path / "ro"
-    mnt.mkdir()
-    if os.geteuid() != 0 or shutil.which("mount") is None:
-        pytest.skip("mounting a tmpfs needs root")
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(mnt)]).returncode:
-        pytest.skip("cannot mount a tmpfs here")
+    mnt = mount_tmpfs(tmp_path / "ro", "16m")
 
     def seal():
         subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
 
     yield mnt, seal
-    subprocess.run(["umount", "-l", str(mnt)], check=False)
+    unmount(mnt)
 
 
 # --- one line, never a traceback ---------------------------------------------------------
@@ -92,7 +84,7 @@ def read_only(tmp_path):
 def test_a_score_table_damaged_inside_is_one_line_naming_it(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     table = sorted((out / "scores").glob("*.parquet"))[0]
     _damage_inside(table)
     read_meta(table)  # the footer still reads: only the data is gone
@@ -100,16 +92,16 @@ def test_a_score_table_damaged_inside_is_one_line_naming_it(tmp_path):
     make_video(vids / "v9.mp4", N, seed=9)
     _one_line(invoke(["scan", vids, "--out", out, *FAST]), 1, table, "damaged")
     table.unlink()  # as the message says; the next scan rescans its video
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     fresh = tmp_path / "fresh"
-    _scan(vids, "--out", fresh)
+    scan_fast(vids, "--out", fresh)
     assert_same_tables(fresh, out)
 
 
 def test_a_corpus_damaged_inside_is_one_line_naming_the_rebuild(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     _damage_inside(out / "corpus.parquet")
     for cmd in (["export", out, "--top", 2, "--dest", tmp_path / "d"],
                 ["report", out, "--dest", tmp_path / "r"]):
@@ -129,7 +121,7 @@ def test_a_config_file_that_is_not_utf8_is_one_line_exit_2(tmp_path):
 def test_a_dest_that_cannot_be_created_is_one_line_exit_2(tmp_path):
     vids = _archive(tmp_path, 1)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     afile = tmp_path / "afile"
     afile.write_text("x")
     for dest in ("/proc/x", afile / "sub"):
@@ -143,7 +135,7 @@ def test_read_only_dest_and_out_are_one_line_exit_2(tmp_path, read_only):
     mnt, seal = read_only
     vids = _archive(tmp_path, 1)
     out = mnt / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     (mnt / "dest").mkdir()
     before = tables(out)
     seal()
@@ -166,7 +158,7 @@ SETTINGS = ["--normalize", "video", "--group-by", "folder", "--smooth", "0.5",
 def test_a_truncated_corpus_is_rebuilt_with_its_recorded_settings(tmp_path):
     vids = _archive(tmp_path, 3)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     assert invoke(["normalize", out, *SETTINGS]).exit_code == 0
     good = pq.read_table(out / "corpus.parquet").to_pandas()
     corpus = out / "corpus.parquet"
@@ -174,7 +166,7 @@ def test_a_truncated_corpus_is_rebuilt_with_its_recorded_settings(tmp_path):
     st = invoke(["status", out])
     assert st.exit_code == 0 and f"run `cornermine normalize {out}` to rebuild it" in st.stderr
     assert "--force" not in st.stderr and "--normalize video" in st.stderr
-    r = _scan(vids, "--out", out)
+    r = scan_fast(vids, "--out", out)
     assert "rebuilt with its recorded settings" in r.stderr
     meta = read_meta(corpus)
     assert (meta["normalize"], meta["group_by"], meta["smooth"], meta["eps_source"]) == \
@@ -198,20 +190,20 @@ def test_a_truncated_corpus_is_rebuilt_with_its_recorded_settings(tmp_path):
 def test_status_after_copying_out_agrees_with_scan(tmp_path, monkeypatch):
     vids = _archive(tmp_path)
     out = tmp_path / "o"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     copy = tmp_path / "o2"
     shutil.copytree(out, copy, copy_function=shutil.copy)  # as cp -r: new mtimes
     st = json.loads(invoke(["status", copy, "--json"]).stdout)
     assert st["pending"] == 0 and st["scanned"] == 2, st
     monkeypatch.setattr(cornermine.scanning.worker, "process_video",
                         lambda *a, **k: (_ for _ in ()).throw(AssertionError("no model work")))
-    assert "scanned 0 video(s), skipped 2 unchanged" in _scan(vids, "--out", copy).stdout
+    assert "scanned 0 video(s), skipped 2 unchanged" in scan_fast(vids, "--out", copy).stdout
 
 
 def test_status_on_an_out_of_0_1_asks_for_migrate(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     _make_legacy(out)
     r = invoke(["status", out, "--json"])
     assert r.exit_code == 0 and f"cornermine migrate {out}" in r.stderr, r.output
@@ -222,7 +214,7 @@ def test_status_on_an_out_of_0_1_asks_for_migrate(tmp_path):
 def test_tables_without_a_newer_column_warn_when_it_is_asked_for(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     for p in (out / "scores").glob("*.parquet"):  # as cornermine 0.1 wrote them
         t = pq.read_table(p)
         pq.write_table(t.drop_columns(["eps_prime_exposure", "eps_prime_splat"]), p)
@@ -237,7 +229,7 @@ def test_tables_without_a_newer_column_warn_when_it_is_asked_for(tmp_path):
 def test_a_report_with_thumbs_linking_out_of_dest_is_refused(tmp_path):
     vids = _archive(tmp_path, 1)
     out, dest, elsewhere = tmp_path / "out", tmp_path / "rep", tmp_path / "elsewhere"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     dest.mkdir()
     elsewhere.mkdir()
     (dest / "thumbs").symlink_to(elsewhere)
@@ -252,7 +244,7 @@ def test_files_of_a_killed_export_are_removed_by_the_next_export(tmp_path):
     for k in range(3):
         make_video(vids / f"v{k}.mp4", 120, seed=k + 1)
     out, dest = tmp_path / "out", tmp_path / "dest"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     p = subprocess.Popen([sys.executable, "-m", "cornermine", "export", str(out), "--top", "3",
                           "--dest", str(dest), "--frames", "all", "--overlay", "--before", "2",
                           "--after", "2"], cwd=REPO, env=cli_env(), stdout=subprocess.DEVNULL,
@@ -276,7 +268,7 @@ def test_files_of_a_killed_export_are_removed_by_the_next_export(tmp_path):
 def test_a_killed_normalize_leaves_nothing_after_the_next_normalize(tmp_path):
     vids = _archive(tmp_path, 1)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
     left = out / f".corpus.tmp-{dead}.parquet"
@@ -289,7 +281,7 @@ def test_a_full_disk_during_export_leaves_no_partial_clip(tmp_path, small_disk):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", 120, seed=1, size=(320, 192))
     out, dest = tmp_path / "out", small_disk / "dest"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     assert invoke(["export", out, "--top", 1, "--dest", dest, "--before", "0"]).exit_code == 0
     _fill(small_disk, 4 << 10)  # room for the journal, not for the clip
     r = invoke(["export", out, "--top", 1, "--dest", dest, "--before", "2", "--after", "2",

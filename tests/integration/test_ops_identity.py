@@ -17,25 +17,13 @@ import pytest
 
 from cornermine.store.tables import META_KEY, read_meta
 
-from .ops_common import FAST, invoke, make_video, tables
+from .ops_common import FAST, forbid, invoke, make_video, scan_fast, tables
 
 N = 24
 
 
-def _scan(*args, code=(0,)):
-    r = invoke(["scan", *args, *FAST])
-    assert r.exit_code in code, r.output
-    return r
-
-
 def _corpus(out) -> pd.DataFrame:
     return pq.read_table(out / "corpus.parquet", columns=["video_id", "path", "frame"]).to_pandas()
-
-
-def _forbid(monkeypatch, module, name):
-    def boom(*a, **k):
-        raise AssertionError(f"{name} must not run here")
-    monkeypatch.setattr(module, name, boom)
 
 
 def test_same_folder_names_under_two_roots_are_two_videos(tmp_path):
@@ -43,9 +31,9 @@ def test_same_folder_names_under_two_roots_are_two_videos(tmp_path):
     make_video(r1 / "a.mp4", N, seed=1)
     make_video(r2 / "a.mp4", N, seed=2)
     out = tmp_path / "out"
-    assert "scanned 2 video(s)" in _scan(r1, r2, "--out", out).stdout
+    assert "scanned 2 video(s)" in scan_fast(r1, r2, "--out", out).stdout
     assert _corpus(out)["video_id"].nunique() == 2
-    assert "scanned 0 video(s), skipped 2 unchanged" in _scan(r1, r2, "--out", out).stdout
+    assert "scanned 0 video(s), skipped 2 unchanged" in scan_fast(r1, r2, "--out", out).stdout
     st = json.loads(invoke(["status", out, "--json"]).stdout)
     assert st["pending"] == 0 and st["scanned"] == 2
 
@@ -55,15 +43,15 @@ def test_one_file_through_two_roots_or_a_root_and_a_file_is_one_video(tmp_path):
     make_video(data / "sub/x.mp4", N, seed=1)
     make_video(data / "y.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(data / "sub", "--out", out)
-    assert "scanned 1 video(s), skipped 1 unchanged" in _scan(data, "--out", out).stdout
+    scan_fast(data / "sub", "--out", out)
+    assert "scanned 1 video(s), skipped 1 unchanged" in scan_fast(data, "--out", out).stdout
     assert _corpus(out)["video_id"].nunique() == 2
     r = invoke(["export", out, "--top", "2", "--dest", tmp_path / "dest"])
     assert r.exit_code == 0, r.output
     rows = pd.read_parquet(tmp_path / "dest/manifest.parquet")
     assert not rows.duplicated(["path", "peak_frame"]).any()
     out2 = tmp_path / "out2"
-    assert "scanned 2 video(s)" in _scan(data, data / "sub/x.mp4", "--out", out2).stdout
+    assert "scanned 2 video(s)" in scan_fast(data, data / "sub/x.mp4", "--out", out2).stdout
     assert _corpus(out2)["video_id"].nunique() == 2
 
 
@@ -73,14 +61,14 @@ def test_a_copy_is_one_video_scanned_once_and_later_runs_do_not_hash_it(tmp_path
     (data / "backup").mkdir()
     shutil.copy(data / "x.mp4", data / "backup/x-copy.mp4")
     out = tmp_path / "out"
-    r = _scan(data, "--out", out)
+    r = scan_fast(data, "--out", out)
     assert "scanned 1 video(s)" in r.stdout and "1 path(s) hold a copy" in r.stdout
     corpus = _corpus(out)
     assert corpus["video_id"].nunique() == 1 and len(corpus) == N
     assert corpus["path"].iloc[0].endswith("backup/x-copy.mp4")  # first in natural order
-    _forbid(monkeypatch, cornermine.scanning.plan, "file_fingerprint")
-    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
-    assert "scanned 0 video(s), skipped 1 unchanged" in _scan(data, "--out", out).stdout
+    forbid(monkeypatch, cornermine.scanning.plan, "file_fingerprint")
+    forbid(monkeypatch, cornermine.scanning.worker, "process_video")
+    assert "scanned 0 video(s), skipped 1 unchanged" in scan_fast(data, "--out", out).stdout
 
 
 def test_prune_only_removes_videos_whose_file_is_gone(tmp_path):
@@ -90,13 +78,13 @@ def test_prune_only_removes_videos_whose_file_is_gone(tmp_path):
     make_video(b / "b1.mp4", N, seed=3)
     empty.mkdir()
     out = tmp_path / "out"
-    _scan(a, b, "--out", out)
-    r = _scan(a, "--out", out, "--prune")
+    scan_fast(a, b, "--out", out)
+    r = scan_fast(a, "--out", out, "--prune")
     assert "pruned" not in r.stdout and _corpus(out)["video_id"].nunique() == 3  # B is kept
-    r = _scan(empty, "--out", out, "--prune")  # an unmounted archive: a warning, no loss
+    r = scan_fast(empty, "--out", out, "--prune")  # an unmounted archive: a warning, no loss
     assert "is empty" in r.stderr and _corpus(out)["video_id"].nunique() == 3
     (a / "a1.mp4").unlink()
-    r = _scan(a, "--out", out, "--prune")
+    r = scan_fast(a, "--out", out, "--prune")
     assert "pruned 1 table(s)" in r.stdout
     assert sorted(os.path.basename(p) for p in _corpus(out)["path"].unique()) == ["a2.mp4", "b1.mp4"]
 
@@ -106,14 +94,14 @@ def test_a_moved_archive_is_recognised_without_model_work(tmp_path, monkeypatch)
     make_video(src / "day1/d1.mp4", N, seed=1)
     make_video(src / "day2/d2.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(src, "--out", out)
+    scan_fast(src, "--out", out)
     before = tables(out)
     dst = tmp_path / "x/b/root"
     dst.parent.mkdir(parents=True)
     shutil.move(src, dst)
     with monkeypatch.context() as m:
-        _forbid(m, cornermine.scanning.worker, "process_video")
-        r = _scan(dst, "--out", out)
+        forbid(m, cornermine.scanning.worker, "process_video")
+        r = scan_fast(dst, "--out", out)
     assert "scanned 0 video(s), skipped 2 unchanged" in r.stdout
     assert "2 video(s) moved" in r.stdout
     after = tables(out)
@@ -133,11 +121,11 @@ def test_out_and_exports_inside_the_root_are_never_scanned(tmp_path):
     make_video(root / "v1.mp4", N, seed=1)
     make_video(root / "v2.mp4", N, seed=2)
     out = root / "out"
-    _scan(root, "--out", out)
+    scan_fast(root, "--out", out)
     for dest in (out / "exp", root / "exp2"):
         r = invoke(["export", out, "--top", "2", "--dest", dest])
         assert r.exit_code == 0 and list((dest / "clips").glob("*.mp4")), r.output
-    r = _scan(root, "--out", out)
+    r = scan_fast(root, "--out", out)
     assert "scanned 0 video(s), skipped 2 unchanged" in r.stdout
     assert _corpus(out)["video_id"].nunique() == 2
 
@@ -159,7 +147,7 @@ def test_export_report_evaluate_on_a_corpus_where_every_video_failed(tmp_path):
     vids.mkdir()
     (vids / "broken.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42" + os.urandom(2000))
     out = tmp_path / "out"
-    _scan(vids, "--out", out, code=(3,))
+    scan_fast(vids, "--out", out, code=(3,))
     labels = tmp_path / "labels.csv"
     labels.write_text("path,start,end,unit\nbroken.mp4,0,1,frames\n")
     for cmd in (["export", out, "--top", "2", "--dest", tmp_path / "d1"],
@@ -177,7 +165,7 @@ def test_foreign_tables_in_scores_are_refused_before_any_model_runs(tmp_path, mo
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     foreign = out / "scores" / "zz-foreign.parquet"
     if kind == "garbage":
         foreign.write_bytes(b"not parquet")
@@ -187,7 +175,7 @@ def test_foreign_tables_in_scores_are_refused_before_any_model_runs(tmp_path, mo
             t = t.replace_schema_metadata({META_KEY: json.dumps({"video_id": "zz"}).encode()})
         pq.write_table(t, foreign)
     make_video(vids / "b.mp4", N, seed=2)
-    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
+    forbid(monkeypatch, cornermine.scanning.worker, "process_video")
     for cmd in (["scan", vids, "--out", out, *FAST], ["normalize", out]):
         r = invoke(cmd)
         assert r.exit_code == 1, r.output
@@ -201,12 +189,12 @@ def test_a_configuration_change_that_would_mix_configs_is_refused_first(tmp_path
     make_video(a / "a.mp4", N, seed=1)
     make_video(b / "b.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(a, b, "--out", out)
+    scan_fast(a, b, "--out", out)
     with monkeypatch.context() as m:
-        _forbid(m, cornermine.scanning.worker, "process_video")
+        forbid(m, cornermine.scanning.worker, "process_video")
         r = invoke(["scan", a, "--out", out, *FAST, "--blur", "0"])
     assert r.exit_code == 1 and "another configuration" in r.stderr and "blur" in r.stderr
-    assert "scanned 2 video(s)" in _scan(a, b, "--out", out, "--blur", "0").stdout
+    assert "scanned 2 video(s)" in scan_fast(a, b, "--out", out, "--blur", "0").stdout
 
 
 def _make_legacy(out):
@@ -228,10 +216,10 @@ def test_an_out_of_cornermine_0_1_is_migrated_without_losing_a_row(tmp_path, mon
     make_video(vids / "a.mp4", N, seed=1)
     make_video(vids / "sub/b.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     current = tables(out)
     _make_legacy(out)
-    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
+    forbid(monkeypatch, cornermine.scanning.worker, "process_video")
     r = invoke(["scan", vids, "--out", out, *FAST])
     assert r.exit_code == 2 and f"cornermine migrate {out}" in r.stderr, r.output
     r = invoke(["migrate", out])
@@ -241,7 +229,7 @@ def test_an_out_of_cornermine_0_1_is_migrated_without_losing_a_row(tmp_path, mon
     for name in current:
         if name.startswith("scores/"):
             pd.testing.assert_frame_equal(migrated[name], current[name])
-    assert "scanned 0 video(s), skipped 2 unchanged" in _scan(vids, "--out", out).stdout
+    assert "scanned 0 video(s), skipped 2 unchanged" in scan_fast(vids, "--out", out).stdout
     assert "0 table(s) renamed by content, 2 already current" in invoke(["migrate", out]).stdout
 
 
@@ -249,7 +237,7 @@ def test_migrating_one_file_stored_twice_by_0_1_merges_it_and_says_so(tmp_path):
     data = tmp_path / "data"
     make_video(data / "sub/x.mp4", N, seed=1)
     out = tmp_path / "out"
-    _scan(data / "sub", "--out", out)
+    scan_fast(data / "sub", "--out", out)
     _make_legacy(out)
     # 0.1 gave the same file a second id when it was reached through its parent folder.
     only = next((out / "scores").glob("*.parquet"))
@@ -272,7 +260,7 @@ def test_a_killed_export_leaves_no_temporaries_after_the_next_export(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
     out, dest = tmp_path / "out", tmp_path / "dest"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
     leftovers = [dest / "clips" / f".a_clip.tmp-{dead}.mp4", dest / f".manifest.tmp-{dead}.parquet",
@@ -290,7 +278,7 @@ def test_a_manifest_path_that_leaves_dest_is_refused(tmp_path, bad):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
     out, dest = tmp_path / "out", tmp_path / "dest"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     assert invoke(["export", out, "--top", "1", "--dest", dest]).exit_code == 0
     m = pq.read_table(dest / "manifest.parquet")
     m = m.set_column(m.schema.get_field_index("clip_path"), "clip_path",
@@ -307,7 +295,7 @@ def test_a_clips_folder_linking_out_of_dest_is_refused(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
     out, dest, elsewhere = tmp_path / "out", tmp_path / "dest", tmp_path / "elsewhere"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     dest.mkdir()
     elsewhere.mkdir()
     (dest / "clips").symlink_to(elsewhere)
@@ -320,7 +308,7 @@ def test_labels_past_the_end_of_a_video_and_other_label_errors_exit_2(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     past = tmp_path / "past.csv"
     past.write_text(f"path,start,end,unit\na.mp4,10,{N},frames\n")  # frames 0..N-1 exist
     r = invoke(["evaluate", out, "--labels", past])
@@ -339,7 +327,7 @@ def test_status_warns_about_an_unreadable_corpus_and_forgets_deleted_failures(tm
     bad = vids / "broken.mp4"
     bad.write_bytes(b"\x00\x00\x00\x18ftypmp42" + os.urandom(2000))
     out = tmp_path / "out"
-    _scan(vids, "--out", out, code=(3,))
+    scan_fast(vids, "--out", out, code=(3,))
     assert json.loads(invoke(["status", out, "--json"]).stdout)["failed"] == 1
     bad.unlink()
     st = json.loads(invoke(["status", out, "--json"]).stdout)
@@ -370,14 +358,14 @@ def test_image_folders_follow_min_age_and_a_touch_is_not_a_change(tmp_path, monk
     for i in range(6):
         cv2.imwrite(str(seq / f"f{i}.png"), rng.integers(0, 255, (64, 96, 3), dtype=np.uint8))
     out = tmp_path / "out"
-    r = _scan(tmp_path / "vids", "--out", out, "--min-age", "3600")
+    r = scan_fast(tmp_path / "vids", "--out", out, "--min-age", "3600")
     assert "scanned 0 video(s)" in r.stdout and "1 video(s) modified less than" in r.stdout
-    assert "scanned 1 video(s)" in _scan(tmp_path / "vids", "--out", out).stdout
+    assert "scanned 1 video(s)" in scan_fast(tmp_path / "vids", "--out", out).stdout
     for f in seq.iterdir():
         st = f.stat()
         os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
-    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
-    assert "skipped 1 unchanged" in _scan(tmp_path / "vids", "--out", out).stdout
+    forbid(monkeypatch, cornermine.scanning.worker, "process_video")
+    assert "skipped 1 unchanged" in scan_fast(tmp_path / "vids", "--out", out).stdout
 
 
 def test_an_unreadable_subfolder_is_a_discover_failure_and_is_never_pruned(tmp_path, monkeypatch):
@@ -385,7 +373,7 @@ def test_an_unreadable_subfolder_is_a_discover_failure_and_is_never_pruned(tmp_p
     make_video(vids / "a.mp4", N, seed=1)
     make_video(vids / "locked/b.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     real_scandir, real_lexists = os.scandir, os.path.lexists
 
     def locked(path) -> bool:
@@ -400,7 +388,7 @@ def test_an_unreadable_subfolder_is_a_discover_failure_and_is_never_pruned(tmp_p
     # os.walk cannot list the folder and lstat fails below it.
     monkeypatch.setattr(os, "scandir", scandir)
     monkeypatch.setattr(os.path, "lexists", lambda p: not locked(p) and real_lexists(p))
-    r = _scan(vids, "--out", out, "--prune", code=(3,))
+    r = scan_fast(vids, "--out", out, "--prune", code=(3,))
     assert "skipped 1 unchanged" in r.stdout and "pruned" not in r.stdout
     err = pq.read_table(out / "errors.parquet").to_pylist()
     assert [(e["stage"], os.path.basename(e["path"])) for e in err] == [("discover", "locked")]
@@ -426,7 +414,7 @@ def test_tables_without_a_later_ablation_column_stay_valid(tmp_path):
     make_video(vids / "a.mp4", N, seed=1)
     make_video(vids / "b.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     table = sorted((out / "scores").glob("*.parquet"))[0]
     t = pq.read_table(table)
     pq.write_table(t.drop_columns(["eps_prime_exposure"]), table)

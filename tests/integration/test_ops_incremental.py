@@ -12,9 +12,10 @@ import pytest
 
 from cornermine.store.tables import read_meta
 
-from .ops_common import FAST, invoke, make_video, tables
+from .ops_common import FAST, forbid, invoke, make_video, tables
 
 N = 24
+UNCHANGED = "on an unchanged archive"  # what forbidden work must not run on
 
 
 @pytest.fixture
@@ -35,19 +36,13 @@ def _mtimes(out):
     return {p.name: p.stat().st_mtime_ns for p in out.rglob("*.parquet")}
 
 
-def _forbid(monkeypatch, module, name):
-    def boom(*a, **k):
-        raise AssertionError(f"{name} must not run on an unchanged archive")
-    monkeypatch.setattr(module, name, boom)
-
-
 def test_unchanged_rerun_does_no_work_and_rewrites_nothing(archive, tmp_path, monkeypatch):
     out = tmp_path / "out"
     r = _scan(archive, out)
     assert "scanned 3 video(s)" in r.stdout
     before = _mtimes(out)
-    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")  # no model work
-    _forbid(monkeypatch, cornermine.scanning.plan, "file_fingerprint")  # no hashing either
+    forbid(monkeypatch, cornermine.scanning.worker, "process_video", UNCHANGED)  # no model work
+    forbid(monkeypatch, cornermine.scanning.plan, "file_fingerprint", UNCHANGED)  # no hashing either
     r = _scan(archive, out)
     assert "scanned 0 video(s), skipped 3 unchanged, failed 0" in r.stdout
     assert _mtimes(out) == before  # tables, corpus and index untouched
@@ -104,7 +99,7 @@ def test_losing_the_index_costs_time_not_results(archive, tmp_path, damage, monk
         (out / "index.parquet").unlink()
     else:
         (out / "index.parquet").write_bytes(b"not parquet at all")
-    _forbid(monkeypatch, cornermine.scanning.worker, "process_video")
+    forbid(monkeypatch, cornermine.scanning.worker, "process_video", UNCHANGED)
     r = _scan(archive, out)
     assert "scanned 0 video(s), skipped 3 unchanged" in r.stdout
     assert len(pq.read_table(out / "index.parquet")) == 3  # rebuilt from the footers

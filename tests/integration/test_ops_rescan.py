@@ -19,21 +19,9 @@ import cornermine.scanning.worker
 import cornermine.video.identity
 from cornermine.store.tables import read_meta
 
-from .ops_common import FAST, assert_same_tables, invoke, make_video
+from .ops_common import FAST, assert_same_tables, forbid, invoke, make_video, scan_fast
 
 N = 24
-
-
-def _scan(*args, code=(0,)):
-    r = invoke(["scan", *args, *FAST])
-    assert r.exit_code in code, r.output
-    return r
-
-
-def _forbid(monkeypatch, module, name):
-    def boom(*a, **k):
-        raise AssertionError(f"{name} must not run here")
-    monkeypatch.setattr(module, name, boom)
 
 
 def _meta(out):
@@ -63,14 +51,14 @@ def test_a_report_dest_below_the_root_is_never_scanned(tmp_path, top):
     make_video(root / "a.mp4", N, seed=1)
     make_video(root / "b.mp4", N, seed=2)
     out = root / "out"
-    _scan(root, "--out", out)
+    scan_fast(root, "--out", out)
     r = invoke(["report", out, "--dest", root / "rep", "--top", top])
     assert r.exit_code == 0, r.output
     assert len(list((root / "rep/thumbs").glob("*.jpg"))) >= 2
-    r = _scan(root, "--out", out)
+    r = scan_fast(root, "--out", out)
     assert "scanned 0 video(s), skipped 2 unchanged, failed 0" in r.stdout
     fresh = tmp_path / "fresh"
-    _scan(root / "a.mp4", root / "b.mp4", "--out", fresh)
+    scan_fast(root / "a.mp4", root / "b.mp4", "--out", fresh)
     assert _meta(out)["n_videos"] == 2
     assert_same_tables(fresh, out)
 
@@ -81,7 +69,7 @@ def test_tables_an_older_version_mined_from_a_report_are_removed(tmp_path):
     for k, name in enumerate(names):
         make_video(root / name, N, seed=k + 1)
     out = root / "out"
-    _scan(root, "--out", out)
+    scan_fast(root, "--out", out)
     rep = root / "rep"
     assert invoke(["report", out, "--dest", rep, "--top", 12]).exit_code == 0
     # As cornermine 0.2 left it: no marker, and its own export one folder down (an export
@@ -93,14 +81,14 @@ def test_tables_an_older_version_mined_from_a_report_are_removed(tmp_path):
              (rep / "clips", rep / "export" / "clips")]
     for a, b in moves:
         a.rename(b)
-    _scan(root, "--out", out)
+    scan_fast(root, "--out", out)
     assert _meta(out)["n_videos"] == 5
     for a, b in moves:
         b.rename(a)
-    r = _scan(root, "--out", out)
+    r = scan_fast(root, "--out", out)
     assert "removed 1 table(s) of files inside folders cornermine wrote" in r.stderr
     fresh = tmp_path / "fresh"
-    _scan(*[root / n for n in names], "--out", fresh)
+    scan_fast(*[root / n for n in names], "--out", fresh)
     assert_same_tables(fresh, out)
 
 
@@ -108,12 +96,12 @@ def test_segment_marks_its_dest_and_refuses_an_out(tmp_path):
     root = tmp_path / "root"
     video = make_video(root / "a.mp4", N, seed=1)
     out = tmp_path / "out"
-    _scan(root, "--out", out)
+    scan_fast(root, "--out", out)
     dest = root / "seg"
     r = invoke(["segment", video, "--dest", dest, "--frames", "0,3", "--seg-size", "256x128"])
     assert r.exit_code == 0, r.output
     assert len(list(dest.glob("*.png"))) == 4 and (dest / ".cornermine").exists()
-    r = _scan(root, "--out", out)
+    r = scan_fast(root, "--out", out)
     assert "scanned 0 video(s), skipped 1 unchanged, failed 0" in r.stdout
     assert _meta(out)["n_videos"] == 1
     for bad in (out, out / "scores", out / "scores/sub"):
@@ -129,13 +117,13 @@ def test_evaluate_plots_below_the_root_are_never_scanned(tmp_path):
     make_video(root / "a.mp4", N, seed=1)
     make_video(root / "b.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(root, "--out", out)
+    scan_fast(root, "--out", out)
     labels = tmp_path / "labels.csv"
     labels.write_text("path,start,end,unit\na.mp4,10,14,frames\n")
     r = invoke(["evaluate", out, "--labels", labels, "--plot", root / "plots"])
     assert r.exit_code == 0, r.output
     assert len(list((root / "plots").glob("*.png"))) >= 2
-    assert "scanned 0 video(s), skipped 2 unchanged, failed 0" in _scan(root, "--out", out).stdout
+    assert "scanned 0 video(s), skipped 2 unchanged, failed 0" in scan_fast(root, "--out", out).stdout
     assert _meta(out)["n_videos"] == 2
 
 
@@ -146,12 +134,12 @@ def test_an_edit_whose_mtime_was_put_back_is_rescanned(tmp_path):
     a = make_video(vids / "a.mp4", N, seed=1)
     make_video(vids / "b.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     _overwrite_middle(a)
-    r = _scan(vids, "--out", out)
+    r = scan_fast(vids, "--out", out)
     assert "scanned 1 video(s), skipped 1 unchanged" in r.stdout
     fresh = tmp_path / "fresh"
-    _scan(vids, "--out", fresh)
+    scan_fast(vids, "--out", fresh)
     assert_same_tables(fresh, out)
     # A modified copy moved over the file, its mtime set to the old one's: a new inode.
     copy = tmp_path / "a-edited.mp4"
@@ -160,7 +148,7 @@ def test_an_edit_whose_mtime_was_put_back_is_rescanned(tmp_path):
     st = a.stat()
     os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
     os.replace(copy, a)
-    assert "scanned 1 video(s), skipped 1 unchanged" in _scan(vids, "--out", out).stdout
+    assert "scanned 1 video(s), skipped 1 unchanged" in scan_fast(vids, "--out", out).stdout
     assert invoke(["export", out, "--top", 2, "--dest", tmp_path / "dest"]).exit_code == 0
 
 
@@ -174,20 +162,20 @@ def test_a_source_export_finds_changed_is_rescanned_by_the_next_scan(tmp_path, m
     vids = tmp_path / "vids"
     a = make_video(vids / "a.mp4", N, seed=1)
     out, dest = tmp_path / "out", tmp_path / "dest"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     _overwrite_middle(a)
-    assert "skipped 1 unchanged" in _scan(vids, "--out", out).stdout  # stats alone: unseen
+    assert "skipped 1 unchanged" in scan_fast(vids, "--out", out).stdout  # stats alone: unseen
     r = invoke(["export", out, "--top", 2, "--dest", dest])
     assert r.exit_code == 3 and "changed since it was scanned" in r.output, r.output
     assert "next `cornermine scan` rescans it" in r.output
     st = json.loads(invoke(["status", out, "--json"]).stdout)
     assert st["pending"] == 1 and st["pending_videos"] == [str(a)]
-    assert "scanned 1 video(s)" in _scan(vids, "--out", out).stdout
+    assert "scanned 1 video(s)" in scan_fast(vids, "--out", out).stdout
     assert not (out / ".recheck").exists()
     assert invoke(["export", out, "--top", 2, "--dest", dest]).exit_code == 0
-    assert "skipped 1 unchanged" in _scan(vids, "--out", out).stdout
+    assert "skipped 1 unchanged" in scan_fast(vids, "--out", out).stdout
     fresh = tmp_path / "fresh"
-    _scan(vids, "--out", fresh)
+    scan_fast(vids, "--out", fresh)
     assert_same_tables(fresh, out)
 
 
@@ -207,19 +195,19 @@ def test_verify_full_sees_an_edit_in_the_middle_of_a_large_file(tmp_path):
     vids = tmp_path / "vids"
     big = _big_video(vids / "big.mp4")
     out = tmp_path / "out"
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     before = pq.read_table(next((out / "scores").glob("*.parquet"))).to_pandas()
     _overwrite_middle(big, keep_mtime=False)  # an edit in place, 1 MiB from either end
     # The documented limit: head, tail and size are those of the scanned file.
-    assert "skipped 1 unchanged" in _scan(vids, "--out", out).stdout
-    r = _scan(vids, "--out", out, "--verify", "full")
+    assert "skipped 1 unchanged" in scan_fast(vids, "--out", out).stdout
+    r = scan_fast(vids, "--out", out, "--verify", "full")
     assert "scanned 1 video(s)" in r.stdout
     after = pq.read_table(next((out / "scores").glob("*.parquet"))).to_pandas()
     assert not np.allclose(before["eps_prime"].fillna(0), after["eps_prime"].fillna(0))
-    assert "skipped 1 unchanged" in _scan(vids, "--out", out, "--verify", "full").stdout
-    assert "skipped 1 unchanged" in _scan(vids, "--out", out).stdout
+    assert "skipped 1 unchanged" in scan_fast(vids, "--out", out, "--verify", "full").stdout
+    assert "skipped 1 unchanged" in scan_fast(vids, "--out", out).stdout
     fresh = tmp_path / "fresh"
-    _scan(vids, "--out", fresh)
+    scan_fast(vids, "--out", fresh)
     assert_same_tables(fresh, out)
     r = invoke(["scan", vids, "--out", out, *FAST, "--verify", "sometimes"])
     assert r.exit_code == 2 and "--verify must be quick or full" in r.stderr, r.output
@@ -238,18 +226,18 @@ def _camera_archive(tmp_path):
 def test_rel_path_follows_the_roots_of_the_latest_run(tmp_path, monkeypatch):
     data = _camera_archive(tmp_path)
     out = tmp_path / "out"
-    _scan(data / "cam1", "--out", out)
+    scan_fast(data / "cam1", "--out", out)
     with monkeypatch.context() as m:
-        r = _scan(data, "--out", out)
+        r = scan_fast(data, "--out", out)
         assert "scanned 1 video(s), skipped 2 unchanged" in r.stdout
-        _forbid(m, cornermine.scanning.worker, "process_video")
-        assert "scanned 0 video(s)" in _scan(data, "--out", out).stdout
+        forbid(m, cornermine.scanning.worker, "process_video")
+        assert "scanned 0 video(s)" in scan_fast(data, "--out", out).stdout
     for spec, groups in (("depth:1", {"data"}), ("regex:^data/(cam\\d)/", {"cam1", "cam2"})):
         r = invoke(["normalize", out, "--group-by", spec])
         assert r.exit_code == 0, r.output
         assert {g["group"] for g in _meta(out)["groups"]} == groups
     fresh = tmp_path / "fresh"
-    _scan(data, "--out", fresh)
+    scan_fast(data, "--out", fresh)
     assert invoke(["normalize", fresh, "--group-by", "regex:^data/(cam\\d)/"]).exit_code == 0
     assert_same_tables(fresh, out)
     assert ({v["rel_path"] for v in _meta(out)["videos"]}
@@ -259,12 +247,12 @@ def test_rel_path_follows_the_roots_of_the_latest_run(tmp_path, monkeypatch):
 def test_a_video_below_two_roots_of_one_run_takes_the_longest(tmp_path):
     data = _camera_archive(tmp_path)
     out = tmp_path / "out"
-    _scan(data, data / "cam1", "--out", out)
+    scan_fast(data, data / "cam1", "--out", out)
     assert sorted(v["rel_path"] for v in _meta(out)["videos"]) == [
         "cam1/a.mp4", "cam1/b.mp4", "data/cam2/c.mp4"]
-    _scan(data, "--out", out)
+    scan_fast(data, "--out", out)
     fresh = tmp_path / "fresh"
-    _scan(data, "--out", fresh)
+    scan_fast(data, "--out", fresh)
     assert_same_tables(fresh, out)
 
 
@@ -273,7 +261,7 @@ def test_same_named_folders_below_two_roots_stay_apart(tmp_path):
     make_video(x / "cam/a.mp4", N, seed=1)
     make_video(y / "cam/a.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(x, y, "--out", out, "--group-by", "folder")
+    scan_fast(x, y, "--out", out, "--group-by", "folder")
     meta = _meta(out)
     assert sorted(v["rel_path"] for v in meta["videos"]) == ["x/data/cam/a.mp4", "y/data/cam/a.mp4"]
     assert sorted(g["group"] for g in meta["groups"]) == ["x/data/cam", "y/data/cam"]
@@ -283,8 +271,8 @@ def test_same_named_folders_below_two_roots_stay_apart(tmp_path):
     assert r.exit_code == 0, r.output
     # Two runs, one root each: the rel_paths read the same, the groups still do not merge.
     out2 = tmp_path / "out2"
-    _scan(x, "--out", out2)
-    _scan(y, "--out", out2, "--group-by", "folder")
+    scan_fast(x, "--out", out2)
+    scan_fast(y, "--out", out2, "--group-by", "folder")
     groups = _meta(out2)["groups"]
     assert len(groups) == 2 and all(g["n_videos"] == 1 for g in groups)
 
@@ -296,13 +284,13 @@ def test_prune_keeps_tables_below_an_empty_subfolder(tmp_path):
     make_video(root / "share/cam/a.mp4", N, seed=1)
     make_video(root / "local/b.mp4", N, seed=2)
     out = tmp_path / "out"
-    _scan(root, "--out", out)
+    scan_fast(root, "--out", out)
     shutil.rmtree(root / "share/cam")  # the share below the root is not mounted: empty
-    r = _scan(root, "--out", out, "--prune")
+    r = scan_fast(root, "--out", out, "--prune")
     assert "pruned" not in r.stdout and "kept 1 table(s)" in r.stderr, r.output
     assert _meta(out)["n_videos"] == 2
     (root / "share").rmdir()  # the folder itself is gone: the video is gone
-    assert "pruned 1 table(s)" in _scan(root, "--out", out, "--prune").stdout
+    assert "pruned 1 table(s)" in scan_fast(root, "--out", out, "--prune").stdout
     assert _meta(out)["n_videos"] == 1
 
 
@@ -320,9 +308,9 @@ def test_a_folder_that_can_be_listed_again_loses_its_error_row(tmp_path, monkeyp
 
     with monkeypatch.context() as m:
         m.setattr(os, "scandir", scandir)
-        _scan(vids, "--out", out, code=(3,))
+        scan_fast(vids, "--out", out, code=(3,))
     assert json.loads(invoke(["status", out, "--json"]).stdout)["failed"] == 1
-    r = _scan(vids, "--out", out)
+    r = scan_fast(vids, "--out", out)
     assert "scanned 1 video(s), skipped 1 unchanged, failed 0" in r.stdout
     assert pq.read_table(out / "errors.parquet").num_rows == 0
     st = json.loads(invoke(["status", out, "--json"]).stdout)
@@ -335,12 +323,12 @@ def test_a_file_dated_2099_is_not_pending_for_ever(tmp_path, monkeypatch):
     future = time.mktime((2099, 1, 1, 0, 0, 0, 0, 0, 0))
     os.utime(v, (future, future))
     out = tmp_path / "out"
-    r = _scan(vids, "--out", out, "--min-age", "300")
+    r = scan_fast(vids, "--out", out, "--min-age", "300")
     assert "1 video(s) modified less than --min-age ago" in r.stdout  # just written (ctime)
     assert "modification time in the future" in r.stderr
     later = time.time() + 400
     monkeypatch.setattr(time, "time", lambda: later)
-    r = _scan(vids, "--out", out, "--min-age", "300")
+    r = scan_fast(vids, "--out", out, "--min-age", "300")
     assert "scanned 1 video(s)" in r.stdout and "modification time in the future" in r.stderr
 
 
@@ -373,7 +361,7 @@ def test_a_variable_frame_rate_video_keeps_its_container_times(tmp_path):
     vids = tmp_path / "vids"
     stamps = _vfr_video(vids / "phone.mp4")
     out = tmp_path / "out"
-    r = _scan(vids, "--out", out)
+    r = scan_fast(vids, "--out", out)
     assert "variable frame rate" in r.stderr
     table = pq.read_table(next((out / "scores").glob("*.parquet")), columns=["frame", "time_s"]).to_pandas()
     assert table["frame"].tolist() == list(range(40))
@@ -382,7 +370,7 @@ def test_a_variable_frame_rate_video_keeps_its_container_times(tmp_path):
     assert np.allclose(corpus["time_s"], stamps, atol=1e-6)
     # A constant-rate video keeps exact multiples of 1 / fps.
     make_video(vids / "cfr.mp4", N, seed=1)
-    _scan(vids, "--out", out)
+    scan_fast(vids, "--out", out)
     cfr = [p for p in (out / "scores").glob("*.parquet") if read_meta(p)["rel_path"].endswith("cfr.mp4")]
     t = pq.read_table(cfr[0], columns=["frame", "time_s"]).to_pandas()
     assert (t["time_s"] == t["frame"] / 25.0).all()
