@@ -176,6 +176,6 @@ def _fingerprint(model: str, cfg: ScanConfig, runtime: str, precision: str,
     return ":".join(parts)
 
 
-__all__ = ["Segmenter", "NoSegmenter", "NetSegmenter", "build_segmenter", "relevant_mask",
-           "segment_with_probability",
-           "colorize", "overlay", "preprocess", "load_class_map", "pick_device", "PALETTE"]
+# What this module defines or re-exports; masks, colours and the protocol live in segment.base.
+__all__ = ["Segmenter", "NoSegmenter", "NetSegmenter", "build_segmenter", "segmenter_specs",
+           "load_class_map", "pick_device"]
