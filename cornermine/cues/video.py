@@ -10,9 +10,9 @@ ego shock of a frame whose predecessor had no motion. Without a segmenter (``--s
 none``) the semantic and object cues are NaN; ``feat_err`` is NaN also where the segmenter
 gives no features (users' own models) and where this frame's or its predecessor's class map
 was carried (``--seg-every`` > 1: no network ran there).
-A resumed scan replays the last committed chunk through :meth:`VideoCues.chunk` first
-(``worker``), which rebuilds this state exactly when a chunk holds at least 3 frames
-(``--batch`` >= 3; the default is 16).
+A resumed scan replays the last committed chunks that hold :data:`REPLAY_FRAMES` scored frames
+through :meth:`VideoCues.chunk` first (``worker``), which rebuilds this state exactly, whatever
+``--batch``.
 
 The flows are the ones relevance already computed (:class:`cornermine.relevance.keyframes.ChunkFlows`):
 the cues cost no extra flow.
@@ -31,6 +31,20 @@ from cornermine.relevance.maps import warp_to_current
 from cornermine.segment.base import relevant_mask
 
 TOP_OBJECTS = 3  # objects stored per frame (box, score) for export and report
+# Scored frames a resumed scan replays: the tracker's state at t depends on t-3..t only
+# (cues.objects.HISTORY; the other cues on t-1).
+REPLAY_FRAMES = 3
+
+
+def replay_tail(chunks: list) -> list:
+    """The shortest tail of ``chunks`` ((rgb, grey, scoreable positions, observed) of committed
+    chunks, oldest first) that holds REPLAY_FRAMES scoreable frames; all of them if fewer."""
+    start = len(chunks)
+    held = 0
+    while start > 0 and held < REPLAY_FRAMES:
+        start -= 1
+        held += len(chunks[start][2])
+    return chunks[start:]
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,9 @@ State carried across the chunks of a video, so memory stays flat in its length:
   nothing automatically.
 
 A resumed scan rebuilds both exactly: every decoded chunk goes through :meth:`observe`
-(also the committed ones it skips), and :meth:`replay` re-segments the last skipped chunk
-so the first new frame finds the maps an uninterrupted run had.
+(also the committed ones it skips), and :meth:`replay` re-segments the last skipped chunks
+(as many as the cues need, :data:`cornermine.cues.video.REPLAY_FRAMES`) so the first new frame
+finds the maps an uninterrupted run had.
 """
 
 from __future__ import annotations
@@ -53,6 +54,16 @@ class ChunkRelevance:
     features: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class Observed:
+    """What :meth:`VideoRelevance.observe` learnt of one chunk, enough to :meth:`~VideoRelevance.replay`
+    it later: its first frame's number, its (N, h, w) static pixels and the grey frame before it."""
+
+    start: int
+    auto: np.ndarray
+    before: np.ndarray | None
+
+
 class VideoRelevance:
     """Relevance maps for one video; ``ignore_user`` is the (h, w) ``--ignore-mask`` or None."""
 
@@ -70,13 +81,14 @@ class VideoRelevance:
         self._last: np.ndarray | None = None  # last grey frame of this chunk
         self._prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (frame, hard, soft)
 
-    def observe(self, grey: np.ndarray) -> None:
+    def observe(self, grey: np.ndarray) -> Observed:
         """Every decoded chunk, in order, scored or not: (N, h, w) uint8 analysis frames."""
         self._before = self._last
         self._last = grey[-1]
         self._chunk_start = self._seen
         self._seen += len(grey)
         self._auto = self.static.push(grey)
+        return Observed(self._chunk_start, self._auto, self._before)
 
     def _maps(self, segmenter, rgb, grey, pos, predictor_flows):
         flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, self._before)
@@ -87,12 +99,21 @@ class VideoRelevance:
             soft = hard.astype(np.float32)
         return labels, hard, soft, computed, flows, features
 
-    def replay(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray
-               ) -> ChunkRelevance | None:
-        """Rebuild the previous-frame state from the last chunk before a resumed one (already
-        :meth:`observe`-d); ``pos`` are the positions that chunk's frames would be scored at.
-        Returns that chunk's relevance (for the cues, which replay it too), None without frames."""
-        return self.chunk(segmenter, rgb, grey, pos) if len(pos) else None
+    def replay(self, segmenter, chunks) -> list[ChunkRelevance]:
+        """Rebuild the previous-frame state from the last chunks before a resumed one.
+
+        chunks: (rgb, grey, pos, observed) of each, oldest first, all already :meth:`observe`-d
+        (``observed`` is what that call returned; ``pos`` the positions its frames would be
+        scored at). Returns their relevance, for the cues, which replay them too; chunks with
+        nothing to score give none."""
+        latest = (self._chunk_start, self._auto, self._before)
+        out = []
+        for rgb, grey, pos, seen in chunks:
+            if len(pos):
+                self._chunk_start, self._auto, self._before = seen.start, seen.auto, seen.before
+                out.append(self.chunk(segmenter, rgb, grey, pos))
+        self._chunk_start, self._auto, self._before = latest
+        return out
 
     def chunk(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray,
               predictor_flows: np.ndarray | None = None) -> ChunkRelevance:

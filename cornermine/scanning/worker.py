@@ -34,7 +34,7 @@ import pyarrow.parquet as pq
 
 from cornermine.config import ScanConfig
 from cornermine.cues.fuse import FUSED_INPUTS, fused_score
-from cornermine.cues.video import CueScores, VideoCues
+from cornermine.cues.video import CueScores, VideoCues, replay_tail
 from cornermine.errors import (
     CornermineError,
     DiskFullError,
@@ -243,7 +243,9 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
         ignore = load_ignore_mask(cfg.ignore_mask, cfg.size) if cfg.ignore_mask else None
     relevance = VideoRelevance(cfg, ignore)
     cues = VideoCues(h, w, cfg.relevant_ids)
-    skipped = None  # the last committed chunk, while resuming: (rgb, grey, scoreable positions)
+    # The last committed chunks while resuming, (rgb, grey, scoreable positions, observed),
+    # as few as hold cues.video.REPLAY_FRAMES scoreable frames: replayed to rebuild the maps and cues.
+    skipped: list[tuple] = []
     vfr_offset = 0.0  # s: how far frame / fps is from the times stored (a variable frame rate)
     # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks).
     chunks = prefetch(((c, to_analysis_grey(c.rgb, cfg.size))
@@ -256,15 +258,15 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             chunk, grey = item
         vfr_offset = max(vfr_offset, float(np.abs(chunk.time_s - chunk.frame / info.fps).max()))
         new = chunk.frame > last_done  # frames not yet committed
-        if new.any() and skipped is not None:  # resumed: the maps of the frame before
+        if new.any() and skipped:  # resumed: the maps and cues of the frames before
             with stage("segment"):
-                replayed = relevance.replay(segmenter, *skipped)
-            if replayed is not None:
-                with stage("score"):
-                    cues.chunk(replayed)  # rebuilds the cues' state; its rows are committed
-            skipped = None
+                replayed = relevance.replay(segmenter, skipped)
+            with stage("score"):
+                for rel in replayed:
+                    cues.chunk(rel)  # rebuilds the cues' state; its rows are committed
+            skipped = []
         with stage("score"):
-            relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
+            observed = relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
         scoreable = np.arange(max(0, cfg.history - frames_seen), len(grey))  # as the predictor's
         frames_seen += len(chunk.frame)
         last_src = int(chunk.frame[-1])
@@ -274,7 +276,7 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             prediction = stream.push(grey, new)
         pos, pred = prediction
         if not new.any():
-            skipped = (chunk.rgb, grey, scoreable)
+            skipped = replay_tail([*skipped, (chunk.rgb, grey, scoreable, observed)])
             continue
         scores, computed, cue_scores = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter,
                                                     relevance, cues, prediction.flows,

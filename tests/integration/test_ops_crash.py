@@ -10,8 +10,11 @@ import subprocess
 import sys
 import time
 
+import cv2
+import numpy as np
 import pyarrow.parquet as pq
 
+from ..conftest import write_video
 from .ops_common import FAST, REPO, assert_same_tables, cli_env, make_video, stray_files
 
 # Parts of 8 frames: a 60-frame video is committed in 8 steps, so kills land mid-video.
@@ -96,3 +99,70 @@ def test_kill_9_at_many_points_then_rerun_equals_uninterrupted_run(tmp_path):
     assert resumed >= 1, "no run resumed a video from its committed parts"
     assert_same_tables(ref, out)
     assert stray_files(out) == []
+
+
+def _bright_segmenter(path):
+    """A TorchScript segmenter that calls bright pixels "car" and the rest road, so that the
+    object tracker, the semantic error and the relevance maps all have road users to follow."""
+    import torch
+
+    class Bright(torch.nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            red = x[:, 0] * 0.229 + 0.485  # back from the ImageNet normalisation to 0..1
+            logits = torch.zeros(x.shape[0], 19, x.shape[2], x.shape[3])
+            logits[:, 0] = 1.0
+            logits[:, 13] = (red > 0.6).float() * 10.0
+            return logits
+
+    torch.jit.script(Bright()).save(str(path))
+    return path
+
+
+def _road_users_video(path, frames):
+    """A dark panning texture with two bright 16 x 16 "cars": one drifting steadily, one
+    jumping by a random step every few frames (so the tracker has surprises to score)."""
+    rng = np.random.default_rng(4)
+    w, h = 160, 96
+    base = cv2.GaussianBlur(rng.integers(0, 120, (h, w + 2 * frames, 3), dtype=np.uint8), (5, 5), 0)
+    jumper = np.array([100, 50])
+
+    def frame(i):
+        nonlocal jumper
+        f = base[:, 2 * i:2 * i + w].copy()
+        f[40:56, 10 + i:26 + i] = 250
+        if i % 5 == 0:
+            jumper = np.clip(jumper + rng.integers(-12, 13, 2), [20, 10], [130, 70])
+        x, y = jumper
+        f[y:y + 16, x:x + 16] = 250
+        return f
+
+    return write_video(path, (frame(i) for i in range(frames)))
+
+
+def test_a_resumed_scan_rebuilds_the_cues_even_with_one_frame_chunks(tmp_path):
+    """--batch 1: the tracker remembers 3 frames, more than one chunk, and the resume replays
+    as many committed chunks as it needs (the object and semantic columns come out equal)."""
+    vids = tmp_path / "vids"
+    _road_users_video(vids / "drive.mp4", 48)
+    model = _bright_segmenter(tmp_path / "bright.pt")
+    args = [*FAST, "--segmenter", f"torchscript:{model}", "--seg-size", "128x64",
+            "--checkpoint-frames", "4", "--batch", "1", "--quiet"]
+
+    def command(out):
+        return [sys.executable, "-m", "cornermine", "-v", "scan", str(vids), "--out", str(out), *args]
+
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    done = subprocess.run(command(ref), cwd=REPO, env=cli_env(), capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    frames = pq.read_table(ref / "corpus.parquet", columns=["obj_max", "sem_js"]).to_pandas()
+    assert (frames["obj_max"] > 0).sum() >= 5 and (frames["sem_js"] > 0).sum() >= 5  # cues at work
+    for parts in (3, 7):  # kill after some committed parts, twice
+        proc = subprocess.Popen(command(out), cwd=REPO, env=cli_env(), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        assert _kill_when(proc, lambda: len(_parts(out)) >= parts), "the scan ended before the kill"
+        proc.stderr.read()
+    final = subprocess.run(command(out), cwd=REPO, env=cli_env(), capture_output=True, text=True,
+                           timeout=300)
+    assert final.returncode == 0 and "resuming" in final.stderr, final.stderr
+    assert_same_tables(ref, out)

@@ -172,18 +172,19 @@ def _square_video(n=20, h=64, w=128, jump_at=12, turn_at=16):
 
 
 def _cues_over(cfg, chunks, replay_before=None, seg=BrightSegmenter):
-    from cornermine.cues.video import VideoCues
+    from cornermine.cues.video import VideoCues, replay_tail
     from cornermine.relevance.video import VideoRelevance
 
     rel, cues = VideoRelevance(cfg), VideoCues(cfg.size[1], cfg.size[0], cfg.relevant_ids)
-    out, seen = [], 0
+    out, seen, committed = [], 0, []
     for k, (rgb, grey) in enumerate(chunks):
         pos = np.arange(max(0, cfg.history - seen), len(grey))
-        if replay_before is not None and k == replay_before:  # resume: chunk k-1 is committed
-            prgb, pgrey = chunks[k - 1]
-            cues.chunk(rel.replay(seg(), prgb, pgrey, np.arange(len(pgrey))))
-        rel.observe(grey)
+        if replay_before is not None and k == replay_before:  # resume: chunks before k are committed
+            for replayed in rel.replay(seg(), replay_tail(committed)):
+                cues.chunk(replayed)
+        observed = rel.observe(grey)
         seen += len(grey)
+        committed.append((rgb, grey, pos, observed))
         if replay_before is None or k >= replay_before:
             out.append(cues.chunk(rel.chunk(seg(), rgb, grey, pos)))
     return out
@@ -215,6 +216,26 @@ def test_video_cues_find_the_jump_and_a_resumed_scan_gets_the_same_cues():
         for col in ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "feat_err"):
             np.testing.assert_array_equal(getattr(a, col), getattr(b, col))
         assert a.objects == b.objects
+
+
+@pytest.mark.parametrize("batch", [1, 2, 4])
+def test_a_resumed_scan_gets_the_same_cues_with_chunks_of_any_size(batch):
+    """Chunks shorter than the tracker's 3-frame memory: the replay spans several of them."""
+    from cornermine.config import ScanConfig
+    from cornermine.cues.video import replay_tail
+
+    cfg = ScanConfig(size=(128, 64), history=2, segmenter="x", patch=16)
+    rgb, grey = _square_video()
+    chunks = [(rgb[i:i + batch], grey[i:i + batch]) for i in range(0, 20, batch)]
+    full = _cues_over(cfg, chunks)
+    for resume_at in (1, 3, 6, 11, len(chunks) - 1):
+        resumed = _cues_over(cfg, chunks, replay_before=resume_at)
+        for a, b in zip(full[resume_at:], resumed, strict=True):
+            for col in ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock"):
+                np.testing.assert_array_equal(getattr(a, col), getattr(b, col), err_msg=f"{col} at {resume_at}")
+            assert a.objects == b.objects, resume_at
+    tail = replay_tail([(None, None, np.arange(batch), None)] * 5)
+    assert len(tail) == -(-3 // batch)  # as few chunks as hold 3 scoreable frames
 
 
 def test_feature_error_finds_the_change_of_class_and_resumes_the_same():

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cornermine.config import ScanConfig
+from cornermine.cues.video import replay_tail
 from cornermine.errors import UsageError
 from cornermine.relevance.ignore import (
     StaticPixelEstimator,
@@ -47,14 +48,14 @@ def _video(n=12):
 
 def _run(cfg, chunks, replay_before=None):
     rel = VideoRelevance(cfg)
-    out, seen = [], 0
+    out, seen, committed = [], 0, []
     for k, (rgb, grey) in enumerate(chunks):
         pos = np.arange(max(0, cfg.history - seen), len(grey))
-        if replay_before is not None and k == replay_before:  # resume: chunk k-1 is committed
-            prgb, pgrey = chunks[k - 1]
-            rel.replay(FlickerSegmenter(), prgb, pgrey, np.arange(len(pgrey)))
-        rel.observe(grey)
+        if replay_before is not None and k == replay_before:  # resume: chunks before k are committed
+            rel.replay(FlickerSegmenter(), replay_tail(committed))
+        observed = rel.observe(grey)
         seen += len(grey)
+        committed.append((rgb, grey, pos, observed))
         if replay_before is None or k >= replay_before:
             out.append(rel.chunk(FlickerSegmenter(), rgb, grey, pos))
     return out
