@@ -109,3 +109,29 @@ def test_event_sums_pool_the_seeds_and_aggregate_keeps_to_pooled_positives(ct):
     assert "0.40 / 0.40" in text and "0.50 / 0.67" in text  # best / clip; corpus recall / precision
     assert "fall: AUC / best / recall" in text and "0.100 / 0.00 / 1.00" in text
     assert "none in these records" in ct.event_table([_rec(0)])
+
+
+def test_compare_settings_picks_the_fastest_within_a_hundredth(ct):
+    spec = importlib.util.spec_from_file_location("compare_settings", BENCH / "compare_settings.py")
+    cs = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(BENCH))
+    try:
+        spec.loader.exec_module(cs)
+    finally:
+        sys.path.remove(str(BENCH))
+    setting = ("robust", "eps", 0.0)
+
+    def recs(seed, aucs):  # AUC per negative kind, pooled "all" last
+        return [{"seed": seed, "normalize": "robust", "column": "eps", "name": "eps", "smooth_s": 0.0,
+                 "positive": "all", "negative": k, "auc": a} for k, a in zip(("shake", "shadow", "all"), aucs)]
+
+    row = cs.setting_row(recs(0, (0.8, 0.6, 0.7)) + recs(1, (0.9, 0.7, 0.8)), [0, 1], setting)
+    assert row["kinds_mean"] == pytest.approx(0.75)  # (0.85 + 0.65) / 2
+    assert row["kinds_sd"] == pytest.approx(np.std([0.7, 0.8], ddof=1))
+    assert row["pooled"] == pytest.approx(0.75) and row["worst_kind"] == "shadow"
+    assert row["worst"] == pytest.approx(0.65)
+    rows = {"big": {"kinds_mean": 0.830}, "half": {"kinds_mean": 0.825}, "keyframes": {"kinds_mean": 0.815}}
+    fps = {"big": 1.7, "half": 5.3, "keyframes": 7.0}
+    assert cs.fastest_within(rows, fps) == "half"  # keyframes lose 0.015
+    assert cs.fastest_within(rows, fps, tolerance=0.02) == "keyframes"
+    assert cs.fastest_within(rows, {}) is None
