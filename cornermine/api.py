@@ -38,6 +38,7 @@ from cornermine.corpus.modes import (
     DEFAULT_SMOOTH,
     DEFAULT_SOURCE,
     NORMALIZE_MODES,
+    CorpusSettings,
     check_mode,
     not_the_papers,
     range_text,
@@ -69,7 +70,7 @@ from cornermine.store.lock import OutLock
 from cornermine.training.run import TrainConfig, TrainResult, recipe_class, train
 
 __all__ = [
-    "BASELINES", "DEFAULT_CLIP", "DEFAULT_SMOOTH", "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
+    "BASELINES", "CorpusSettings", "DEFAULT_CLIP", "DEFAULT_SMOOTH", "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
     "ExportConfig", "ExportSummary", "GROUP_BY_HELP", "MigrationSummary", "NORMALIZE_MODES",
     "PREDICTORS", "ReportConfig", "SCORE_COLUMNS", "ScanOptions", "ScanSummary", "Selection",
     "build_report", "check_out", "download_model", "evaluate", "evaluate_predictors", "export",

@@ -11,8 +11,8 @@ from cornermine.api import (
     DEFAULT_CLIP,
     DEFAULT_SOURCE,
     GROUP_BY_HELP,
+    CorpusSettings,
     groups_phrase,
-    not_the_papers,
     range_text,
 )
 from cornermine.api import normalize as api_normalize
@@ -66,8 +66,7 @@ def normalize_cli(
             f"({meta['n_scored_frames']} scored) per {meta['normalize']}{groups}; "
             f"{range_text(meta)}{extra} "
             f"-> {Path(out) / 'corpus.parquet'}; eps from {meta['eps_source']}")
-    unlike = not_the_papers(meta["eps_source"], meta["normalize"], meta.get("smooth") or 0.0, meta.get("clip"),
-                            meta.get("group_by"))
+    unlike = CorpusSettings.of(meta).not_the_papers()
     if unlike:
         text += "\nnot the paper's method: " + "; ".join(unlike)
     data = {"out": str(out), **{k: v for k, v in meta.items() if k not in ("videos", "group_cache")}}

@@ -57,7 +57,6 @@ from cornermine.corpus.groups import (
     group_label,
     parse_group_by,
 )
-from cornermine.cues.ego import shock_level
 from cornermine.corpus.modes import (
     DEFAULT_CLIP,
     DEFAULT_NORMALIZE,
@@ -67,12 +66,14 @@ from cornermine.corpus.modes import (
     QUANTILE_MODES,
     ROBUST_MODES,
     SOURCE_FALLBACK,
+    CorpusSettings,
     check_mode,
     check_source,
     corpus_schema,
     smooth_eps_prime,
 )
 from cornermine.corpus.read import current_meta, damaged_corpus, damaged_corpus_settings
+from cornermine.cues.ego import shock_level
 from cornermine.errors import LegacyLayoutError, SourceMissing, StoreError, UsageError
 from cornermine.score import (
     causal_robust_standardize,
@@ -290,7 +291,7 @@ def table_facts(tables: list[Path], current: dict, smooth: float, robust: bool |
     # Cached extremes hold for the same smoothing and the same kind (raw, robust, causal).
     robust = "robust" if robust is True else (robust or "")
     same_kind = (current.get("smooth") == smooth and cached_kind(current) == robust
-                 and (current.get("eps_source") or PAPER_SOURCE) == source)
+                 and CorpusSettings.of(current).eps_source == source)
     width = len(dataclasses.fields(Extremes))
     metas, per, records = [], [], []
     for p in tables:

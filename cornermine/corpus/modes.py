@@ -10,6 +10,7 @@ frame; ``quantile`` / ``video-quantile`` map the ``clip``-th percentile to 1 and
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -123,18 +124,58 @@ def not_the_papers(source: str | None, normalize: str | None, smooth: float = 0.
     return out
 
 
+@dataclass(frozen=True)
+class CorpusSettings:
+    """How a corpus was normalised, read from its metadata (``read_meta`` of corpus.parquet).
+
+    The one place that says what a key means when a corpus lacks it (written by a cornermine
+    before the key existed): what that corpus did, the paper's min-max over eps', unsmoothed,
+    per video. normalize: a NORMALIZE_MODES entry; eps_source: the stored column eps
+    normalises; smooth: seconds of eps_smooth (0: none); clip: the percentile of the quantile
+    modes or None; group_by: the grouping spec; n_groups: groups of a grouped corpus, else None.
+    """
+
+    normalize: str = "corpus"
+    eps_source: str = PAPER_SOURCE
+    smooth: float = 0.0
+    clip: float | None = None
+    group_by: str = DEFAULT_GROUP_BY
+    n_groups: int | None = None
+
+    @classmethod
+    def of(cls, meta: dict | None) -> "CorpusSettings":
+        meta = meta or {}
+        clip = meta.get("clip")
+        return cls(normalize=meta.get("normalize") or "corpus",
+                   eps_source=meta.get("eps_source") or PAPER_SOURCE,
+                   smooth=float(meta.get("smooth") or 0.0),
+                   clip=None if clip is None else float(clip),
+                   group_by=meta.get("group_by") or DEFAULT_GROUP_BY,
+                   n_groups=len(meta["groups"]) if meta.get("groups") else None)
+
+    @property
+    def name(self) -> str:
+        """The mode as reports name it (:func:`normalize_name`)."""
+        return normalize_name(self.normalize, self.clip, self.group_by)
+
+    def not_the_papers(self, smoothed: bool = True) -> list[str]:
+        """How this corpus' ranking differs from the paper's (:func:`not_the_papers`); the
+        smoothing counts where ``smoothed`` (the ``eps_smooth`` ranking, not ``eps``)."""
+        return not_the_papers(self.eps_source, self.normalize, self.smooth if smoothed else 0.0,
+                              self.clip, self.group_by)
+
+
 def range_label(meta: dict) -> str:
     """What the corpus' ``eps_prime_min``/``eps_prime_max`` are the range of, in words:
     the stored column eps normalises (``eps_source``), raw under the min-max and quantile
     modes, and standardised per video (or group) by median/MAD under the robust modes, where
     it is no longer in eps' units and can be negative."""
-    source = meta.get("eps_source") or PAPER_SOURCE
-    mode = meta.get("normalize") or "corpus"
-    if mode in ROBUST_MODES:
-        per = "group" if (meta.get("group_by") or DEFAULT_GROUP_BY) != DEFAULT_GROUP_BY else "video"
-        causal = " of the frames before" if mode == "robust-causal" else ""
-        return f"{source} standardised by its {per}'s median/MAD{causal}"
-    return source
+    st = CorpusSettings.of(meta)
+    if st.normalize in ROBUST_MODES:
+        per = "group" if st.group_by != DEFAULT_GROUP_BY else "video"
+        causal = " of the frames before" if st.normalize == "robust-causal" else ""
+        return f"{st.eps_source} standardised by its {per}'s median/MAD{causal}"
+    return st.eps_source
 
 
 def range_text(meta: dict) -> str:

@@ -44,6 +44,7 @@ from cornermine.corpus.modes import (
     DEFAULT_SOURCE,
     PAPER_SOURCE,
     SOURCE_FALLBACK,
+    CorpusSettings,
     check_mode,
     check_source,
     normalize_by_group,
@@ -465,7 +466,7 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
             continue
         ablations.append((n, c))
     rows = [main if (c == source and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ablations]
-    s = cfg.smooth or float(meta.get("smooth") or 0.0) or ABLATE_SMOOTH_S
+    s = cfg.smooth or CorpusSettings.of(meta).smooth or ABLATE_SMOOTH_S
     rows.append(main if (s == cfg.smooth and source == "eps_prime")
                 else make(f"full eps, smoothed {s:g} s", "eps_prime", s))
     return [main] + rows
@@ -475,7 +476,7 @@ def eval_group_by(cfg: EvalConfig, meta: dict) -> GroupBy:
     """``cfg.group_by``, else the corpus' (where ``cfg.normalize`` groups), else per video."""
     if cfg.group_by is not None:
         return parse_group_by(cfg.group_by)
-    stored = meta.get("group_by") or DEFAULT_GROUP_BY
+    stored = CorpusSettings.of(meta).group_by
     return parse_group_by(stored) if cfg.normalize in GROUPED_MODES else GroupBy()
 
 
@@ -490,9 +491,10 @@ def frame_groups(df: pd.DataFrame, meta: dict, spec: GroupBy) -> np.ndarray:
 
 
 def main_source(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> str:
-    """The stored column the main score normalises: ``cfg.eps_source``, else the corpus',
-    else the default; the paper's eps' when older tables lack it (with a warning)."""
-    source = cfg.eps_source or meta.get("eps_source") or DEFAULT_SOURCE
+    """The stored column the main score normalises: ``cfg.eps_source``, else the corpus' (the
+    paper's eps' for a corpus written before it was recorded); along SOURCE_FALLBACK where
+    older tables lack it (with a warning)."""
+    source = cfg.eps_source or CorpusSettings.of(meta).eps_source
     scored = np.isfinite(df["eps_prime"].to_numpy(np.float64))
     while source != PAPER_SOURCE and (source not in df or not np.isfinite(
             df[source].to_numpy(np.float64)[scored]).all()):

@@ -32,7 +32,7 @@ import pandas as pd
 from cornermine.corpus.events import (
     sample_weights,
 )
-from cornermine.corpus.modes import normalize_name
+from cornermine.corpus.modes import CorpusSettings
 from cornermine.corpus.read import corpus_meta, corpus_selection, find_events
 from cornermine.errors import DiskFullError, StoreError
 from cornermine.export.config import ExportConfig, ExportSummary
@@ -96,7 +96,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     cfg = dataclasses.replace(cfg, selection=corpus_selection(out, cfg.selection))
     events = find_events(out, cfg.selection)
     rows, geo, patches, scores, objects = plan_rows(out, events, meta, cfg)
-    norm = normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))
+    norm = CorpusSettings.of(meta).name
     if dry_run:
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0,
                              normalize=norm)

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from cornermine.corpus.events import Selection
-from cornermine.corpus.modes import QUANTILE_MODES, normalize_name
+from cornermine.corpus.modes import QUANTILE_MODES, CorpusSettings
 from cornermine.corpus.read import (
     corpus_meta,
     corpus_selection,
@@ -93,12 +93,13 @@ def minmax_histogram(out: Path, meta: dict, score: str) -> np.ndarray | None:
     """Under a quantile normalisation, the histogram ``eps`` would have had under the
     paper's min-max (corpus-wide or per video, as normalised), to show what the
     quantile changed; None otherwise. One streaming pass over the column eps normalises."""
-    if meta.get("normalize") not in QUANTILE_MODES or score != "eps":
+    settings = CorpusSettings.of(meta)
+    if settings.normalize not in QUANTILE_MODES or score != "eps":
         return None
-    per_video = meta.get("normalize") == "video-quantile"
+    per_video = settings.normalize == "video-quantile"
     ranges = {v["video_id"]: v for v in meta["videos"]} if per_video else {}
     hist = np.zeros(HIST_BINS, dtype=np.int64)
-    source = meta.get("eps_source") or "eps_prime"
+    source = settings.eps_source
     for vid, c in iter_video_columns(out, [source]):
         ext = ranges.get(vid, meta)
         eps = minmax_normalize(c[source].astype(np.float64), ext["eps_prime_min"],
@@ -192,7 +193,7 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
         errors=read_errors(out).num_rows, score=sel.score, version=__version__,
         distribution=distribution_plot(stats["hist"], [r["eps_peak"] for r in rows], sel.score,
                                        minmax_histogram(out, meta, sel.score),
-                                       normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))),
+                                       CorpusSettings.of(meta).name),
     )
     path = dest / "index.html"
     with atomic_file(path) as tmp:

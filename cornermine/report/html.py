@@ -17,7 +17,7 @@ import urllib.parse
 from pathlib import Path
 
 from cornermine.corpus.groups import DEFAULT_GROUP_BY, GROUPED_MODES
-from cornermine.corpus.modes import not_the_papers, range_text
+from cornermine.corpus.modes import CorpusSettings, range_text
 from cornermine.report.review import (
     REVIEW_CSS,
     REVIEW_JS,
@@ -80,16 +80,15 @@ def normalization_label(meta: dict, score: str = "eps") -> str:
     """How the corpus was normalised, in words (from the corpus metadata), naming what
     is not the paper's method (eps from another column, another mode, ``score``
     eps_smooth)."""
-    mode = meta.get("normalize") or "corpus"
+    st = CorpusSettings.of(meta)
+    mode = st.normalize
     words = {"corpus": "min-max over the corpus", "video": "min-max within each video",
              "quantile": "corpus-wide, {q:g}th percentile -> 1, clipped above",
              "video-quantile": "per video, {q:g}th percentile -> 1, clipped above"}
-    label = words.get(mode, mode).format(q=float(meta.get("clip") or 0.0))
-    group_by = meta.get("group_by")
-    if mode in GROUPED_MODES and (group_by or DEFAULT_GROUP_BY) != DEFAULT_GROUP_BY:
-        label = label.replace("each video", "each group").replace("per video", "per group") + f", grouped by {group_by}"
-    smooth = float(meta.get("smooth") or 0.0) if score == "eps_smooth" else 0.0
-    unlike = not_the_papers(meta.get("eps_source"), mode, smooth, meta.get("clip"), group_by)
+    label = words.get(mode, mode).format(q=st.clip or 0.0)
+    if mode in GROUPED_MODES and st.group_by != DEFAULT_GROUP_BY:
+        label = label.replace("each video", "each group").replace("per video", "per group") + f", grouped by {st.group_by}"
+    unlike = st.not_the_papers(smoothed=score == "eps_smooth")
     return label + (f" (not the paper's method: {'; '.join(unlike)})" if unlike else "")
 
 
@@ -109,7 +108,7 @@ def ranking_phrase(meta: dict, score: str) -> str:
     """The column the events are ranked by and the smoothing it really used: the corpus'
     ``smooth`` (which a scan without ``--smooth`` leaves at the default), not the scan
     setting stored in its config."""
-    smooth = float(meta.get("smooth") or 0.0)
+    smooth = CorpusSettings.of(meta).smooth
     if score == "eps_smooth" and smooth > 0:
         return f"ranked by {score} (causal moving average over {smooth:g} s)"
     return f"ranked by {score} (no smoothing)"

@@ -6,12 +6,13 @@ writes nothing.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from pathlib import Path
 
 from cornermine.corpus.build import inventory
-from cornermine.corpus.modes import normalize_name
+from cornermine.corpus.modes import CorpusSettings
 from cornermine.corpus.read import settings_phrase
 from cornermine.errors import LegacyLayoutError, StoreError
 from cornermine.scanning.plan import Planner
@@ -89,11 +90,9 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
 
 
 def normalization(meta: dict) -> dict:
-    """The corpus' normalisation settings, from its metadata."""
-    return {"normalize": meta.get("normalize"), "clip": meta.get("clip"), "group_by": meta.get("group_by", "video"),
-            "n_groups": len(meta["groups"]) if "groups" in meta else None,
-            "eps_source": meta.get("eps_source"), "smooth": meta.get("smooth"),
-            "name": normalize_name(meta.get("normalize"), meta.get("clip"), meta.get("group_by"))}
+    """The corpus' normalisation settings, from its metadata (:class:`CorpusSettings`)."""
+    settings = CorpusSettings.of(meta)
+    return {**dataclasses.asdict(settings), "name": settings.name}
 
 
 def _legacy(out: Path) -> str | None:

@@ -103,3 +103,28 @@ def test_auto_score_takes_eps_smooth_when_the_corpus_has_it():
     assert Selection(top=1).score == "auto"
     with pytest.raises(UsageError):
         Selection(top=1, score="eps_prime")
+
+
+def test_corpus_settings_read_a_missing_key_as_what_an_older_corpus_did():
+    from cornermine.corpus.modes import CorpusSettings
+
+    old = CorpusSettings.of({})  # a corpus written before any of these keys existed
+    assert old == CorpusSettings(normalize="corpus", eps_source=PAPER_SOURCE, smooth=0.0, clip=None,
+                                 group_by="video", n_groups=None)
+    assert old.name == "corpus" and old.not_the_papers() == []
+    new = CorpusSettings.of({"normalize": "video-quantile", "clip": 95, "smooth": 0.12, "group_by": "folder",
+                             "eps_source": DEFAULT_SOURCE, "groups": [{}, {}]})
+    assert (new.clip, new.smooth, new.n_groups) == (95.0, 0.12, 2)
+    assert new.name == "video-quantile (95th percentile), grouped by folder"
+    assert len(new.not_the_papers()) == 3 and len(new.not_the_papers(smoothed=False)) == 2
+
+
+def test_evaluate_of_an_older_corpus_ranks_by_the_column_that_corpus_normalised():
+    import pandas as pd
+
+    from cornermine.evaluation.detection import EvalConfig, main_source
+
+    df = pd.DataFrame({"eps_prime": [1.0, 2.0], DEFAULT_SOURCE: [1.0, 3.0]})
+    assert main_source(df, EvalConfig(), {}) == PAPER_SOURCE  # its eps came from eps'
+    assert main_source(df, EvalConfig(), {"eps_source": DEFAULT_SOURCE}) == DEFAULT_SOURCE
+    assert main_source(df, EvalConfig(eps_source=DEFAULT_SOURCE), {}) == DEFAULT_SOURCE
