@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         ("float32 copies of x_hat and x", step_copies, "all"),
         ("e^2, unblurred", step_error, "mse, psnr, sse_rel, eps_prime_noblur"),
         ("blur x_hat and x (10x10 Gaussian)", step_blurs, "every blurred column"),
-        ("e^2, blurred", step_error_blur, "eps_prime, its patches, mse_blur, soft, consistent, ignore"),
+        ("e^2, blurred", step_error_blur, "eps_prime, its patches, mse_blur, soft, consistent, auto-ignore"),
         ("exposure fit, corrected e^2 (blurred)", step_exposure, "eps_prime_exposure, eps_prime_combined"),
         ("masked blurred e^2 and its row sums", step_rows_blur, "eps_prime, patches, sse_rel_blur"),
         ("masked unblurred e^2 row sums", step_rows_noblur, "sse_rel, eps_prime_noblur"),

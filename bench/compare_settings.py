@@ -73,9 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     rows = {}
     for spec in args.settings:
-        label, _, work = spec.partition("=")
+        label, _, work = spec.rpartition("=")  # a label may hold "=" (K=2), a folder seldom does
         rows[label] = setting_row(*load_records(Path(work)))
-    fps = {k: float(v) for k, v in (kv.split("=") for kv in args.fps.split(",") if kv)}
+    fps = {k: float(v) for k, _, v in (kv.rpartition("=") for kv in args.fps.split(",") if kv)}
     head = ["setting", "seeds", "kinds mean", "pooled", "worst kind", "best frame in event",
             "top-k recall / precision"] + (["frames/s"] if fps else [])
     table = []
