@@ -151,7 +151,7 @@ class CorpusSettings:
                    smooth=float(meta.get("smooth") or 0.0),
                    clip=None if clip is None else float(clip),
                    group_by=meta.get("group_by") or DEFAULT_GROUP_BY,
-                   n_groups=len(meta["groups"]) if meta.get("groups") else None)
+                   n_groups=len(meta["groups"]) if meta.get("groups") is not None else None)
 
     @property
     def name(self) -> str:

@@ -26,14 +26,15 @@ import numpy as np
 
 from cornermine.cues.ego import fit_camera_motion, motion_shock, motion_size
 from cornermine.cues.features import frame_feature_error
+from cornermine.cues.objects import HISTORY as TRACK_HISTORY
 from cornermine.cues.semantic import semantic_error
 from cornermine.relevance.maps import warp_to_current
 from cornermine.segment.base import relevant_mask
 
 TOP_OBJECTS = 3  # objects stored per frame (box, score) for export and report
-# Scored frames a resumed scan replays: the tracker's state at t depends on t-3..t only
-# (cues.objects.HISTORY; the other cues on t-1).
-REPLAY_FRAMES = 3
+# Scored frames a resumed scan replays: the tracker's, the longest memory (the other cues
+# read t-1 only).
+REPLAY_FRAMES = TRACK_HISTORY
 
 
 def replay_tail(chunks: list) -> list:

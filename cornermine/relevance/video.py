@@ -75,23 +75,19 @@ class VideoRelevance:
         self.ignore_user = ignore_user
         self.static = StaticPixelEstimator()
         self._seen = 0  # frames observed so far
-        self._chunk_start = 0  # video frame number (among kept frames) of this chunk's first
-        self._auto: np.ndarray | None = None  # (N, h, w) static pixels per frame of this chunk
-        self._before: np.ndarray | None = None  # grey frame before this chunk
-        self._last: np.ndarray | None = None  # last grey frame of this chunk
+        self._observed: Observed | None = None  # the chunk last passed to observe
+        self._last: np.ndarray | None = None  # last grey frame of that chunk
         self._prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (frame, hard, soft)
 
     def observe(self, grey: np.ndarray) -> Observed:
         """Every decoded chunk, in order, scored or not: (N, h, w) uint8 analysis frames."""
-        self._before = self._last
+        self._observed = Observed(self._seen, self.static.push(grey), self._last)
         self._last = grey[-1]
-        self._chunk_start = self._seen
         self._seen += len(grey)
-        self._auto = self.static.push(grey)
-        return Observed(self._chunk_start, self._auto, self._before)
+        return self._observed
 
-    def _maps(self, segmenter, rgb, grey, pos, predictor_flows):
-        flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, self._before)
+    def _maps(self, segmenter, rgb, grey, pos, predictor_flows, before):
+        flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, before)
         labels, soft, computed, features = self.keyframes.relevance(
             segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids)
         hard = relevant_mask(labels, self.cfg.relevant_ids, (len(pos), *self.out_hw))
@@ -106,28 +102,25 @@ class VideoRelevance:
         (``observed`` is what that call returned; ``pos`` the positions its frames would be
         scored at). Returns their relevance, for the cues, which replay them too; chunks with
         nothing to score give none."""
-        latest = (self._chunk_start, self._auto, self._before)
-        out = []
-        for rgb, grey, pos, seen in chunks:
-            if len(pos):
-                self._chunk_start, self._auto, self._before = seen.start, seen.auto, seen.before
-                out.append(self.chunk(segmenter, rgb, grey, pos))
-        self._chunk_start, self._auto, self._before = latest
-        return out
+        return [self.chunk(segmenter, rgb, grey, pos, observed=seen)
+                for rgb, grey, pos, seen in chunks if len(pos)]
 
     def chunk(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray,
-              predictor_flows: np.ndarray | None = None) -> ChunkRelevance:
-        """Relevance of the frames at ``pos`` of the chunk last passed to :meth:`observe`.
+              predictor_flows: np.ndarray | None = None, observed: Observed | None = None
+              ) -> ChunkRelevance:
+        """Relevance of the frames at ``pos`` of the chunk last passed to :meth:`observe`
+        (or of the earlier one that ``observed`` describes, as :meth:`replay` needs).
 
         rgb: (N, H, W, 3) uint8 source frames; grey: (N, h, w) uint8; pos: (M,) increasing
         positions; predictor_flows: the flow predictor's flows for these frames, or None.
         """
+        seen = observed or self._observed
         labels, hard, soft, computed, flows, features = self._maps(segmenter, rgb, grey, pos,
-                                                                   predictor_flows)
+                                                                   predictor_flows, seen.before)
         cons, cons_soft = hard.copy(), soft.copy()
         prev = self._prev
         for i, p in enumerate(pos):
-            frame = self._chunk_start + int(p)
+            frame = seen.start + int(p)
             if prev is not None and prev[0] == frame - 1:
                 flow = flows.back(i)
                 if flow is not None:
@@ -137,8 +130,8 @@ class VideoRelevance:
             prev = (frame, hard[i], soft[i])
         self._prev = (prev[0], prev[1].copy(), prev[2].copy()) if prev is not None else None
         maps = RelevanceMaps(soft=soft, consistent=cons, consistent_soft=cons_soft,
-                             ignore_user=self.ignore_user, ignore_auto=self._auto[pos],
+                             ignore_user=self.ignore_user, ignore_auto=seen.auto[pos],
                              auto_in_combined=self.cfg.auto_mask)
         return ChunkRelevance(hard, None if labels is None else computed, maps, flows.dis_calls,
-                              labels, self._chunk_start + np.asarray(pos, dtype=np.int64), flows,
+                              labels, seen.start + np.asarray(pos, dtype=np.int64), flows,
                               features)
