@@ -3,7 +3,7 @@
 fast preset; each scan against its models alone, with its peak memory.
 
 Usage: python bench/scan_throughput.py [VIDEO] [--frames 48] [--rows torch,before,default,fast]
-       [--auc before=0.93,default=0.92,fast=0.85]
+       [--auc before=0.93,default=0.92,fast=0.85] [--before-tree DIR]
 
 The first ``--frames`` frames of VIDEO (default: solidWhiteRight of the shipped clips) are
 copied to a temporary clip, so that one run stays short on a loaded machine. Every row is
@@ -23,6 +23,12 @@ measured on the same frames, one after the other:
   settings, as given by ``--auc`` (bench/synthetic_corner_cases.py measures it).
 
 Scan and models-alone alternate ``--repeats`` times per row and the best of each is kept.
+
+``--before-tree DIR`` (a checkout of an older commit, e.g. ``git worktree add ../before
+edb5347``, main when #23 was filed) adds a second table: the whole command ``python -m
+cornermine scan CLIP --out TMP`` (interpreter start and imports included), with each tree's own
+defaults, from that checkout and from this one, alternating ``--repeats`` times, best kept;
+CPU time and peak memory are the command's own (``wait4``, its VmHWM).
 """
 
 from __future__ import annotations
@@ -91,6 +97,61 @@ def scan_fps(video: Path, cfg: ScanConfig) -> tuple[float, float, float]:
     return result
 
 
+# Runs cornermine's CLI as ``python -m cornermine`` and writes the process's /proc status
+# (VmHWM: its own peak; ru_maxrss would carry the parent's across fork and exec) at exit.
+_CLI = ("import atexit, runpy, sys; out = sys.argv.pop(1); "
+        "atexit.register(lambda: open(out, 'w').write(open('/proc/self/status').read())); "
+        "sys.argv[0] = 'cornermine'; runpy.run_module('cornermine', run_name='__main__')")
+
+
+def cli_fps(tree: Path, video: Path, frames: int) -> tuple[float, float, float]:
+    """(frames/s of wall time, frames per CPU-second, peak resident MiB) of the whole command
+    ``python -m cornermine scan VIDEO --out TMP --quiet`` run from the checkout ``tree``."""
+    import os
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as tmp:
+        status = Path(tmp) / "status"
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-c", _CLI, str(status), "scan", str(video),
+                                 "--out", str(Path(tmp) / "out"), "--quiet"], cwd=tree, env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        err = proc.stderr.read()
+        _, code, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(code)
+        if proc.returncode:
+            raise SystemExit(f"scan from {tree} failed: {err.decode()[-2000:]}")
+        peak = next(int(line.split()[1]) / 1024 for line in status.read_text().splitlines()
+                    if line.startswith("VmHWM:"))
+    return frames / wall, frames / (usage.ru_utime + usage.ru_stime), peak
+
+
+def compare_trees(before: Path, clip: Path, warm: Path, repeats: int) -> None:
+    """The second table: the whole scan command from ``before`` and from this checkout."""
+    frames = int(cv2.VideoCapture(str(clip)).get(cv2.CAP_PROP_FRAME_COUNT))
+    here = Path(__file__).resolve().parents[1]
+    trees = {"before (--before-tree)": before.resolve(), "this checkout": here}
+    for tree in trees.values():
+        cli_fps(tree, warm, 12)  # exports and caches each tree's runtime
+    best: dict[str, tuple[float, float, float]] = {}
+    for _ in range(repeats):
+        for label, tree in trees.items():
+            got = cli_fps(tree, clip, frames)
+            old = best.get(label)
+            best[label] = got if old is None else (max(old[0], got[0]), max(old[1], got[1]),
+                                                   min(old[2], got[2]))
+    print(f"\nwhole command, each tree's defaults ({frames} frames; best of {repeats}, alternating)")
+    print(f"{'tree':<24} {'path':<40} {'fps':>6} {'cpu fps':>7} {'vs before':>9} "
+          f"{'cpu vs before':>13} {'peak MiB':>8}")
+    ref = best["before (--before-tree)"]
+    for label, tree in trees.items():
+        fps, cpu, peak = best[label]
+        print(f"{label:<24} {str(tree):<40} {fps:6.2f} {cpu:7.2f} {fps / ref[0]:9.2f} "
+              f"{cpu / ref[1]:13.2f} {peak:8.0f}", flush=True)
+
+
 def models_fps(video: Path, cfg: ScanConfig) -> tuple[float, float, float]:
     """(frames/s of wall time, frames per CPU-second, seconds of building the models) of the
     models alone on the decoded frames.
@@ -126,6 +187,9 @@ def main() -> None:
     ap.add_argument("--rows", default="torch,before,default,fast",
                     help="comma-separated subset of torch,before,default,k2,fast")
     ap.add_argument("--auc", default="", help="ROW=AUC,... from the harder benchmark, printed per row")
+    ap.add_argument("--before-tree", type=Path, default=None,
+                    help="a checkout of an older commit: also time the whole scan command from "
+                         "it and from this checkout, each with its own defaults")
     args = ap.parse_args()
     auc = dict(kv.split("=") for kv in args.auc.split(",") if kv)
     print(machine_line())
@@ -142,7 +206,7 @@ def main() -> None:
                 "fast": ("--preset fast", default.replace(
                     seg_every=int(fast["seg_every"]), runtime=fast["runtime"],
                     seg_size=parse_size(fast["seg_size"])))}
-        wanted = args.rows.split(",")
+        wanted = [r for r in args.rows.split(",") if r]
         if any(r not in rows for r in wanted):
             ap.error(f"--rows: choose among {','.join(rows)}")
         print(f"clip: first {args.frames} frames of {args.video.name}; analysis "
@@ -170,6 +234,8 @@ def main() -> None:
             print(f"{label:<28} {fp:<34} {fps:8.2f} {cpu_fps:7.2f} {alone:10.2f} "
                   f"{fps / ref['torch'][0]:8.2f} {fps / b[0]:9.2f} {cpu_fps / b[1]:13.2f} "
                   f"{peak:8.0f} {built:7.2f} {auc.get(key, '-'):>6}", flush=True)
+        if args.before_tree is not None:
+            compare_trees(args.before_tree, clip, warm, args.repeats)
         print(machine_line().split("; ")[-1])
 
 

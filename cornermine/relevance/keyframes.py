@@ -16,6 +16,8 @@ only the last frame of a chunk, or every frame with another predictor, costs one
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -32,6 +34,22 @@ def propagate(labels: np.ndarray, flow: np.ndarray) -> np.ndarray:
     Returns (H, W) uint8: labels[q + flow(q)], nearest neighbour, borders replicated.
     """
     return warp_to_current(labels, flow, nearest=True)
+
+
+@dataclass(frozen=True)
+class Segmented:
+    """The segmenter's output for a chunk's keyframes (:meth:`Keyframes.segment`).
+
+    pos: (M,) the scored positions it was made for; key: (M,) bool, the keyframes among them;
+    labels: (K, h, w) uint8 trainIds of the K keyframes, or None (no segmenter); soft: (K, h, w)
+    float32 relevant-class probability or None; features: (K, h_f, w_f, C_f) float32 or None.
+    """
+
+    pos: np.ndarray
+    key: np.ndarray
+    labels: np.ndarray | None
+    soft: np.ndarray | None
+    features: np.ndarray | None
 
 
 class ChunkFlows:
@@ -101,8 +119,34 @@ class Keyframes:
                                               self.chunk_flows(grey, pos, predictor_flows), None)
         return maps, computed
 
+    def key_mask(self, segmenter, pos: np.ndarray) -> np.ndarray:
+        """(M,) bool: which of the scored frames at ``pos`` go through the segmenter; every
+        K-th from the chunk's first, and any frame whose predecessor is not scored."""
+        m = len(pos)
+        if self.every == 1 or segmenter.name == "none":
+            return np.ones(m, dtype=bool)
+        key = np.zeros(m, dtype=bool)
+        key[:: self.every] = True
+        key[np.flatnonzero(np.diff(pos) != 1) + 1] = True  # a non-consecutive frame starts afresh
+        return key
+
+    def segment(self, segmenter, rgb: np.ndarray, pos: np.ndarray, out_hw: tuple[int, int],
+                relevant_ids: tuple[int, ...] | None) -> Segmented:
+        """The network's part of :meth:`relevance`: the segmenter on the chunk's keyframes.
+
+        It depends on the chunk's frames alone (keyframes restart at every chunk), so it may
+        run ahead, in another thread, while the chunk before is scored."""
+        from cornermine.segment.base import segment_with_features
+
+        key = self.key_mask(segmenter, pos)
+        frames = rgb[pos[key]]
+        if relevant_ids is None:
+            return Segmented(pos, key, segmenter.segment(frames, out_hw), None, None)
+        return Segmented(pos, key, *segment_with_features(segmenter, frames, out_hw, relevant_ids))
+
     def relevance(self, segmenter, rgb: np.ndarray, pos: np.ndarray, out_hw: tuple[int, int],
-                  flows: ChunkFlows, relevant_ids: tuple[int, ...] | None
+                  flows: ChunkFlows, relevant_ids: tuple[int, ...] | None,
+                  segmented: Segmented | None = None
                   ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray | None]:
         """(class maps, relevant-class probability maps (M, h, w) float32 or None, computed,
         features (M, h_f, w_f, C_f) float32 or None).
@@ -111,25 +155,17 @@ class Keyframes:
         segmenter calls (:func:`cornermine.segment.base.segment_with_features`) and are carried
         to the frames between keyframes by the same flows, bilinearly. Features, where the
         segmenter gives them, exist on keyframes only (the rows of carried frames are NaN).
+        segmented: :meth:`segment` of the same frames, already run (None: run it here).
         """
-        from cornermine.segment.base import segment_with_features
-
-        def run(frames):
-            if relevant_ids is None:
-                return segmenter.segment(frames, out_hw), None, None
-            return segment_with_features(segmenter, frames, out_hw, relevant_ids)
-
+        if segmented is None:
+            segmented = self.segment(segmenter, rgb, pos, out_hw, relevant_ids)
+        elif not np.array_equal(segmented.pos, pos):
+            raise ValueError("segmented: made for other positions than pos")
+        key, seg, seg_soft, seg_feats = (segmented.key, segmented.labels, segmented.soft,
+                                         segmented.features)
         m = len(pos)
-        key = np.zeros(m, dtype=bool)
-        key[:: self.every] = True
-        gaps = np.flatnonzero(np.diff(pos) != 1) + 1  # a non-consecutive frame starts afresh
-        key[gaps] = True
-        if self.every == 1 or segmenter.name == "none":
-            maps, soft, feats = run(rgb[pos])
-            return maps, soft, np.ones(m, dtype=bool), feats
-        seg, seg_soft, seg_feats = run(rgb[pos[key]])
-        if seg is None:
-            return None, None, np.ones(m, dtype=bool), None
+        if key.all() or seg is None:
+            return seg, seg_soft if seg is not None else None, np.ones(m, dtype=bool), seg_feats
         out = np.empty((m, *out_hw), dtype=np.uint8)
         out[key] = seg
         soft = feats = None

@@ -29,7 +29,7 @@ import numpy as np
 
 from cornermine.config import ScanConfig
 from cornermine.relevance.ignore import StaticPixelEstimator
-from cornermine.relevance.keyframes import ChunkFlows, Keyframes
+from cornermine.relevance.keyframes import ChunkFlows, Keyframes, Segmented
 from cornermine.relevance.maps import (
     consistent,
     warp_to_current,
@@ -86,10 +86,16 @@ class VideoRelevance:
         self._seen += len(grey)
         return self._observed
 
-    def _maps(self, segmenter, rgb, grey, pos, predictor_flows, before):
+    def segment(self, segmenter, rgb: np.ndarray, pos: np.ndarray) -> Segmented:
+        """The segmenter's part of :meth:`chunk` for the frames at ``pos`` of ``rgb``, which
+        holds no state of the video: it may run ahead, in another thread, and be handed to
+        :meth:`chunk` as ``segmented``."""
+        return self.keyframes.segment(segmenter, rgb, pos, self.out_hw, self.cfg.relevant_ids)
+
+    def _maps(self, segmenter, rgb, grey, pos, predictor_flows, before, segmented):
         flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, before)
         labels, soft, computed, features = self.keyframes.relevance(
-            segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids)
+            segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids, segmented)
         hard = relevant_mask(labels, self.cfg.relevant_ids, (len(pos), *self.out_hw))
         if soft is None:  # no segmenter: every pixel is relevant with probability 1
             soft = hard.astype(np.float32)
@@ -106,17 +112,18 @@ class VideoRelevance:
                 for rgb, grey, pos, seen in chunks if len(pos)]
 
     def chunk(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray,
-              predictor_flows: np.ndarray | None = None, observed: Observed | None = None
-              ) -> ChunkRelevance:
+              predictor_flows: np.ndarray | None = None, observed: Observed | None = None,
+              segmented: Segmented | None = None) -> ChunkRelevance:
         """Relevance of the frames at ``pos`` of the chunk last passed to :meth:`observe`
         (or of the earlier one that ``observed`` describes, as :meth:`replay` needs).
 
         rgb: (N, H, W, 3) uint8 source frames; grey: (N, h, w) uint8; pos: (M,) increasing
-        positions; predictor_flows: the flow predictor's flows for these frames, or None.
+        positions; predictor_flows: the flow predictor's flows for these frames, or None;
+        segmented: :meth:`segment` of the same frames, already run (None: run it here).
         """
         seen = observed or self._observed
-        labels, hard, soft, computed, flows, features = self._maps(segmenter, rgb, grey, pos,
-                                                                   predictor_flows, seen.before)
+        labels, hard, soft, computed, flows, features = self._maps(
+            segmenter, rgb, grey, pos, predictor_flows, seen.before, segmented)
         cons, cons_soft = hard.copy(), soft.copy()
         prev = self._prev
         for i, p in enumerate(pos):

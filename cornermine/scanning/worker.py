@@ -47,7 +47,9 @@ from cornermine.errors import (
 from cornermine.predict.base import Predictor
 from cornermine.predict.registry import build_predictor
 from cornermine.relevance.ignore import ignore_mask_fingerprint, load_ignore_mask
+from cornermine.relevance.keyframes import Segmented
 from cornermine.relevance.video import VideoRelevance
+from cornermine.scanning.lookahead import SegmentAhead
 from cornermine.scanning.prefetch import prefetch
 from cornermine.score import patch_grid, score_frames
 from cornermine.segment.base import Segmenter
@@ -247,51 +249,61 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     # as few as hold cues.video.REPLAY_FRAMES scoreable frames: replayed to rebuild the maps and cues.
     skipped: list[tuple] = []
     vfr_offset = 0.0  # s: how far frame / fps is from the times stored (a variable frame rate)
-    # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks).
+    # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks),
+    # and the segmenter one chunk ahead of the predictor and scoring (scanning/lookahead.py).
     chunks = prefetch(((c, to_analysis_grey(c.rgb, cfg.size))
                        for c in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)), PREFETCH)
-    while True:
+    with SegmentAhead(relevance, segmenter, enabled=segmenter.name != "none") as ahead:
         with stage("decode"):
-            item = next(chunks, None)
-            if item is None:
-                break
-            chunk, grey = item
-        vfr_offset = max(vfr_offset, float(np.abs(chunk.time_s - chunk.frame / info.fps).max()))
-        new = chunk.frame > last_done  # frames not yet committed
-        if new.any() and skipped:  # resumed: the maps and cues of the frames before
-            with stage("segment"):
-                replayed = relevance.replay(segmenter, skipped)
+            upcoming = next(chunks, None)
+        index = 0
+        while upcoming is not None:
+            chunk, grey = upcoming
+            vfr_offset = max(vfr_offset,
+                             float(np.abs(chunk.time_s - chunk.frame / info.fps).max()))
+            new = chunk.frame > last_done  # frames not yet committed
+            if new.any() and skipped:  # resumed: the maps and cues of the frames before
+                with stage("segment"):
+                    replayed = relevance.replay(segmenter, skipped)
+                with stage("score"):
+                    for rel in replayed:
+                        cues.chunk(rel)  # rebuilds the cues' state; its rows are committed
+                skipped = []
+            # after any replay, so that one thread at a time runs the segmenter
+            ahead.submit(index, chunk.rgb, scored_positions(cfg.history, frames_seen, new))
             with stage("score"):
-                for rel in replayed:
-                    cues.chunk(rel)  # rebuilds the cues' state; its rows are committed
-            skipped = []
-        with stage("score"):
-            observed = relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
-        scoreable = np.arange(max(0, cfg.history - frames_seen), len(grey))  # as the predictor's
-        frames_seen += len(chunk.frame)
-        last_src = int(chunk.frame[-1])
-        if on_frames:
-            on_frames(len(chunk.frame))
-        with stage("predict"):  # always: a recurrent predictor replays committed frames
-            prediction = stream.push(grey, new)
-        pos, pred = prediction
-        if not new.any():
-            skipped = replay_tail([*skipped, (chunk.rgb, grey, scoreable, observed)])
-            continue
-        scores, computed, cue_scores = _score_chunk(chunk.rgb, grey, pred, pos, cfg, segmenter,
-                                                    relevance, cues, prediction.flows,
-                                                    prediction.splat)
-        sel = np.flatnonzero(new)
-        scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
-        pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid,
-                             computed, cue_scores))
-        pending_rows += len(sel)
-        scored_total += len(pos)
-        if pending_rows >= flush_frames:
-            with stage("store"):
-                write_part(out, ref.video_id, n_parts, pa.concat_tables(pending), meta)
-            n_parts += 1
-            pending, pending_rows = [], 0
+                observed = relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
+            scoreable = np.arange(max(0, cfg.history - frames_seen), len(grey))  # as the predictor's
+            frames_seen += len(chunk.frame)
+            last_src = int(chunk.frame[-1])
+            if on_frames:
+                on_frames(len(chunk.frame))
+            with stage("predict"):  # always: a recurrent predictor replays committed frames
+                prediction = stream.push(grey, new)
+            pos, pred = prediction
+            with stage("decode"):
+                upcoming = next(chunks, None)
+            if upcoming is not None and new.any():  # (a chunk after a skipped one replays first)
+                ahead.submit(index + 1, upcoming[0].rgb,
+                             scored_positions(cfg.history, frames_seen, upcoming[0].frame > last_done))
+            index += 1
+            if not new.any():
+                skipped = replay_tail([*skipped, (chunk.rgb, grey, scoreable, observed)])
+                continue
+            scores, computed, cue_scores = _score_chunk(
+                chunk.rgb, grey, pred, pos, cfg, segmenter, relevance, cues, prediction.flows,
+                prediction.splat, lambda: ahead.take(index - 1, pos))
+            sel = np.flatnonzero(new)
+            scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
+            pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid,
+                                 computed, cue_scores))
+            pending_rows += len(sel)
+            scored_total += len(pos)
+            if pending_rows >= flush_frames:
+                with stage("store"):
+                    write_part(out, ref.video_id, n_parts, pa.concat_tables(pending), meta)
+                n_parts += 1
+                pending, pending_rows = [], 0
     check_complete(ref, info, cfg, frames_seen, last_src)
     if vfr_offset > 0.5 / info.fps:
         log.warning("%s has a variable frame rate: time_s follows its container's timestamps "
@@ -311,16 +323,25 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     return VideoResult(ref, path, frames_seen, scored_total, time.perf_counter() - t0)
 
 
+def scored_positions(history: int, frames_seen: int, new: np.ndarray) -> np.ndarray:
+    """(M,) int64 positions the predictor scores in the next chunk: those with ``history``
+    predecessors (``frames_seen`` frames came before the chunk) and ``new`` ((N,) bool)."""
+    pos = np.arange(max(0, history - frames_seen), len(new), dtype=np.int64)
+    return pos[new[pos]]
+
+
 def _score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter, relevance: VideoRelevance,
-                 cues: VideoCues, flows: np.ndarray | None, splat: np.ndarray | None = None):
+                 cues: VideoCues, flows: np.ndarray | None, splat: np.ndarray | None = None,
+                 segmented: Callable[[], Segmented | None] = lambda: None):
     """(scores of the frames at ``pos`` of one chunk (``pred`` their x_hat) or None if none,
     (M,) bool "segmenter ran" per scored frame or None without a segmenter, their cues).
     flows: the flow predictor's flows for these frames, which --seg-every, temporal
-    consistency and the cues reuse; splat: its occlusion-aware predictions (``eps_prime_splat``)."""
+    consistency and the cues reuse; splat: its occlusion-aware predictions (``eps_prime_splat``);
+    segmented: waits for these frames' segmentation if it ran ahead (None: segment here)."""
     if not len(pos):
         return None, None, None
     with stage("segment"):
-        rel = relevance.chunk(segmenter, rgb, grey, pos, flows)
+        rel = relevance.chunk(segmenter, rgb, grey, pos, flows, segmented=segmented())
     with stage("score"):
         return (score_frames(pred, grey[pos], rel.mask, cfg.blur, cfg.patch, rel.maps, splat),
                 rel.computed, cues.chunk(rel))

@@ -39,6 +39,44 @@ def make_video(path: Path, frames: int = 30, seed: int = 0, size=(160, 96), fps:
     return write_video(path, (frame(i) for i in range(frames)), fps, fourcc)
 
 
+def bright_segmenter(path):
+    """A TorchScript segmenter that calls bright pixels "car" and the rest road, so that the
+    object tracker, the semantic error and the relevance maps all have road users to follow."""
+    import torch
+
+    class Bright(torch.nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            red = x[:, 0] * 0.229 + 0.485  # back from the ImageNet normalisation to 0..1
+            logits = torch.zeros(x.shape[0], 19, x.shape[2], x.shape[3])
+            logits[:, 0] = 1.0
+            logits[:, 13] = (red > 0.6).float() * 10.0
+            return logits
+
+    torch.jit.script(Bright()).save(str(path))
+    return path
+
+
+def road_users_video(path, frames):
+    """A dark panning texture with two bright 16 x 16 "cars": one drifting steadily, one
+    jumping by a random step every few frames (so the tracker has surprises to score)."""
+    rng = np.random.default_rng(4)
+    w, h = 160, 96
+    base = cv2.GaussianBlur(rng.integers(0, 120, (h, w + 2 * frames, 3), dtype=np.uint8), (5, 5), 0)
+    jumper = np.array([100, 50])
+
+    def frame(i):
+        nonlocal jumper
+        f = base[:, 2 * i:2 * i + w].copy()
+        f[40:56, 10 + i:26 + i] = 250
+        if i % 5 == 0:
+            jumper = np.clip(jumper + rng.integers(-12, 13, 2), [20, 10], [130, 70])
+        x, y = jumper
+        f[y:y + 16, x:x + 16] = 250
+        return f
+
+    return write_video(path, (frame(i) for i in range(frames)))
+
+
 def invoke(args, env=None):
     """Run the CLI in-process; returns click's Result (exit_code, stdout, stderr)."""
     return CliRunner().invoke(app, [str(a) for a in args], env=env or {})

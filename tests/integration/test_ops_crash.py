@@ -10,12 +10,18 @@ import subprocess
 import sys
 import time
 
-import cv2
-import numpy as np
 import pyarrow.parquet as pq
 
-from ..conftest import write_video
-from .ops_common import FAST, REPO, assert_same_tables, cli_env, make_video, stray_files
+from .ops_common import (
+    FAST,
+    REPO,
+    assert_same_tables,
+    bright_segmenter,
+    cli_env,
+    make_video,
+    road_users_video,
+    stray_files,
+)
 
 # Parts of 8 frames: a 60-frame video is committed in 8 steps, so kills land mid-video.
 ARGS = [*FAST, "--checkpoint-frames", "8", "--batch", "4", "--quiet"]
@@ -101,50 +107,12 @@ def test_kill_9_at_many_points_then_rerun_equals_uninterrupted_run(tmp_path):
     assert stray_files(out) == []
 
 
-def _bright_segmenter(path):
-    """A TorchScript segmenter that calls bright pixels "car" and the rest road, so that the
-    object tracker, the semantic error and the relevance maps all have road users to follow."""
-    import torch
-
-    class Bright(torch.nn.Module):
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            red = x[:, 0] * 0.229 + 0.485  # back from the ImageNet normalisation to 0..1
-            logits = torch.zeros(x.shape[0], 19, x.shape[2], x.shape[3])
-            logits[:, 0] = 1.0
-            logits[:, 13] = (red > 0.6).float() * 10.0
-            return logits
-
-    torch.jit.script(Bright()).save(str(path))
-    return path
-
-
-def _road_users_video(path, frames):
-    """A dark panning texture with two bright 16 x 16 "cars": one drifting steadily, one
-    jumping by a random step every few frames (so the tracker has surprises to score)."""
-    rng = np.random.default_rng(4)
-    w, h = 160, 96
-    base = cv2.GaussianBlur(rng.integers(0, 120, (h, w + 2 * frames, 3), dtype=np.uint8), (5, 5), 0)
-    jumper = np.array([100, 50])
-
-    def frame(i):
-        nonlocal jumper
-        f = base[:, 2 * i:2 * i + w].copy()
-        f[40:56, 10 + i:26 + i] = 250
-        if i % 5 == 0:
-            jumper = np.clip(jumper + rng.integers(-12, 13, 2), [20, 10], [130, 70])
-        x, y = jumper
-        f[y:y + 16, x:x + 16] = 250
-        return f
-
-    return write_video(path, (frame(i) for i in range(frames)))
-
-
 def test_a_resumed_scan_rebuilds_the_cues_even_with_one_frame_chunks(tmp_path):
     """--batch 1: the tracker remembers 3 frames, more than one chunk, and the resume replays
     as many committed chunks as it needs (the object and semantic columns come out equal)."""
     vids = tmp_path / "vids"
-    _road_users_video(vids / "drive.mp4", 48)
-    model = _bright_segmenter(tmp_path / "bright.pt")
+    road_users_video(vids / "drive.mp4", 48)
+    model = bright_segmenter(tmp_path / "bright.pt")
     args = [*FAST, "--segmenter", f"torchscript:{model}", "--seg-size", "128x64",
             "--checkpoint-frames", "4", "--batch", "1", "--quiet"]
 
