@@ -75,9 +75,13 @@ def cosine_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Two zero vectors agree (0); a zero vector against a non-zero one counts as orthogonal (1):
     it has no direction to share.
     """
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    na, nb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
-    dot = np.einsum("...c,...c->...", a, b)
+    # Sums of products accumulated in float64 straight from the float32 features: the values of
+    # casting both arrays first (to 1e-15), without the float64 copies (6.5 -> 2.0 ms CPU for
+    # 32x64 cells of 256 channels).
+    a, b = np.asarray(a), np.asarray(b)
+    na = np.sqrt(np.einsum("...c,...c->...", a, a, dtype=np.float64))
+    nb = np.sqrt(np.einsum("...c,...c->...", b, b, dtype=np.float64))
+    dot = np.einsum("...c,...c->...", a, b, dtype=np.float64)
     both = (na > _TINY) & (nb > _TINY)
     cos = np.where(both, dot / np.where(both, na * nb, 1.0), 0.0)
     dist = 1.0 - np.clip(cos, -1.0, 1.0)
