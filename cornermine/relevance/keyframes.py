@@ -86,6 +86,14 @@ class ChunkFlows:
         return self._cache[i]
 
 
+def _frames(rgb: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``rgb[at]``; a view where ``at`` is a run of consecutive positions (every frame at
+    K = 1), not a copy of up to a whole chunk at source resolution."""
+    if len(at) and at[-1] - at[0] == len(at) - 1 and (np.diff(at) == 1).all():
+        return rgb[int(at[0]):int(at[-1]) + 1]
+    return rgb[at]
+
+
 class Keyframes:
     """Class maps of a chunk's scored frames with the segmenter run on keyframes only.
 
@@ -139,7 +147,7 @@ class Keyframes:
         from cornermine.segment.base import segment_with_features
 
         key = self.key_mask(segmenter, pos)
-        frames = rgb[pos[key]]
+        frames = _frames(rgb, pos[key])
         if relevant_ids is None:
             return Segmented(pos, key, segmenter.segment(frames, out_hw), None, None)
         return Segmented(pos, key, *segment_with_features(segmenter, frames, out_hw, relevant_ids))

@@ -121,19 +121,25 @@ def overlay(frame_rgb: np.ndarray, labels: np.ndarray, alpha: float = 0.5) -> np
     return np.clip(np.rint(mixed), 0, 255).astype(np.uint8)
 
 
+def resize_frames(frames_rgb: np.ndarray, size_wh: tuple[int, int]) -> np.ndarray:
+    """(N, H, W, 3) uint8 RGB -> (N, h, w, 3) uint8 at ``size_wh`` = (w, h), cv2.INTER_LINEAR
+    frame by frame (frames already at that size pass unchanged): the network input's resize."""
+    w, h = size_wh
+    if frames_rgb.shape[1:3] == (h, w):
+        return frames_rgb
+    return np.stack([cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR) for f in frames_rgb])
+
+
 def preprocess(frames_rgb: np.ndarray, size_wh: tuple[int, int], mean: Sequence[float],
                std: Sequence[float], device: torch.device | str = "cpu") -> torch.Tensor:
     """(N, H, W, 3) uint8 RGB -> (N, 3, h, w) float32 network input at ``size_wh`` = (w, h).
 
-    cv2.INTER_LINEAR resize, then /255, minus mean, over std, all in float32 (the same
+    :func:`resize_frames`, then /255, minus mean, over std, all in float32 (the same
     operations in the same order as torch's, so the same values). Done in numpy on the CPU:
     torch's elementwise ops on a small tensor cost more in thread hand-offs than in
     arithmetic while the segmenter's own threads run (about 40 ms a 512x256 frame, vs 3).
     """
-    w, h = size_wh
-    resized = [f if f.shape[:2] == (h, w) else cv2.resize(f, (w, h), interpolation=cv2.INTER_LINEAR)
-               for f in frames_rgb]
-    x = np.stack(resized).transpose(0, 3, 1, 2).astype(np.float32, order="C")  # (N, 3, h, w)
+    x = resize_frames(frames_rgb, size_wh).transpose(0, 3, 1, 2).astype(np.float32, order="C")
     x /= np.float32(255.0)
     x -= np.asarray(mean, dtype=np.float32).reshape(1, 3, 1, 1)
     x /= np.asarray(std, dtype=np.float32).reshape(1, 3, 1, 1)

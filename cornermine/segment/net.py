@@ -28,6 +28,7 @@ from cornermine.segment.base import (
     IMAGENET_STD,
     INPUT_ROUNDING,
     preprocess,
+    resize_frames,
 )
 
 
@@ -69,6 +70,16 @@ class NetSegmenter:
                 out.append((max(INPUT_ROUNDING, round(w * s / INPUT_ROUNDING) * INPUT_ROUNDING),
                             max(INPUT_ROUNDING, round(h * s / INPUT_ROUNDING) * INPUT_ROUNDING)))
         return out
+
+    def network_frames(self, frames_rgb: np.ndarray) -> np.ndarray:
+        """(N, h, w, 3) uint8: the frames as the network's input resize makes them, for a scan
+        to hold instead of the source frames (segmenting them gives the same maps: the resize
+        is then a no-op). Unchanged with several scales (each resizes from the source) or where
+        the network input has as many pixels as the source or more."""
+        sizes = self.input_sizes()
+        if len(sizes) != 1 or sizes[0][0] * sizes[0][1] >= frames_rgb.shape[1] * frames_rgb.shape[2]:
+            return frames_rgb
+        return resize_frames(frames_rgb, sizes[0])
 
     def scores(self, frames_rgb: np.ndarray, out_hw: tuple[int, int]) -> torch.Tensor:
         """(n, C, out_h, out_w) float32 scores: logits for one scale, summed softmax for several."""

@@ -3,7 +3,7 @@ and keyframe scans through the CLI (stored flags, hash, identical resumed output
 
 from __future__ import annotations
 
-
+import numpy as np
 from scipy.stats import spearmanr
 
 from cornermine.config import ScanConfig, config_hash
@@ -48,3 +48,20 @@ def test_seg_every_enters_the_hash_and_with_it_the_batch():
     assert config_hash(a) == config_hash(a.replace(batch=8))  # K = 1: batch changes nothing
     assert config_hash(b) != config_hash(b.replace(batch=8))  # K > 1: keyframes restart per chunk
     assert "seg_every" not in a.scoring_dict()  # older tables keep their hash
+
+
+def test_the_network_sized_frames_a_scan_holds_give_the_source_frames_maps(monkeypatch):
+    """The scan keeps each chunk's colour frames at the network's input size
+    (NetSegmenter.network_frames); segmenting those gives exactly the maps, probabilities and
+    features of the source frames. Several scales each need the source: it stays."""
+    monkeypatch.delenv("CORNERMINE_MODELS", raising=False)
+    cfg = ScanConfig(size=(256, 128), seg_size=(256, 128), runtime="torch")
+    seg = build_segmenter(cfg)
+    chunk = next(iter_chunks(discover([CLIPS / "solidWhiteRight.mp4"])[0], 3))
+    small = seg.network_frames(chunk.rgb)
+    assert small.shape == (3, 128, 256, 3) and chunk.rgb.shape[1:3] == (540, 960)
+    source = seg.segment_features(chunk.rgb, (128, 256), cfg.relevant_ids)
+    held = seg.segment_features(small, (128, 256), cfg.relevant_ids)
+    assert all(np.array_equal(a, b) for a, b in zip(source, held))
+    multi = build_segmenter(cfg.replace(seg_scales=(0.5, 1.0)))
+    assert multi.network_frames(chunk.rgb) is chunk.rgb
