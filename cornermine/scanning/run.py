@@ -24,6 +24,7 @@ from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.modes import DEFAULT_NORMALIZE
 from cornermine.corpus.read import corpus_settings, top_frames
 from cornermine.errors import DiskFullError, StoreError, UsageError
+from cornermine.scanning.allocator import limit_malloc_arenas
 from cornermine.scanning.plan import Planner, TableFate, below_roots, error_row, plan
 from cornermine.scanning.worker import FLUSH_FRAMES, Job, Outcome, Task, build_models
 from cornermine.store.index import (
@@ -123,6 +124,7 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     """
     from cornermine.scanning.executors import EXECUTORS
 
+    limit_malloc_arenas()  # before the models' and the scan's threads exist
     if executor not in EXECUTORS:
         raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     if verify not in VERIFY_MODES:

@@ -24,7 +24,7 @@ import logging
 import math
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -249,9 +249,13 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     # as few as hold cues.video.REPLAY_FRAMES scoreable frames: replayed to rebuild the maps and cues.
     skipped: list[tuple] = []
     vfr_offset = 0.0  # s: how far frame / fps is from the times stored (a variable frame rate)
-    # Decode and grey conversion run one thread ahead of the models (memory: PREFETCH chunks),
-    # and the segmenter one chunk ahead of the predictor and scoring (scanning/lookahead.py).
-    chunks = prefetch(((c, to_analysis_grey(c.rgb, cfg.size))
+    # Decode, grey conversion and the network's input resize run one thread ahead of the
+    # models (memory: PREFETCH chunks), the segmenter one chunk ahead of the predictor and
+    # scoring (scanning/lookahead.py). Only the segmenter reads the colour frames, so the chunks
+    # hold them at its input size (a 1280x720 chunk of 16 frames: 44 -> 6 MB at 512x256).
+    to_network = getattr(segmenter, "network_frames", None)
+    chunks = prefetch(((replace(c, rgb=to_network(c.rgb)) if to_network else c,
+                        to_analysis_grey(c.rgb, cfg.size))
                        for c in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)), PREFETCH)
     with SegmentAhead(relevance, segmenter, enabled=segmenter.name != "none") as ahead:
         with stage("decode"):

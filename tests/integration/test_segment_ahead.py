@@ -11,7 +11,13 @@ from cornermine.relevance.keyframes import Keyframes
 from cornermine.scanning import worker
 from cornermine.scanning.lookahead import SegmentAhead
 
-from .ops_common import FAST, assert_same_tables, bright_segmenter, invoke, road_users_video
+from .ops_common import (
+    FAST,
+    assert_same_tables,
+    bright_segmenter,
+    invoke,
+    road_users_video,
+)
 
 
 class InLine(SegmentAhead):
