@@ -49,6 +49,7 @@ from cornermine.predict.registry import build_predictor
 from cornermine.relevance.ignore import ignore_mask_fingerprint, load_ignore_mask
 from cornermine.relevance.keyframes import Segmented
 from cornermine.relevance.video import VideoRelevance
+from cornermine.scanning.allocator import limit_malloc_arenas
 from cornermine.scanning.lookahead import SegmentAhead
 from cornermine.scanning.prefetch import prefetch
 from cornermine.score import patch_grid, score_frames
@@ -443,7 +444,8 @@ class VideoWorker:
                  name: str = "local") -> None:
         self.job = job
         self.name = name
-        if models is None:
+        if models is None:  # a worker process of its own (Ray): its threads start here too
+            limit_malloc_arenas()
             built, predictor, segmenter = build_models(job.cfg, threads=threads)
             got = built.model_fingerprints
             if got != tuple(job.cfg.model_fingerprints):

@@ -28,3 +28,18 @@ def test_elsewhere_nothing_is_touched(monkeypatch):
     monkeypatch.delenv("MALLOC_ARENA_MAX", raising=False)
     monkeypatch.setattr(allocator.platform, "libc_ver", lambda: ("", ""))
     assert allocator.limit_malloc_arenas() is False
+
+
+def test_a_worker_that_builds_its_own_models_caps_its_process(monkeypatch, tmp_path):
+    """Ray's workers are processes of their own: they cap their arenas as the driver does."""
+    from cornermine.config import ScanConfig
+    from cornermine.scanning import worker
+
+    calls = []
+    monkeypatch.setattr(worker, "limit_malloc_arenas", lambda: calls.append(1))
+    cfg, predictor, segmenter = worker.build_models(ScanConfig(segmenter="none", predictor="last"))
+    job = worker.Job(str(tmp_path), cfg, "hash")
+    worker.VideoWorker(job, models=(predictor, segmenter))
+    assert calls == []  # the local executor's worker shares the driver's process
+    worker.VideoWorker(job)
+    assert calls == [1]
