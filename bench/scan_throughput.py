@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -107,9 +109,6 @@ _CLI = ("import atexit, runpy, sys; out = sys.argv.pop(1); "
 def cli_fps(tree: Path, video: Path, frames: int) -> tuple[float, float, float]:
     """(frames/s of wall time, frames per CPU-second, peak resident MiB) of the whole command
     ``python -m cornermine scan VIDEO --out TMP --quiet`` run from the checkout ``tree``."""
-    import os
-    import subprocess
-
     with tempfile.TemporaryDirectory() as tmp:
         status = Path(tmp) / "status"
         env = {**os.environ, "PYTHONPATH": str(tree)}
@@ -118,10 +117,9 @@ def cli_fps(tree: Path, video: Path, frames: int) -> tuple[float, float, float]:
                                  "--out", str(Path(tmp) / "out"), "--quiet"], cwd=tree, env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         err = proc.stderr.read()
-        _, code, usage = os.wait4(proc.pid, 0)
+        _, status_code, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(code)
-        if proc.returncode:
+        if os.waitstatus_to_exitcode(status_code):
             raise SystemExit(f"scan from {tree} failed: {err.decode()[-2000:]}")
         peak = next(int(line.split()[1]) / 1024 for line in status.read_text().splitlines()
                     if line.startswith("VmHWM:"))
@@ -135,13 +133,12 @@ def compare_trees(before: Path, clip: Path, warm: Path, repeats: int) -> None:
     trees = {"before (--before-tree)": before.resolve(), "this checkout": here}
     for tree in trees.values():
         cli_fps(tree, warm, 12)  # exports and caches each tree's runtime
-    best: dict[str, tuple[float, float, float]] = {}
+    runs: dict[str, list[tuple[float, float, float]]] = {label: [] for label in trees}
     for _ in range(repeats):
         for label, tree in trees.items():
-            got = cli_fps(tree, clip, frames)
-            old = best.get(label)
-            best[label] = got if old is None else (max(old[0], got[0]), max(old[1], got[1]),
-                                                   min(old[2], got[2]))
+            runs[label].append(cli_fps(tree, clip, frames))
+    best = {label: (max(r[0] for r in got), max(r[1] for r in got), min(r[2] for r in got))
+            for label, got in runs.items()}
     print(f"\nwhole command, each tree's defaults ({frames} frames; best of {repeats}, alternating)")
     print(f"{'tree':<24} {'path':<40} {'fps':>6} {'cpu fps':>7} {'vs before':>9} "
           f"{'cpu vs before':>13} {'peak MiB':>8}")

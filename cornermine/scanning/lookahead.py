@@ -67,8 +67,6 @@ class SegmentAhead:
         return result
 
     def close(self) -> None:
-        for _, future in self._pending.values():
-            future.cancel()
         self._pending.clear()
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)

@@ -261,8 +261,9 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
     with SegmentAhead(relevance, segmenter, enabled=segmenter.name != "none") as ahead:
         with stage("decode"):
             upcoming = next(chunks, None)
-        index = 0
+        index = -1  # of the chunk in hand; SegmentAhead keys its work by it
         while upcoming is not None:
+            index += 1
             chunk, grey = upcoming
             vfr_offset = max(vfr_offset,
                              float(np.abs(chunk.time_s - chunk.frame / info.fps).max()))
@@ -278,7 +279,7 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             ahead.submit(index, chunk.rgb, scored_positions(cfg.history, frames_seen, new))
             with stage("score"):
                 observed = relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
-            scoreable = np.arange(max(0, cfg.history - frames_seen), len(grey))  # as the predictor's
+            scoreable = scored_positions(cfg.history, frames_seen, np.ones(len(grey), bool))
             frames_seen += len(chunk.frame)
             last_src = int(chunk.frame[-1])
             if on_frames:
@@ -291,13 +292,12 @@ def _process(ref, out, cfg, chash, fingerprint, predictor, segmenter, on_frames,
             if upcoming is not None and new.any():  # (a chunk after a skipped one replays first)
                 ahead.submit(index + 1, upcoming[0].rgb,
                              scored_positions(cfg.history, frames_seen, upcoming[0].frame > last_done))
-            index += 1
             if not new.any():
                 skipped = replay_tail([*skipped, (chunk.rgb, grey, scoreable, observed)])
                 continue
             scores, computed, cue_scores = _score_chunk(
                 chunk.rgb, grey, pred, pos, cfg, segmenter, relevance, cues, prediction.flows,
-                prediction.splat, lambda: ahead.take(index - 1, pos))
+                prediction.splat, lambda: ahead.take(index, pos))
             sel = np.flatnonzero(new)
             scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
             pending.append(_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores, grid,
