@@ -43,9 +43,10 @@ from pathlib import Path
 import numpy as np
 
 from cornermine.corpus.events import Selection
-from cornermine.evaluation import detection as _ev
+from cornermine.evaluation.ablations import ABLATIONS, load_frames, minmax_by_video, smooth_by_video
+from cornermine.evaluation.event_view import best_frames, event_hits, event_view
+from cornermine.evaluation.metrics import roc_auc
 
-ABLATIONS = _ev.ABLATIONS
 SOURCE_MODE = "robust per source"  # robust, one median/MAD per source (clip_source)
 NORMALIZE_MODES = ("corpus", "video", "robust", SOURCE_MODE)
 SMOOTH_WINDOWS = (0.0, 0.08, 0.12, 0.25, 0.5, 1.0)  # seconds of causal moving average (2, 3, 6, 13, 25 frames at 25 fps)
@@ -107,7 +108,7 @@ def event_best_frame_hits(video: np.ndarray, frames: np.ndarray, scores: np.ndar
     for i, (v, a, b, *_) in enumerate(events):
         inside = (video == v) & (frames >= a) & (frames <= b)
         pick = (video == v) & (~positive | inside)
-        best = _ev.best_frames(video[pick], frames[pick], scores[pick]).get(v)
+        best = best_frames(video[pick], frames[pick], scores[pick]).get(v)
         hits[i] = best is not None and a <= best <= b
     return hits
 
@@ -123,7 +124,7 @@ def event_figures(video: np.ndarray, frames: np.ndarray, times: np.ndarray, scor
         positive |= (video == v) & (frames >= a) & (frames <= b)
     best = event_best_frame_hits(video, frames, scores, positive, events)
     labelled = [e[:3] for e in events]
-    view = _ev.event_view(video, frames, times, scores, labelled,
+    view = event_view(video, frames, times, scores, labelled,
                           dataclasses.replace(spacing, top=len(events)) if events else None)
     out = {POOLED: {"n_events": len(events), "best_frame_hits": int(best.sum()),
                     "clip_best_hits": view.best_frame_hits, "clip_best_clips": view.best_frame_videos,
@@ -134,7 +135,7 @@ def event_figures(video: np.ndarray, frames: np.ndarray, times: np.ndarray, scor
     if len(kinds) > 1:
         for k in kinds:
             mine = [i for i, e in enumerate(events) if e[3] == k]
-            recalled, _ = _ev.event_hits([labelled[i] for i in mine], list(view.peaks))
+            recalled, _ = event_hits([labelled[i] for i in mine], list(view.peaks))
             out[k] = {"n_events": len(mine), "best_frame_hits": int(best[mine].sum()),
                       "top_k": view.top, "events_recalled": recalled}
     return out
@@ -158,7 +159,7 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
     """
     import pyarrow.parquet as pq
 
-    df, _ = _ev.load_frames(out)
+    df, _ = load_frames(out)
     for _, col, fn in derived:
         df[col] = fn(df)
     paths = pq.read_table(Path(out) / "corpus.parquet", columns=["video_id", "path"]).to_pandas()
@@ -178,10 +179,10 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
     recs = []
     for name, col in [*stored_columns(df), *((n, c) for n, c, _ in derived)]:
         for s in windows:
-            raw = _ev.smooth_by_video(df, col, s) if s > 0 else df[col].to_numpy(np.float64)
+            raw = smooth_by_video(df, col, s) if s > 0 else df[col].to_numpy(np.float64)
             for mode in modes:
-                v = (_ev.minmax_by_video(raw, source, "robust") if mode == SOURCE_MODE
-                     else _ev.minmax_by_video(raw, video, mode))
+                v = (minmax_by_video(raw, source, "robust") if mode == SOURCE_MODE
+                     else minmax_by_video(raw, video, mode))
                 ok = np.isfinite(v)
                 sets = [(k, ok & (pos | (kinds == k))) for k in negatives] + [("all", ok)]
                 if groups is not None:
@@ -190,12 +191,12 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
                 scored = [e for e in events if ok[(video == e[0]) & (frames >= e[1]) & (frames <= e[2])].any()]
                 view = event_figures(video, frames, times, v, scored, positive_kinds, spacing)
                 for neg, sel in sets:
-                    rec = {**base, "positive": POOLED, "negative": neg, "auc": _ev.roc_auc(v[sel], pos[sel])}
+                    rec = {**base, "positive": POOLED, "negative": neg, "auc": roc_auc(v[sel], pos[sel])}
                     recs.append({**rec, **view[POOLED]} if neg == "all" else rec)
                 for k in per_kind:
                     sel = ok & ((kinds == k) | ~pos)
                     recs.append({**base, "positive": k, "negative": "all",
-                                 "auc": _ev.roc_auc(v[sel], kinds[sel] == k), **view.get(k, {})})
+                                 "auc": roc_auc(v[sel], kinds[sel] == k), **view.get(k, {})})
     return recs
 
 

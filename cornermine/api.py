@@ -44,7 +44,8 @@ from cornermine.corpus.modes import (
     range_text,
 )
 from cornermine.corpus.read import read_corpus, top_frames
-from cornermine.evaluation.detection import EvalConfig, EvalReport, evaluate
+from cornermine.evaluation.config import EvalConfig
+from cornermine.evaluation.detection import EvalReport, evaluate
 from cornermine.evaluation.predictors import (
     BASELINES,
     evaluate_predictors,

@@ -19,7 +19,7 @@ from cornermine.cli.main import app
 from cornermine.segment.preview import segment_media
 from cornermine.config import ScanConfig
 from cornermine.corpus.events import Selection
-from cornermine.evaluation.detection import EvalConfig
+from cornermine.evaluation.config import EvalConfig
 from cornermine.export.config import ExportConfig
 from cornermine.report.build import ReportConfig
 from cornermine.training.run import TrainConfig

@@ -1,10 +1,14 @@
 """Measuring the method: detection against labels, and predictors against real frames.
 
-Rooms: ``detection`` (ROC/AP/FAR against labelled incidents, ablations), ``labels``
-(reading label files), ``predictors`` (``eval-predictor``), ``image_metrics`` (MSE,
+Rooms: ``detection`` (the evaluate API: the report against labelled incidents),
+``config`` (``EvalConfig``), ``metrics`` (ROC/AP/FAR as pure functions), ``event_view``
+(best frame per video, top-k recall and precision), ``ablations`` (the scores measured),
+``labels`` (reading label files), ``matching`` (labels to scanned videos), ``truth``
+(labels to per-frame truth), ``predictors`` (``eval-predictor``), ``image_metrics`` (MSE,
 PSNR, SSIM as pure functions), ``plots`` (the figures ``evaluate --plots`` writes).
 """
 
-from cornermine.evaluation.detection import EvalConfig, EvalReport, evaluate
+from cornermine.evaluation.config import EvalConfig
+from cornermine.evaluation.detection import EvalReport, evaluate
 
 __all__ = ["EvalConfig", "EvalReport", "evaluate"]

@@ -28,30 +28,18 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from cornermine.errors import LabelError, UsageError
+from cornermine.evaluation.matching import Video, VideoMatcher, match_rows
 
 log = logging.getLogger(__name__)
 
 UNITS = {"frames": "frames", "frame": "frames", "f": "frames",
          "seconds": "seconds", "second": "seconds", "s": "seconds", "sec": "seconds"}
-_MAX_LISTED = 5  # problems quoted in one error message
-
-
-@dataclass(frozen=True)
-class Video:
-    """One scanned video, as the corpus metadata describes it (fps in frames/s)."""
-
-    video_id: str
-    path: str
-    rel_path: str
-    kind: str
-    fps: float
-    frame_count: int = 0  # as the container declares; 0 = unknown
 
 
 @dataclass(frozen=True)
@@ -73,12 +61,6 @@ class Labels:
         """The videos the labels name (for a review: also those with no accepted event)."""
         return set(self.table["video_id"]) | self.reviewed
 
-
-def videos_from_meta(meta: dict) -> list[Video]:
-    """The ``videos`` list of the corpus metadata as :class:`Video` records."""
-    return [Video(v["video_id"], v["path"], v["rel_path"], v["kind"], float(v["source"]["fps"]),
-                  int(v["source"].get("frame_count") or 0))
-            for v in meta.get("videos", [])]
 
 
 def read_table(path: str | Path) -> pd.DataFrame:
@@ -120,102 +102,6 @@ def detect_form(columns: list[str], name: str) -> str:
         "path (or video_id), start, end [, unit] for intervals, or video_id (or path), "
         "frame, label for per-frame labels, or a report's review.csv")
 
-
-# --- matching label paths to scanned videos ----------------------------------
-
-def _parts(text: str) -> tuple[str, ...]:
-    return tuple(p for p in PurePosixPath(text.replace("\\", "/")).parts if p not in ("/", "."))
-
-
-class VideoMatcher:
-    """Resolve a label's ``video_id`` or ``path`` to one scanned video.
-
-    Order: an exact video_id; an exact absolute path (also after resolving a
-    relative path against ``bases``); then a path suffix: the label's path
-    components end the video's path or rel_path, or the video's rel_path ends
-    the label's path (an archive that moved to another mount point).
-    """
-
-    def __init__(self, videos: list[Video], bases: list[Path]) -> None:
-        self.videos = videos
-        self.by_id = {v.video_id: v for v in videos}
-        self.by_path = {str(Path(v.path)): v for v in videos}
-        self.bases = bases
-
-    def _exact(self, key: str) -> Video | None:
-        p = Path(key)
-        candidates = [p] if p.is_absolute() else [b / p for b in self.bases]
-        for c in candidates:
-            if str(c) in self.by_path:
-                return self.by_path[str(c)]
-            try:
-                hit = self.by_path.get(str(c.resolve()))
-            except OSError:
-                hit = None
-            if hit is not None:
-                return hit
-        return None
-
-    def _suffix(self, key: str) -> list[Video]:
-        kp = _parts(key)
-        if not kp:
-            return []
-        hits = []
-        for v in self.videos:
-            vp, rp = _parts(v.path), _parts(v.rel_path)
-            if vp[-len(kp):] == kp or rp[-len(kp):] == kp or (rp and kp[-len(rp):] == rp):
-                hits.append(v)
-        return hits
-
-    def match(self, key: str) -> tuple[Video | None, list[Video]]:
-        """(the video, []) on a unique match; (None, candidates) otherwise."""
-        key = str(key).strip().rstrip("/\\")
-        if key in self.by_id:
-            return self.by_id[key], []
-        exact = self._exact(key) if key else None
-        if exact is not None:
-            return exact, []
-        hits = self._suffix(key)
-        return (hits[0], []) if len(hits) == 1 else (None, hits)
-
-
-def _match_rows(df: pd.DataFrame, matcher: VideoMatcher, name: str) -> list[str]:
-    """video_id per row; LabelError listing unknown and ambiguous references."""
-    ids, unknown, ambiguous, cache = [], [], [], {}
-    has_id, has_path = "video_id" in df.columns, "path" in df.columns
-    for i, rec in enumerate(df.itertuples(index=False), start=1):
-        vid = getattr(rec, "video_id") if has_id else None
-        key = vid if isinstance(vid, str) and vid.strip() else (getattr(rec, "path") if has_path else None)
-        if not isinstance(key, str) or not key.strip():
-            raise LabelError(f"{name}: row {i} names no video (empty path/video_id)")
-        if key not in cache:
-            cache[key] = matcher.match(key)
-        video, cands = cache[key]
-        if video is None:
-            (ambiguous if cands else unknown).append((i, key, cands))
-            ids.append("")
-        else:
-            ids.append(video.video_id)
-    if unknown or ambiguous:
-        raise LabelError(_match_message(name, unknown, ambiguous, matcher.videos))
-    return ids
-
-
-def _match_message(name, unknown, ambiguous, videos) -> str:
-    parts = []
-    if unknown:
-        keys = sorted({k for _, k, _ in unknown})
-        rows = ", ".join(f"{k!r} (row {next(i for i, kk, _ in unknown if kk == k)})"
-                         for k in keys[:_MAX_LISTED])
-        more = f" and {len(keys) - _MAX_LISTED} more" if len(keys) > _MAX_LISTED else ""
-        known = ", ".join(v.rel_path for v in videos[:3]) or "none"
-        parts.append(f"{len(keys)} labelled video(s) are not in the scan: {rows}{more} "
-                     f"(the scan has {len(videos)} video(s), e.g. {known})")
-    if ambiguous:
-        i, k, cands = ambiguous[0]
-        parts.append(f"{k!r} (row {i}) matches {len(cands)} videos "
-                     f"({', '.join(c.rel_path for c in cands[:3])}); give more of its path")
-    return f"{name}: " + "; ".join(parts)
 
 
 # --- the two forms -----------------------------------------------------------
@@ -352,7 +238,7 @@ def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) 
     if len(df) == 0:
         raise LabelError(f"{name}: the labels file has no rows")
     matcher = VideoMatcher(videos, [path.resolve().parent, Path.cwd()])
-    ids = _match_rows(df, matcher, name)
+    ids = match_rows(df, matcher, name)
     by_id = {v.video_id: v for v in videos}
     if form == "review":
         accepted = review_intervals(df, name)
@@ -367,62 +253,3 @@ def load_labels(path: str | Path, videos: list[Video], unit: str | None = None) 
             log.warning("--unit is ignored for per-frame labels")
         table = _parse_frames(df, ids, name)
     return Labels(form, str(path), table)
-
-
-# --- labels -> per-frame truth and labelled events ---------------------------
-
-@dataclass(frozen=True)
-class VideoTruth:
-    """Ground truth of one video on the frames that the scan kept.
-
-    y: (N,) bool, True for frames inside a labelled event.
-    events: (start_frame, end_frame) per labelled event, source frames, both included.
-    """
-
-    y: np.ndarray
-    events: list[tuple[int, int]]
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
-    return list(zip(np.flatnonzero(edges == 1).tolist(), (np.flatnonzero(edges == -1) - 1).tolist()))
-
-
-def video_truth(labels: Labels, video_id: str, frames: np.ndarray, times: np.ndarray) -> VideoTruth:
-    """Per-frame truth of one video from its labels.
-
-    frames: (N,) int source frame indices, ascending; times: (N,) seconds.
-    Raises LabelError for a label that lies wholly after the video's end.
-    """
-    frames, times = np.asarray(frames), np.asarray(times, dtype=np.float64)
-    rows = labels.table[labels.table["video_id"] == video_id]
-    y = np.zeros(len(frames), dtype=bool)
-    name = Path(labels.source).name
-    last_f = int(frames[-1]) if len(frames) else -1
-    last_t = float(times[-1]) if len(times) else -1.0
-    if labels.form == "frames":
-        late = rows[rows["frame"] > last_f]
-        if len(late):
-            r = late.iloc[0]
-            raise LabelError(f"{name}: row {r.row} labels frame {r.frame}, but the video ends "
-                             f"at frame {last_f}")
-        pos = rows.loc[rows["label"], "frame"].to_numpy()
-        y = np.isin(frames, pos)
-        return VideoTruth(y, [(int(frames[a]), int(frames[b])) for a, b in _runs(y)])
-    events = []
-    for r in rows.itertuples():
-        if r.unit == "frames":
-            inside, beyond = (frames >= r.start) & (frames <= r.end), r.start > last_f
-        else:
-            inside, beyond = (times >= r.start) & (times <= r.end), r.start > last_t
-        if beyond:
-            raise LabelError(f"{name}: row {r.row} starts at {r.start:g} {r.unit}, after the "
-                             f"video's last frame ({last_f}, {last_t:.3f} s)")
-        idx = np.flatnonzero(inside)
-        if not len(idx):
-            log.warning("%s: row %d covers no frame that the scan kept (--fps resampling?); "
-                        "it is left out", name, r.row)
-            continue
-        y[idx] = True
-        events.append((int(frames[idx[0]]), int(frames[idx[-1]])))
-    return VideoTruth(y, sorted(events))

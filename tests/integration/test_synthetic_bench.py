@@ -108,7 +108,7 @@ def test_unpredictable_object_outscores_constant_velocity(tiny):
     assert wins >= 3
     # pooled (corpus normalisation is one min-max over all: the AUC of the raw scores); the
     # tables pool every positive kind, so the relevant frames are taken apart here
-    from cornermine.evaluation.detection import roc_auc
+    from cornermine.evaluation.metrics import roc_auc
 
     events = [bench.Inserted(**e) for e in res.events]
     kinds = bench.frame_kinds(df["clip"].to_numpy(), df["frame"].to_numpy(), events)

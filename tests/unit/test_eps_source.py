@@ -122,7 +122,8 @@ def test_corpus_settings_read_a_missing_key_as_what_an_older_corpus_did():
 def test_evaluate_of_an_older_corpus_ranks_by_the_column_that_corpus_normalised():
     import pandas as pd
 
-    from cornermine.evaluation.detection import EvalConfig, main_source
+    from cornermine.evaluation.ablations import main_source
+    from cornermine.evaluation.config import EvalConfig
 
     df = pd.DataFrame({"eps_prime": [1.0, 2.0], DEFAULT_SOURCE: [1.0, 3.0]})
     assert main_source(df, EvalConfig(), {}) == PAPER_SOURCE  # its eps came from eps'

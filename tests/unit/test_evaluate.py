@@ -7,19 +7,10 @@ import pytest
 
 from cornermine.corpus.events import Selection
 from cornermine.errors import UsageError
-from cornermine.evaluation.detection import (
-    EvalConfig,
-    average_precision,
-    best_frame_hits,
-    best_frames,
-    event_hits,
-    event_view,
-    far_frr,
-    minmax_by_video,
-    roc_auc,
-    theta_at_far,
-    top_events,
-)
+from cornermine.evaluation.ablations import minmax_by_video
+from cornermine.evaluation.config import EvalConfig
+from cornermine.evaluation.event_view import best_frame_hits, best_frames, event_hits, event_view, top_events
+from cornermine.evaluation.metrics import average_precision, far_frr, roc_auc, theta_at_far
 
 # Negatives 0.1 0.2 0.3 0.4, positives 0.35 0.5.
 SCORES = np.array([0.1, 0.35, 0.2, 0.3, 0.5, 0.4])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornermine.evaluation.detection import minmax_by_video
+from cornermine.evaluation.ablations import minmax_by_video
 from cornermine.score import (
     exposure_corrected_error,
     fit_gain_offset,

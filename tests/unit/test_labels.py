@@ -5,7 +5,9 @@ import pandas as pd
 import pytest
 
 from cornermine.errors import LabelError, UsageError
-from cornermine.evaluation.labels import Video, VideoMatcher, load_labels, video_truth
+from cornermine.evaluation.labels import load_labels
+from cornermine.evaluation.matching import Video, VideoMatcher
+from cornermine.evaluation.truth import video_truth
 
 VIDEOS = [
     Video("a" * 16, "/data/drives/2019/drive1.mp4", "drives/2019/drive1.mp4", "file", 10.0),

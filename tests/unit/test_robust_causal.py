@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cornermine.corpus.build import build_corpus
-from cornermine.evaluation.detection import minmax_by_video
+from cornermine.evaluation.ablations import minmax_by_video
 from cornermine.score import causal_robust_standardize
 
 from .test_smooth import _table
