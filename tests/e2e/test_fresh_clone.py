@@ -30,6 +30,8 @@ import pytest
 
 from tests.conftest import REPO
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 QUICK_START = re.compile(r"## Quick start\n.*?```bash\n(?P<cmd>.*?)\n```", re.S)
 
 

@@ -12,6 +12,8 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from tests.conftest import CLIPS
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 runner = CliRunner()
 CUES = ["sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "feat_err", "eps_fused"]
 EVENTS = {"moved", "appeared", "vanished", "merged", "split"}

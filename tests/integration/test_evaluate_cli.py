@@ -11,6 +11,8 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 runner = CliRunner()
 FPS = 25.0
 EVENT = (30, 37)  # frames showing the inserted square, both included

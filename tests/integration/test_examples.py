@@ -8,10 +8,13 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
 
 from tests.conftest import CLIPS
 
 from .test_export_cli import cli, scan, two_videos
+
+pytestmark = pytest.mark.slow  # every test here scans video end to end
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 

@@ -98,6 +98,7 @@ def gen_out(tmp_path_factory) -> tuple[Path, Path]:
     return scan(src, d / "out", "--history", "2"), src
 
 
+@pytest.mark.slow
 def test_top5_on_shared_clips(shared_out, tmp_path):
     dest = tmp_path / "x"
     res = cli("export", shared_out, "--top", "5", "--dest", dest)
@@ -127,6 +128,7 @@ def test_top5_on_shared_clips(shared_out, tmp_path):
         assert 0 <= r.box_x0 < r.box_x1 <= r.source_width and 0 <= r.box_y0 < r.box_y1 <= r.source_height
 
 
+@pytest.mark.slow
 def test_threshold_is_strict_at_the_boundary(shared_out):
     eps = pd.read_parquet(shared_out / "corpus.parquet", columns=["video_id", "frame", "eps"]).dropna()
     theta = float(np.sort(eps["eps"].unique())[len(eps) // 2])
@@ -142,6 +144,7 @@ def test_threshold_is_strict_at_the_boundary(shared_out):
     assert covered(float(np.nextafter(theta, 0))) == above | at
 
 
+@pytest.mark.slow
 def test_dry_run_writes_nothing(shared_out, tmp_path):
     dest = tmp_path / "never"
     res = cli("export", shared_out, "--threshold", "0.3", "--dest", dest, "--dry-run")
@@ -149,6 +152,7 @@ def test_dry_run_writes_nothing(shared_out, tmp_path):
     assert not dest.exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args, msg", [
     (["--threshold", "1"], "strictly between 0 and 1"),
     (["--threshold", "0"], "strictly between 0 and 1"),
@@ -165,6 +169,7 @@ def test_bad_flags_are_one_line_errors(gen_out, tmp_path, args, msg):
     assert not (tmp_path / "d").exists()
 
 
+@pytest.mark.slow
 def test_refuses_dest_in_out_or_scores(gen_out):
     out, _ = gen_out
     before = tree_hashes(out)
@@ -174,6 +179,7 @@ def test_refuses_dest_in_out_or_scores(gen_out):
     assert tree_hashes(out) == before
 
 
+@pytest.mark.slow
 def test_idempotent_and_stale_clips_removed_only_inside_dest(gen_out, tmp_path):
     out, _ = gen_out
     dest = tmp_path / "exp"
@@ -200,6 +206,7 @@ def test_idempotent_and_stale_clips_removed_only_inside_dest(gen_out, tmp_path):
     assert read_meta(dest / "manifest.parquet")["export"]["top"] == 1
 
 
+@pytest.mark.slow
 def test_generated_video_clip_matches_source(gen_out, tmp_path):
     out, src = gen_out
     dest = tmp_path / "g"
@@ -219,6 +226,7 @@ def test_generated_video_clip_matches_source(gen_out, tmp_path):
     assert list(r["frame_paths"]) == [r["peak_frame_path"]]
 
 
+@pytest.mark.slow
 def test_mp4v_fallback_codec(gen_out, tmp_path):
     out, _ = gen_out
     dest = tmp_path / "m"
@@ -232,6 +240,7 @@ def test_mp4v_fallback_codec(gen_out, tmp_path):
     assert n == r["clip_frames"]
 
 
+@pytest.mark.slow
 def test_image_sequence_folder_with_odd_name(tmp_path):
     folder = tmp_path / "src" / "drive #1 (ü);rm -rf"
     folder.mkdir(parents=True)
@@ -259,6 +268,7 @@ def test_image_sequence_folder_with_odd_name(tmp_path):
     assert np.array_equal(png, src)  # PNG frames are lossless copies of the source
 
 
+@pytest.mark.slow
 def test_missing_or_changed_source_is_reported_not_fatal(tmp_path):
     src = tmp_path / "v"
     src.mkdir()
@@ -274,6 +284,7 @@ def test_missing_or_changed_source_is_reported_not_fatal(tmp_path):
     assert len(pd.read_parquet(tmp_path / "d" / "manifest.parquet")) == 0
 
 
+@pytest.mark.slow
 def test_manifest_dataset_example(gen_out, tmp_path):
     out, _ = gen_out
     dest = tmp_path / "ds"
@@ -288,6 +299,7 @@ def test_manifest_dataset_example(gen_out, tmp_path):
     assert len(list(mod.weighted_sampler(ds, 5))) == 5
 
 
+@pytest.mark.slow
 def test_overlay_reruns_the_scan_segmenter(tmp_path, monkeypatch):
     monkeypatch.delenv("CORNERMINE_MODELS", raising=False)  # the packaged weights
     src = tmp_path / "v"
@@ -311,6 +323,7 @@ def test_export_of_a_folder_never_scanned_is_a_bad_path(tmp_path):
     assert "is not the output of a scan" in lines[0] and not (tmp_path / "d").exists()
 
 
+@pytest.mark.slow
 def test_export_of_an_empty_corpus_names_no_missing_errors_file(tmp_path):
     (tmp_path / "none").mkdir()
     scan(tmp_path / "none", tmp_path / "out")  # no video at all: nothing failed

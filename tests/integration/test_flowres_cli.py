@@ -38,6 +38,7 @@ def _tiny(**kw) -> TrainConfig:
     return TrainConfig(**{**base, **kw})
 
 
+@pytest.mark.slow
 def test_train_scan_and_eval_predictor(videos, model, tmp_path):
     blob = torch.load(model, weights_only=True)
     assert blob["format"] == "cornermine.flowres/1" and blob["preprocess"]["size"] == [128, 64]

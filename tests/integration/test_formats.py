@@ -19,6 +19,8 @@ import pytest
 
 from .test_export_cli import cli, scan, two_videos
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 DATA = Path(__file__).parents[1] / "data"
 
 

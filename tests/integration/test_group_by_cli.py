@@ -17,6 +17,8 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from cornermine.store.tables import read_meta
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 runner = CliRunner()
 N_FRAMES = 24
 NOISE = {"camA/a1.mp4": 3, "camA/a2.mp4": 3, "camA/a3.mp4": 14, "camB/b1.mp4": 30, "camB/b2.mp4": 30}

@@ -36,6 +36,7 @@ def videos(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.mark.slow
 def test_json_logs_carry_only_json_lines_with_the_summary_as_an_event(videos, tmp_path):
     out = tmp_path / "out"
     scan = cm("--log-format", "json", "scan", videos, "--out", out, *FAST)
@@ -67,6 +68,7 @@ def test_json_logs_carry_only_json_lines_with_the_summary_as_an_event(videos, tm
     assert error["level"] == "error" and error["exit_code"] == 2 and "nowhere" in error["message"]
 
 
+@pytest.mark.slow
 def test_quiet_prints_nothing_but_errors(videos, tmp_path):
     out = tmp_path / "out"
     for fmt in ("text", "json"):
@@ -80,6 +82,7 @@ def test_quiet_prints_nothing_but_errors(videos, tmp_path):
     assert r.returncode == 2 and r.stdout == "" and len(r.stderr.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_json_flag_prints_one_summary_object(videos, tmp_path):
     out = tmp_path / "out"
     r = cm("scan", videos, "--out", out, *FAST, "--json")
@@ -95,6 +98,7 @@ def test_json_flag_prints_one_summary_object(videos, tmp_path):
     assert Path(doc["report"]).name == "index.html"
 
 
+@pytest.mark.slow
 def test_without_a_terminal_each_video_and_event_is_logged_as_it_finishes(videos, tmp_path):
     out = tmp_path / "out"
     r = cm("scan", videos, "--out", out, *FAST)

@@ -77,6 +77,7 @@ EXPECTED = {  # file -> (stage, words in the reason)
 }
 
 
+@pytest.mark.slow
 def test_every_broken_file_is_recorded_and_the_rest_is_scanned(broken, tmp_path):
     out = tmp_path / "out"
     r = invoke(["scan", broken, "--out", out, *ARGS])
@@ -94,6 +95,7 @@ def test_every_broken_file_is_recorded_and_the_rest_is_scanned(broken, tmp_path)
     assert stray_files(out) == []
 
 
+@pytest.mark.slow
 def test_a_video_failing_halfway_keeps_no_rows(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "other.mp4", 30)
@@ -113,6 +115,7 @@ def test_a_video_failing_halfway_keeps_no_rows(tmp_path):
     assert stray_files(out) == []  # its committed parts were removed too
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.geteuid() == 0, reason="root reads files whatever their mode; the "
                     "unreadable case is covered by the FIFO and dangling-link cases")
 def test_an_unreadable_file_is_recorded(tmp_path):
@@ -182,6 +185,7 @@ def _fill(disk, leave: int) -> None:
     os.truncate(disk / "filler", max(0, size - leave))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("leave", [0, 16384])
 def test_a_full_disk_is_reported_and_damages_nothing(tmp_path, small_disk, leave):
     vids = tmp_path / "vids"

@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, invoke, make_video
 
 
+@pytest.mark.slow
 def test_scan_layers_file_env_and_flags(tmp_path):
     make_video(tmp_path / "vids" / "a.mp4", 20)
     out = tmp_path / "out"
@@ -37,6 +40,7 @@ def test_scan_layers_file_env_and_flags(tmp_path):
     assert "history" in text and "env:CORNERMINE_HISTORY" in text
 
 
+@pytest.mark.slow
 def test_a_config_file_can_hold_roots_and_out_for_cron(tmp_path):
     make_video(tmp_path / "drives" / "a.mp4", 16)
     cfg = tmp_path / "cm.toml"
@@ -56,6 +60,7 @@ def test_bad_config_is_one_line_exit_2(tmp_path):
     assert r.stderr.strip() == f"cornermine: error: --batch must lie in 1..4096, got 0 (from {cfg})"
 
 
+@pytest.mark.slow
 def test_status_reports_scanned_pending_failed_and_the_last_run(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", 20)
@@ -77,6 +82,7 @@ def test_status_reports_scanned_pending_failed_and_the_last_run(tmp_path):
     assert invoke(["status", tmp_path / "nothing"]).exit_code == 2
 
 
+@pytest.mark.slow
 def test_json_logs_carry_the_scan_events(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", 16)

@@ -11,6 +11,7 @@ import sys
 import time
 
 import pyarrow.parquet as pq
+import pytest
 
 from .ops_common import (
     FAST,
@@ -22,6 +23,8 @@ from .ops_common import (
     road_users_video,
     stray_files,
 )
+
+pytestmark = pytest.mark.slow  # every test here scans video end to end
 
 # Parts of 8 frames: a 60-frame video is committed in 8 steps, so kills land mid-video.
 ARGS = [*FAST, "--checkpoint-frames", "8", "--batch", "4", "--quiet"]

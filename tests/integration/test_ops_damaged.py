@@ -81,6 +81,7 @@ def read_only(tmp_path):
 
 # --- one line, never a traceback ---------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_score_table_damaged_inside_is_one_line_naming_it(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
@@ -98,6 +99,7 @@ def test_a_score_table_damaged_inside_is_one_line_naming_it(tmp_path):
     assert_same_tables(fresh, out)
 
 
+@pytest.mark.slow
 def test_a_corpus_damaged_inside_is_one_line_naming_the_rebuild(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
@@ -118,6 +120,7 @@ def test_a_config_file_that_is_not_utf8_is_one_line_exit_2(tmp_path):
     _one_line(invoke(["scan", vids, "--out", out, *FAST]), 2, out / "cornermine.toml", "UTF-8")
 
 
+@pytest.mark.slow
 def test_a_dest_that_cannot_be_created_is_one_line_exit_2(tmp_path):
     vids = _archive(tmp_path, 1)
     out = tmp_path / "out"
@@ -131,6 +134,7 @@ def test_a_dest_that_cannot_be_created_is_one_line_exit_2(tmp_path):
                       "--seg-size", "256x128"]), 2, "cannot create --dest")
 
 
+@pytest.mark.slow
 def test_read_only_dest_and_out_are_one_line_exit_2(tmp_path, read_only):
     mnt, seal = read_only
     vids = _archive(tmp_path, 1)
@@ -155,6 +159,7 @@ SETTINGS = ["--normalize", "video", "--group-by", "folder", "--smooth", "0.5",
             "--eps-source", "eps_prime"]
 
 
+@pytest.mark.slow
 def test_a_truncated_corpus_is_rebuilt_with_its_recorded_settings(tmp_path):
     vids = _archive(tmp_path, 3)
     out = tmp_path / "out"
@@ -187,6 +192,7 @@ def test_a_truncated_corpus_is_rebuilt_with_its_recorded_settings(tmp_path):
 
 # --- status agrees with scan ---------------------------------------------------------------
 
+@pytest.mark.slow
 def test_status_after_copying_out_agrees_with_scan(tmp_path, monkeypatch):
     vids = _archive(tmp_path)
     out = tmp_path / "o"
@@ -200,6 +206,7 @@ def test_status_after_copying_out_agrees_with_scan(tmp_path, monkeypatch):
     assert "scanned 0 video(s), skipped 2 unchanged" in scan_fast(vids, "--out", copy).stdout
 
 
+@pytest.mark.slow
 def test_status_on_an_out_of_0_1_asks_for_migrate(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
@@ -211,6 +218,7 @@ def test_status_on_an_out_of_0_1_asks_for_migrate(tmp_path):
     assert st["pending"] is None and any("migrate" in w for w in st["warnings"])
 
 
+@pytest.mark.slow
 def test_tables_without_a_newer_column_warn_when_it_is_asked_for(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
@@ -226,6 +234,7 @@ def test_tables_without_a_newer_column_warn_when_it_is_asked_for(tmp_path):
     assert read_meta(out / "corpus.parquet")["eps_source"] == "eps_prime"
 
 
+@pytest.mark.slow
 def test_a_report_with_thumbs_linking_out_of_dest_is_refused(tmp_path):
     vids = _archive(tmp_path, 1)
     out, dest, elsewhere = tmp_path / "out", tmp_path / "rep", tmp_path / "elsewhere"
@@ -239,6 +248,7 @@ def test_a_report_with_thumbs_linking_out_of_dest_is_refused(tmp_path):
 
 # --- left-overs are swept by the next run of the same command -----------------------------
 
+@pytest.mark.slow
 def test_files_of_a_killed_export_are_removed_by_the_next_export(tmp_path):
     vids = tmp_path / "vids"
     for k in range(3):
@@ -265,6 +275,7 @@ def test_files_of_a_killed_export_are_removed_by_the_next_export(tmp_path):
     assert left == []
 
 
+@pytest.mark.slow
 def test_a_killed_normalize_leaves_nothing_after_the_next_normalize(tmp_path):
     vids = _archive(tmp_path, 1)
     out = tmp_path / "out"
@@ -277,6 +288,7 @@ def test_a_killed_normalize_leaves_nothing_after_the_next_normalize(tmp_path):
     assert not left.exists()
 
 
+@pytest.mark.slow
 def test_a_full_disk_during_export_leaves_no_partial_clip(tmp_path, small_disk):  # noqa: F811
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", 120, seed=1, size=(320, 192))

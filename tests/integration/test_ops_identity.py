@@ -26,6 +26,7 @@ def _corpus(out) -> pd.DataFrame:
     return pq.read_table(out / "corpus.parquet", columns=["video_id", "path", "frame"]).to_pandas()
 
 
+@pytest.mark.slow
 def test_same_folder_names_under_two_roots_are_two_videos(tmp_path):
     r1, r2 = tmp_path / "a/r1/videos", tmp_path / "a/r2/videos"
     make_video(r1 / "a.mp4", N, seed=1)
@@ -38,6 +39,7 @@ def test_same_folder_names_under_two_roots_are_two_videos(tmp_path):
     assert st["pending"] == 0 and st["scanned"] == 2
 
 
+@pytest.mark.slow
 def test_one_file_through_two_roots_or_a_root_and_a_file_is_one_video(tmp_path):
     data = tmp_path / "data"
     make_video(data / "sub/x.mp4", N, seed=1)
@@ -55,6 +57,7 @@ def test_one_file_through_two_roots_or_a_root_and_a_file_is_one_video(tmp_path):
     assert _corpus(out2)["video_id"].nunique() == 2
 
 
+@pytest.mark.slow
 def test_a_copy_is_one_video_scanned_once_and_later_runs_do_not_hash_it(tmp_path, monkeypatch):
     data = tmp_path / "data"
     make_video(data / "x.mp4", N, seed=1)
@@ -71,6 +74,7 @@ def test_a_copy_is_one_video_scanned_once_and_later_runs_do_not_hash_it(tmp_path
     assert "scanned 0 video(s), skipped 1 unchanged" in scan_fast(data, "--out", out).stdout
 
 
+@pytest.mark.slow
 def test_prune_only_removes_videos_whose_file_is_gone(tmp_path):
     a, b, empty = tmp_path / "A", tmp_path / "B", tmp_path / "mnt"
     make_video(a / "a1.mp4", N, seed=1)
@@ -89,6 +93,7 @@ def test_prune_only_removes_videos_whose_file_is_gone(tmp_path):
     assert sorted(os.path.basename(p) for p in _corpus(out)["path"].unique()) == ["a2.mp4", "b1.mp4"]
 
 
+@pytest.mark.slow
 def test_a_moved_archive_is_recognised_without_model_work(tmp_path, monkeypatch):
     src = tmp_path / "x/a/root"
     make_video(src / "day1/d1.mp4", N, seed=1)
@@ -116,6 +121,7 @@ def test_a_moved_archive_is_recognised_without_model_work(tmp_path, monkeypatch)
     assert r.exit_code == 0, r.output
 
 
+@pytest.mark.slow
 def test_out_and_exports_inside_the_root_are_never_scanned(tmp_path):
     root = tmp_path / "R"
     make_video(root / "v1.mp4", N, seed=1)
@@ -142,6 +148,7 @@ def test_an_out_folder_of_an_older_version_is_not_scanned_either(tmp_path):
     assert [r.path.name for r in discover([root])] == ["v1.mp4"]
 
 
+@pytest.mark.slow
 def test_export_report_evaluate_on_a_corpus_where_every_video_failed(tmp_path):
     vids = tmp_path / "vids"
     vids.mkdir()
@@ -160,6 +167,7 @@ def test_export_report_evaluate_on_a_corpus_where_every_video_failed(tmp_path):
     assert not (tmp_path / "d1").exists() and not (tmp_path / "d2").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["cornermine footer, other columns", "plain parquet", "garbage"])
 def test_foreign_tables_in_scores_are_refused_before_any_model_runs(tmp_path, monkeypatch, kind):
     vids = tmp_path / "vids"
@@ -184,6 +192,7 @@ def test_foreign_tables_in_scores_are_refused_before_any_model_runs(tmp_path, mo
     assert foreign.exists()  # never deleted
 
 
+@pytest.mark.slow
 def test_a_configuration_change_that_would_mix_configs_is_refused_first(tmp_path, monkeypatch):
     a, b = tmp_path / "A", tmp_path / "B"
     make_video(a / "a.mp4", N, seed=1)
@@ -211,6 +220,7 @@ def _make_legacy(out):
     (out / "index.parquet").unlink()
 
 
+@pytest.mark.slow
 def test_an_out_of_cornermine_0_1_is_migrated_without_losing_a_row(tmp_path, monkeypatch):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
@@ -233,6 +243,7 @@ def test_an_out_of_cornermine_0_1_is_migrated_without_losing_a_row(tmp_path, mon
     assert "0 table(s) renamed by content, 2 already current" in invoke(["migrate", out]).stdout
 
 
+@pytest.mark.slow
 def test_migrating_one_file_stored_twice_by_0_1_merges_it_and_says_so(tmp_path):
     data = tmp_path / "data"
     make_video(data / "sub/x.mp4", N, seed=1)
@@ -253,6 +264,7 @@ def test_migrating_one_file_stored_twice_by_0_1_merges_it_and_says_so(tmp_path):
     assert len(_corpus(out)) == N
 
 
+@pytest.mark.slow
 def test_a_killed_export_leaves_no_temporaries_after_the_next_export(tmp_path):
     import subprocess
     import sys
@@ -273,6 +285,7 @@ def test_a_killed_export_leaves_no_temporaries_after_the_next_export(tmp_path):
     assert not [p for p in dest.rglob("*") if ".tmp-" in p.name]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bad", ["/etc/passwd", "../outside.mp4", "clips/../../outside.mp4"])
 def test_a_manifest_path_that_leaves_dest_is_refused(tmp_path, bad):
     vids = tmp_path / "vids"
@@ -291,6 +304,7 @@ def test_a_manifest_path_that_leaves_dest_is_refused(tmp_path, bad):
     assert (tmp_path / "outside.mp4").read_bytes() == b"keep me"
 
 
+@pytest.mark.slow
 def test_a_clips_folder_linking_out_of_dest_is_refused(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
@@ -304,6 +318,7 @@ def test_a_clips_folder_linking_out_of_dest_is_refused(tmp_path):
     assert not list(elsewhere.iterdir())
 
 
+@pytest.mark.slow
 def test_labels_past_the_end_of_a_video_and_other_label_errors_exit_2(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
@@ -321,6 +336,7 @@ def test_labels_past_the_end_of_a_video_and_other_label_errors_exit_2(tmp_path):
     assert invoke(["evaluate", out, "--labels", unknown]).exit_code == 2
 
 
+@pytest.mark.slow
 def test_status_warns_about_an_unreadable_corpus_and_forgets_deleted_failures(tmp_path):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
@@ -348,6 +364,7 @@ def test_a_missing_root_leaves_no_out_behind_and_normalize_wants_an_out(tmp_path
     assert list(plain.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_image_folders_follow_min_age_and_a_touch_is_not_a_change(tmp_path, monkeypatch):
     import cv2
     import numpy as np
@@ -368,6 +385,7 @@ def test_image_folders_follow_min_age_and_a_touch_is_not_a_change(tmp_path, monk
     assert "skipped 1 unchanged" in scan_fast(tmp_path / "vids", "--out", out).stdout
 
 
+@pytest.mark.slow
 def test_an_unreadable_subfolder_is_a_discover_failure_and_is_never_pruned(tmp_path, monkeypatch):
     vids = tmp_path / "vids"
     make_video(vids / "a.mp4", N, seed=1)
@@ -407,6 +425,7 @@ def test_a_file_declaring_1000_fps_is_accepted(tmp_path):
     assert info.fps == 1000
 
 
+@pytest.mark.slow
 def test_tables_without_a_later_ablation_column_stay_valid(tmp_path):
     """A table from before eps_prime_exposure existed (e.g. migrated from 0.1) is read
     with nulls there; evaluate --ablate leaves that row out and says why."""

@@ -14,6 +14,8 @@ from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, forbid, invoke, make_video, tables
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 N = 24
 UNCHANGED = "on an unchanged archive"  # what forbidden work must not run on
 

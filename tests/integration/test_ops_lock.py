@@ -13,6 +13,8 @@ import pytest
 
 from .ops_common import FAST, REPO, invoke, make_video
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 HOLD = ("import sys, time; from cornermine.store.lock import OutLock; "
         "l = OutLock(sys.argv[1], command='test holder').acquire(); "
         "print('locked', flush=True); time.sleep(float(sys.argv[2]))")

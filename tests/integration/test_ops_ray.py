@@ -7,6 +7,8 @@ import pytest
 
 from .ops_common import FAST, assert_same_tables, invoke, make_video, stray_files
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'cornermine[ray]'")
 
 

@@ -21,6 +21,8 @@ from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, assert_same_tables, forbid, invoke, make_video, scan_fast
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 N = 24
 
 

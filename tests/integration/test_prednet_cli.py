@@ -81,6 +81,7 @@ def _scan(videos, out, model, *extra):
                    "--segmenter", "none", "--patch", "8", "--quiet", *SIZE, *extra])
 
 
+@pytest.mark.slow
 def test_scan_eps_prime_does_not_depend_on_the_batch(videos, model, tmp_path):
     for batch in (4, 16):
         res = _scan(videos, tmp_path / f"b{batch}", model, "--batch", batch)
@@ -93,6 +94,7 @@ def test_scan_eps_prime_does_not_depend_on_the_batch(videos, model, tmp_path):
     assert res.exit_code == EXIT_MODEL and "--history" in res.output
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_replays_the_history_and_gives_identical_tables(model, tmp_path):
     vids = tmp_path / "vids"
     for k in range(2):

@@ -41,6 +41,7 @@ def _meta(out):
     return json.loads(pq.read_schema(table).metadata[b"cornermine"])
 
 
+@pytest.mark.slow
 def test_ignore_mask_and_static_pixels_on_a_generated_hood(tmp_path):
     vid = hood_video(tmp_path / "v" / "hood.mp4")
     mask = np.zeros((96, 160), np.uint8)
@@ -97,6 +98,7 @@ def test_a_bad_ignore_mask_is_one_line_exit_2(tmp_path, content):
     assert not (tmp_path / "o" / "scores").exists() or not list((tmp_path / "o" / "scores").glob("*.parquet"))
 
 
+@pytest.mark.slow
 def test_ignore_mask_from_the_config_file_is_relative_to_it(tmp_path):
     vid = hood_video(tmp_path / "v" / "hood.mp4", n=12)
     cv2.imwrite(str(tmp_path / "hood.png"), np.pad(np.full((4, 16), 255, np.uint8), ((12, 0), (0, 0))))
@@ -109,6 +111,7 @@ def test_ignore_mask_from_the_config_file_is_relative_to_it(tmp_path):
     assert (d["ignore_frac"].dropna() >= 0.25 - 1e-9).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seg_every", [1, 2])
 def test_soft_and_consistent_relevance_on_a_real_clip(tmp_path, monkeypatch, seg_every):
     monkeypatch.delenv("CORNERMINE_MODELS", raising=False)  # the packaged weights

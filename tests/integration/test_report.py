@@ -20,6 +20,8 @@ from cornermine.cli.main import app
 
 from .test_export_cli import two_videos
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 runner = CliRunner()
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 

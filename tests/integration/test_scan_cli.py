@@ -39,6 +39,7 @@ def test_version():
     assert proc.stdout.strip() == f"cornermine {__version__}"
 
 
+@pytest.mark.slow
 def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
     out, output = shared_scan
     tables = sorted((out / "scores").glob("*.parquet"))
@@ -61,6 +62,7 @@ def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
     assert "259 frames" in output
 
 
+@pytest.mark.slow
 def test_scan_summary_prints_the_range_it_names_and_the_exports_top_events(shared_scan):
     out, output = shared_scan
     corpus = pd.read_parquet(out / "corpus.parquet")
@@ -86,6 +88,7 @@ def test_scan_summary_prints_the_range_it_names_and_the_exports_top_events(share
     assert listed == [r["peak_frame"] for r in rows] and len(listed) == 5
 
 
+@pytest.mark.slow
 def test_rescan_skips_and_normalize_rebuilds_identically(shared_scan):
     out, _ = shared_scan
     before = pd.read_parquet(out / "corpus.parquet")
@@ -116,6 +119,7 @@ def _independent_eps_prime(path, size=(128, 64)):
     return ((err**2) * w[None, :, None]).sum(axis=(1, 2))
 
 
+@pytest.mark.slow
 def test_last_predictor_without_blur_matches_formula(tmp_path):
     clip = CLIPS / "vd_test_video.mp4"
     res = scan(clip, "--out", tmp_path, "--predictor", "last", "--blur", "0",
@@ -128,6 +132,7 @@ def test_last_predictor_without_blur_matches_formula(tmp_path):
     assert row_weights(64)[-1] == 1.0
 
 
+@pytest.mark.slow
 def test_sudden_object_near_bottom_scores_higher_than_calm(video_from_frames, tmp_path):
     video = video_from_frames("drive/sudden.mp4", sudden_object_frames(n=28, appear_at=18, row=0.8))
     res = scan(video.parent, "--out", tmp_path / "out", "--segmenter", "none", "--size", "256x128")
@@ -149,6 +154,7 @@ def _flat_scene_with_box(row):
     return frames
 
 
+@pytest.mark.slow
 def test_same_change_scores_higher_near_bottom_than_top(video_from_frames, tmp_path):
     video_from_frames("drive/bottom.mp4", _flat_scene_with_box(0.85))
     video_from_frames("drive/top.mp4", _flat_scene_with_box(0.15))
@@ -162,6 +168,7 @@ def test_same_change_scores_higher_near_bottom_than_top(video_from_frames, tmp_p
     assert at.loc["bottom", "mse"] == pytest.approx(at.loc["top", "mse"], rel=0.05)
 
 
+@pytest.mark.slow
 def test_image_sequence_folder(tmp_path):
     seq = tmp_path / "cityscapes_demo" / "stuttgart_00"
     seq.mkdir(parents=True)
@@ -175,6 +182,7 @@ def test_image_sequence_folder(tmp_path):
     assert df["eps"].idxmax() == 9
 
 
+@pytest.mark.slow
 def test_new_video_is_scanned_alone_and_corpus_renormalised(video_from_frames, tmp_path):
     video_from_frames("a/calm.mp4", [textured_background(64, 128, 1)] * 12)
     out = tmp_path / "out"
@@ -186,6 +194,7 @@ def test_new_video_is_scanned_alone_and_corpus_renormalised(video_from_frames, t
     assert df["video_id"].nunique() == 2 and df["eps"].max() == 1.0
 
 
+@pytest.mark.slow
 def test_mixed_configurations_are_refused(video_from_frames, tmp_path):
     video_from_frames("a/one.mp4", [textured_background(64, 128, s) for s in range(10)])
     video_from_frames("b/two.mp4", [textured_background(64, 128, s) for s in range(10, 20)])
@@ -211,6 +220,7 @@ def test_bad_flags_give_one_line_errors(tmp_path, flag, value, needle):
     assert len(lines) == 1 and needle in lines[0]
 
 
+@pytest.mark.slow
 def test_changing_smooth_needs_no_rescan(video_from_frames, tmp_path):
     video_from_frames("a/sudden.mp4", sudden_object_frames(n=20, h=64, w=128, appear_at=12))
     out = tmp_path / "out"
@@ -228,6 +238,7 @@ def test_changing_smooth_needs_no_rescan(video_from_frames, tmp_path):
     assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
 
 
+@pytest.mark.slow
 def test_no_relevant_pixel_means_eps_prime_zero(video_from_frames, tmp_path):
     """A user model that calls every pixel road: the error is real, eps' is 0."""
     import torch
@@ -250,6 +261,7 @@ def test_no_relevant_pixel_means_eps_prime_zero(video_from_frames, tmp_path):
     assert (df["eps"] == 0).all()  # max == min: nothing stands out
 
 
+@pytest.mark.slow
 def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
     src = tmp_path / "in"
     src.mkdir()
@@ -264,6 +276,7 @@ def test_broken_files_leave_one_log_line_each_and_no_decoder_noise(tmp_path):
     assert len(lines) == 2 and all(ln.startswith("cornermine: ERROR: video failed") for ln in lines)
 
 
+@pytest.mark.slow
 def test_renormalising_reads_only_new_tables(video_from_frames, tmp_path, monkeypatch):
     import importlib
 

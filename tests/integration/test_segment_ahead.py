@@ -19,6 +19,8 @@ from .ops_common import (
     road_users_video,
 )
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 
 class InLine(SegmentAhead):
     """What the scan did before: nothing runs ahead, each chunk is segmented when scored."""

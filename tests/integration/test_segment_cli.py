@@ -161,6 +161,7 @@ def _save_user_model(kind: str, path: Path) -> None:
         onnx.save(model, str(path))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,name", [("torchscript", "m.pt"), ("export", "m.pt2"), ("onnx", "m.onnx")])
 def test_scan_with_a_user_model(tmp_path, env_empty, kind, name):
     from cornermine import read_corpus
@@ -175,6 +176,7 @@ def test_scan_with_a_user_model(tmp_path, env_empty, kind, name):
     assert len(corpus) == 12 and "rel_frac" in corpus.columns
 
 
+@pytest.mark.slow
 def test_scan_with_espnetv2_on_a_real_clip(tmp_path, env_packaged):
     from cornermine import read_corpus
 

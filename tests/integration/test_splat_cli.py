@@ -14,6 +14,8 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from tests.conftest import write_video
 
+pytestmark = pytest.mark.slow  # every test here scans video end to end
+
 runner = CliRunner()
 SMALL = ["--segmenter", "none", "--size", "128x64", "--patch", "32", "--history", "2", "--quiet"]
 

@@ -135,6 +135,7 @@ def test_leave_one_out_trains_one_model_per_video(videos, tmp_path):
         "loo_prednet_0.pt", "loo_prednet_1.pt"]
 
 
+@pytest.mark.slow
 def test_a_scan_uses_the_model_and_refuses_other_settings(videos, model, tmp_path):
     out = tmp_path / "out"
     scan = ["scan", videos, "--out", out, "--predictor", f"ae:{model}", "--segmenter", "none",
