@@ -7,6 +7,7 @@ ESPNetv2 weights shipped in ``cornermine/models/weights``. Only the reference ve
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Callable
 
@@ -38,6 +39,13 @@ def write_video(path: Path, frames, fps: float = 25.0, fourcc: str = "mp4v") -> 
         writer.write(np.ascontiguousarray(f))
     writer.release()
     return path
+
+
+def private_copy(folder: Path, dest: Path) -> Path:
+    """A copy of a module-scoped fixture's folder (a scanned OUT, an export) for one test that
+    changes it, so that the module's other tests see the folder as the fixture made it, in
+    whatever order they run. Copying costs far less than scanning again."""
+    return Path(shutil.copytree(folder, dest, symlinks=True))
 
 
 def textured_background(h: int, w: int, seed: int = 0) -> np.ndarray:

@@ -11,6 +11,8 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 
+from ..conftest import private_copy
+
 pytestmark = pytest.mark.slow  # every test here scans video end to end
 
 runner = CliRunner()
@@ -44,6 +46,13 @@ def scanned(tmp_path_factory):
                             "--size", "128x64", "--quiet"])
     assert r.exit_code == 0, r.output
     return root, out
+
+
+@pytest.fixture
+def scanned_copy(scanned, tmp_path):
+    """``scanned`` with its OUT copied, for a test that renormalises it."""
+    root, out = scanned
+    return root, private_copy(out, tmp_path / "out")
 
 
 def labels_file(root, text, name="labels.csv"):
@@ -146,10 +155,11 @@ def test_per_frame_labels_ablate_smooth_video_and_plots(scanned):
     assert all(cv2.imread(str(root / "plots" / n)) is not None for n in pngs)
 
 
-def test_normalize_smooth_adds_eps_smooth(scanned):
-    root, out = scanned
+def test_normalize_smooth_adds_eps_smooth(scanned_copy):
+    root, out = scanned_copy
     r = runner.invoke(app, ["normalize", str(out), "--smooth", "0.3"])
-    assert r.exit_code == 0, r.output and "eps_smooth over 0.3 s" in r.output
+    assert r.exit_code == 0, r.output
+    assert "eps_smooth over 0.3 s" in r.output
     t = pq.read_table(out / "corpus.parquet", columns=["eps", "eps_smooth"]).to_pandas().dropna()
     assert t["eps_smooth"].max() == pytest.approx(1.0) and t["eps_smooth"].min() == pytest.approx(0.0)
     assert not np.allclose(t["eps"], t["eps_smooth"])
@@ -182,34 +192,32 @@ def test_bad_flags_and_missing_scan(scanned, tmp_path):
     assert r.exit_code == 2 and "run `cornermine scan` first" in r.output  # a bad path
 
 
-def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned, tmp_path):
-    root, out = scanned
-    try:
-        r = runner.invoke(app, ["normalize", str(out), "--normalize", "quantile", "--clip", "90"])
-        assert r.exit_code == 0, r.output
-        assert "per quantile; " in r.output and "90th percentile -> 1" in r.output
-        meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
-        src = meta["eps_source"]  # the column eps normalises (eps_prime_q: its percentile)
-        t = pq.read_table(out / "corpus.parquet", columns=[src, "eps"]).to_pandas().dropna()
-        q = np.percentile(t[src], 90)
-        assert meta["normalize"] == "quantile" and meta["clip"] == 90 and meta["eps_prime_q"] == pytest.approx(q)
-        lo = t[src].min()
-        assert np.allclose(t["eps"], np.clip((t[src] - lo) / (q - lo), 0, 1))
-        assert (t["eps"] == 1.0).sum() == (t[src] >= q).sum() >= 9
-        r = runner.invoke(app, ["export", str(out), "--top", "1", "--dest", str(tmp_path / "x"), "--dry-run"])
-        assert r.exit_code == 0 and "normalised per quantile (90th percentile)" in r.output
-        lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1]},frames\n")
-        r = evaluate(out, "--labels", lab, "--json", "--normalize", "video-quantile", "--clip", "95")
-        assert r.exit_code == 0, r.output
-        assert json.loads(r.stdout)["normalize"] == "video-quantile (95th percentile)"
-        r = runner.invoke(app, ["normalize", str(out), "--normalize", "video-quantile"])
-        assert r.exit_code == 0 and "90th percentile" in r.output  # --clip kept from last time
-        videos = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])["videos"]
-        assert all("eps_prime_q" in v for v in videos)
-        bad = runner.invoke(app, ["normalize", str(out), "--normalize", "corpus", "--clip", "90"])
-        assert bad.exit_code == 2 and "--clip needs --normalize quantile" in bad.output
-    finally:
-        assert runner.invoke(app, ["normalize", str(out), "--normalize", "corpus"]).exit_code == 0
+def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned_copy, tmp_path):
+    root, out = scanned_copy
+    r = runner.invoke(app, ["normalize", str(out), "--normalize", "quantile", "--clip", "90"])
+    assert r.exit_code == 0, r.output
+    assert "per quantile; " in r.output and "90th percentile -> 1" in r.output
+    meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
+    src = meta["eps_source"]  # the column eps normalises (eps_prime_q: its percentile)
+    t = pq.read_table(out / "corpus.parquet", columns=[src, "eps"]).to_pandas().dropna()
+    q = np.percentile(t[src], 90)
+    assert meta["normalize"] == "quantile" and meta["clip"] == 90 and meta["eps_prime_q"] == pytest.approx(q)
+    lo = t[src].min()
+    assert np.allclose(t["eps"], np.clip((t[src] - lo) / (q - lo), 0, 1))
+    assert (t["eps"] == 1.0).sum() == (t[src] >= q).sum() >= 9
+    r = runner.invoke(app, ["export", str(out), "--top", "1", "--dest", str(tmp_path / "x"), "--dry-run"])
+    assert r.exit_code == 0 and "normalised per quantile (90th percentile)" in r.output
+    lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1]},frames\n")
+    r = evaluate(out, "--labels", lab, "--json", "--normalize", "video-quantile", "--clip", "95")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["normalize"] == "video-quantile (95th percentile)"
+    r = runner.invoke(app, ["normalize", str(out), "--normalize", "video-quantile"])
+    assert r.exit_code == 0 and "90th percentile" in r.output  # --clip kept from last time
+    videos = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])["videos"]
+    assert all("eps_prime_q" in v for v in videos)
+    bad = runner.invoke(app, ["normalize", str(out), "--normalize", "corpus", "--clip", "90"])
+    assert bad.exit_code == 2 and "--clip needs --normalize quantile" in bad.output
+    assert runner.invoke(app, ["normalize", str(out), "--normalize", "corpus"]).exit_code == 0
 
 
 def test_evaluate_reads_the_reports_review_csv(scanned):

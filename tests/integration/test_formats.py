@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from ..conftest import private_copy
 from .test_export_cli import cli, scan, two_videos
 
 pytestmark = pytest.mark.slow  # every test here scans video end to end
@@ -148,6 +149,7 @@ def test_cvat_label_definition_declares_every_track_attribute(export_dir):
 
 
 def test_cvat_bulk_script_creates_one_project_and_a_task_per_clip_and_resumes(export_dir, tmp_path):
+    export_dir = private_copy(export_dir, tmp_path / export_dir.name)  # the script records into it
     script = export_dir / "cvat" / "create_tasks.sh"
     assert os.access(script, os.X_OK)
     assert subprocess.run(["sh", "-n", str(script)]).returncode == 0
@@ -183,7 +185,6 @@ def test_cvat_bulk_script_creates_one_project_and_a_task_per_clip_and_resumes(ex
     assert record[0] == "project 101" and len([r for r in record if r.startswith("task ")]) == len(m)
     rerun = subprocess.run(["sh", str(script)], env={**env, "FAIL_AT": "0"}, capture_output=True, text=True)
     assert rerun.returncode == 0 and len(calls.read_text().splitlines()) == len(log)  # nothing new
-    (export_dir / "cvat" / "created.txt").unlink()
 
 
 def _check_in_datumaro(export_dir: Path) -> None:

@@ -17,6 +17,8 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from cornermine.store.tables import read_meta
 
+from ..conftest import private_copy
+
 pytestmark = pytest.mark.slow  # every test here scans video end to end
 
 runner = CliRunner()
@@ -53,6 +55,13 @@ def scanned(tmp_path_factory):
     return root, out
 
 
+@pytest.fixture
+def scanned_copy(scanned, tmp_path):
+    """``scanned`` with its OUT copied, for a test that renormalises or rescans it."""
+    root, out = scanned
+    return root, private_copy(out, tmp_path / "out")
+
+
 def corpus(out):
     t = pq.read_table(out / "corpus.parquet").to_pandas()
     t["rel"] = t["path"].str.split("/arch/").str[1]
@@ -77,8 +86,8 @@ def top_share(t, column, k):
     return float((top["rel"] == "camA/a3.mp4").mean())
 
 
-def test_group_by_folder_ranks_the_odd_clip_of_a_camera_first(scanned):
-    root, out = scanned
+def test_group_by_folder_ranks_the_odd_clip_of_a_camera_first(scanned_copy):
+    root, out = scanned_copy
     t = corpus(out)
     meta = read_meta(out / "corpus.parquet")  # the scan's corpus: per video
     assert meta["group_by"] == "video" and meta["normalize"] == "robust"
@@ -111,8 +120,8 @@ def test_group_by_folder_ranks_the_odd_clip_of_a_camera_first(scanned):
     assert "normalize: robust, grouped by folder" in text
 
 
-def test_bad_group_by_is_one_line_and_keeps_the_corpus(scanned):
-    root, out = scanned
+def test_bad_group_by_is_one_line_and_keeps_the_corpus(scanned_copy):
+    root, out = scanned_copy
     assert cli("normalize", out, "--group-by", "folder").exit_code == 0
     before = (out / "corpus.parquet").read_bytes()
     for args, words in [(["--group-by", "depth:0"], "N >= 1"),
@@ -133,8 +142,8 @@ def test_bad_group_by_is_one_line_and_keeps_the_corpus(scanned):
     assert (out / "corpus.parquet").read_bytes() == before
 
 
-def test_scan_and_config_file_set_the_grouping(scanned):
-    root, out = scanned
+def test_scan_and_config_file_set_the_grouping(scanned_copy):
+    root, out = scanned_copy
     scan = ["scan", root / "arch", "--out", out, "--segmenter", "none", "--predictor", "last",
             "--size", "128x64", "--json", "--quiet"]
     s = json.loads(cli(*scan, "--group-by", "depth:2").output)  # arch/camA, arch/camB

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 
+from ..conftest import private_copy
 from .test_export_cli import two_videos
 
 pytestmark = pytest.mark.slow  # every test here scans video end to end
@@ -103,6 +104,7 @@ def test_report_rejects_dest_in_scores(report):
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install chromium)")
 def test_report_renders_in_chromium(report, tmp_path):
+    report = private_copy(report.parent, tmp_path / "report") / report.name  # the probe page goes beside it
     res = chromium("--dump-dom", report.as_uri())
     assert res.returncode == 0, res.stderr[-2000:]
     console = [l for l in res.stderr.splitlines() if "CONSOLE" in l or "Failed to load" in l]
@@ -207,7 +209,7 @@ def test_quantile_report_shows_both_histograms(report, tmp_path):
     from cornermine.corpus.read import corpus_meta
     from cornermine.report.build import corpus_stats, minmax_histogram
 
-    out = report.parent.parent / "out"
+    out = private_copy(report.parent.parent / "out", tmp_path / "out")  # renormalised below
     assert minmax_histogram(out, corpus_meta(out), "eps") is None  # min-max: nothing to compare
     try:
         assert runner.invoke(app, ["normalize", str(out), "--normalize", "quantile",

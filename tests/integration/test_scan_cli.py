@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from cornermine.score import row_weights
 from cornermine.version import __version__
-from tests.conftest import CLIPS, sudden_object_frames, textured_background
+from tests.conftest import CLIPS, private_copy, sudden_object_frames, textured_background
 
 runner = CliRunner()
 
@@ -89,8 +89,8 @@ def test_scan_summary_prints_the_range_it_names_and_the_exports_top_events(share
 
 
 @pytest.mark.slow
-def test_rescan_skips_and_normalize_rebuilds_identically(shared_scan):
-    out, _ = shared_scan
+def test_rescan_skips_and_normalize_rebuilds_identically(shared_scan, tmp_path):
+    out = private_copy(shared_scan[0], tmp_path / "out")  # rescanned and its corpus rebuilt
     before = pd.read_parquet(out / "corpus.parquet")
     res = scan(CLIPS, "--out", out, "--segmenter", "none")
     assert res.exit_code == 0 and "skipped 2 unchanged" in res.output
