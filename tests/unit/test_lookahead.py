@@ -18,8 +18,10 @@ class FakeRelevance:
     def __init__(self, fail: int | None = None, gate: threading.Event | None = None):
         self.calls: list[tuple[str, int]] = []
         self.fail, self.gate = fail, gate
+        self.started = threading.Event()  # a segment call is under way
 
     def segment(self, segmenter, rgb, pos):
+        self.started.set()
         if self.gate is not None:
             self.gate.wait(5)
         tag = int(rgb[0])
@@ -65,8 +67,14 @@ def test_closing_waits_for_the_call_under_way_and_drops_the_queued_ones():
     ahead = SegmentAhead(rel, segmenter=None)
     for i in range(3):
         ahead.submit(i, np.array([i]), np.array([0]))
-    threading.Timer(0.2, gate.set).start()
-    ahead.close()  # returns only once chunk 0's call is done; 1 and 2 never start
+    assert rel.started.wait(5)  # chunk 0's call is under way, held at the gate
+    closer = threading.Thread(target=ahead.close)
+    closer.start()
+    closer.join(0.2)
+    assert closer.is_alive()  # close waits for the call under way ...
+    gate.set()
+    closer.join(5)
+    assert not closer.is_alive()  # ... returns once it is done; 1 and 2 never start
     assert [tag for _, tag in rel.calls] == [0]
     ahead.submit(3, np.array([3]), np.array([0]))  # closed: runs nothing more
     assert ahead.take(3, np.array([0])) is None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import threading
-import time
 
 import pytest
 
@@ -29,16 +28,23 @@ def test_an_error_is_raised_at_its_position():
 
 def test_runs_at_most_depth_items_ahead_and_stops_when_closed():
     made = []
+    bound = 1 + 2 + 1  # the one taken, the queue, the one waiting to be put
+    reached, overran = threading.Event(), threading.Event()
 
     def items():
         for i in range(1000):
             made.append(i)
+            if len(made) == bound:
+                reached.set()
+            elif len(made) > bound:
+                overran.set()
             yield i
 
+    before = set(threading.enumerate())
     gen = prefetch(items(), depth=2)
     assert next(gen) == 0
-    time.sleep(0.3)
-    assert len(made) <= 1 + 2 + 1  # the one taken, the queue, the one waiting to be put
-    gen.close()
-    time.sleep(0.3)
-    assert not any(t.name == "cornermine-prefetch" and t.is_alive() for t in threading.enumerate())
+    (worker,) = [t for t in set(threading.enumerate()) - before if t.name == "cornermine-prefetch"]
+    assert reached.wait(5)  # it runs ahead as far as it may ...
+    assert not overran.wait(0.2)  # ... and no further while nothing is taken
+    gen.close()  # joins the thread
+    assert not worker.is_alive()
