@@ -4,6 +4,7 @@ and keyframe scans through the CLI (stored flags, hash, identical resumed output
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.stats import spearmanr
 
 from cornermine.config import ScanConfig, config_hash
@@ -19,6 +20,7 @@ from cornermine.video.discover import discover
 from ..conftest import CLIPS
 
 
+@pytest.mark.slow  # decode, segment, predict and score a real clip's chunk: a scan by hand
 def test_carried_masks_track_per_frame_segmentation(monkeypatch):
     monkeypatch.delenv("CORNERMINE_MODELS", raising=False)  # the packaged weights
     cfg = ScanConfig(size=(256, 128), seg_size=(256, 128), history=2, runtime="torch")
