@@ -1,16 +1,23 @@
-"""Scan configuration: one frozen dataclass, validated on construction.
+"""Scan configuration: what a scan computes (:class:`ScanConfig`) and how it runs
+(:class:`ScanOptions`), frozen dataclasses validated on construction.
 
-A flag, its field and its Parquet metadata key share one name. ``config_hash``
+A flag, its field, its settings key and its Parquet metadata key share one name
+(:mod:`cornermine.settings` builds its keys from these fields). ``config_hash``
 covers only the fields that change the scores, so that e.g. ``--batch`` or
-``--device`` can differ between runs whose tables are still combined.
+``--device`` can differ between runs whose tables are still combined; a config
+carries its own hash (:attr:`ScanConfig.config_hash`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
+import posixpath
+import re
 from dataclasses import dataclass, field
+from typing import Any
 
 from cornermine.errors import UsageError
 
@@ -34,6 +41,13 @@ NON_SCORING_FIELDS = frozenset({"batch", "device", "seg_weights", "smooth", "run
                                 "ignore_mask"})
 RUNTIME_NAMES = ("auto", "torch", "openvino", "onnxruntime")
 PRECISION_NAMES = ("fp32", "bf16", "fp16")
+# Where a scan's tasks run: the keys of cornermine.scanning.executors.EXECUTORS (a test keeps
+# the two equal; the executors import Ray and tqdm, which settings must not).
+EXECUTOR_NAMES = ("local", "ray")
+# How a scan knows a file unchanged (``scan --verify``, cornermine.video.identity): quick trusts
+# unchanged stats and otherwise hashes head and tail; full hashes every byte of every file on every run.
+VERIFY_MODES = ("quick", "full")
+FLUSH_FRAMES = 512  # frames per committed part of a video: the resume granularity
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -142,7 +156,12 @@ class ScanConfig:
         """trainIds of the relevant classes."""
         return tuple(CITYSCAPES_CLASSES.index(n) for n in self.relevant)
 
-    def replace(self, **changes) -> "ScanConfig":
+    @functools.cached_property
+    def config_hash(self) -> str:
+        """:func:`config_hash` of this config, computed once (the config is frozen)."""
+        return config_hash(self)
+
+    def replace(self, **changes: Any) -> ScanConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -162,7 +181,7 @@ class ScanConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ScanConfig":
+    def from_dict(cls, d: dict) -> ScanConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         kw = {k: v for k, v in d.items() if k in known}
         for key in ("size", "seg_size", "relevant", "seg_scales"):
@@ -177,3 +196,103 @@ def config_hash(cfg: ScanConfig) -> str:
     """A short stable hash of the score-relevant configuration (16 hex chars)."""
     blob = json.dumps(cfg.scoring_dict(), sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# --- how a scan runs -----------------------------------------------------------------------
+
+GROUP_BY_SPELLINGS = ("video", "folder", "depth:N", "regex:PATTERN")
+NO_FOLDER = "."  # the group of a video without a folder in its rel_path
+
+
+@dataclass(frozen=True)
+class GroupBy:
+    """A parsed ``--group-by`` (:mod:`cornermine.corpus.groups` explains the spellings):
+    ``kind`` is video, folder, depth (``depth`` folders) or regex (``pattern``).
+    ``str()`` gives the spelling back."""
+
+    kind: str = "video"
+    depth: int = 0
+    pattern: str = ""
+
+    def __str__(self) -> str:
+        return {"depth": f"depth:{self.depth}", "regex": f"regex:{self.pattern}"}.get(self.kind, self.kind)
+
+    @property
+    def per_video(self) -> bool:
+        return self.kind == "video"
+
+    def key(self, rel_path: str, video_id: str) -> str:
+        """The group of one video; UsageError when a regex does not match it."""
+        if self.kind == "video":
+            return video_id
+        folders = posixpath.dirname(rel_path.replace("\\", "/")).split("/")
+        folders = [f for f in folders if f]
+        if self.kind == "folder":
+            return "/".join(folders) or NO_FOLDER
+        if self.kind == "depth":
+            return "/".join(folders[:self.depth]) or NO_FOLDER
+        m = re.search(self.pattern, rel_path)
+        if m is None:
+            raise UsageError(f"--group-by {self} does not match video {rel_path!r} (video_id {video_id}); "
+                             "fix the pattern, or anchor it with ^ and end it with |(.*) to give such "
+                             "videos their own group")
+        return next((g for g in m.groups() if g is not None), m.group(0))
+
+
+def parse_group_by(text: object) -> GroupBy:
+    """``video``, ``folder``, ``depth:N`` (N >= 1) or ``regex:PATTERN`` -> :class:`GroupBy`;
+    a one-line UsageError otherwise."""
+    if isinstance(text, GroupBy):
+        return text
+    if not isinstance(text, str) or not text.strip():
+        raise UsageError(f"--group-by must be one of {', '.join(GROUP_BY_SPELLINGS)}, got {text!r}")
+    word, sep, arg = text.strip().partition(":")
+    word = word.lower()
+    if word in ("video", "folder") and not sep:
+        return GroupBy(word)
+    if word == "depth" and sep:
+        if not arg.strip().isdigit() or int(arg) < 1:
+            raise UsageError(f"--group-by depth:N needs a whole number of folders N >= 1, got {text!r}")
+        return GroupBy("depth", depth=int(arg))
+    if word == "regex" and sep:
+        if not arg:
+            raise UsageError("--group-by regex:PATTERN needs a pattern, e.g. regex:^archive/([^/]+)/")
+        try:
+            re.compile(arg)
+        except re.error as exc:
+            raise UsageError(f"--group-by {text!r} is not a valid Python regex: {exc}") from None
+        return GroupBy("regex", pattern=arg)
+    raise UsageError(f"--group-by must be one of {', '.join(GROUP_BY_SPELLINGS)}, got {text!r}")
+
+
+@dataclass(frozen=True)
+class ScanOptions:
+    """How a scan runs, not what it computes (that is :class:`ScanConfig`): no field
+    changes a score. Every field but ``wait`` and ``progress`` is a setting of the same
+    name (:mod:`cornermine.settings`); the CLI's ``--wait``/``--wait-timeout`` give ``wait``.
+
+    ``min_age`` and ``wait`` are in seconds (``wait`` 0: fail at once on a locked OUT,
+    ``inf``: wait for ever); ``checkpoint_frames`` in frames per committed part.
+    """
+
+    executor: str = "local"
+    address: str | None = None  # the Ray cluster to join; None starts a local one
+    workers: int = 0  # Ray workers; 0: one per GPU, else one per CPU
+    checkpoint_frames: int = FLUSH_FRAMES
+    retry_failed: bool = False
+    min_age: float = 0.0
+    group_by: str | None = None  # for the corpus build after the scan; None keeps the corpus'
+    verify: str = "quick"  # how a file is known to be unchanged: quick | full
+    prune: bool = False  # drop the tables of videos whose file is gone
+    wait: float = 0.0
+    progress: bool | None = None  # progress bars; None: when stdout and stderr are terminals
+
+    def __post_init__(self) -> None:
+        if self.executor not in EXECUTOR_NAMES:
+            raise UsageError(f"--executor must be one of {', '.join(EXECUTOR_NAMES)}, "
+                             f"got {self.executor!r}")
+        if self.verify not in VERIFY_MODES:
+            raise UsageError(f"--verify must be one of {', '.join(VERIFY_MODES)}, got {self.verify!r}")
+
+    def replace(self, **changes: Any) -> ScanOptions:
+        return dataclasses.replace(self, **changes)

@@ -15,14 +15,22 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
-from cornermine.config import ScanConfig, parse_relevant, parse_scales, parse_size
-from cornermine.corpus.groups import parse_group_by
+from cornermine.config import (
+    EXECUTOR_NAMES,
+    VERIFY_MODES,
+    ScanConfig,
+    ScanOptions,
+    parse_group_by,
+    parse_relevant,
+    parse_scales,
+    parse_size,
+)
 from cornermine.errors import UsageError
-from cornermine.video.identity import VERIFY_MODES
 
 CONFIG_FILE = "cornermine.toml"
 ENV_PREFIX = "CORNERMINE_"
@@ -91,7 +99,7 @@ def _joined(parse: Callable[[str], Any]) -> Callable[[Any], Any]:
 
 
 def _group_by(v: Any) -> str | None:
-    """``--group-by``: the spelling, checked (:func:`cornermine.corpus.groups.parse_group_by`); None keeps the corpus'."""
+    """``--group-by``: the spelling, checked (:func:`cornermine.config.parse_group_by`); None keeps the corpus'."""
     if isinstance(v, str) and not v.strip():
         return None
     return str(parse_group_by(v))
@@ -120,59 +128,75 @@ def _paths(v: Any) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class Key:
-    """One setting: its parser, default and whether it feeds ScanConfig."""
+    """One setting: its parser, its default and the dataclass whose field of the same name it
+    sets (None: the CLI's own, e.g. ``roots``)."""
 
     parse: Callable[[Any], Any]
     default: Any
-    scan_field: bool = True
+    feeds: type | None = ScanConfig
+
+    @property
+    def scan_field(self) -> bool:
+        return self.feeds is ScanConfig
 
 
-_D = ScanConfig()
-KEYS: dict[str, Key] = {
-    "size": Key(_size, _D.size),
-    "fps": Key(_opt_float, _D.fps),
-    "image_fps": Key(_float, _D.image_fps),
-    "batch": Key(_int, _D.batch),
-    "history": Key(_int, _D.history),
-    "predictor": Key(_str, _D.predictor),
-    "segmenter": Key(_str, _D.segmenter),
-    "relevant": Key(_joined(parse_relevant), _D.relevant),
-    "blur": Key(_int, _D.blur),
-    "patch": Key(_int, _D.patch),
-    "smooth": Key(_float, _D.smooth),
-    "seg_size": Key(_size, _D.seg_size),
-    "seg_scales": Key(_joined(parse_scales), _D.seg_scales),
-    "seg_weights": Key(_opt_str, _D.seg_weights),
-    "class_map": Key(_opt_str, _D.class_map),
-    "device": Key(_str, _D.device),
-    "runtime": Key(_str, _D.runtime),
-    "precision": Key(_opt_str, _D.precision),
-    "seg_every": Key(_int, _D.seg_every),
-    "ignore_mask": Key(_opt_str, _D.ignore_mask),
-    "auto_mask": Key(_bool, _D.auto_mask),
-    # How the corpus is normalised after the scan (stored in its metadata; no rescan to change).
-    "group_by": Key(_group_by, None, False),
-    # How the run is carried out; none of these change a score.
-    "roots": Key(_paths, None, False),
-    "out": Key(_opt_str, None, False),
-    "executor": Key(_str, "local", False),
-    "address": Key(_opt_str, None, False),
-    "workers": Key(_int, 0, False),
-    "checkpoint_frames": Key(_int, 512, False),
-    "wait": Key(_bool, False, False),
-    "wait_timeout": Key(_float, math.inf, False),
-    "prune": Key(_bool, False, False),
-    "retry_failed": Key(_bool, False, False),
-    "min_age": Key(_float, 0.0, False),
-    "verify": Key(_verify, "quick", False),
+# Each field's parser; its default is the field's. A field of ScanConfig or ScanOptions without
+# a parser here fails at import (and tests/test_cli_defaults.py), so a new one cannot be missed.
+_CONFIG_PARSERS: dict[str, Callable[[Any], Any]] = {
+    "size": _size, "fps": _opt_float, "image_fps": _float, "batch": _int, "history": _int,
+    "predictor": _str, "segmenter": _str, "relevant": _joined(parse_relevant), "blur": _int,
+    "patch": _int, "smooth": _float, "seg_size": _size, "seg_scales": _joined(parse_scales),
+    "seg_weights": _opt_str, "class_map": _opt_str, "device": _str, "runtime": _str,
+    "precision": _opt_str, "seg_every": _int, "ignore_mask": _opt_str, "auto_mask": _bool,
 }
-assert {k for k, v in KEYS.items() if v.scan_field} <= {f.name for f in fields(ScanConfig)}
+# How the run is carried out; none of these change a score. ``group_by`` says how the corpus is
+# normalised after the scan (stored in its metadata; no rescan to change it).
+_OPTION_PARSERS: dict[str, Callable[[Any], Any]] = {
+    "executor": _str, "address": _opt_str, "workers": _int, "checkpoint_frames": _int,
+    "retry_failed": _bool, "min_age": _float, "group_by": _group_by, "verify": _verify,
+    "prune": _bool,
+}
+# Fields that are not settings: filled in by the pipeline, or made from other settings.
+NOT_SETTINGS = {ScanConfig: ("model_fingerprints",), ScanOptions: ("wait", "progress")}
+# Settings of the CLI alone; ``wait`` and ``wait_timeout`` make ScanOptions.wait (wait_seconds).
+_CLI_KEYS: dict[str, Key] = {
+    "roots": Key(_paths, None, None),
+    "out": Key(_opt_str, None, None),
+    "wait": Key(_bool, False, None),
+    "wait_timeout": Key(_float, math.inf, None),
+}
+# The order of `cornermine config show` and of the "known:" list in errors.
+_ORDER = ("group_by", "roots", "out", "executor", "address", "workers", "checkpoint_frames", "wait",
+          "wait_timeout", "prune", "retry_failed", "min_age", "verify")
+
+
+def _keys() -> dict[str, Key]:
+    """Every setting, made from the fields of ScanConfig and ScanOptions and their parsers."""
+    keys: dict[str, Key] = {}
+    for cls, parsers in ((ScanConfig, _CONFIG_PARSERS), (ScanOptions, _OPTION_PARSERS)):
+        names = [f.name for f in fields(cls) if f.name not in NOT_SETTINGS[cls]]
+        if set(names) != set(parsers):
+            raise AssertionError(f"settings: the fields of {cls.__name__} ({', '.join(sorted(names))}) "
+                                 f"and their parsers ({', '.join(sorted(parsers))}) differ")
+        default = cls()
+        keys.update({n: Key(parsers[n], getattr(default, n), cls) for n in names})
+    keys.update(_CLI_KEYS)
+    scan_keys = [k for k, key in keys.items() if key.feeds is ScanConfig]
+    return {**{k: keys[k] for k in scan_keys}, **{k: keys[k] for k in _ORDER}}
+
+
+KEYS: dict[str, Key] = _keys()
+assert len(KEYS) == len(_CONFIG_PARSERS) + len(_OPTION_PARSERS) + len(_CLI_KEYS), "settings: _ORDER is stale"
 
 _RANGES: dict[str, tuple[float, float]] = {
     "workers": (0, 4096), "checkpoint_frames": (1, 10**9), "wait_timeout": (0, math.inf),
     "min_age": (0, math.inf),
 }
-EXECUTOR_NAMES = ("local", "ray")
+
+
+def wait_seconds(wait: bool, timeout: float) -> float:
+    """The CLI's ``--wait``/``--wait-timeout`` as seconds for the lock on OUT."""
+    return (timeout if math.isfinite(timeout) else math.inf) if wait else 0.0
 
 
 # ``--preset NAME``: flag values it stands for; flags the user gives still win.
@@ -220,7 +244,13 @@ class Settings:
         return self.values[key]
 
     def scan_config(self) -> ScanConfig:
-        return ScanConfig(**{k: v for k, v in self.values.items() if KEYS[k].scan_field})
+        return ScanConfig(**{k: v for k, v in self.values.items() if KEYS[k].feeds is ScanConfig})
+
+    def scan_options(self, progress: bool | None = None) -> ScanOptions:
+        """The options of the scan these settings describe; ``progress``: show progress bars."""
+        return ScanOptions(**{k: v for k, v in self.values.items() if KEYS[k].feeds is ScanOptions},
+                           wait=wait_seconds(self.values["wait"], self.values["wait_timeout"]),
+                           progress=progress)
 
     def as_rows(self) -> list[tuple[str, Any, str]]:
         return [(k, self.values[k], self.origins[k]) for k in KEYS]

@@ -26,11 +26,11 @@ from __future__ import annotations
 
 import math
 import posixpath
-import re
-from dataclasses import dataclass
 
 import numpy as np
 
+# The spellings and their parser sit with the scan's settings, which check --group-by.
+from cornermine.config import NO_FOLDER, GroupBy, parse_group_by
 from cornermine.errors import UsageError
 from cornermine.score import (
     CAUSAL_ROBUST_WINDOW,
@@ -40,7 +40,6 @@ from cornermine.score import (
     kth_values,
 )
 
-GROUP_BY_SPELLINGS = ("video", "folder", "depth:N", "regex:PATTERN")
 DEFAULT_GROUP_BY = "video"
 GROUP_BY_HELP = ("Videos that share one median/MAD (robust, robust-causal) or one min-max (video, "
                  "video-quantile): video (each its own), folder (its folder below the scan root), "
@@ -48,66 +47,6 @@ GROUP_BY_HELP = ("Videos that share one median/MAD (robust, robust-causal) or on
                  "first capture group of a Python regex over that path; a video it misses is an error)")
 # The modes in which --group-by applies: each group is normalised on its own.
 GROUPED_MODES = ("video", "video-quantile", "robust", "robust-causal")
-NO_FOLDER = "."  # the group of a video without a folder in its rel_path
-
-
-@dataclass(frozen=True)
-class GroupBy:
-    """A parsed ``--group-by``: ``kind`` is video, folder, depth (``depth`` folders)
-    or regex (``pattern``). ``str()`` gives the spelling back."""
-
-    kind: str = "video"
-    depth: int = 0
-    pattern: str = ""
-
-    def __str__(self) -> str:
-        return {"depth": f"depth:{self.depth}", "regex": f"regex:{self.pattern}"}.get(self.kind, self.kind)
-
-    @property
-    def per_video(self) -> bool:
-        return self.kind == "video"
-
-    def key(self, rel_path: str, video_id: str) -> str:
-        """The group of one video; UsageError when a regex does not match it."""
-        if self.kind == "video":
-            return video_id
-        folders = posixpath.dirname(rel_path.replace("\\", "/")).split("/")
-        folders = [f for f in folders if f]
-        if self.kind == "folder":
-            return "/".join(folders) or NO_FOLDER
-        if self.kind == "depth":
-            return "/".join(folders[:self.depth]) or NO_FOLDER
-        m = re.search(self.pattern, rel_path)
-        if m is None:
-            raise UsageError(f"--group-by {self} does not match video {rel_path!r} (video_id {video_id}); "
-                             "fix the pattern, or anchor it with ^ and end it with |(.*) to give such videos their own group")
-        return next((g for g in m.groups() if g is not None), m.group(0))
-
-
-def parse_group_by(text: object) -> GroupBy:
-    """``video``, ``folder``, ``depth:N`` (N >= 1) or ``regex:PATTERN`` -> :class:`GroupBy`;
-    a one-line UsageError otherwise."""
-    if isinstance(text, GroupBy):
-        return text
-    if not isinstance(text, str) or not text.strip():
-        raise UsageError(f"--group-by must be one of {', '.join(GROUP_BY_SPELLINGS)}, got {text!r}")
-    word, sep, arg = text.strip().partition(":")
-    word = word.lower()
-    if word in ("video", "folder") and not sep:
-        return GroupBy(word)
-    if word == "depth" and sep:
-        if not arg.strip().isdigit() or int(arg) < 1:
-            raise UsageError(f"--group-by depth:N needs a whole number of folders N >= 1, got {text!r}")
-        return GroupBy("depth", depth=int(arg))
-    if word == "regex" and sep:
-        if not arg:
-            raise UsageError("--group-by regex:PATTERN needs a pattern, e.g. regex:^archive/([^/]+)/")
-        try:
-            re.compile(arg)
-        except re.error as exc:
-            raise UsageError(f"--group-by {text!r} is not a valid Python regex: {exc}") from None
-        return GroupBy("regex", pattern=arg)
-    raise UsageError(f"--group-by must be one of {', '.join(GROUP_BY_SPELLINGS)}, got {text!r}")
 
 
 def check_group_by(group_by: object, mode: str) -> GroupBy:

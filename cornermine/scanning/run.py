@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from cornermine.config import ScanConfig, config_hash
+from cornermine.config import VERIFY_MODES, ScanConfig, config_hash
 from cornermine.corpus.build import build_corpus, config_diff, inventory
 from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.modes import DEFAULT_NORMALIZE
@@ -43,7 +43,6 @@ from cornermine.store.lock import OutLock
 from cornermine.store.runs import append_run
 from cornermine.store.tables import drop_parts, read_meta, rewrite_table, write_errors
 from cornermine.video.discover import Discovery, discover_archive
-from cornermine.video.identity import VERIFY_MODES
 
 log = logging.getLogger(__name__)
 

@@ -53,9 +53,6 @@ class SourceStat(NamedTuple):
 
 
 HASH_BLOCK = 1 << 20  # bytes hashed at each end of a file
-# How a scan knows a file unchanged (``scan --verify``): quick trusts unchanged stats and
-# otherwise hashes head and tail; full hashes every byte of every file on every run.
-VERIFY_MODES = ("quick", "full")
 
 
 def _stat_of(st: os.stat_result) -> SourceStat:
