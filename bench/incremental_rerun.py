@@ -33,7 +33,7 @@ from machine import machine_line  # noqa: E402
 
 import cornermine
 from cornermine.api import resolve_models, scan
-from cornermine.config import ScanConfig, config_hash
+from cornermine.config import ScanConfig, ScanOptions
 from cornermine.scanning.worker import video_meta
 from cornermine.store.layout import video_table_path
 from cornermine.store.tables import (
@@ -79,7 +79,6 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
 
 def build(root: Path, out: Path, n: int, frames: int) -> None:
     cfg, _, _ = resolve_models(CFG)
-    chash = config_hash(cfg)
     rng = np.random.default_rng(0)
     for k in range(n):  # 100 folders of 100 files, like days of drives
         p = root / f"day{k // 100:03d}" / f"drive{k:05d}.mp4"
@@ -88,7 +87,7 @@ def build(root: Path, out: Path, n: int, frames: int) -> None:
     for ref in discover([root]):
         fp = file_fingerprint(ref.path)
         ref = identify(ref, fp)
-        meta = video_meta(ref, VideoInfo(25.0, frames, 160, 96), cfg, chash, fp)
+        meta = video_meta(ref, VideoInfo(25.0, frames, 160, 96), cfg, fp)
         meta["frames"] = frames
         t = synthetic_table(ref.video_id, str(ref.path), frames, tuple(meta["patch_grid"]), rng)
         write_table_atomic(t.replace_schema_metadata(with_meta(t.schema, meta).metadata),
@@ -118,7 +117,7 @@ def main() -> None:
     t0 = time.perf_counter()
     build(root, out, args.videos, args.frames)
     print(f"{'building synthetic archive and tables':<52} {time.perf_counter() - t0:8.2f} s")
-    run = lambda: scan([root], out, CFG, progress=False)  # noqa: E731
+    run = lambda: scan([root], out, CFG, ScanOptions(progress=False))  # noqa: E731
     timed("1. first run (no index, no corpus yet)", run)
     timed("2. re-run, nothing changed", run)
     files = sorted(root.rglob("*.mp4"))

@@ -25,9 +25,9 @@ CHILD = """
 import sys
 sys.path.insert(0, sys.argv[4])
 from machine import peak_rss_mib
-from cornermine import ScanConfig, scan
+from cornermine import ScanConfig, ScanOptions, scan
 cfg = ScanConfig() if sys.argv[3] == "default" else ScanConfig(segmenter="none", predictor="last")
-s = scan([sys.argv[1]], sys.argv[2], cfg, progress=False)
+s = scan([sys.argv[1]], sys.argv[2], cfg, ScanOptions(progress=False))
 print(s.frames_scanned, peak_rss_mib())
 """
 

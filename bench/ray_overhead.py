@@ -30,7 +30,7 @@ from machine import machine_line  # noqa: E402
 
 import cornermine
 from cornermine.api import scan
-from cornermine.config import ScanConfig, parse_size
+from cornermine.config import ScanConfig, ScanOptions, parse_size
 
 
 def machine() -> str:
@@ -90,7 +90,7 @@ def main() -> None:
     for label, executor, workers in runs:
         out = work / label.replace(" ", "_").replace(",", "")
         t0 = time.perf_counter()
-        s = scan([vids], out, cfg, progress=False, executor=executor, workers=workers)
+        s = scan([vids], out, cfg, ScanOptions(progress=False, executor=executor, workers=workers))
         dt = time.perf_counter() - t0
         base = base or dt
         outs[label] = out

@@ -47,7 +47,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import cv2  # noqa: E402
 from machine import machine_line, peak_rss_mib  # noqa: E402
 
-from cornermine import ScanConfig, scan  # noqa: E402
+from cornermine import ScanConfig, ScanOptions, scan  # noqa: E402
 from cornermine.config import parse_size  # noqa: E402
 from cornermine.predict.base import HistoryWindows
 from cornermine.predict.registry import build_predictor  # noqa: E402
@@ -82,7 +82,7 @@ def cut(video: Path, frames: int, dest: Path) -> Path:
 def _scan_child(video: Path, cfg: ScanConfig, conn) -> None:
     with tempfile.TemporaryDirectory() as out:
         t0, c0 = time.perf_counter(), time.process_time()
-        s = scan([video], out, cfg, progress=False)
+        s = scan([video], out, cfg, ScanOptions(progress=False))
         conn.send((s.frames_scanned / (time.perf_counter() - t0),
                    s.frames_scanned / (time.process_time() - c0), peak_rss_mib()))
 

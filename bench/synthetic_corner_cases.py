@@ -60,7 +60,7 @@ import corner_scenes as cs  # noqa: E402
 import corner_tables as ct  # noqa: E402
 from machine import machine_line  # noqa: E402
 
-from cornermine.config import ScanConfig, parse_size
+from cornermine.config import ScanConfig, ScanOptions, parse_size
 from cornermine.video.decode import probe
 from cornermine.video.discover import discover
 
@@ -349,7 +349,7 @@ def run_benchmark(videos: list[Path], work: Path, *, seed: int = 0, segmenter: s
     events = [e for s in specs for e in s.events]
     write_labels(events, work)
     t1 = time.perf_counter()
-    summary = scan([work / "clips"], work / "out", cfg, progress=progress)
+    summary = scan([work / "clips"], work / "out", cfg, ScanOptions(progress=progress))
     if summary.failures:
         raise SystemExit(f"scan failed for {len(summary.failures)} clip(s): {summary.failures[0]}")
     t2 = time.perf_counter()

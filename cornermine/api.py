@@ -8,7 +8,8 @@ return. The CLI is a thin layer over this module and reaches the library only th
 ==================  ===========================================  ==========================
 command             function                                     takes / returns
 ==================  ===========================================  ==========================
-scan                :func:`scan`                                 ScanConfig / ScanSummary
+scan                :func:`scan`                                 ScanConfig, ScanOptions /
+                                                                 ScanSummary
 normalize           :func:`normalize`                            / corpus metadata (dict)
 status              :func:`status`                               / dict
 export              :func:`export`                               ExportConfig / ExportSummary
@@ -25,10 +26,10 @@ models list/...     :func:`list_models`, :func:`import_model`,   / rows, paths
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
+from cornermine.config import ScanOptions
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.events import SCORE_COLUMNS, Selection
 from cornermine.corpus.groups import GROUP_BY_HELP, groups_phrase, parse_group_by
@@ -56,7 +57,6 @@ from cornermine.models import registry
 from cornermine.predict.registry import PREDICTORS, learned_kinds, predictor_specs
 from cornermine.report.build import ReportConfig, build_report
 from cornermine.scanning.run import (
-    ScanOptions,
     ScanSummary,
     check_out,
     resolve_models,
@@ -65,6 +65,7 @@ from cornermine.scanning.run import (
 from cornermine.scanning.status import status
 from cornermine.segment.build import segmenter_specs
 from cornermine.segment.preview import segment_media
+from cornermine.settings import wait_seconds
 from cornermine.store.layout import check_out_folder, check_writable, sweep_temporaries
 from cornermine.store.lock import OutLock
 from cornermine.training.run import TrainConfig, TrainResult, recipe_class, train
@@ -104,11 +105,6 @@ def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
         sweep_temporaries(out)  # what a killed normalize (or scan) left
         return build_corpus(out, force=force, smooth=smooth, normalize=mode, clip=clip,
                             source=source, group_by=group_by)
-
-
-def wait_seconds(wait: bool, timeout: float) -> float:
-    """The CLI's ``--wait``/``--wait-timeout`` as seconds for the lock on OUT."""
-    return (timeout if math.isfinite(timeout) else math.inf) if wait else 0.0
 
 
 # --- models -------------------------------------------------------------------------------

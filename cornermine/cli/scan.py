@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -22,7 +21,6 @@ from cornermine.api import (
     range_text,
     scan,
     segmenter_specs,
-    wait_seconds,
 )
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
 from cornermine.cli.options import given, json_option, quiet_option
@@ -98,11 +96,11 @@ def _flag(key: str, names: str, help: str):
 @handle_errors
 def scan_cli(
     ctx: typer.Context,
-    roots: Optional[List[Path]] = typer.Argument(
+    roots: list[Path] | None = typer.Argument(
         None, help="Video files or folders to scan (recursively); default: the roots in the "
                    "config file", show_default=False),
-    out: Optional[str] = _opt("out", "Output folder for the score tables.", "DIR", "--out", "-o"),
-    config: Optional[Path] = typer.Option(
+    out: str | None = _opt("out", "Output folder for the score tables.", "DIR", "--out", "-o"),
+    config: Path | None = typer.Option(
         None, "--config", metavar="PATH", help="cornermine.toml to read; default: "
         "$CORNERMINE_CONFIG, else OUT/cornermine.toml if present", show_default=False),
     predictor: str = _opt("predictor", predictor_specs(), "SPEC"),
@@ -118,35 +116,35 @@ def scan_cli(
     smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth; 0 = the "
                        f"corpus' setting, for a new OUT {DEFAULT_SMOOTH:g} (normalize --smooth 0 "
                        "turns it off)", "SECONDS"),
-    group_by: Optional[str] = _opt("group_by", f"{GROUP_BY_HELP}; default: the corpus' setting, for "
+    group_by: str | None = _opt("group_by", f"{GROUP_BY_HELP}; default: the corpus' setting, for "
                                    "a new OUT video", "SPEC"),
     seg_size: str = _opt("seg_size", "Segmentation input size", "WxH"),
     seg_scales: str = _opt("seg_scales", "Multi-scale inference, e.g. 0.75,1,1.25", "SCALES"),
-    seg_weights: Optional[str] = _opt("seg_weights",
+    seg_weights: str | None = _opt("seg_weights",
                                       "Segmentation weights file (skips model lookup).", "PATH"),
-    class_map: Optional[str] = _opt("class_map",
+    class_map: str | None = _opt("class_map",
                                     "JSON file mapping model outputs to Cityscapes trainIds.",
                                     "PATH"),
     device: str = _opt("device", "auto | cpu | cuda", "DEVICE"),
     runtime: str = _opt("runtime", "Segmenter runtime: auto | torch | openvino | onnxruntime "
                         "(auto: the fastest installed one that matches torch float32)", "NAME"),
-    precision: Optional[str] = _opt("precision", "Segmenter arithmetic: fp32 | bf16 | fp16; "
+    precision: str | None = _opt("precision", "Segmenter arithmetic: fp32 | bf16 | fp16; "
                                     "default: the runtime's, fp32 on CPU", "NAME"),
     seg_every: str = _opt("seg_every", "Segment every K-th frame, carry the class map to the "
                           "others by optical flow", "K"),
-    ignore_mask: Optional[str] = _opt(
+    ignore_mask: str | None = _opt(
         "ignore_mask", "PNG, non-zero where pixels are never relevant (hood, dashboard, "
         "overlays of this camera); resized to --size", "PNG"),
     auto_mask: bool = _flag("auto_mask", "--auto-mask/--no-auto-mask",
                             "Also leave the pixels found static while the scene moves (hood, "
                             "wiper at rest, burned-in text) out of eps_prime_combined "
                             "(eps_prime_auto_ignore always leaves them out)"),
-    preset: Optional[str] = typer.Option(
+    preset: str | None = typer.Option(
         None, "--preset", metavar="NAME", show_default=False,
         help="; ".join(f"{name}: " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in flags.items())
                        for name, flags in settings.PRESETS.items()) + " (flags given still win)"),
     executor: str = _opt("executor", "local | ray", "NAME"),
-    address: Optional[str] = _opt(
+    address: str | None = _opt(
         "address", "Ray cluster to join (auto, HOST:6379, ray://HOST:10001); default: start a "
         "local one", "ADDR"),
     workers: str = _opt("workers", "Ray workers, 0 = one per GPU, else one per CPU", "N"),
@@ -180,18 +178,8 @@ def scan_cli(
 
     Example: cornermine scan /nas/drives --out /data/cm --verify full   (archives edited in place)
     """
-    typed = dict(
-        out=out, predictor=predictor,
-        segmenter=segmenter, relevant=relevant, size=size, fps=fps, image_fps=image_fps,
-        batch=batch, history=history, blur=blur, patch=patch, smooth=smooth, group_by=group_by,
-        seg_size=seg_size,
-        seg_scales=seg_scales, seg_weights=seg_weights, class_map=class_map, device=device,
-        runtime=runtime, precision=precision, seg_every=seg_every, ignore_mask=ignore_mask,
-        auto_mask=auto_mask,
-        executor=executor, address=address, workers=workers,
-        checkpoint_frames=checkpoint_frames, min_age=min_age, wait=wait,
-        wait_timeout=wait_timeout, prune=prune, retry_failed=retry_failed, verify=verify,
-    )
+    # Every setting but the roots is an option of the same name (tests/test_cli_defaults.py).
+    typed = {k: ctx.params[k] for k in settings.KEYS if k != "roots"}
     # Only typed flags override env and file; a default shown in --help is not "typed".
     flags = {k: (v if given(ctx, k) else None) for k, v in typed.items()}
     flags["roots"] = [str(r) for r in roots] if roots else None
@@ -204,13 +192,8 @@ def scan_cli(
         raise UsageError("no output folder: pass --out DIR (or set CORNERMINE_OUT or out in "
                          "cornermine.toml)")
     set_quiet(quiet)
-    summary = scan(
-        st["roots"], st["out"], st.scan_config(), progress=show_progress(quiet),
-        prune=st["prune"], wait=wait_seconds(st["wait"], st["wait_timeout"]),
-        executor=st["executor"], address=st["address"], workers=st["workers"],
-        checkpoint_frames=st["checkpoint_frames"], retry_failed=st["retry_failed"],
-        min_age=st["min_age"], group_by=st["group_by"], verify=st["verify"],
-    )
+    summary = scan(st["roots"], st["out"], st.scan_config(),
+                   st.scan_options(progress=show_progress(quiet)))
     emit_summary("scan_summary", format_summary(summary), summary_data(summary), quiet=quiet,
                  as_json=as_json)
     raise typer.Exit(EXIT_PARTIAL if summary.failures else EXIT_OK)

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cornermine.errors import StoreError
-from cornermine.scanning.worker import INPUT_STAGES, Task
+from cornermine.scanning.jobs import INPUT_STAGES, Task
 from cornermine.store.index import read_index, stat_key
 from cornermine.store.layout import video_table_path
 from cornermine.store.tables import (

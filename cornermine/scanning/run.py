@@ -14,19 +14,22 @@ import os
 import sys
 import time
 import uuid
+import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Any
 
-from cornermine.config import VERIFY_MODES, ScanConfig, config_hash
+from cornermine.config import ScanConfig, ScanOptions
 from cornermine.corpus.build import build_corpus, config_diff, inventory
 from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.modes import DEFAULT_NORMALIZE
 from cornermine.corpus.read import corpus_settings, top_frames
 from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.allocator import limit_malloc_arenas
+from cornermine.scanning.jobs import Job, Outcome, Task
 from cornermine.scanning.plan import Planner, TableFate, below_roots, error_row, plan
-from cornermine.scanning.worker import FLUSH_FRAMES, Job, Outcome, Task, build_models
+from cornermine.scanning.worker import build_models
 from cornermine.store.index import (
     clear_rechecks,
     index_entry,
@@ -93,12 +96,13 @@ def check_out(out: str | Path) -> Path:
     return writable_folder(Path(out).expanduser().absolute(), "--out")
 
 
-def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = None, *,
-         progress: bool | None = None, prune: bool = False, wait: float = 0.0,
-         executor: str = "local", address: str | None = None, workers: int = 0,
-         checkpoint_frames: int = FLUSH_FRAMES, retry_failed: bool = False,
-         min_age: float = 0.0, group_by: str | None = None, verify: str = "quick") -> ScanSummary:
+def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = None,
+         options: ScanOptions | None = None, **keywords: Any) -> ScanSummary:
     """Scan every video below ``roots`` into ``out`` and rebuild the corpus.
+
+    ``cfg`` says what is computed (None: the defaults), ``options`` how the run goes
+    (:class:`ScanOptions`; None: the defaults). The options as keywords
+    (``scan(roots, out, cfg, executor="ray")``) still work, with a DeprecationWarning.
 
     A video is identified by its content, so a moved archive, a copy or a
     second root reaching the same file is recognised without model work.
@@ -121,13 +125,15 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     others are identified by their size and first and last MiB) or ``full`` (every
     file is hashed in full on every run, so that an in-place edit anywhere is seen).
     """
-    from cornermine.scanning.executors import EXECUTORS
-
+    if keywords:
+        if options is not None:
+            raise TypeError("scan() takes options or the options as keywords, not both")
+        warnings.warn("scan()'s option keywords are deprecated: pass "
+                      f"scan(roots, out, cfg, ScanOptions({', '.join(f'{k}=...' for k in keywords)}))",
+                      DeprecationWarning, stacklevel=2)
+        options = ScanOptions(**keywords)  # an unknown keyword is a TypeError, as it was
+    opts = options or ScanOptions()
     limit_malloc_arenas()  # before the models' and the scan's threads exist
-    if executor not in EXECUTORS:
-        raise UsageError(f"--executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
-    if verify not in VERIFY_MODES:
-        raise UsageError(f"--verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
     cfg = cfg or ScanConfig()
     for r in roots:  # a missing root leaves no OUT behind
         if not Path(r).exists():
@@ -135,25 +141,21 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     # Models first: a missing or corrupt model fails before OUT is created or touched.
     cfg, predictor, segmenter = resolve_models(cfg)
     out = check_out(out)
-    with OutLock(out, wait, command="cornermine scan"):
+    with OutLock(out, opts.wait, command="cornermine scan"):
         mark_tool_folder(out, "out")
         t0 = time.perf_counter()
         found = discover_archive(roots, exclude=[out])
-        chash = config_hash(cfg)
         summary = ScanSummary(out=out, videos_found=len(found.refs) + len(found.rejects),
                               run_id=uuid.uuid4().hex[:12])
-        append_run(out, {"event": "start", "run_id": summary.run_id, "config_hash": chash,
+        append_run(out, {"event": "start", "run_id": summary.run_id,
+                         "config_hash": cfg.config_hash,
                          "roots": [str(Path(r).absolute()) for r in roots],
-                         "executor": executor, "verify": verify,
+                         "executor": opts.executor, "verify": opts.verify,
                          "videos_found": summary.videos_found})
         status = "error"
         try:
-            _scan_locked(summary, out, found, cfg, chash, (predictor, segmenter), prune,
-                         ScanOptions(executor=executor, address=address, workers=workers,
-                                     checkpoint_frames=checkpoint_frames,
-                                     retry_failed=retry_failed, min_age=min_age,
-                                     progress=_show_progress(progress), group_by=group_by,
-                                     verify=verify))
+            _scan_locked(summary, out, found, cfg, (predictor, segmenter),
+                         opts.replace(progress=_show_progress(opts.progress)))
             status = "partial" if summary.failures else "ok"
         except DiskFullError:
             status = "disk_full"
@@ -164,25 +166,11 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     return summary
 
 
-@dataclass(frozen=True)
-class ScanOptions:
-    """How a scan runs (not what it computes: that is :class:`ScanConfig`)."""
-
-    executor: str = "local"
-    address: str | None = None
-    workers: int = 0
-    checkpoint_frames: int = FLUSH_FRAMES
-    retry_failed: bool = False
-    min_age: float = 0.0
-    progress: bool = False
-    group_by: str | None = None  # for the corpus build after the scan; None keeps the corpus'
-    verify: str = "quick"  # how a file is known to be unchanged: quick | full
-
-
-def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanConfig, chash: str,
-                 models, prune: bool, opts: ScanOptions) -> None:
+def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanConfig, models,
+                 opts: ScanOptions) -> None:
     from cornermine.scanning.executors import EXECUTORS
 
+    prune = opts.prune
     sweep_temporaries(out)
     checked: dict[str, dict] = {}
     tables = inventory(out, checked)  # foreign, malformed or legacy tables stop us here
@@ -190,11 +178,11 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
         log.warning("root %s %s: nothing below it is pruned or considered gone", root, why,
                     extra={"event": "root_skipped"})
     rechecks = read_rechecks(out)
-    planner = plan(out, found.refs, found.rejects, chash, tables,
+    planner = plan(out, found.refs, found.rejects, cfg.config_hash, tables,
                    retry_failed=opts.retry_failed, min_age=opts.min_age, verify=opts.verify,
                    rechecks=rechecks)
     fate = planner.table_fate(found)
-    refuse_other_configs(out, cfg, chash, tables, planner, fate, prune)
+    refuse_other_configs(out, cfg, tables, planner, fate, prune)
     check_scan_grouping(out, opts.group_by, found)
     _warn_about(planner, fate, prune)
     moved = 0
@@ -218,13 +206,11 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
              len(planner.duplicates))
 
     def on_result(o: Outcome) -> None:
-        _record(out, summary, planner, by_id[o.video_id], o, chash)
+        _record(out, summary, planner, by_id[o.video_id], o)
 
-    job = Job(str(out), cfg, chash, opts.checkpoint_frames)
+    job = Job(str(out), cfg, opts.checkpoint_frames)
     try:
-        EXECUTORS[opts.executor](job, planner.tasks, on_result, models=models,
-                                 progress=opts.progress, address=opts.address,
-                                 workers=opts.workers)
+        EXECUTORS[opts.executor](job, planner.tasks, on_result, opts, models=models)
     finally:
         _save_state(out, planner, fate, found, prune, summary)
     # Flags of paths hashed again above (or gone) have done their work; others wait.
@@ -262,7 +248,7 @@ def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> No
             spec.key(ref.rel_path, "")
 
 
-def refuse_other_configs(out: Path, cfg: ScanConfig, chash: str, tables: dict[str, dict],
+def refuse_other_configs(out: Path, cfg: ScanConfig, tables: dict[str, dict],
                          planner: Planner, fate: TableFate, prune: bool) -> None:
     """StoreError, before any model runs, when OUT would end with tables of two
     configurations: tables of another configuration that this run neither
@@ -270,7 +256,7 @@ def refuse_other_configs(out: Path, cfg: ScanConfig, chash: str, tables: dict[st
     going = {t.ref.video_id for t in planner.tasks} | set(fate.superseded)
     if prune:
         going |= set(fate.prunable)
-    odd = [vid for vid, m in tables.items() if m["config_hash"] != chash and vid not in going]
+    odd = [vid for vid, m in tables.items() if m["config_hash"] != cfg.config_hash and vid not in going]
     if not odd:
         return
     example = tables[odd[0]]
@@ -283,8 +269,7 @@ def refuse_other_configs(out: Path, cfg: ScanConfig, chash: str, tables: dict[st
         f"{example['path']}; scan their folders in the same run, or use another --out")
 
 
-def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Outcome,
-            chash: str) -> None:
+def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Outcome) -> None:
     """Book one outcome: on failure an error row (and no stale table)."""
     ref, vid = task.ref, task.ref.video_id
     if o.disk_full:
@@ -298,7 +283,7 @@ def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Ou
                  o.seconds, o.frames / o.seconds if o.seconds else 0.0,
                  extra={"event": "video_finished", "video_id": vid, "frames": o.frames})
         return
-    planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, chash)
+    planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, planner.chash)
     # Whatever table the video had describes a config that is gone.
     video_table_path(out, vid).unlink(missing_ok=True)
     log.error("video failed: %s at %s: %s", ref.path, o.stage, o.reason,

@@ -8,7 +8,7 @@ import threading
 import pytest
 
 from cornermine.relevance.keyframes import Keyframes
-from cornermine.scanning import worker
+from cornermine.scanning import pipeline
 from cornermine.scanning.lookahead import SegmentAhead
 
 from .ops_common import (
@@ -47,7 +47,7 @@ def test_segmenting_ahead_gives_the_tables_of_segmenting_in_line(tmp_path, monke
     assert r.exit_code == 0, r.output
     assert threads and all(t.startswith("cornermine-segment") for t in threads), threads
     threads.clear()
-    monkeypatch.setattr(worker, "SegmentAhead", InLine)
+    monkeypatch.setattr(pipeline, "SegmentAhead", InLine)
     r = invoke(["scan", *args, "--out", tmp_path / "inline"])
     assert r.exit_code == 0, r.output
     assert threads and not any(t.startswith("cornermine-segment") for t in threads), threads

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cornermine.scanning.lookahead import SegmentAhead
-from cornermine.scanning.worker import scored_positions
+from cornermine.scanning.pipeline import scored_positions
 
 
 class FakeRelevance:

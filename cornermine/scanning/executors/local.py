@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from tqdm import tqdm
 
-from cornermine.scanning.worker import Job, Outcome, Task, VideoWorker
+from cornermine.config import ScanOptions
+from cornermine.scanning.jobs import Job, Outcome, Task
+from cornermine.scanning.worker import VideoWorker
 
 
-def run(job: Job, tasks: Sequence[Task], on_result: Callable[[Outcome], None], *,
-        models: tuple | None = None, progress: bool = False, address: str | None = None,
-        workers: int = 0) -> None:
-    """Process ``tasks`` in order with the driver's ``models``; ``address`` and
-    ``workers`` are accepted for the common signature and ignored."""
+def run(job: Job, tasks: Sequence[Task], on_result: Callable[[Outcome], None],
+        options: ScanOptions, *, models: tuple | None = None) -> None:
+    """Process ``tasks`` in order with the driver's ``models``; of ``options`` only
+    ``progress`` counts here (``address`` and ``workers`` are Ray's)."""
     if not tasks:
         return
+    progress = bool(options.progress)
     worker = VideoWorker(job, models=models)
     with tqdm(total=len(tasks), desc="videos", unit="video", disable=not progress,
               position=0) as vbar:

@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import logging
 import os
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from tqdm import tqdm
 
+from cornermine.config import ScanOptions
 from cornermine.errors import CornermineError, ModelError, UsageError
-from cornermine.scanning.worker import Job, Outcome, Task, VideoWorker
+from cornermine.scanning.jobs import Job, Outcome, Task
+from cornermine.scanning.worker import VideoWorker
 
 log = logging.getLogger(__name__)
 
@@ -94,15 +96,16 @@ def _start_actors(ray, job: Job, n: int, opts: dict) -> list:
     return actors
 
 
-def run(job: Job, tasks: Sequence[Task], on_result: Callable[[Outcome], None], *,
-        models: tuple | None = None, progress: bool = False, address: str | None = None,
-        workers: int = 0) -> None:
-    """Process ``tasks`` on Ray actors; ``workers`` 0 means one per GPU, else one per CPU.
-    ``models`` (the driver's) are not shipped: every actor loads its own."""
+def run(job: Job, tasks: Sequence[Task], on_result: Callable[[Outcome], None],
+        options: ScanOptions, *, models: tuple | None = None) -> None:
+    """Process ``tasks`` on Ray actors at ``options.address``; ``options.workers`` 0 means
+    one per GPU, else one per CPU. ``models`` (the driver's) are not shipped: every actor
+    loads its own."""
     if not tasks:
         return
     ray = _import_ray()
-    started = _connect(ray, address)
+    started = _connect(ray, options.address)
+    workers, progress = options.workers, bool(options.progress)
     actors: list = []
     try:
         resources = ray.cluster_resources()
