@@ -1,8 +1,11 @@
 """--help shows every default, and each one is the config dataclass' default.
 
-The expected values are read from the dataclasses (ScanConfig via config_file.KEYS,
-Selection, ExportConfig, ReportConfig, EvalConfig, TrainConfig) and from
-segment_media's signature, and compared with what ``--help`` actually prints.
+The expected values are read from the dataclasses (ScanConfig and ScanOptions via
+config_file.KEYS, Selection, ExportConfig, ReportConfig, EvalConfig, TrainConfig) and from
+segment_media's signature, and compared with what ``--help`` actually prints. A scan
+option is declared once: every field of ScanConfig and ScanOptions is a settings key and a
+``scan`` flag (and with it a row of docs/cli.md, which tests/test_cli_docs.py keeps current),
+and every ``scan`` flag is a key.
 """
 
 from __future__ import annotations
@@ -16,12 +19,12 @@ from typer.testing import CliRunner
 
 from cornermine import settings as config_file
 from cornermine.cli.main import app
-from cornermine.segment.preview import segment_media
-from cornermine.config import ScanConfig
+from cornermine.config import EXECUTOR_NAMES, ScanConfig, ScanOptions
 from cornermine.corpus.events import Selection
 from cornermine.evaluation.detection import EvalConfig
 from cornermine.export.config import ExportConfig
 from cornermine.report.build import ReportConfig
+from cornermine.segment.preview import segment_media
 from cornermine.training.run import TrainConfig
 
 ROW = re.compile(r"^\W*(?P<opt>--[a-z][\w-]*)(?P<rest>.*)$")
@@ -105,6 +108,55 @@ def test_scan_help_defaults_are_the_settings_defaults():
     assert {o for o in shown if o in expected} == {config_file.flag_name(k) for k in config_file.KEYS
                                                    if k != "roots"}
     _check(("scan",), expected)
+
+
+# scan's options that are not settings: they say how the command itself behaves.
+SCAN_CLI_ONLY = {"--config", "--preset", "--quiet", "--json", "--help"}
+
+
+def test_every_scan_field_is_a_setting_and_a_flag():
+    fields = {f.name for cls in (ScanConfig, ScanOptions) for f in dataclasses.fields(cls)
+              if f.name not in config_file.NOT_SETTINGS[cls]}
+    for cls, names in config_file.NOT_SETTINGS.items():  # no stale exemption
+        assert set(names) <= {f.name for f in dataclasses.fields(cls)}, (cls, names)
+    keys = {k for k, key in config_file.KEYS.items() if key.feeds is not None}
+    assert keys == fields, f"fields without a settings key: {fields - keys}; keys without a field: {keys - fields}"
+    for key, spec in config_file.KEYS.items():
+        if spec.feeds is not None:  # its default is the field's
+            assert spec.default == getattr(spec.feeds(), key), key
+    shown = set(help_defaults("scan"))
+    flags = {config_file.flag_name(k) for k in config_file.KEYS if k != "roots"}
+    assert flags <= shown, f"settings without a scan flag: {flags - shown}"
+    assert shown - flags <= SCAN_CLI_ONLY, f"scan flags without a settings key: {shown - flags - SCAN_CLI_ONLY}"
+
+
+def test_settings_make_the_scan_options_a_flag_gives(monkeypatch):
+    """The CLI hands scan() the ScanOptions its settings give, ``wait`` in seconds."""
+    from cornermine.cli import scan as scan_cli
+
+    seen = {}
+
+    def fake_scan(roots, out, cfg, options):
+        seen.update(roots=roots, cfg=cfg, options=options)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(scan_cli, "scan", fake_scan)
+    res = CliRunner().invoke(app, ["scan", "vids", "--out", "o", "--segmenter", "none", "--prune",
+                                   "--wait", "--wait-timeout", "7", "--workers", "3",
+                                   "--checkpoint-frames", "64", "--group-by", "folder",
+                                   "--verify", "full", "--retry-failed", "--min-age", "5", "--quiet"],
+                             env={})
+    assert res.exit_code == 0, res.output
+    assert tuple(seen["roots"]) == ("vids",) and seen["cfg"] == ScanConfig(segmenter="none")
+    assert seen["options"] == ScanOptions(prune=True, wait=7.0, workers=3, checkpoint_frames=64,
+                                          group_by="folder", verify="full", retry_failed=True,
+                                          min_age=5.0, progress=False)
+
+
+def test_executor_names_are_the_executors():
+    from cornermine.scanning.executors import EXECUTORS
+
+    assert tuple(EXECUTORS) == EXECUTOR_NAMES
 
 
 @pytest.mark.parametrize("command,defaults,negatable", [
