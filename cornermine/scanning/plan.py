@@ -56,9 +56,9 @@ log = logging.getLogger(__name__)
 FUTURE_SLACK_S = 60.0  # an mtime this far ahead of the clock is taken for a wrong clock
 
 
-def error_row(ref: VideoRef, stage: str, reason: str, fingerprint: dict | None, chash: str) -> dict:
+def error_row(ref: VideoRef, stage: str, reason: str, fingerprint: dict | None, config_hash: str) -> dict:
     return {"video_id": ref.video_id, "path": str(ref.path), "stage": stage, "reason": reason,
-            "fingerprint": json.dumps(fingerprint or {}, sort_keys=True), "config_hash": chash}
+            "fingerprint": json.dumps(fingerprint or {}, sort_keys=True), "config_hash": config_hash}
 
 
 def row_fingerprint(row: dict | None) -> dict:
@@ -105,9 +105,9 @@ class Planner:
     (:func:`cornermine.store.index.flag_changed`): hashed again whatever their stats.
     """
 
-    def __init__(self, out: Path, chash: str, tables: dict[str, dict], retry_failed: bool,
+    def __init__(self, out: Path, config_hash: str, tables: dict[str, dict], retry_failed: bool,
                  min_age: float, verify: str = "quick", rechecks: dict[str, Path] | None = None) -> None:
-        self.out, self.chash, self.tables = out, chash, tables
+        self.out, self.config_hash, self.tables = out, config_hash, tables
         self.retry_failed, self.min_age = retry_failed, min_age
         self.verify, self.rechecks = verify, rechecks or {}
         self.old_index = read_index(out)
@@ -128,7 +128,7 @@ class Planner:
         self.seen_paths.add(path)
         key = source_stat(ref)
         if key is None:
-            self.errors[path] = error_row(ref, "discover", "file disappeared", None, self.chash)
+            self.errors[path] = error_row(ref, "discover", "file disappeared", None, self.config_hash)
             return
         if self.min_age and self.age(path, key) < self.min_age:
             self.pending += 1  # probably still being recorded; next run takes it
@@ -142,11 +142,11 @@ class Planner:
             fp = self._fingerprint(ref, key)
         except OSError as exc:
             reason = f"cannot read: {exc.strerror or exc}"
-            self.errors[path] = error_row(ref, "open", reason, None, self.chash)
+            self.errors[path] = error_row(ref, "open", reason, None, self.config_hash)
             return
         ref = identify(ref, fp)
         table = self.tables.get(ref.video_id)
-        done = bool(table and table["config_hash"] == self.chash
+        done = bool(table and table["config_hash"] == self.config_hash
                     and same_content(self._reference(table, entry, ref.video_id), fp))
         self._place(ref, fp, done)
 
@@ -167,7 +167,7 @@ class Planner:
         an edit whose mtime was put back changes the ctime, a modified copy moved over
         the file the inode. A table whose own stats changed (OUT copied or restored)
         is judged by its footer: made from this content and configuration."""
-        if entry["config_hash"] != self.chash or _entry_stat(entry) != key:
+        if entry["config_hash"] != self.config_hash or _entry_stat(entry) != key:
             return False
         table = video_table_path(self.out, entry["video_id"])
         if stat_key(table) == (entry["table_size"], entry["table_mtime_ns"]):
@@ -178,7 +178,7 @@ class Planner:
                 facts = read_meta(table)
             except StoreError:
                 return False
-        return (facts.get("config_hash") == self.chash
+        return (facts.get("config_hash") == self.config_hash
                 and same_content(facts.get("fingerprint"), entry_fingerprint(entry)))
 
     def _reference(self, table: dict, entry: dict | None, vid: str) -> dict:
@@ -211,7 +211,7 @@ class Planner:
             return
         prev = self.old_errors.get(path)
         if (prev and not self.retry_failed and prev["stage"] in INPUT_STAGES
-                and prev["config_hash"] == self.chash and same_content(row_fingerprint(prev), fp)):
+                and prev["config_hash"] == self.config_hash and same_content(row_fingerprint(prev), fp)):
             self.errors[path] = {**prev, "video_id": vid, "fingerprint": json.dumps(fp, sort_keys=True)}
             return
         self.first[vid] = ref
@@ -272,14 +272,14 @@ def below_roots(path: str, roots: list[Path]) -> bool:
     return any(p == r or r in p.parents for r in roots)
 
 
-def plan(out: Path, refs: list[VideoRef], rejects: list, chash: str, tables: dict[str, dict], *,
+def plan(out: Path, refs: list[VideoRef], rejects: list, config_hash: str, tables: dict[str, dict], *,
          retry_failed: bool = False, min_age: float = 0.0, verify: str = "quick",
          rechecks: dict[str, Path] | None = None) -> Planner:
     """Identify and classify every discovered (and rejected) video; see :class:`Planner`."""
-    planner = Planner(out, chash, tables, retry_failed, min_age, verify, rechecks)
+    planner = Planner(out, config_hash, tables, retry_failed, min_age, verify, rechecks)
     for r in rejects:
         planner.seen_paths.add(str(r.ref.path))
-        planner.errors[str(r.ref.path)] = error_row(r.ref, "discover", r.reason, None, chash)
+        planner.errors[str(r.ref.path)] = error_row(r.ref, "discover", r.reason, None, config_hash)
     for ref in refs:
         planner.add(ref)
     tasks = {t.ref.video_id for t in planner.tasks}

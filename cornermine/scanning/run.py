@@ -283,7 +283,7 @@ def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Ou
                  o.seconds, o.frames / o.seconds if o.seconds else 0.0,
                  extra={"event": "video_finished", "video_id": vid, "frames": o.frames})
         return
-    planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, planner.chash)
+    planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, planner.config_hash)
     # Whatever table the video had describes a config that is gone.
     video_table_path(out, vid).unlink(missing_ok=True)
     log.error("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
@@ -321,7 +321,7 @@ def _save_state(out: Path, planner: Planner, fate: TableFate, found: Discovery, 
              and video_table_path(out, e["video_id"]).exists()}
     for ref, fp in planner.identified.values():
         if ref.video_id in done:
-            entry = index_entry(ref, fp, planner.chash, video_table_path(out, ref.video_id))
+            entry = index_entry(ref, fp, planner.config_hash, video_table_path(out, ref.video_id))
             if entry:
                 index[str(ref.path)] = entry
     if errors != planner.old_errors:

@@ -75,7 +75,7 @@ def write_index(out: Path, entries: dict[str, dict]) -> None:
     write_table_atomic(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA), Path(out) / INDEX_FILE)
 
 
-def index_entry(ref, fingerprint: dict, chash: str, table: Path) -> dict | None:
+def index_entry(ref, fingerprint: dict, config_hash: str, table: Path) -> dict | None:
     """The index row of a path ``ref`` (a :class:`video.VideoRef` with its id)
     whose video's (just verified) table is ``table``; None if it is gone."""
     key = stat_key(table)
@@ -84,7 +84,7 @@ def index_entry(ref, fingerprint: dict, chash: str, table: Path) -> dict | None:
     return {"video_id": ref.video_id, "rel_path": ref.rel_path, "path": str(ref.path),
             "size": fingerprint["size"], "mtime_ns": fingerprint["mtime_ns"],
             "ctime_ns": fingerprint.get("ctime_ns"), "ino": fingerprint.get("ino"),
-            "content": fingerprint["content"], "full": fingerprint.get("full"), "config_hash": chash,
+            "content": fingerprint["content"], "full": fingerprint.get("full"), "config_hash": config_hash,
             "table_size": key[0], "table_mtime_ns": key[1]}
 
 
