@@ -165,7 +165,8 @@ _CLI_KEYS: dict[str, Key] = {
     "wait": Key(_bool, False, None),
     "wait_timeout": Key(_float, math.inf, None),
 }
-# The order of `cornermine config show` and of the "known:" list in errors.
+# The order of `cornermine config show` and of the "known:" list in errors after ScanConfig's
+# fields (a key not named here comes last).
 _ORDER = ("group_by", "roots", "out", "executor", "address", "workers", "checkpoint_frames", "wait",
           "wait_timeout", "prune", "retry_failed", "min_age", "verify")
 
@@ -181,12 +182,11 @@ def _keys() -> dict[str, Key]:
         default = cls()
         keys.update({n: Key(parsers[n], getattr(default, n), cls) for n in names})
     keys.update(_CLI_KEYS)
-    scan_keys = [k for k, key in keys.items() if key.feeds is ScanConfig]
-    return {**{k: keys[k] for k in scan_keys}, **{k: keys[k] for k in _ORDER}}
+    order = [k for k, key in keys.items() if key.feeds is ScanConfig] + [k for k in _ORDER if k in keys]
+    return {k: keys[k] for k in order + [k for k in keys if k not in order]}
 
 
 KEYS: dict[str, Key] = _keys()
-assert len(KEYS) == len(_CONFIG_PARSERS) + len(_OPTION_PARSERS) + len(_CLI_KEYS), "settings: _ORDER is stale"
 
 _RANGES: dict[str, tuple[float, float]] = {
     "workers": (0, 4096), "checkpoint_frames": (1, 10**9), "wait_timeout": (0, math.inf),
