@@ -7,8 +7,9 @@ ESPNetv2 weights shipped in ``cornermine/models/weights``. Only the reference ve
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from importlib import metadata
 from pathlib import Path
-from typing import Callable
 
 import cv2
 import numpy as np
@@ -22,6 +23,44 @@ WEIGHTS_DIR = REPO / "cornermine" / "models" / "weights"
 CHECKPOINT = WEIGHTS_DIR / "espnetv2_s_2.0_city_1024x512.pth"
 # Reference material that only CI and developers have beside the clone.
 SHARED = REPO.parent / "shared"
+
+
+def _installed(distribution: str) -> str:
+    """The installed version of a distribution, read without importing it."""
+    try:
+        return metadata.version(distribution)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def _stack() -> str:
+    return (f"stack: OpenCV {cv2.__version__}, numpy {np.__version__}, "
+            f"torch {_installed('torch')}, OpenVINO {_installed('openvino')}")
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    # Scores depend on these four: a failure report names the stack it ran on.
+    return _stack()
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--fail-on-skip", action="store_true",
+                     help="exit non-zero when a selected test skips (.ci/run's extras' environments, "
+                          "whose tests must really run there)")
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if session.config.getoption("--fail-on-skip") and reporter and reporter.stats.get("skipped"):
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    if config.option.verbose < 0:  # -q (the README's command) hides the header: name the stack here
+        terminalreporter.write_line(_stack())
+    skipped = terminalreporter.stats.get("skipped")
+    if config.getoption("--fail-on-skip") and skipped:
+        terminalreporter.write_sep("=", f"--fail-on-skip: {len(skipped)} skipped, so this run fails", red=True)
 
 
 def write_video(path: Path, frames, fps: float = 25.0, fourcc: str = "mp4v") -> Path:

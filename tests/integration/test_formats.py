@@ -91,16 +91,24 @@ def test_labelstudio_tasks_follow_label_studio_import_format(export_dir):
             assert peak["x"] == pytest.approx(100 * r.box_x0 / r.source_width)
             assert peak["width"] == pytest.approx(100 * (r.box_x1 - r.box_x0) / r.source_width)
             assert kinds["videorectangle"]["framesCount"] == r.clip_frames
-    if importlib.util.find_spec("label_studio_sdk") is not None:
-        # Label Studio's own validator, where its SDK is installed (the labelstudio-check
-        # extra; it pins OpenCV < 4.13, so the test extra leaves it out)
-        from label_studio_sdk.label_interface import LabelInterface
 
-        li = LabelInterface(config)
-        li.validate()
-        for task in tasks:
-            assert li.validate_task({"data": task["data"]})
-            assert li.validate_prediction(task["predictions"][0], return_errors=True) == []
+
+@pytest.mark.labelstudio
+def test_labelstudio_view_passes_label_studio_sdks_own_validator(export_dir):
+    # The labelstudio-check extra pins OpenCV < 4.13, so the test extra leaves it out and
+    # .ci/run runs this test in an environment of its own.
+    pytest.importorskip("label_studio_sdk", reason="pip install -e '.[test,labelstudio-check]' "
+                        "(it pins OpenCV < 4.13: use an environment of its own)")
+    from label_studio_sdk.label_interface import LabelInterface
+
+    config = (export_dir / "labelstudio" / "config.xml").read_text()
+    tasks = json.loads((export_dir / "labelstudio" / "tasks.json").read_text())
+    assert tasks
+    li = LabelInterface(config)
+    li.validate()
+    for task in tasks:
+        assert li.validate_task({"data": task["data"]})
+        assert li.validate_prediction(task["predictions"][0], return_errors=True) == []
 
 
 def test_cvat_xml_is_cvat_for_video_1_1(export_dir):
@@ -206,13 +214,21 @@ def _check_in_datumaro(export_dir: Path) -> None:
     assert float(peak.attributes["eps_peak"]) == pytest.approx(r["eps_peak"])
 
 
-def test_fiftyone_dataset_loads_with_fiftyone_or_names_its_extra(export_dir, tmp_path):
-    if not _has("fiftyone"):  # the view is written by fiftyone itself: without it, one line
-        out = export_dir.parent.parent / "out"
-        res = cli("export", out, "--top", "1", "--dest", tmp_path / "x", "--format", "fiftyone", ok=False)
-        assert res.exit_code == 2 and "pip install 'cornermine[fiftyone]'" in res.output
-        assert len(res.output.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
-        return
+def test_fiftyone_format_without_fiftyone_names_its_extra_in_one_line(export_dir, tmp_path):
+    if _has("fiftyone"):
+        pytest.skip("fiftyone is installed: the view itself is checked instead")
+    out = export_dir.parent.parent / "out"
+    res = cli("export", out, "--top", "1", "--dest", tmp_path / "x", "--format", "fiftyone", ok=False)
+    assert res.exit_code == 2 and "pip install 'cornermine[fiftyone]'" in res.output
+    assert len(res.output.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+
+
+@pytest.mark.fiftyone
+def test_fiftyone_dataset_loads_with_fiftyone(export_dir):
+    # The view is written by fiftyone itself; its extra pins OpenCV < 5, so .ci/run runs this
+    # test in an environment of its own.
+    pytest.importorskip("fiftyone", reason="pip install -e '.[test,fiftyone]' "
+                        "(it pins OpenCV < 5: use an environment of its own)")
     from fiftyone.utils.data.importers import FiftyOneVideoLabelsDatasetImporter
 
     m = _manifest(export_dir)
