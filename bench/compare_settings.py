@@ -9,7 +9,7 @@ it prints, per setting: the seeds, the mean AUC over the negative kinds (± its 
 the pooled AUC, the worst kind, and the event view (the share of positive events whose clip's
 best frame lies in them; recall / precision of the top-k events). With ``--fps`` (frames/s of
 each setting, e.g. from ``bench/scan_throughput.py``) it names the fastest setting within 0.01
-mean AUC of the best, the rule issue #23 chose the default by.
+mean AUC of the best, the rule the default segmentation size and keyframe step were chosen by.
 """
 
 from __future__ import annotations

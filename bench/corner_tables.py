@@ -50,7 +50,7 @@ SOURCE_MODE = "robust per source"  # robust, one median/MAD per source (clip_sou
 NORMALIZE_MODES = ("corpus", "video", "robust", SOURCE_MODE)
 SMOOTH_WINDOWS = (0.0, 0.08, 0.12, 0.25, 0.5, 1.0)  # seconds of causal moving average (2, 3, 6, 13, 25 frames at 25 fps)
 PAPER_COLUMN = "eps_prime"
-POSITIVE_KINDS = ("relevant",)  # the positive kind of the bench before issue #25
+POSITIVE_KINDS = ("relevant",)  # the one positive kind of the bench before object behaviour (fall, stop, touch, cutin)
 POOLED = "all"  # the ``positive`` of the pooled records
 # Min gap of the top-k events: shorter than the 3 event-free frames (0.1-0.12 s) between two
 # inserted events, so that neighbouring events can each be found.

@@ -24,8 +24,8 @@ measured on the same frames, one after the other:
 
 Scan and models-alone alternate ``--repeats`` times per row and the best of each is kept.
 
-``--before-tree DIR`` (a checkout of an older commit, e.g. ``git worktree add ../before
-edb5347``, main when #23 was filed) adds a second table: the whole command ``python -m
+``--before-tree DIR`` (a checkout of an older version, e.g. ``git worktree add ../before
+COMMIT``) adds a second table: the whole command ``python -m
 cornermine scan CLIP --out TMP`` (interpreter start and imports included), with each tree's own
 defaults, from that checkout and from this one, alternating ``--repeats`` times, best kept;
 CPU time and peak memory are the command's own (``wait4``, its VmHWM).

@@ -1,5 +1,5 @@
 """Object-level unpredictability: relevant objects tracked with the flow, each scored by how far
-it departs from its own recent track (issue #25, item 1). Pure numpy/cv2 on arrays, no I/O.
+it departs from its own recent track. Pure numpy/cv2 on arrays, no I/O.
 
 Per frame t:
 
