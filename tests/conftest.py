@@ -49,18 +49,25 @@ def pytest_addoption(parser: pytest.Parser) -> None:
                           "whose tests must really run there)")
 
 
+def _skipped_tests(reporter) -> list:
+    # Selected tests only: a module that skips as a whole at collection (an optional extra
+    # missing) is reported too, before -m deselects its tests.
+    return [r for r in reporter.stats.get("skipped", []) if isinstance(r, pytest.TestReport)]
+
+
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
-    if session.config.getoption("--fail-on-skip") and reporter and reporter.stats.get("skipped"):
+    if session.config.getoption("--fail-on-skip") and reporter and _skipped_tests(reporter):
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
     if config.option.verbose < 0:  # -q (the README's command) hides the header: name the stack here
         terminalreporter.write_line(_stack())
-    skipped = terminalreporter.stats.get("skipped")
+    skipped = _skipped_tests(terminalreporter)
     if config.getoption("--fail-on-skip") and skipped:
-        terminalreporter.write_sep("=", f"--fail-on-skip: {len(skipped)} skipped, so this run fails", red=True)
+        terminalreporter.write_sep("=", f"--fail-on-skip: {len(skipped)} selected test(s) skipped, "
+                                        "so this run fails", red=True)
 
 
 def write_video(path: Path, frames, fps: float = 25.0, fourcc: str = "mp4v") -> Path:
