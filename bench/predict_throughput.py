@@ -30,7 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_line  # noqa: E402
 
 from cornermine.config import parse_size
-from cornermine.models import checkpoint, predae, prednet
+from cornermine.models import checkpoint
+from cornermine.predict import predae, prednet
 from cornermine.predict.flow import FlowPredictor
 from cornermine.training.prednet import PredNetRecipe
 from cornermine.training.run import TrainConfig, make_optimizers, train_step

@@ -54,6 +54,7 @@ from cornermine.export.config import ExportConfig, ExportSummary
 from cornermine.export.run import export
 from cornermine.models import registry
 from cornermine.predict.registry import PREDICTORS, learned_kinds, predictor_specs
+from cornermine.relevance.preview import segment_media
 from cornermine.report.build import ReportConfig, build_report
 from cornermine.scanning.run import (
     ScanOptions,
@@ -63,8 +64,7 @@ from cornermine.scanning.run import (
     scan,
 )
 from cornermine.scanning.status import status
-from cornermine.segment.build import segmenter_specs
-from cornermine.segment.preview import segment_media
+from cornermine.segment.registry import SEGMENTERS, pretrained_names, segmenter_specs
 from cornermine.store.layout import check_out_folder, check_writable, sweep_temporaries
 from cornermine.store.lock import OutLock
 from cornermine.training.run import TrainConfig, TrainResult, recipe_class, train
@@ -72,10 +72,10 @@ from cornermine.training.run import TrainConfig, TrainResult, recipe_class, trai
 __all__ = [
     "BASELINES", "CorpusSettings", "DEFAULT_CLIP", "DEFAULT_SMOOTH", "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
     "ExportConfig", "ExportSummary", "GROUP_BY_HELP", "MigrationSummary", "NORMALIZE_MODES",
-    "PREDICTORS", "ReportConfig", "SCORE_COLUMNS", "ScanOptions", "ScanSummary", "Selection",
+    "PREDICTORS", "ReportConfig", "SCORE_COLUMNS", "SEGMENTERS", "ScanOptions", "ScanSummary", "Selection",
     "build_report", "check_out", "download_model", "evaluate", "evaluate_predictors", "export",
     "format_table", "groups_phrase", "import_model", "learned_kinds", "list_models",
-    "model_locations", "migrate", "normalize", "not_the_papers", "predictor_specs", "range_text",
+    "model_locations", "migrate", "normalize", "not_the_papers", "predictor_specs", "pretrained_names", "range_text",
     "read_corpus", "recipe_class", "resolve_models", "scan", "segment_media", "segmenter_specs",
     "status", "top_frames", "train", "TrainConfig", "TrainResult", "wait_seconds",
 ]

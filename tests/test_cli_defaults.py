@@ -16,11 +16,11 @@ from typer.testing import CliRunner
 
 from cornermine import settings as config_file
 from cornermine.cli.main import app
-from cornermine.segment.preview import segment_media
 from cornermine.config import ScanConfig
 from cornermine.corpus.events import Selection
 from cornermine.evaluation.detection import EvalConfig
 from cornermine.export.config import ExportConfig
+from cornermine.relevance.preview import segment_media
 from cornermine.report.build import ReportConfig
 from cornermine.training.run import TrainConfig
 

@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from cornermine.api import download_model, import_model, list_models
+from cornermine.api import download_model, import_model, list_models, pretrained_names
 from cornermine.cli.common import emit_summary, handle_errors
 from cornermine.cli.options import Command, Group
 
@@ -64,7 +64,8 @@ def import_cli(
 @app.command("download", cls=Command)
 @handle_errors
 def download_cli(
-    name: str = typer.Argument("espnetv2", help="Model name or alias."),
+    name: str = typer.Argument("espnetv2", help=f"Model name or alias: {' | '.join(pretrained_names())} "
+                              "or a name that 'cornermine models list' shows."),
 ) -> None:
     """Fetch a model's weights into the user cache (verified) unless a copy is already found.
 

@@ -1,4 +1,4 @@
-"""ESPNetv2 semantic segmentation (width s = 2.0, Cityscapes, 20 outputs).
+"""ESPNetv2 semantic segmentation (widths s = 1.0, 1.5, 2.0; Cityscapes, 20 outputs).
 
 Paper: Sachin Mehta, Mohammad Rastegari, Linda Shapiro, Hannaneh Hajishirzi,
 "ESPNetv2: A Light-weight, Power Efficient, and General Purpose Convolutional
@@ -27,8 +27,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-# The fixed hyper-parameters of the s = 2.0 Cityscapes model.
-ENC_CHANNELS = (32, 128, 256, 512)
+# Encoder channels of levels 1-4 per width s: the first four of the ESPNetv2 classifier's
+# channel list at that width (read off the EdgeNets Cityscapes checkpoints' tensor shapes).
+# Everything else below, the decoder included, is the same at every width.
+ENC_CHANNELS_BY_WIDTH: dict[float, tuple[int, int, int, int]] = {
+    1.0: (32, 64, 128, 256),
+    1.5: (32, 96, 192, 384),
+    2.0: (32, 128, 256, 512),
+}
+DEFAULT_WIDTH = 2.0
 DEC_CHANNELS = (64, 48, 32, 20)
 PYRAMID_SCALES = (2.0, 1.5, 1.0, 0.5, 0.1)
 PYRAMID_WIDTH = 10
@@ -147,12 +154,22 @@ class Downsampler(nn.Module):
         return self.act(y + self.inp_reinf(r))
 
 
-class ESPNetv2Encoder(nn.Module):
-    """Levels 1-4 of the ESPNetv2 classifier at s = 2.0 (level 5 and the head are absent)."""
+def encoder_channels(width: float) -> tuple[int, int, int, int]:
+    """The channels of encoder levels 1-4 at width ``width`` (s); ValueError for a width
+    without a known channel list."""
+    try:
+        return ENC_CHANNELS_BY_WIDTH[float(width)]
+    except KeyError:
+        known = ", ".join(f"{w:g}" for w in ENC_CHANNELS_BY_WIDTH)
+        raise ValueError(f"ESPNetv2 width s = {width:g} is not one of {known}") from None
 
-    def __init__(self) -> None:
+
+class ESPNetv2Encoder(nn.Module):
+    """Levels 1-4 of the ESPNetv2 classifier at width ``width`` (level 5 and the head are absent)."""
+
+    def __init__(self, width: float = DEFAULT_WIDTH) -> None:
         super().__init__()
-        c1, c2, c3, c4 = ENC_CHANNELS
+        c1, c2, c3, c4 = encoder_channels(width)
         self.level1 = CBR(3, c1, 3, stride=2)
         self.level2_0 = Downsampler(c1, c2)
         self.level3_0 = Downsampler(c2, c3)
@@ -260,7 +277,7 @@ class GatedMerge(nn.Module):
 
 
 class ESPNetv2Seg(nn.Module):
-    """ESPNetv2 segmentation network, s = 2.0, 20 outputs.
+    """ESPNetv2 segmentation network at width ``width`` (s = 1.0, 1.5 or 2.0), 20 outputs.
 
     forward: (N, 3, H, W) float normalised RGB, H and W multiples of 16 ->
     (N, 20, H, W) logits at full input resolution.
@@ -269,11 +286,12 @@ class ESPNetv2Seg(nn.Module):
     size_multiple = SIZE_MULTIPLE
     num_outputs = NUM_OUTPUTS
 
-    def __init__(self) -> None:
+    def __init__(self, width: float = DEFAULT_WIDTH) -> None:
         super().__init__()
-        c1, c2, c3, c4 = ENC_CHANNELS
+        c1, c2, c3, c4 = encoder_channels(width)
         d1, d2, d3, d4 = DEC_CHANNELS
-        self.base_net = ESPNetv2Encoder()
+        self.width = float(width)
+        self.base_net = ESPNetv2Encoder(width)
         self.bu_dec_l1 = PyramidBlock(c4, d1, last=False)
         self.merge_enc_dec_l2 = GatedMerge(c3, d1)
         self.bu_br_l2 = nn.Sequential(nn.BatchNorm2d(d1), nn.PReLU(d1))
@@ -365,6 +383,12 @@ class WithFeatures(nn.Module):
         return s["dec_l4" if self.native else "logits"], s[self.level]
 
 
+def espnetv2_city(width: float = DEFAULT_WIDTH) -> ESPNetv2Seg:
+    """The 20-output Cityscapes network at width ``width`` (a model card names the width of
+    its weights: ``registry.MODELS['espnetv2_s2.city']`` is s = 2.0)."""
+    return ESPNetv2Seg(width)
+
+
 def espnetv2_s2_city() -> ESPNetv2Seg:
     """The s = 2.0, 20-output Cityscapes variant (weights: ``registry.MODELS['espnetv2_s2.city']``)."""
-    return ESPNetv2Seg()
+    return espnetv2_city(2.0)

@@ -24,6 +24,7 @@ import shutil
 import urllib.error
 import urllib.request
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Callable, Mapping
 
@@ -48,11 +49,15 @@ class ModelCard:
 
     ``input_size`` is (width, height) in pixels; ``mean``/``std`` apply to RGB / 255.
     ``class_map[i]`` is the Cityscapes trainId of output channel i (255 = void).
+    ``build`` makes the untrained network its weights load into, its architecture's
+    parameters (such as ESPNetv2's width) bound; ``weights_format`` says how
+    :mod:`cornermine.models.builder` turns the file into a runner (``state_dict``: into
+    ``build()``, strictly).
     """
 
     name: str
     architecture: str
-    build: Callable[[], nn.Module]
+    build: Callable[[], nn.Module] | None
     url: str
     sha256: str
     filename: str
@@ -72,13 +77,14 @@ class ModelCard:
     # level) from one call, for the feature-space prediction error; None: no features.
     feature_output: Callable[[nn.Module, str, bool], nn.Module] | None = None
     feature_level: str | None = None
+    weights_format: str = "state_dict"
 
 
 MODELS: dict[str, ModelCard] = {
     "espnetv2_s2.city": ModelCard(
         name="espnetv2_s2.city",
         architecture="espnetv2",
-        build=espnetv2.espnetv2_s2_city,
+        build=partial(espnetv2.espnetv2_city, width=2.0),
         native_output=espnetv2.NativeResolution,
         native_align_corners=espnetv2.UPSAMPLE_ALIGN_CORNERS,
         feature_output=espnetv2.WithFeatures,

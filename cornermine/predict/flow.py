@@ -4,12 +4,21 @@ reversed; ``flow-splat`` moves each pixel forward by its own flow (occlusion-awa
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
 from cornermine.errors import UsageError
 from cornermine.predict.base import WindowPredictor
-from cornermine.relevance.maps import pixel_grid
+
+
+@functools.lru_cache(maxsize=8)
+def pixel_grid(h: int, w: int) -> np.ndarray:
+    """(2, h, w) float32 row and column index of every pixel, read-only (built once per size)."""
+    grid = np.mgrid[0:h, 0:w].astype(np.float32)
+    grid.setflags(write=False)
+    return grid
 
 
 class FlowPredictor(WindowPredictor):

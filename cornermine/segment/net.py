@@ -22,7 +22,6 @@ import torch
 import torch.nn.functional as F
 
 from cornermine.errors import ModelError
-from cornermine.relevance.maps import labels_and_relevant_probability
 from cornermine.segment.base import (
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -30,6 +29,7 @@ from cornermine.segment.base import (
     preprocess,
     resize_frames,
 )
+from cornermine.segment.scores import labels_and_relevant_probability
 
 
 class NetSegmenter:

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cornermine.models import checkpoint, flowres, predae
+from cornermine.models import checkpoint
+from cornermine.predict import flowres, predae
 from cornermine.predict.flow import FlowPredictor
 from cornermine.training.run import AERecipe, TrainConfig, generator_lr, train_step
 

@@ -17,7 +17,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from cornermine.models import checkpoint, prednet
+from cornermine.models import checkpoint
+from cornermine.predict import prednet
 from cornermine.training.run import PREDNET_BATCH, TrainConfig, validate
 
 LR = 1e-3  # Adam, Lotter et al.

@@ -24,11 +24,13 @@ from typing import Sequence
 import numpy as np
 import torch
 import torch.nn.functional as F
+
 from cornermine.config import ScanConfig
 from cornermine.errors import UsageError
-from cornermine.models import checkpoint, predae
-from cornermine.progress import Progress
+from cornermine.models import checkpoint
+from cornermine.predict import predae
 from cornermine.predict.registry import PREDICTORS, import_object, learned_kinds
+from cornermine.progress import Progress
 from cornermine.training.samples import readable_videos, sample_stream
 from cornermine.video.discover import discover
 

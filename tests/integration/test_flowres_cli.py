@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from cornermine.models import predae
+from cornermine.predict import predae
 from cornermine.store.tables import read_meta
 from cornermine.training.run import TrainConfig, train
 

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from cornermine.cli.main import app
 from cornermine.config import ScanConfig
 from cornermine.errors import EXIT_MODEL
-from cornermine.models import predae
+from cornermine.predict import predae
 from cornermine.store.tables import read_meta
 from cornermine.training.run import TrainConfig, train
 

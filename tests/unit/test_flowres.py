@@ -8,7 +8,8 @@ import torch
 
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
-from cornermine.models import checkpoint, flowres, predae
+from cornermine.models import checkpoint
+from cornermine.predict import flowres, predae
 from cornermine.predict.flow import FlowPredictor
 from cornermine.predict.registry import build_predictor
 from cornermine.training.flowres import crop, mirror

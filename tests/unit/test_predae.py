@@ -8,7 +8,8 @@ import torch
 
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
-from cornermine.models import checkpoint, predae
+from cornermine.models import checkpoint
+from cornermine.predict import predae
 from cornermine.training.run import paper_generator_lr
 from cornermine.training.samples import shuffle_buffer
 

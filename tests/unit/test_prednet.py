@@ -8,7 +8,8 @@ import torch
 
 from cornermine.config import ScanConfig
 from cornermine.errors import ModelError, UsageError
-from cornermine.models import checkpoint, predae, prednet
+from cornermine.models import checkpoint
+from cornermine.predict import predae, prednet
 from cornermine.predict.registry import build_predictor
 from cornermine.training.prednet import prednet_lr, sequence_loss
 from cornermine.training.run import TrainConfig
@@ -147,7 +148,7 @@ def test_learning_rate_is_1e3_then_1e4_for_the_second_half():
 
 def test_checkpointed_steps_give_the_gradients_of_the_plain_graph(monkeypatch):
     """Training checkpoints every time step (bounded memory); the gradients stay the same."""
-    from cornermine.models import prednet as module
+    from cornermine.predict import prednet as module
 
     torch.manual_seed(0)
     model = _model("tiny").train()

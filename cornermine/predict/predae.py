@@ -127,7 +127,7 @@ class Encoder(nn.Sequential):
 def decoder_body(arch) -> nn.Sequential:
     """(B, c3, H/8, W/8) -> (B, c1, H, W): the encoder mirrored, bilinear x2 upsampling.
 
-    ``arch`` needs ``widths`` and ``k2`` (also used by ``models.flowres``).
+    ``arch`` needs ``widths`` and ``k2`` (also used by ``predict.flowres``).
     """
     c1, c2, c3 = arch.widths
     up = lambda: nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False)  # noqa: E731

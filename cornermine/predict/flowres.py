@@ -4,7 +4,7 @@ x_hat_t = warp(x_{t-1}, f) + r, where f is the DIS flow from x_{t-1} back to
 x_{t-2} and warp is the constant-velocity extrapolation of
 :class:`cornermine.predict.flow.FlowPredictor` (the very same code, outside the
 torch graph), and r comes from a convolutional encoder-decoder. The paper's
-autoencoder (``models.predae``) learns a residual over the last frame and so
+autoencoder (``predict.predae``) learns a residual over the last frame and so
 starts from copy-last; this one starts from the flow prediction, which is
 several dB better on real video. Its last convolution starts at zero, so an
 untrained model *is* the flow predictor, exactly.
@@ -33,8 +33,9 @@ import torch
 from torch import nn
 
 from cornermine.errors import ModelError, UsageError
-from cornermine.models import checkpoint, predae
+from cornermine.models import checkpoint
 from cornermine.models.loading import pick_device
+from cornermine.predict import predae
 from cornermine.predict.base import WindowPredictor
 from cornermine.predict.flow import FlowPredictor
 
