@@ -1,17 +1,20 @@
 """The layout rules the code keeps: docs/architecture.md's table matches the tree, no import
-circle (every import counted: top-level, lazy and type-only), at most 7 modules at the
-package root, the CLI reaches the library only through the API and a few types, and no
-module reaches into another module's private names."""
+circle (every import counted: top-level, lazy and type-only), every import follows the layers
+of pyproject.toml's import-linter contract (the check ``lint-imports`` runs, here in the
+suite), at most 7 modules at the package root, the CLI reaches the library only through the
+API and a few types, and no module reaches into another module's private names."""
 
 from __future__ import annotations
 
 import ast
 import re
+import tomllib
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "cornermine"
 ARCHITECTURE = REPO / "docs" / "architecture.md"
+PYPROJECT = REPO / "pyproject.toml"
 ROOT_MODULE_LIMIT = 7
 CLI_INTERNAL_LIMIT = 5
 
@@ -107,6 +110,63 @@ def test_the_circle_finder_finds_a_circle():
 def test_no_import_circle():
     circles = import_circles(import_graph())
     assert not circles, "import circles: " + "; ".join(" <-> ".join(c) for c in circles)
+
+
+def contract_layers() -> list[list[str]]:
+    """The layers of pyproject.toml's import-linter ``layers`` contract, top first, each a
+    list of its rooms (``a | b``: independent rooms of one layer)."""
+    config = tomllib.loads(PYPROJECT.read_text())["tool"]["importlinter"]
+    (contract,) = [c for c in config["contracts"] if c["type"] == "layers"]
+    return [[room.strip() for room in re.split(r"[|:]", layer)] for layer in contract["layers"]]
+
+
+def layer_crossings(graph: dict[str, set[str]], layers: list[list[str]]) -> list[str]:
+    """Each import against ``layers``: a module importing from a layer above its own, or
+    from another room of its own layer."""
+    def room(module: str) -> tuple[int, str] | None:
+        for i, rooms in enumerate(layers):
+            for r in rooms:
+                if module == r or module.startswith(r + "."):
+                    return i, r
+        return None
+
+    found = []
+    for module, deps in sorted(graph.items()):
+        here = room(module)
+        for dep in sorted(deps):
+            there = room(dep)
+            if here is None or there is None or here[1] == there[1]:
+                continue
+            if there[0] <= here[0]:
+                found.append(f"{module} -> {dep}")
+    return found
+
+
+def test_the_layer_check_finds_a_crossing():
+    layers = [["p.top"], ["p.mid_a", "p.mid_b"], ["p.low"]]
+    graph = {"p.top.x": {"p.low.y"}, "p.low.y": {"p.mid_a"}, "p.mid_a": {"p.mid_b.z"},
+             "p.mid_b.z": {"p.low.y"}}
+    assert layer_crossings(graph, layers) == ["p.low.y -> p.mid_a", "p.mid_a -> p.mid_b.z"]
+
+
+def test_imports_follow_the_layers():
+    crossings = layer_crossings(import_graph(), contract_layers())
+    assert not crossings, "imports against pyproject.toml's layers:\n" + "\n".join(crossings)
+
+
+def test_every_room_has_a_layer():
+    rooms = {r for layer in contract_layers() for r in layer}
+    homeless = sorted(m for m in MODULES if m.count(".") and not any(
+        m == r or m.startswith(r + ".") for r in rooms) and m != "cornermine.__main__")
+    assert not homeless, f"pyproject.toml's layers do not place {homeless}"
+
+
+def test_architecture_states_the_layers():
+    text = ARCHITECTURE.read_text()
+    table = text.split("| layer | rooms | why there |", 1)[1].split("\n\n", 1)[0]
+    stated = [["cornermine." + r for r in re.findall(r"`([^`]+)`", row.split("|")[2])]
+              for row in table.splitlines()[2:]]
+    assert stated == contract_layers(), "docs/architecture.md's layers differ from pyproject.toml's"
 
 
 def test_at_most_seven_modules_at_the_package_root():
