@@ -82,7 +82,7 @@ class Usage:
 class ModelRequest:
     """What a caller asks of one network.
 
-    device: where it runs; threads: torch CPU threads (None keeps torch's default).
+    device: where it runs (its CPU threads are the process's: torch.set_num_threads).
     runtime ``auto|torch|openvino|onnxruntime`` and precision ``fp32|bf16|fp16`` (None: the
     runtime's default), for a card's eager network; a user's file always runs as loaded.
     input_sizes: every (w, h) in pixels it will be fed (exported runtimes compile them now).
@@ -101,7 +101,6 @@ class ModelRequest:
     weights: str | None = None
     features: bool = False
     locations: ModelLocations | None = None
-    threads: int | None = None
     usage: Usage = field(default_factory=Usage)
 
 
@@ -144,8 +143,6 @@ class Loaded:
 def build_model(card: ModelCard | FileCard, request: ModelRequest) -> BuiltModel:
     """card -> weights -> runner -> fingerprint; a missing, corrupt or unloadable model
     fails here, before any video is decoded."""
-    if request.threads:
-        torch.set_num_threads(request.threads)
     weights = locate_weights(card, request)
     sha = sha256_file(weights)
     if isinstance(card, ModelCard) and request.weights and sha != card.sha256:
