@@ -23,8 +23,8 @@ from cornermine.config import EXECUTOR_NAMES, ScanConfig, ScanOptions
 from cornermine.corpus.events import Selection
 from cornermine.evaluation.config import EvalConfig
 from cornermine.export.config import ExportConfig
+from cornermine.relevance.preview import segment_media
 from cornermine.report.build import ReportConfig
-from cornermine.segment.preview import segment_media
 from cornermine.training.run import TrainConfig
 
 ROW = re.compile(r"^\W*(?P<opt>--[a-z][\w-]*)(?P<rest>.*)$")
