@@ -54,9 +54,8 @@ def fused_per_video(weights: dict[str, float]):
 
 
 def seed_records(work: Path) -> list[dict]:
-    from synthetic_corner_cases import Inserted, frame_kinds
-
     import pyarrow.parquet as pq
+    from synthetic_corner_cases import Inserted, frame_kinds
 
     data = json.loads((work / "result.json").read_text())
     events = [Inserted(**e) for e in data["events"]]

@@ -26,8 +26,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from incremental_rerun import build, machine  # noqa: E402
 
-from cornermine.corpus import extremes as group_corpus
 from cornermine.api import normalize
+from cornermine.corpus import extremes as group_corpus
 from cornermine.store.tables import video_tables
 
 

@@ -54,7 +54,8 @@ def machine() -> str:
     """bench/machine.py's line plus the versions this benchmark depends on."""
     import pyarrow
 
-    return machine_line().removeprefix("machine: ") + f"; pyarrow {pyarrow.__version__}, cornermine {cornermine.__version__}"
+    versions = f"; pyarrow {pyarrow.__version__}, cornermine {cornermine.__version__}"
+    return machine_line().removeprefix("machine: ") + versions
 
 
 def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int],

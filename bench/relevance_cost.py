@@ -10,7 +10,8 @@ figures with the machine line:
 
 * soft relevance: the softmax mass over the segmenter's logits (its network call is shared
   with the class map); the class map's argmax and the mass, torch's argmax then the mass
-  (before) against one fused pass over the outputs (after); and carrying the soft map between keyframes (--seg-every > 1);
+  (before) against one fused pass over the outputs (after); and carrying the soft map between
+  keyframes (--seg-every > 1);
 * temporal consistency: warping the previous hard and soft maps and the minimum; plus one DIS
   flow per frame when the predictor is not ``flow`` (with ``flow``: one per --batch chunk);
 * automatic static pixels: one estimator update per decoded frame;

@@ -7,8 +7,9 @@ import functools
 import json
 import logging
 import sys
+from collections.abc import Callable
 from enum import Enum
-from typing import Any, Callable
+from typing import Any
 
 import typer
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -20,10 +19,10 @@ app = typer.Typer(help="Inspect the layered configuration (flags > env > file > 
 @app.command("show", cls=Command)
 @handle_errors
 def show_cli(
-    config: Optional[Path] = typer.Option(
+    config: Path | None = typer.Option(
         None, "--config", metavar="PATH", help="cornermine.toml to read; default: "
         "$CORNERMINE_CONFIG, else OUT/cornermine.toml if present", show_default=False),
-    out: Optional[str] = typer.Option(None, "--out", "-o", metavar="DIR", show_default=False,
+    out: str | None = typer.Option(None, "--out", "-o", metavar="DIR", show_default=False,
                                       help="Output folder whose cornermine.toml applies."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead."),
 ) -> None:

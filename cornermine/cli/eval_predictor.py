@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -18,6 +17,7 @@ from cornermine.api import (
 )
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
 from cornermine.cli.options import field_default, quiet_option
+from cornermine.cli.train import set_threads
 from cornermine.config import ScanConfig, parse_size
 from cornermine.settings import format_value
 
@@ -28,13 +28,12 @@ def _scan(name: str):
 
 def _train(name: str):
     return field_default(TrainConfig, name)
-from cornermine.cli.train import set_threads
 
 
 @handle_errors
 def eval_predictor_cli(
-    videos: List[Path] = typer.Argument(..., help="Video files or folders to test on."),
-    predictor: List[str] = typer.Option(
+    videos: list[Path] = typer.Argument(..., help="Video files or folders to test on."),
+    predictor: list[str] = typer.Option(
         [], "--predictor", "-p", metavar="SPEC",
         help=f"{' or '.join(PREDICTORS[k].spec(k) for k in learned_kinds())}, or any other "
              f"--predictor of scan, e.g. flow-splat (repeatable); {' and '.join(BASELINES)} are always added."),
@@ -44,20 +43,22 @@ def eval_predictor_cli(
                              help="--leave-one-out: models to train, comma-separated."),
     size: str = typer.Option(format_value(_scan("size")), metavar="WxH", help="Analysis size."),
     history: int = typer.Option(_scan("history"), metavar="N", help="n, the number of previous frames."),
-    fps: Optional[float] = typer.Option(_scan("fps"), metavar="FPS",
+    fps: float | None = typer.Option(_scan("fps"), metavar="FPS",
                                        help="Resample to this rate; default: the source rate."),
     image_fps: float = typer.Option(_scan("image_fps"), metavar="FPS", help="Frame rate of image-folder videos."),
     batch: int = typer.Option(_scan("batch"), metavar="N", help="Frames decoded and predicted per batch."),
     preset: str = typer.Option(_train("preset"), metavar="auto|paper|small",
-                               help="--leave-one-out: model size, paper or small; auto: paper on a GPU, small on a CPU."),
-    schedule: str = typer.Option(_train("schedule"), metavar="fast|paper", help="--leave-one-out: training schedule, fast or paper."),
+                               help="--leave-one-out: model size, paper or small; auto: paper on a GPU, "
+                                    "small on a CPU."),
+    schedule: str = typer.Option(_train("schedule"), metavar="fast|paper",
+                                 help="--leave-one-out: training schedule, fast or paper."),
     epochs: int = typer.Option(_train("epochs"), metavar="N", help="--leave-one-out: epochs per fold."),
     residual: bool = typer.Option(_train("residual"), help="--leave-one-out: residual model (see train)."),
     seed: int = typer.Option(_train("seed"), metavar="N", help="--leave-one-out: seed."),
-    work_dir: Optional[Path] = typer.Option(None, metavar="DIR", help="--leave-one-out: keep fold models here."),
+    work_dir: Path | None = typer.Option(None, metavar="DIR", help="--leave-one-out: keep fold models here."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
     device: str = typer.Option(_scan("device"), metavar="DEVICE", help="auto, cpu or cuda."),
-    threads: Optional[int] = typer.Option(
+    threads: int | None = typer.Option(
         None, metavar="N", help="torch CPU threads; 1 is fastest on a busy machine."),
     quiet: bool = quiet_option("no progress bars, no table"),
 ) -> None:

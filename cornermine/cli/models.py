@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -50,7 +49,7 @@ def list_cli(as_json: bool = typer.Option(False, "--json", help="One JSON object
 @handle_errors
 def import_cli(
     file: Path = typer.Argument(..., help="A weights file copied from a machine with internet."),
-    name: Optional[str] = typer.Option(None, help="Model name; default: the one whose sha256 matches."),
+    name: str | None = typer.Option(None, help="Model name; default: the one whose sha256 matches."),
 ) -> None:
     """Verify FILE's sha256 against the known models and copy it into the user cache.
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -31,7 +30,7 @@ def report_cli(
     selection: Selection = None,
     videos: int = typer.Option(field_default(_R, "videos"), metavar="N",
                                help="Timelines of the videos holding the top events."),
-    export_dir: Optional[Path] = typer.Option(
+    export_dir: Path | None = typer.Option(
         field_default(_R, "export_dir"), "--export", metavar="DIR",
         help="Reuse this export's manifest and clips instead of exporting."),
     quiet: bool = quiet_option(),

@@ -4,7 +4,6 @@ what the segmentation model sees."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -33,21 +32,21 @@ def _media_default(name: str):
 @handle_errors
 def segment_cli(
     source: Path = typer.Argument(..., help="An image (.png/.jpg) or a video file."),
-    dest: Optional[Path] = typer.Option(None, "--dest", "-d", metavar="DIR",
+    dest: Path | None = typer.Option(None, "--dest", "-d", metavar="DIR",
                                         help="Folder for the overlay and label PNGs."),
-    old_out: Optional[Path] = deprecated_alias("--out", "-o", instead="--dest"),
+    old_out: Path | None = deprecated_alias("--out", "-o", instead="--dest"),
     segmenter: str = typer.Option(_scan_default("segmenter"), metavar="SPEC",
                                   help=segmenter_specs(with_none=False)),
     seg_size: str = typer.Option(_scan_default("seg_size"), metavar="WxH",
                                  help="Segmentation input size."),
     seg_scales: str = typer.Option(_scan_default("seg_scales"), metavar="SCALES",
                                    help="Multi-scale inference, e.g. 0.75,1,1.25."),
-    seg_weights: Optional[Path] = typer.Option(None, metavar="PATH",
+    seg_weights: Path | None = typer.Option(None, metavar="PATH",
                                                help="Segmentation weights file (skips model lookup)."),
-    class_map: Optional[Path] = typer.Option(None, metavar="PATH",
+    class_map: Path | None = typer.Option(None, metavar="PATH",
                                              help="JSON file mapping model outputs to Cityscapes trainIds."),
     device: str = typer.Option(_scan_default("device"), metavar="DEVICE", help="auto | cpu | cuda"),
-    frames: Optional[str] = typer.Option(None, metavar="LIST",
+    frames: str | None = typer.Option(None, metavar="LIST",
                                          help="Comma-separated 0-based frame indices, e.g. 0,20."),
     every: int = typer.Option(_media_default("every"), metavar="N",
                               help="Without --frames: every N-th frame."),
@@ -55,7 +54,7 @@ def segment_cli(
                                    help="At most this many frames."),
     alpha: float = typer.Option(_media_default("alpha"), metavar="ALPHA",
                                 help="Colour weight in the overlay, 0..1."),
-    ignore_mask: Optional[Path] = typer.Option(
+    ignore_mask: Path | None = typer.Option(
         None, metavar="PNG", help="Show this --ignore-mask (non-zero = ignored) in the overlays."),
     auto_mask: bool = typer.Option(
         False, "--auto-mask/--no-auto-mask",

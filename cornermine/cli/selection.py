@@ -14,7 +14,8 @@ import functools
 import inspect
 import types
 import typing
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any, Optional
 
 import typer
 
@@ -36,7 +37,7 @@ def _typer_type(hint: Any) -> Any:
     """``int | None`` as ``Optional[int]``, the spelling every Typer version reads."""
     if isinstance(hint, types.UnionType):
         args = [a for a in typing.get_args(hint) if a is not type(None)]
-        return Optional[args[0]]
+        return Optional[args[0]]  # noqa: UP045 (the spelling this function exists to make)
     return hint
 
 

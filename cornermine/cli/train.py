@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -45,10 +44,10 @@ def _d(name: str):
 
 @handle_errors
 def train_cli(
-    videos: List[Path] = typer.Argument(..., help="Video files or folders of normal driving."),
-    model: Optional[Path] = _O(None, "--model", "-m", metavar="PATH",
+    videos: list[Path] = typer.Argument(..., help="Video files or folders of normal driving."),
+    model: Path | None = _O(None, "--model", "-m", metavar="PATH",
                                help="Checkpoint to write (rewritten every epoch)."),
-    old_out: Optional[Path] = deprecated_alias("--out", "-o", instead="--model"),
+    old_out: Path | None = deprecated_alias("--out", "-o", instead="--model"),
     arch: str = _O(_d("arch"), metavar="|".join(learned_kinds()),
                    help="ae (the predictive autoencoder), prednet (Lotter et al.) or flowres "
                    "(a residual over the flow prediction)."),
@@ -61,10 +60,10 @@ def train_cli(
         "cyclic generator LR 1e-7..7e-7 over 20 epochs (peak x0.85 per epoch), D LR 1e-6."),
     epochs: int = _O(_d("epochs"), metavar="N",
                      help="Total epochs (with --resume: including those done)."),
-    batch_size: Optional[int] = _O(_d("batch"), "--batch-size", metavar="N",
+    batch_size: int | None = _O(_d("batch"), "--batch-size", metavar="N",
                                    help="Samples per optimiser step; default: 3 paper, 4 fast."),
-    old_batch: Optional[int] = deprecated_alias("--batch", instead="--batch-size"),
-    lr: Optional[float] = _O(_d("lr"), metavar="LR",
+    old_batch: int | None = deprecated_alias("--batch", instead="--batch-size"),
+    lr: float | None = _O(_d("lr"), metavar="LR",
                              help="fast schedule: Adam learning rate; default: ae 2e-4, prednet and flowres 1e-3."),
     upper_weight: float = _O(_d("upper_weight"), metavar="W",
                              help="prednet: loss weight of the layers above 0 (0: L_0, 0.1: L_all)."),
@@ -72,7 +71,7 @@ def train_cli(
                    help="Analysis size (multiples of 8); scans must match."),
     history: int = _O(_d("history"), metavar="N",
                       help="n, the number of previous frames fed to the model."),
-    fps: Optional[float] = _O(_d("fps"), metavar="FPS",
+    fps: float | None = _O(_d("fps"), metavar="FPS",
                               help="Resample to this rate; default: the source rate."),
     image_fps: float = _O(_d("image_fps"), metavar="FPS", help="Frame rate of image-folder videos."),
     residual: bool = _O(_d("residual"), help="Add the last frame to the output (start as copy-last)."),
@@ -80,12 +79,12 @@ def train_cli(
                              help="Last fraction of each video held out for validation."),
     shuffle_buffer: int = _O(_d("shuffle_buffer"), metavar="N",
                              help="Samples held for shuffling (the memory bound)."),
-    max_steps: Optional[int] = _O(_d("max_steps"), metavar="N",
+    max_steps: int | None = _O(_d("max_steps"), metavar="N",
                                   help="Cap the optimiser steps per epoch."),
     seed: int = _O(_d("seed"), metavar="N", help="Seed for initialisation and shuffling."),
     resume: bool = _O(False, "--resume", help="Continue the checkpoint already at --model."),
     device: str = _O(_d("device"), metavar="DEVICE", help="auto, cpu or cuda."),
-    threads: Optional[int] = _O(None, metavar="N",
+    threads: int | None = _O(None, metavar="N",
                                 help="torch CPU threads; 1 is fastest on a busy machine."),
     quiet: bool = quiet_option(),
 ) -> None:

@@ -35,8 +35,9 @@ Events, one :class:`TrackedObject` each (score = departure x weights):
   across the border is normal).
 * ``merged``: a current component that took at least MERGE_SHARE of the pixels of a track
   other than its match (counted against the track's area in frame t-1: the carried label
-  image also holds a moving object's ghost, where background now samples its old place) (two objects touching, one occluding another); each merged
-  track, the matched one included, is scored against the merged box.
+  image also holds a moving object's ghost, where background now samples its old place) (two
+  objects touching, one occluding another); each merged track, the matched one included, is
+  scored against the merged box.
 * ``split``: an unmatched component that takes LINK_SHARE of its pixels from a track that
   matched another component (a rider leaving the bicycle, two touching cars separating);
   each part, the matched one included, is scored against the parent's prediction.

@@ -177,7 +177,7 @@ def check_overlaps(t: pd.DataFrame, fps: dict[str, float], name: str) -> None:
     spans = [(r.video_id, *interval_span_s(r.start, r.end, r.unit, fps[r.video_id]), r.row)
              for r in t.itertuples()]
     spans.sort()
-    for (v1, a1, b1, row1), (v2, a2, b2, row2) in zip(spans, spans[1:]):
+    for (v1, _a1, b1, row1), (v2, a2, _b2, row2) in zip(spans, spans[1:]):
         if v1 == v2 and a2 < b1:
             raise LabelError(f"{name}: rows {row1} and {row2} overlap in the same video; "
                              "merge them into one interval")

@@ -18,8 +18,8 @@ import dataclasses
 import logging
 import math
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

@@ -23,10 +23,10 @@ import os
 import shutil
 import urllib.error
 import urllib.request
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Callable, Mapping
 
 from torch import nn
 

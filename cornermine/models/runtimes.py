@@ -25,9 +25,9 @@ import importlib.util
 import logging
 import os
 import warnings
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 import torch
@@ -247,8 +247,9 @@ class ExportedRunner:
                     _EXPORTERS[self.runtime](self.model, size_wh, path)
                     self._runners[size_wh] = self._open(path)
                 except Exception as e:
+                    first_line = str(e).splitlines()[0] if str(e) else ""
                     raise ModelError(f"--runtime {self.runtime}: cannot export or load the "
-                                     f"segmenter ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from e
+                                     f"segmenter ({type(e).__name__}: {first_line})") from e
         return self._runners[size_wh]
 
     def _open(self, path: Path):

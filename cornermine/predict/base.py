@@ -41,7 +41,7 @@ class Prediction(tuple):
     """
 
     def __new__(cls, positions: np.ndarray, x_hat: np.ndarray, flows: np.ndarray | None = None,
-                splat: np.ndarray | None = None) -> "Prediction":
+                splat: np.ndarray | None = None) -> Prediction:
         self = super().__new__(cls, (positions, x_hat))
         self.flows, self.splat = flows, splat
         return self
@@ -78,7 +78,7 @@ class WindowPredictor:
         :class:`Prediction`); predictors without optical flow return ``predict``'s alone."""
         return self.predict(windows), None, None
 
-    def open_stream(self, n: int) -> "WindowStream":
+    def open_stream(self, n: int) -> WindowStream:
         return WindowStream(self, n)
 
 

@@ -82,7 +82,7 @@ class PredAEArch:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PredAEArch":
+    def from_dict(cls, d: dict) -> PredAEArch:
         return cls(preset=str(d["preset"]), history=int(d["history"]),
                    widths=tuple(int(w) for w in d["widths"]), k1=int(d["k1"]),
                    k2=int(d["k2"]), residual=bool(d["residual"]))

@@ -122,7 +122,7 @@ class PredNetArch:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PredNetArch":
+    def from_dict(cls, d: dict) -> PredNetArch:
         return cls(preset=str(d["preset"]), stack_sizes=tuple(int(s) for s in d["stack_sizes"]),
                    r_sizes=tuple(int(s) for s in d["r_sizes"]), kernel=int(d["kernel"]))
 
@@ -159,8 +159,7 @@ class PredNet(nn.Module):
         state = []
         for l in range(self.arch.layers):
             s, rl, al = 2 ** l, self.arch.r_sizes[l], self.arch.stack_sizes[l]
-            zeros = lambda c: torch.zeros(batch, c, h // s, w // s, device=device)  # noqa: E731
-            state.append([zeros(rl), zeros(rl), zeros(2 * al)])
+            state.append([torch.zeros(batch, c, h // s, w // s, device=device) for c in (rl, rl, 2 * al)])
         return state
 
     def step(self, frame: torch.Tensor, state: State):
@@ -273,7 +272,7 @@ class PredNetStream:
     frames (with ``wanted`` False) to rebuild the state.
     """
 
-    def __init__(self, predictor: "PredNetPredictor", n: int) -> None:
+    def __init__(self, predictor: PredNetPredictor, n: int) -> None:
         self.model, self.device, self.n = predictor.model, predictor.device, n
         self.state: State | None = None
         self.seen = 0  # frames pushed so far

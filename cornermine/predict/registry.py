@@ -36,13 +36,17 @@ class PredictorKind:
 # line here.
 PREDICTORS: dict[str, PredictorKind] = {
     "last": PredictorKind("cornermine.predict.base:build_last", "the previous frame"),
-    "flow": PredictorKind("cornermine.predict.flow:build_flow", "the previous frame moved on by DIS optical flow (constant velocity)"),
-    "flow-splat": PredictorKind("cornermine.predict.flow:build_flow_splat", "the same flow, each pixel moved forward by its own motion "
+    "flow": PredictorKind("cornermine.predict.flow:build_flow",
+                          "the previous frame moved on by DIS optical flow (constant velocity)"),
+    "flow-splat": PredictorKind("cornermine.predict.flow:build_flow_splat",
+                                "the same flow, each pixel moved forward by its own motion "
                                 "(occlusion-aware: the nearer, faster pixel wins)"),
-    "ae": PredictorKind("cornermine.predict.predae:load_predictor", "the paper's predictive autoencoder (cornermine train)", True, 8,
+    "ae": PredictorKind("cornermine.predict.predae:load_predictor",
+                        "the paper's predictive autoencoder (cornermine train)", True, 8,
                         "cornermine.training.run:AERecipe"),
     # PredNet's size rule (sides divisible by 2^(layers-1)) depends on the checkpoint: checked on load.
-    "prednet": PredictorKind("cornermine.predict.prednet:load_predictor", "PredNet (cornermine train --arch prednet)", True,
+    "prednet": PredictorKind("cornermine.predict.prednet:load_predictor",
+                             "PredNet (cornermine train --arch prednet)", True,
                              recipe="cornermine.training.prednet:PredNetRecipe"),
     "flowres": PredictorKind("cornermine.predict.flowres:load_predictor", "a learned residual over the flow prediction "
                              "(cornermine train --arch flowres)", True, 8,

@@ -39,7 +39,7 @@ class SegmentAhead:
                       if enabled else None)
         self._pending: dict[int, tuple[np.ndarray, Future]] = {}
 
-    def __enter__(self) -> "SegmentAhead":
+    def __enter__(self) -> SegmentAhead:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -15,7 +15,7 @@ come out (float32, no resize): :meth:`NetSegmenter.segment_features`.
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch

@@ -10,7 +10,7 @@ buffer, so memory stays flat in video length and count.
 from __future__ import annotations
 
 import logging
-from typing import Iterator, Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import torch

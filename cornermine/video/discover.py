@@ -11,9 +11,9 @@ import logging
 import os
 import re
 import stat
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
 
 from cornermine.errors import UsageError
 from cornermine.store.layout import is_tool_folder

@@ -18,7 +18,6 @@ from cornermine.cli.main import app
 from cornermine.corpus.events import Selection
 from cornermine.corpus.read import find_events
 from cornermine.store.tables import read_meta
-
 from tests.conftest import CLIPS, REPO
 
 runner = CliRunner()

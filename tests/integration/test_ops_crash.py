@@ -131,7 +131,7 @@ def test_a_resumed_scan_rebuilds_the_cues_even_with_one_frame_chunks(tmp_path):
     for parts in (3, 7):  # kill after some committed parts, twice
         proc = subprocess.Popen(command(out), cwd=REPO, env=cli_env(), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, text=True)
-        assert _kill_when(proc, lambda: len(_parts(out)) >= parts), "the scan ended before the kill"
+        assert _kill_when(proc, lambda parts=parts: len(_parts(out)) >= parts), "the scan ended before the kill"
         proc.stderr.read()
     final = subprocess.run(command(out), cwd=REPO, env=cli_env(), capture_output=True, text=True,
                            timeout=300)

@@ -8,13 +8,13 @@ import json
 import os
 import shutil
 
-import cornermine.scanning.plan
-import cornermine.scanning.worker
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+import cornermine.scanning.plan
+import cornermine.scanning.worker
 from cornermine.store.tables import META_KEY, read_meta
 
 from .ops_common import FAST, forbid, invoke, make_video, scan_fast, tables

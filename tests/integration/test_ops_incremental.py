@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import os
 
-import cornermine.scanning.plan
-import cornermine.scanning.worker
 import pyarrow.parquet as pq
 import pytest
 
+import cornermine.scanning.plan
+import cornermine.scanning.worker
 from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, forbid, invoke, make_video, tables

@@ -107,7 +107,7 @@ def test_report_renders_in_chromium(report, tmp_path):
     report = private_copy(report.parent, tmp_path / "report") / report.name  # the probe page goes beside it
     res = chromium("--dump-dom", report.as_uri())
     assert res.returncode == 0, res.stderr[-2000:]
-    console = [l for l in res.stderr.splitlines() if "CONSOLE" in l or "Failed to load" in l]
+    console = [line for line in res.stderr.splitlines() if "CONSOLE" in line or "Failed to load" in line]
     assert console == [], console
     probed = report.with_name("probe.html")
     probed.write_text(report.read_text().replace("</body>", PROBE))
@@ -202,7 +202,7 @@ def test_review_round_trip_in_chromium(report, tmp_path):
     out = report.parent.parent / "out"
     res = runner.invoke(app, ["evaluate", str(out), "--labels", str(saved), "--json"])
     assert res.exit_code == 0, res.output
-    assert '"n_positive": %d' % (first.end_frame - first.start_frame + 1) in res.output
+    assert f'"n_positive": {first.end_frame - first.start_frame + 1}' in res.output
 
 
 def test_quantile_report_shows_both_histograms(report, tmp_path):

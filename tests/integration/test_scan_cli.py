@@ -46,7 +46,7 @@ def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
     assert len(tables) == 2
     corpus = pd.read_parquet(out / "corpus.parquet")
     assert corpus["eps"].min() == 0.0 and corpus["eps"].max() == 1.0
-    for vid, g in corpus.groupby("video_id"):
+    for _vid, g in corpus.groupby("video_id"):
         assert g["frame"].tolist() == list(range(len(g)))  # complete, 0-based
         assert g["eps_prime"].iloc[:8].isna().all() and g["eps_prime"].iloc[8:].notna().all()
         assert g["time_s"].iloc[25] == pytest.approx(1.0)  # both clips are 25 fps

@@ -14,7 +14,6 @@ from torch import nn
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
-
 from tests.conftest import CHECKPOINT
 from tests.conftest import CLIPS as VIDEOS
 

@@ -32,7 +32,7 @@ class ClipEvent:
     box: tuple[int, int, int, int] | None
 
     @classmethod
-    def of(cls, r: dict) -> "ClipEvent":
+    def of(cls, r: dict) -> ClipEvent:
         off = int(r["clip_start_frame"])
         box = None if int(r["patch_row"]) < 0 else (
             int(r["box_x0"]), int(r["box_y0"]), int(r["box_x1"]), int(r["box_y1"]))
