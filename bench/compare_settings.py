@@ -24,7 +24,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import corner_tables as ct  # noqa: E402
 
-from cornermine.corpus.modes import DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE  # noqa: E402
+from cornermine.corpus.modes import DEFAULT_SMOOTH, DEFAULT_SOURCE  # noqa: E402
+from cornermine.corpus.registry import DEFAULT_NORMALIZE  # noqa: E402
 
 TOLERANCE = 0.01  # mean AUC a faster setting may lose and still be chosen
 

@@ -315,7 +315,7 @@ def event_table(records: list[dict], markdown: bool = False, windows=None, kind_
     text = [title, _render(head, rows, markdown)]
     kinds = [k for k in dict.fromkeys(k[3] for k in sums) if k != POOLED]
     if kinds:
-        from cornermine.corpus.modes import DEFAULT_NORMALIZE
+        from cornermine.corpus.registry import DEFAULT_NORMALIZE
 
         mode = kind_mode or (DEFAULT_NORMALIZE if DEFAULT_NORMALIZE in modes else modes[0])
         aucs: dict = {}

@@ -449,11 +449,8 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
     lines.append(verdict("best mean over negative kinds", best))
     lines.append(verdict("the paper's method", ("corpus", ct.PAPER_COLUMN, 0.0)))
     try:
-        from cornermine.corpus.modes import (
-            DEFAULT_NORMALIZE,
-            DEFAULT_SMOOTH,
-            DEFAULT_SOURCE,
-        )
+        from cornermine.corpus.modes import DEFAULT_SMOOTH, DEFAULT_SOURCE
+        from cornermine.corpus.registry import DEFAULT_NORMALIZE
         default = (DEFAULT_NORMALIZE, DEFAULT_SOURCE, float(DEFAULT_SMOOTH))
         if default in {(m, c, s) for (m, c, s, _) in agg}:
             lines.append(verdict("cornermine's defaults", default))

@@ -32,18 +32,18 @@ from pathlib import Path
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.events import SCORE_COLUMNS, Selection
 from cornermine.corpus.groups import GROUP_BY_HELP, groups_phrase, parse_group_by
+from cornermine.corpus.meta import CorpusMeta, CorpusSettings
 from cornermine.corpus.migrate import MigrationSummary, migrate
 from cornermine.corpus.modes import (
     DEFAULT_CLIP,
     DEFAULT_SMOOTH,
     DEFAULT_SOURCE,
-    NORMALIZE_MODES,
-    CorpusSettings,
     check_mode,
     not_the_papers,
     range_text,
 )
 from cornermine.corpus.read import read_corpus, top_frames
+from cornermine.corpus.registry import DEFAULT_NORMALIZE, NORMALIZE_MODES, modes_help
 from cornermine.evaluation.config import EvalConfig
 from cornermine.evaluation.detection import EvalReport, evaluate
 from cornermine.evaluation.predictors import (
@@ -71,8 +71,9 @@ from cornermine.store.lock import OutLock
 from cornermine.training.run import TrainConfig, TrainResult, recipe_class, train
 
 __all__ = [
-    "BASELINES", "CorpusSettings", "DEFAULT_CLIP", "DEFAULT_SMOOTH", "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
-    "ExportConfig", "ExportSummary", "GROUP_BY_HELP", "MigrationSummary", "NORMALIZE_MODES",
+    "BASELINES", "CorpusMeta", "CorpusSettings", "DEFAULT_CLIP", "DEFAULT_NORMALIZE", "DEFAULT_SMOOTH",
+    "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
+    "ExportConfig", "ExportSummary", "GROUP_BY_HELP", "MigrationSummary", "NORMALIZE_MODES", "modes_help",
     "PREDICTORS", "ReportConfig", "SCORE_COLUMNS", "ScanOptions", "ScanSummary", "Selection",
     "build_report", "check_out", "download_model", "evaluate", "evaluate_predictors", "export",
     "format_table", "groups_phrase", "import_model", "learned_kinds", "list_models",
@@ -84,13 +85,13 @@ __all__ = [
 
 def normalize(out: str | Path, *, wait: float = 0.0, force: bool = False,
               smooth: float | None = None, mode: str | None = None, clip: float | None = None,
-              source: str | None = None, group_by: str | None = None) -> dict:
+              source: str | None = None, group_by: str | None = None) -> CorpusMeta:
     """Rebuild ``out/corpus.parquet`` from stored eps' without running any model.
 
     Holds the lock on ``out`` (``wait`` seconds at most); ``force`` rebuilds even
-    when no table changed. ``smooth`` (seconds), ``mode`` (``"corpus"``,
-    ``"video"``, ``"quantile"``, ``"video-quantile"``, ``"robust"``, ``"robust-causal"``)
-    and ``clip`` (the percentile the quantile modes map to 1), ``source`` (the stored
+    when no table changed. ``smooth`` (seconds), ``mode`` (one of :data:`NORMALIZE_MODES`,
+    from :mod:`cornermine.corpus.registry`) and ``clip`` (the percentile the quantile
+    modes map to 1), ``source`` (the stored
     column eps normalises) and ``group_by`` (what "per video" means: ``video``,
     ``folder``, ``depth:N``, ``regex:PATTERN``) override the corpus' settings; None
     keeps them. A bad setting raises before the corpus is touched.

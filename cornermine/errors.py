@@ -46,6 +46,11 @@ class StoreError(CornermineError):
     exit_code = EXIT_FATAL
 
 
+class MetadataError(StoreError):
+    """A file's cornermine metadata holds a value of the wrong type; the message names the
+    file and the key."""
+
+
 class LegacyLayoutError(StoreError):
     """OUT was written by an older cornermine; ``cornermine migrate OUT`` converts it."""
 

@@ -16,6 +16,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -27,6 +28,7 @@ from cornermine.corpus.groups import (
     causal_standardize_after,
     streaming_center_scale,
 )
+from cornermine.corpus.meta import TableRecord
 from cornermine.corpus.modes import PAPER_SOURCE, smooth_eps_prime
 from cornermine.errors import SourceMissing
 from cornermine.score import (
@@ -195,22 +197,23 @@ def members_by_group(keys: list[str], order: list[int]) -> dict[str, list[int]]:
     return out
 
 
-def _digest(settings: str, records: list[dict], idx: list[int]) -> str:
-    blob = json.dumps([settings] + [[records[i]["table"], records[i]["stat"]] for i in idx])
+def _digest(settings: str, records: list[TableRecord], idx: list[int]) -> str:
+    blob = json.dumps([settings] + [[records[i].table, records[i].stat] for i in idx])
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def group_extremes(tables: list[Path], per: list[Extremes], records: list[dict], keys: list[str], order: list[int],
-                   mode: str, spec: GroupBy, smooth: float, clip: float | None, source: str,
-                   current: dict) -> tuple[dict[str, Extremes], list[dict]]:
+def group_extremes(tables: list[Path], per: list[Extremes], records: list[TableRecord], keys: list[str],
+                   order: list[int], mode: str, spec: GroupBy, smooth: float, clip: float | None, source: str,
+                   group_cache: list[dict[str, Any]] | None) -> tuple[dict[str, Extremes], list[dict[str, Any]]]:
     """({group: Extremes}, cache records) for every group of ``tables``.
 
     per: the tables' raw (not standardised) Extremes; records: their cache records
-    (``table``, ``stat``) from :func:`cornermine.corpus.build.table_facts`; keys: each table's
-    group; order: the corpus order of the tables.
+    (``table``, ``stat``) from :func:`cornermine.corpus.inventory.table_facts`; keys: each table's
+    group; order: the corpus order of the tables; group_cache: the last corpus' records
+    ({group, digest, extremes}), reused where a group's tables and settings are unchanged.
     """
     settings = f"{mode}:{spec}:{smooth!r}:{clip!r}:{source}"
-    cached = {c["group"]: c for c in current.get("group_cache", [])}
+    cached = {c["group"]: c for c in group_cache or []}
     width = len(dataclasses.fields(Extremes))
     out, cache = {}, []
     for key, idx in members_by_group(keys, order).items():

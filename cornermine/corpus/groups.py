@@ -27,10 +27,13 @@ from __future__ import annotations
 import math
 import posixpath
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
+from cornermine.corpus.registry import GROUPED_MODES
 from cornermine.errors import UsageError
 from cornermine.score import (
     CAUSAL_ROBUST_WINDOW,
@@ -46,8 +49,6 @@ GROUP_BY_HELP = ("Videos that share one median/MAD (robust, robust-causal) or on
                  "video-quantile): video (each its own), folder (its folder below the scan root), "
                  "depth:N (the first N folders of its path, root name included), regex:PATTERN (the "
                  "first capture group of a Python regex over that path; a video it misses is an error)")
-# The modes in which --group-by applies: each group is normalised on its own.
-GROUPED_MODES = ("video", "video-quantile", "robust", "robust-causal")
 NO_FOLDER = "."  # the group of a video without a folder in its rel_path
 
 
@@ -80,7 +81,8 @@ class GroupBy:
         m = re.search(self.pattern, rel_path)
         if m is None:
             raise UsageError(f"--group-by {self} does not match video {rel_path!r} (video_id {video_id}); "
-                             "fix the pattern, or anchor it with ^ and end it with |(.*) to give such videos their own group")
+                             "fix the pattern, or anchor it with ^ and end it with |(.*) to give such "
+                             "videos their own group")
         return next((g for g in m.groups() if g is not None), m.group(0))
 
 
@@ -120,17 +122,25 @@ def check_group_by(group_by: object, mode: str) -> GroupBy:
     return spec
 
 
-def group_keys(spec: GroupBy, videos: list[dict]) -> list[str]:
+class Located(Protocol):
+    """A video as grouping sees it: its id, its path below the scan root and on disk."""
+
+    video_id: str
+    rel_path: str
+    path: str
+
+
+def group_keys(spec: GroupBy, videos: Sequence[Located]) -> list[str]:
     """The group of each video record (``rel_path``, ``video_id`` and ``path``), in order.
 
     Under ``folder``, videos whose rel_path folders read the same but lie in different
     folders on disk (same-named folders below two roots scanned by different runs) are
     kept apart: their key is then their absolute folder."""
-    keys = [spec.key(v.get("rel_path") or "", v["video_id"]) for v in videos]
+    keys = [spec.key(v.rel_path or "", v.video_id) for v in videos]
     if spec.kind != "folder":
         return keys
     where: dict[str, set[str]] = {}
-    folders = [posixpath.dirname(str(v.get("path") or "").replace("\\", "/")) for v in videos]
+    folders = [posixpath.dirname(str(v.path or "").replace("\\", "/")) for v in videos]
     for k, f in zip(keys, folders):
         where.setdefault(k, set()).add(f)
     return [f if len(where[k]) > 1 and f else k for k, f in zip(keys, folders)]

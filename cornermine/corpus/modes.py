@@ -10,7 +10,7 @@ frame; ``quantile`` / ``video-quantile`` map the ``clip``-th percentile to 1 and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -18,8 +18,15 @@ import pyarrow as pa
 
 from cornermine.corpus.groups import (
     DEFAULT_GROUP_BY,
-    GROUPED_MODES,
     finite_range,
+)
+from cornermine.corpus.registry import (
+    GROUPED_MODES,
+    LEGACY_NORMALIZE,
+    MODES,
+    NORMALIZE_MODES,
+    PAPER_NORMALIZE,
+    QUANTILE_MODES,
 )
 from cornermine.errors import UsageError
 from cornermine.score import (
@@ -34,9 +41,9 @@ from cornermine.store.tables import (
     VIDEO_SCHEMA,
 )
 
-NORMALIZE_MODES = ("corpus", "video", "quantile", "video-quantile", "robust", "robust-causal")
-ROBUST_MODES = ("robust", "robust-causal")  # standardised per video, then min-max over the corpus
-QUANTILE_MODES = ("quantile", "video-quantile")
+if TYPE_CHECKING:
+    from cornermine.corpus.meta import CorpusMeta
+
 DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
 # Defaults chosen from bench/synthetic_corner_cases.py (docs/benchmarks.md, "Defaults"), named in every
@@ -45,7 +52,6 @@ DEFAULT_SOURCE = "eps_prime_splat"  # the stored column that eps and eps_smooth 
 # Where a table lacks a source (scanned before it existed, or a predictor that does not
 # compute it), the whole corpus falls back along this chain, ending at the paper's eps'.
 SOURCE_FALLBACK = {"eps_fused": "eps_prime_splat", "eps_prime_splat": "eps_prime_exposure"}
-DEFAULT_NORMALIZE = "robust"  # per-video median/MAD (the paper: corpus min-max)
 DEFAULT_SMOOTH = 0.12  # seconds of eps_smooth in a new corpus (3 frames at 25 fps)
 
 CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
@@ -101,7 +107,7 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
 def normalize_name(mode: str | None, clip: float | None = None, group_by: str | None = None) -> str:
     """The mode as reports name it: ``quantile (99th percentile)``, ``robust, grouped by
     folder`` (a ``group_by`` other than video, in a mode that groups), or just the mode."""
-    mode = mode or "corpus"
+    mode = mode or LEGACY_NORMALIZE
     name = mode
     if mode in QUANTILE_MODES:
         name = f"{mode} ({float(clip if clip is not None else DEFAULT_CLIP):g}th percentile)"
@@ -117,70 +123,30 @@ def not_the_papers(source: str | None, normalize: str | None, smooth: float = 0.
     out = []
     if (source or PAPER_SOURCE) != PAPER_SOURCE:
         out.append(f"eps from {source} (the paper: eps_prime)")
-    if (normalize or "corpus") != "corpus":
+    if (normalize or LEGACY_NORMALIZE) != PAPER_NORMALIZE:
         out.append(f"normalize {normalize_name(normalize, clip, group_by)} (the paper: corpus min-max)")
     if smooth and smooth > 0:
         out.append(f"causal moving average over {smooth:g} s (the paper: none)")
     return out
 
 
-@dataclass(frozen=True)
-class CorpusSettings:
-    """How a corpus was normalised, read from its metadata (``read_meta`` of corpus.parquet).
-
-    The one place that says what a key means when a corpus lacks it (written by a cornermine
-    before the key existed): what that corpus did, the paper's min-max over eps', unsmoothed,
-    per video. normalize: a NORMALIZE_MODES entry; eps_source: the stored column eps
-    normalises; smooth: seconds of eps_smooth (0: none); clip: the percentile of the quantile
-    modes or None; group_by: the grouping spec; n_groups: groups of a grouped corpus, else None.
-    """
-
-    normalize: str = "corpus"
-    eps_source: str = PAPER_SOURCE
-    smooth: float = 0.0
-    clip: float | None = None
-    group_by: str = DEFAULT_GROUP_BY
-    n_groups: int | None = None
-
-    @classmethod
-    def of(cls, meta: dict | None) -> "CorpusSettings":
-        meta = meta or {}
-        clip = meta.get("clip")
-        return cls(normalize=meta.get("normalize") or "corpus",
-                   eps_source=meta.get("eps_source") or PAPER_SOURCE,
-                   smooth=float(meta.get("smooth") or 0.0),
-                   clip=None if clip is None else float(clip),
-                   group_by=meta.get("group_by") or DEFAULT_GROUP_BY,
-                   n_groups=len(meta["groups"]) if meta.get("groups") is not None else None)
-
-    @property
-    def name(self) -> str:
-        """The mode as reports name it (:func:`normalize_name`)."""
-        return normalize_name(self.normalize, self.clip, self.group_by)
-
-    def not_the_papers(self, smoothed: bool = True) -> list[str]:
-        """How this corpus' ranking differs from the paper's (:func:`not_the_papers`); the
-        smoothing counts where ``smoothed`` (the ``eps_smooth`` ranking, not ``eps``)."""
-        return not_the_papers(self.eps_source, self.normalize, self.smooth if smoothed else 0.0,
-                              self.clip, self.group_by)
-
-
-def range_label(meta: dict) -> str:
+def range_label(meta: CorpusMeta) -> str:
     """What the corpus' ``eps_prime_min``/``eps_prime_max`` are the range of, in words:
     the stored column eps normalises (``eps_source``), raw under the min-max and quantile
     modes, and standardised per video (or group) by median/MAD under the robust modes, where
     it is no longer in eps' units and can be negative."""
-    st = CorpusSettings.of(meta)
-    if st.normalize in ROBUST_MODES:
+    st = meta.settings
+    mode = MODES[st.normalize]
+    if mode.robust:
         per = "group" if st.group_by != DEFAULT_GROUP_BY else "video"
-        causal = " of the frames before" if st.normalize == "robust-causal" else ""
+        causal = " of the frames before" if mode.causal else ""
         return f"{st.eps_source} standardised by its {per}'s median/MAD{causal}"
     return st.eps_source
 
 
-def range_text(meta: dict) -> str:
+def range_text(meta: CorpusMeta) -> str:
     """``"<range_label> range [lo, hi]"`` of a corpus' metadata."""
-    lo, hi = meta.get("eps_prime_min"), meta.get("eps_prime_max")
+    lo, hi = meta.eps_prime_min, meta.eps_prime_max
     num = lambda x: "nan" if x is None else f"{x:.4g}"  # noqa: E731
     return f"{range_label(meta)} range [{num(lo)}, {num(hi)}]"
 
@@ -203,21 +169,20 @@ def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str, clip: 
     value by the 750 values before it *in its group*, in the order given (a group's
     videos one after the other, each in frame order). NaN stays NaN.
     """
-    from cornermine.corpus.modes import check_mode
-
     v = np.asarray(values, dtype=np.float64)
     groups = np.asarray(groups)
-    check_mode(mode)
-    scale = quantile_normalize if mode in ("quantile", "video-quantile") else minmax_normalize
-    if mode in ("corpus", "quantile"):
-        return scale(v, *finite_range(v, clip if mode == "quantile" else None))
+    kind = MODES[check_mode(mode)]
+    scale = quantile_normalize if kind.quantile else minmax_normalize
+    percentile = clip if kind.quantile else None
+    if not kind.grouped:
+        return scale(v, *finite_range(v, percentile))
     out = np.empty_like(v)
     for key in pd.unique(groups):
         sel = groups == key
-        if mode == "robust":
-            out[sel] = robust_standardize(v[sel], *robust_center_scale(v[sel]))
-        elif mode == "robust-causal":
+        if kind.causal:
             out[sel] = causal_robust_standardize(v[sel])
+        elif kind.robust:
+            out[sel] = robust_standardize(v[sel], *robust_center_scale(v[sel]))
         else:
-            out[sel] = scale(v[sel], *finite_range(v[sel], clip if mode == "video-quantile" else None))
-    return minmax_normalize(out, *finite_range(out)) if mode in ("robust", "robust-causal") else out
+            out[sel] = scale(v[sel], *finite_range(v[sel], percentile))
+    return minmax_normalize(out, *finite_range(out)) if kind.robust else out

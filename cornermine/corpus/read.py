@@ -12,8 +12,8 @@ import dataclasses
 import functools
 import logging
 import math
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pandas as pd
@@ -28,9 +28,11 @@ from cornermine.corpus.events import (
     video_events,
 )
 from cornermine.corpus.groups import DEFAULT_GROUP_BY
-from cornermine.corpus.modes import DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE
+from cornermine.corpus.meta import CorpusMeta, RebuildSettings
+from cornermine.corpus.modes import DEFAULT_SMOOTH, DEFAULT_SOURCE
+from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
-from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, SCORES_DIR
+from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, RUNS_FILE, SCORES_DIR
 from cornermine.store.runs import recorded_settings
 from cornermine.store.tables import read_errors, read_meta, reading
 
@@ -65,81 +67,97 @@ def _reads_corpus(fn):
     return wrapper
 
 
-def corpus_meta(out: str | Path) -> dict:
+def _parse(path: Path) -> CorpusMeta:
+    """The typed metadata of the corpus at ``path`` (StoreError: unreadable or invalid)."""
+    return CorpusMeta.from_dict(read_meta(path), path)
+
+
+def corpus_meta(out: str | Path) -> CorpusMeta:
     """The metadata of ``OUT/corpus.parquet``: StoreError if there is none,
     EmptyCorpus (exit 0) if it holds no scored frame; UsageError (exit 2) if OUT is not
     a folder."""
     if not Path(out).is_dir():
         raise UsageError(f"OUT {out} is not a folder; give the --out folder of a scan")
-    meta = read_meta(corpus_path(out))
-    if not meta.get("n_scored_frames"):
+    meta = _parse(corpus_path(out))
+    if not meta.n_scored_frames:
         failed = read_errors(out).num_rows
         why = (f"{failed} failed, listed in {Path(out) / ERRORS_FILE}" if failed else
                "none failed: the scan found no video")
         raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
-                          f"({meta.get('n_videos', 0)} video(s); {why}); nothing to do")
+                          f"({meta.n_videos} video(s); {why}); nothing to do")
     return meta
 
 
-def current_meta(out: str | Path) -> dict:
-    """The corpus metadata if a readable corpus exists, else ``{}`` (never raises)."""
-    path = Path(out) / CORPUS_FILE
-    if not path.exists():
-        return {}
-    try:
-        return read_meta(path)
-    except StoreError:
-        return {}
-
-
-def damaged_corpus(out: str | Path) -> str | None:
-    """Why ``OUT/corpus.parquet`` cannot be read (its footer), or None if it is fine or absent."""
+def current_meta(out: str | Path) -> CorpusMeta | None:
+    """The corpus metadata if a readable corpus exists, else None (never raises)."""
     path = Path(out) / CORPUS_FILE
     if not path.exists():
         return None
     try:
-        read_meta(path)
+        return _parse(path)
+    except StoreError:
+        return None
+
+
+def damaged_corpus(out: str | Path) -> str | None:
+    """Why ``OUT/corpus.parquet`` cannot be read (its footer, or a value in its metadata),
+    or None if it is fine or absent."""
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        return None
+    try:
+        _parse(path)
     except StoreError as exc:
         return str(exc)
     return None
 
 
-def corpus_settings(out: str | Path) -> dict:
+def recorded_corpus_settings(out: str | Path) -> RebuildSettings | None:
+    """The settings the runs log recorded for the last corpus build, or None."""
+    recorded = recorded_settings(Path(out))
+    return None if recorded is None else RebuildSettings.from_dict(recorded, Path(out) / RUNS_FILE)
+
+
+def corpus_settings(out: str | Path) -> RebuildSettings:
     """The normalisation settings the corpus has: from its metadata, else (a damaged
-    corpus) those recorded in the runs log, else ``{}``."""
-    return current_meta(out) or recorded_settings(out) or {}
+    corpus) those recorded in the runs log, else none (every field None: a new corpus)."""
+    current = current_meta(out)
+    if current is not None:
+        return current.rebuild_settings()
+    return recorded_corpus_settings(out) or RebuildSettings()
 
 
-def damaged_corpus_settings(out: Path, explicit: bool) -> dict:
+def damaged_corpus_settings(out: Path, explicit: bool) -> RebuildSettings | None:
     """The settings to rebuild a corpus whose file cannot be read: those the runs log
-    recorded (with a warning); else, when the call names none, a StoreError with the
-    command that rebuilds it (defaults would silently change the ranking)."""
+    recorded (with a warning); else, when the call names some, None (those given and the
+    defaults); else a StoreError with the command that rebuilds it (defaults would
+    silently change the ranking)."""
     why = damaged_corpus(out)
-    recorded = recorded_settings(out)
-    if recorded:
+    recorded = recorded_corpus_settings(out)
+    if recorded is not None:
         log.warning("%s; rebuilt with its recorded settings (%s)", why, settings_phrase(recorded),
                     extra={"event": "corpus_rebuilt"})
         return recorded
     if explicit:
         log.warning("%s; rebuilt with the settings given", why, extra={"event": "corpus_rebuilt"})
-        return {}
-    defaults = {"normalize": DEFAULT_NORMALIZE, "group_by": DEFAULT_GROUP_BY, "smooth": DEFAULT_SMOOTH,
-                "eps_source_asked": DEFAULT_SOURCE}
+        return None
+    defaults = RebuildSettings(normalize=DEFAULT_NORMALIZE, group_by=DEFAULT_GROUP_BY, smooth=DEFAULT_SMOOTH,
+                               eps_source_asked=DEFAULT_SOURCE)
     raise StoreError(f"{why}, and {out} records no settings for it; rebuild it with `cornermine "
                      f"normalize {out} {settings_phrase(defaults)}`, changing what it was not built with")
 
 
-def settings_phrase(settings: dict | None) -> str:
+def settings_phrase(settings: RebuildSettings | None) -> str:
     """The flags of ``cornermine normalize`` that rebuild a corpus with ``settings``."""
-    if not settings:
+    if settings is None:
         return ""
-    flags = [f"--normalize {settings.get('normalize') or 'robust'}"]
-    if settings.get("clip") is not None:
-        flags.append(f"--clip {settings['clip']:g}")
-    flags.append(f"--group-by '{settings.get('group_by') or 'video'}'")
-    flags.append(f"--smooth {float(settings.get('smooth') or 0.0):g}")
-    if settings.get("eps_source_asked"):
-        flags.append(f"--eps-source {settings['eps_source_asked']}")
+    flags = [f"--normalize {settings.normalize or DEFAULT_NORMALIZE}"]
+    if settings.clip is not None:
+        flags.append(f"--clip {settings.clip:g}")
+    flags.append(f"--group-by '{settings.group_by or DEFAULT_GROUP_BY}'")
+    flags.append(f"--smooth {float(settings.smooth or 0.0):g}")
+    if settings.eps_source_asked:
+        flags.append(f"--eps-source {settings.eps_source_asked}")
     return " ".join(flags)
 
 
@@ -151,7 +169,7 @@ def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFra
 
 
 def read_frames(out: str | Path, columns: list[str], only: set[str] | None = None
-                ) -> tuple[pd.DataFrame, dict]:
+                ) -> tuple[pd.DataFrame, CorpusMeta]:
     """``video_id``, ``frame`` and ``columns`` of every frame (of the videos in ``only``),
     sorted by video (in corpus order) then frame, and the corpus metadata. A column that
     the corpus lacks (built by an older version) is all NaN."""
@@ -165,7 +183,7 @@ def read_frames(out: str | Path, columns: list[str], only: set[str] | None = Non
     for c in wanted:
         if c not in df:
             df[c] = np.nan
-    order = {v["video_id"]: i for i, v in enumerate(meta.get("videos", []))}
+    order = {v.video_id: i for i, v in enumerate(meta.videos)}
     df["_v"] = df["video_id"].map(order)
     df = df.sort_values(["_v", "frame"], kind="stable").drop(columns="_v").reset_index(drop=True)
     return df, meta

@@ -11,15 +11,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cornermine.corpus.groups import GROUPED_MODES, GroupBy, group_keys, parse_group_by
+from cornermine.corpus.groups import GroupBy, group_keys, parse_group_by
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.modes import (
     PAPER_SOURCE,
     SOURCE_FALLBACK,
-    CorpusSettings,
     normalize_by_group,
     smooth_eps_prime,
 )
 from cornermine.corpus.read import read_frames
+from cornermine.corpus.registry import MODES
 from cornermine.evaluation.config import EvalConfig
 
 log = logging.getLogger(__name__)
@@ -52,7 +53,7 @@ ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is config
 minmax_by_video = normalize_by_group
 
 
-def load_frames(out: Path, only: set[str] | None = None) -> tuple[pd.DataFrame, dict]:
+def load_frames(out: Path, only: set[str] | None = None) -> tuple[pd.DataFrame, CorpusMeta]:
     """The corpus' per-frame score columns, sorted by video then frame, and its metadata.
     A corpus built by an older version lacks later ablation columns: they are NaN."""
     return read_frames(out, ["time_s", *dict.fromkeys(c for _, c in ABLATIONS)], only)
@@ -76,7 +77,7 @@ class Scored:
     values: np.ndarray  # (N,) normalised, NaN where unscored
 
 
-def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
+def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: CorpusMeta) -> list[Scored]:
     """The main score first, then (with ``ablate``) every ablation row, each min-max
     normalised per ``cfg.normalize`` within the groups of :func:`eval_group_by`.
     df: from :func:`load_frames`."""
@@ -103,35 +104,34 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> list[Scored]:
             continue
         ablations.append((n, c))
     rows = [main if (c == source and cfg.smooth == 0) else make(n, c, 0.0) for n, c in ablations]
-    s = cfg.smooth or CorpusSettings.of(meta).smooth or ABLATE_SMOOTH_S
+    s = cfg.smooth or meta.settings.smooth or ABLATE_SMOOTH_S
     rows.append(main if (s == cfg.smooth and source == "eps_prime")
                 else make(f"full eps, smoothed {s:g} s", "eps_prime", s))
     return [main] + rows
 
 
-def eval_group_by(cfg: EvalConfig, meta: dict) -> GroupBy:
+def eval_group_by(cfg: EvalConfig, meta: CorpusMeta) -> GroupBy:
     """``cfg.group_by``, else the corpus' (where ``cfg.normalize`` groups), else per video."""
     if cfg.group_by is not None:
         return parse_group_by(cfg.group_by)
-    stored = CorpusSettings.of(meta).group_by
-    return parse_group_by(stored) if cfg.normalize in GROUPED_MODES else GroupBy()
+    stored = meta.settings.group_by
+    return parse_group_by(stored) if MODES[cfg.normalize].grouped else GroupBy()
 
 
-def frame_groups(df: pd.DataFrame, meta: dict, spec: GroupBy) -> np.ndarray:
+def frame_groups(df: pd.DataFrame, meta: CorpusMeta, spec: GroupBy) -> np.ndarray:
     """(N,) group key of each frame of ``df``, from the corpus' video records."""
     video = df["video_id"].to_numpy()
     if spec.per_video:
         return video
-    videos = meta.get("videos", [])
-    keys = dict(zip((v["video_id"] for v in videos), group_keys(spec, videos)))
+    keys = dict(zip((v.video_id for v in meta.videos), group_keys(spec, meta.videos)))
     return df["video_id"].map(keys).to_numpy(dtype=object)
 
 
-def main_source(df: pd.DataFrame, cfg: EvalConfig, meta: dict) -> str:
+def main_source(df: pd.DataFrame, cfg: EvalConfig, meta: CorpusMeta) -> str:
     """The stored column the main score normalises: ``cfg.eps_source``, else the corpus' (the
     paper's eps' for a corpus written before it was recorded); along SOURCE_FALLBACK where
     older tables lack it (with a warning)."""
-    source = cfg.eps_source or CorpusSettings.of(meta).eps_source
+    source = cfg.eps_source or meta.settings.eps_source
     scored = np.isfinite(df["eps_prime"].to_numpy(np.float64))
     while source != PAPER_SOURCE and (source not in df or not np.isfinite(
             df[source].to_numpy(np.float64)[scored]).all()):

@@ -10,11 +10,11 @@ from cornermine.corpus.events import Selection
 from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.modes import (
     DEFAULT_CLIP,
-    DEFAULT_NORMALIZE,
     DEFAULT_SMOOTH,
     check_mode,
     check_source,
 )
+from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.errors import UsageError
 
 # The spacing of the event view's top-k events without --top (its k is then the number of

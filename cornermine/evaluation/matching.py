@@ -8,6 +8,7 @@ from pathlib import Path, PurePosixPath
 
 import pandas as pd
 
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.errors import LabelError
 
 _MAX_LISTED = 5  # problems quoted in one error message
@@ -25,11 +26,10 @@ class Video:
     frame_count: int = 0  # as the container declares; 0 = unknown
 
 
-def videos_from_meta(meta: dict) -> list[Video]:
-    """The ``videos`` list of the corpus metadata as :class:`Video` records."""
-    return [Video(v["video_id"], v["path"], v["rel_path"], v["kind"], float(v["source"]["fps"]),
-                  int(v["source"].get("frame_count") or 0))
-            for v in meta.get("videos", [])]
+def videos_from_meta(meta: CorpusMeta) -> list[Video]:
+    """The videos of the corpus metadata as :class:`Video` records."""
+    return [Video(v.video_id, v.path, v.rel_path, v.kind, float(v.source.fps), int(v.source.frame_count))
+            for v in meta.videos]
 
 
 def _parts(text: str) -> tuple[str, ...]:
@@ -93,8 +93,8 @@ def match_rows(df: pd.DataFrame, matcher: VideoMatcher, name: str) -> list[str]:
     ids, unknown, ambiguous, cache = [], [], [], {}
     has_id, has_path = "video_id" in df.columns, "path" in df.columns
     for i, rec in enumerate(df.itertuples(index=False), start=1):
-        vid = getattr(rec, "video_id") if has_id else None
-        key = vid if isinstance(vid, str) and vid.strip() else (getattr(rec, "path") if has_path else None)
+        vid = rec.video_id if has_id else None
+        key = vid if isinstance(vid, str) and vid.strip() else (rec.path if has_path else None)
         if not isinstance(key, str) or not key.strip():
             raise LabelError(f"{name}: row {i} names no video (empty path/video_id)")
         if key not in cache:

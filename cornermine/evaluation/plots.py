@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.store.files import atomic_file
 
 MAX_TIMELINES = 12  # videos with labels first, then the others
@@ -75,15 +76,15 @@ def timeline_plot(path: Path, title: str, time_s: np.ndarray, score: np.ndarray,
 
 
 def write_plots(dest: Path, df: pd.DataFrame, y: np.ndarray, keep: np.ndarray, rows, events,
-                peaks: list[tuple[str, int]], report, meta: dict) -> list[Path]:
+                peaks: list[tuple[str, int]], report, meta: CorpusMeta) -> list[Path]:
     """roc.png and up to MAX_TIMELINES timeline PNGs in ``dest``; returns their paths.
 
     events: labelled (video_id, start_frame, end_frame); peaks: (video_id, peak_frame).
     """
     dest.mkdir(parents=True, exist_ok=True)
     written = [roc_plot(dest / "roc.png", rows, y, keep, report.normalize)]
-    rel = {v["video_id"]: v["rel_path"] for v in meta.get("videos", [])}
-    fps = {v["video_id"]: float(v["source"]["fps"]) for v in meta.get("videos", [])}
+    rel = {v.video_id: v.rel_path for v in meta.videos}
+    fps = {v.video_id: float(v.source.fps) for v in meta.videos}
     main = np.where(keep, rows[0].values, np.nan)
     groups = {v: idx for v, idx in df.groupby("video_id", sort=False).indices.items() if keep[idx].any()}
     labelled = [v for v in groups if any(e[0] == v for e in events)]

@@ -15,6 +15,7 @@ from cornermine.corpus.events import (
     Selection,
     bound_weights,
 )
+from cornermine.corpus.registry import LEGACY_NORMALIZE
 from cornermine.errors import UsageError
 from cornermine.export.formats import check_formats
 from cornermine.export.media import CODECS
@@ -63,5 +64,5 @@ class ExportSummary:
     removed: int = 0
     failures: list[dict] = field(default_factory=list)
     seconds: float = 0.0
-    normalize: str = "corpus"
+    normalize: str = LEGACY_NORMALIZE  # the corpus' mode as reports name it
     views: list[Path] = field(default_factory=list)

@@ -4,9 +4,13 @@ relevant-class mask outline, peak-patch box and a label, drawn on a source frame
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from cornermine.corpus.meta import CorpusMeta
 
 log = logging.getLogger(__name__)
 
@@ -15,17 +19,16 @@ BOX_COLOUR = (80, 255, 80)
 OBJECT_COLOUR = (255, 64, 255)  # RGB magenta boxes of the tracked objects (cornermine.cues)
 
 
-def overlay_segmenter(meta: dict):
+def overlay_segmenter(meta: CorpusMeta):
     """The scan's segmenter (from the corpus metadata ``meta``) and its fingerprint, for
     overlay masks; ``(None, "none")`` for a scan made with ``--segmenter none``."""
-    if meta["config"].get("segmenter", "none") == "none":
+    if (meta.config or {}).get("segmenter", "none") == "none":  # as stored: absent is none
         return None, "none"
-    from cornermine.config import ScanConfig
     from cornermine.segment.build import build_segmenter
 
-    scfg = ScanConfig.from_dict(meta["config"])
+    scfg = meta.scan_config()
     seg = build_segmenter(scfg, features=False)  # masks only: no feature-output export
-    used = dict(meta["config"].get("model_fingerprints") or {}).get("segmenter")
+    used = dict(scfg.model_fingerprints).get("segmenter")
     if used and used != seg.fingerprint:
         log.warning("segmenter %s differs from the scan's (%s); overlay masks may not match "
                     "the scores", seg.fingerprint, used)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cornermine.corpus.events import Event, patch_box, peak_patch
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.read import frame_objects, frame_patches
 from cornermine.errors import UsageError
 from cornermine.export.config import ExportConfig
@@ -60,30 +61,30 @@ def check_dest(out: Path, dest: Path, subfolders: tuple[str, ...] = ()) -> None:
                              "replace it with a folder or use another --dest")
 
 
-def plan_rows(out: Path, events: list[Event], meta: dict, cfg: ExportConfig):
+def plan_rows(out: Path, events: list[Event], meta: CorpusMeta, cfg: ExportConfig):
     """One manifest row per event, with clip range, names and the peak patch (no files yet).
 
     Returns (rows, Geometry without source size, patches, scores), the last two
     keyed by (video_id, frame) for the frames the overlays need.
     """
-    videos = {v["video_id"]: v for v in meta["videos"]}
-    scfg = meta["config"]
-    analysis, p, grid = tuple(scfg["size"]), int(scfg["patch"]), tuple(meta["patch_grid"])
+    videos = {v.video_id: v for v in meta.videos}
+    scfg = meta.scan_config()
+    analysis, p, grid = scfg.size, int(scfg.patch), meta.patch_grid or (0, 0)
     rows = []
     for rank, e in enumerate(events, 1):
         v = videos[e.video_id]
-        src = v["source"]
-        fps = float(src["fps"])
+        src = v.source
+        fps = float(src.fps)
         rows.append({
-            "rank": rank, "video_id": e.video_id, "path": v["path"], "rel_path": v["rel_path"],
-            "kind": v["kind"], "start_frame": e.start_frame, "end_frame": e.end_frame,
+            "rank": rank, "video_id": e.video_id, "path": v.path, "rel_path": v.rel_path,
+            "kind": v.kind, "start_frame": e.start_frame, "end_frame": e.end_frame,
             "peak_frame": e.peak_frame, "start_s": e.start_s, "end_s": e.end_s,
             "peak_s": e.peak_s, "eps_peak": e.eps_peak, "eps_mean": e.eps_mean,
             "n_frames": e.n_frames, "score": cfg.selection.score, "fps": fps,
-            "source_width": int(src["width"]), "source_height": int(src["height"]),
+            "source_width": int(src.width), "source_height": int(src.height),
             "clip_start_frame": max(0, e.start_frame - round(cfg.before * fps)),
             "clip_end_frame": e.end_frame + round(cfg.after * fps),
-            "name": clip_name(v["rel_path"], e.video_id, e.peak_frame),
+            "name": clip_name(v.rel_path, e.video_id, e.peak_frame),
         })
     ranges: dict[str, list[tuple[int, int]]] = {}
     for r in rows:

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import errno
 import logging
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 
-from cornermine.config import ScanConfig
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.errors import DiskFullError, disk_full_error, is_disk_full
 from cornermine.export.media import ClipWriter, write_image
 from cornermine.export.overlay import draw_overlay, heat_image
@@ -207,7 +207,7 @@ def render_video(ref: VideoRef, jobs: list[RenderJob], *, fps: float, image_fps:
         raise
 
 
-def render_corpus_videos(meta: dict, jobs: dict[str, list[RenderJob]], *, encoder: str, segmenter,
+def render_corpus_videos(meta: CorpusMeta, jobs: dict[str, list[RenderJob]], *, encoder: str, segmenter,
                          check: Callable[[VideoRef], str | None] | None = None
                          ) -> Iterator[tuple[str, VideoRef, str | None]]:
     """Render the jobs of several videos of one corpus, one decode per source: the one
@@ -218,17 +218,16 @@ def render_corpus_videos(meta: dict, jobs: dict[str, list[RenderJob]], *, encode
     Yields (video_id, ref, reason the video was not rendered or None) after each video;
     a job that failed on its own carries its ``error``.
     """
-    videos = {v["video_id"]: v for v in meta["videos"]}
-    scfg = meta["config"]
-    relevant = ScanConfig.from_dict(scfg).relevant_ids if segmenter is not None else ()
-    image_fps = float(scfg.get("image_fps", 10.0))
+    videos = {v.video_id: v for v in meta.videos}
+    scfg = meta.scan_config()
+    relevant = scfg.relevant_ids if segmenter is not None else ()
     for vid, video_jobs in jobs.items():
         v = videos[vid]
-        ref = VideoRef(Path(v["path"]), v["kind"], v["rel_path"], vid)
+        ref = VideoRef(Path(v.path), v.kind, v.rel_path, vid)
         reason = check(ref) if check is not None else None
         if reason is None:
-            geo = Geometry(tuple(scfg["size"]), int(scfg["patch"]), tuple(meta["patch_grid"]),
-                           (int(v["source"]["width"]), int(v["source"]["height"])))
-            render_video(ref, video_jobs, fps=float(v["source"]["fps"]), image_fps=image_fps,
+            geo = Geometry(scfg.size, int(scfg.patch), meta.patch_grid or (0, 0),
+                           (v.source.width, v.source.height))
+            render_video(ref, video_jobs, fps=v.source.fps, image_fps=float(scfg.image_fps),
                          encoder=encoder, geo=geo, segmenter=segmenter, relevant_ids=relevant)
         yield vid, ref, reason

@@ -32,7 +32,7 @@ import pandas as pd
 from cornermine.corpus.events import (
     sample_weights,
 )
-from cornermine.corpus.modes import CorpusSettings
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.read import corpus_meta, corpus_selection, find_events
 from cornermine.errors import DiskFullError, StoreError
 from cornermine.export.config import ExportConfig, ExportSummary
@@ -96,7 +96,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     cfg = dataclasses.replace(cfg, selection=corpus_selection(out, cfg.selection))
     events = find_events(out, cfg.selection)
     rows, geo, patches, scores, objects = plan_rows(out, events, meta, cfg)
-    norm = CorpusSettings.of(meta).name
+    norm = meta.settings.name
     if dry_run:
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0,
                              normalize=norm)
@@ -112,7 +112,7 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
         raise
 
 
-def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: dict, norm: str,
+def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: CorpusMeta, norm: str,
             frame_scores: tuple[dict, dict, dict], old_rows: list[dict], old_pending: list[str],
             progress: bool, t0: float) -> ExportSummary:
     """Render, then write the manifest (see :func:`export`)."""
@@ -153,7 +153,7 @@ def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: di
     stale += [dest / p for p in old_pending if dest / p not in keep]
     stale += [p for p in journaled_files(dest, journal) if p not in keep]
     write_manifest(dest, final, {"export": _cfg_dict(cfg), "out": str(out.resolve()),
-                                 "corpus_config_hash": meta.get("config_hash"),
+                                 "corpus_config_hash": meta.config_hash,
                                  "normalize": norm,
                                  "cornermine_version": __version__, "format": EXPORT_FORMAT},
                    pending=[p.relative_to(dest).as_posix() for p in stale])

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from cornermine.corpus.events import Selection
-from cornermine.corpus.modes import QUANTILE_MODES, CorpusSettings
+from cornermine.corpus.meta import CorpusMeta, Stats
 from cornermine.corpus.read import (
     corpus_meta,
     corpus_selection,
@@ -33,6 +33,7 @@ from cornermine.corpus.read import (
     iter_video_columns,
     video_series,
 )
+from cornermine.corpus.registry import MODES
 from cornermine.errors import UsageError
 from cornermine.export.config import ExportConfig
 from cornermine.export.manifest import read_manifest
@@ -89,21 +90,20 @@ def corpus_stats(out: Path, score: str) -> dict:
             "per_video": per_video}
 
 
-def minmax_histogram(out: Path, meta: dict, score: str) -> np.ndarray | None:
+def minmax_histogram(out: Path, meta: CorpusMeta, score: str) -> np.ndarray | None:
     """Under a quantile normalisation, the histogram ``eps`` would have had under the
     paper's min-max (corpus-wide or per video, as normalised), to show what the
     quantile changed; None otherwise. One streaming pass over the column eps normalises."""
-    settings = CorpusSettings.of(meta)
-    if settings.normalize not in QUANTILE_MODES or score != "eps":
+    settings = meta.settings
+    mode = MODES[settings.normalize]
+    if not mode.quantile or score != "eps":
         return None
-    per_video = settings.normalize == "video-quantile"
-    ranges = {v["video_id"]: v for v in meta["videos"]} if per_video else {}
+    ranges: dict[str, Stats] = {v.video_id: v for v in meta.videos} if mode.per_group else {}
     hist = np.zeros(HIST_BINS, dtype=np.int64)
     source = settings.eps_source
     for vid, c in iter_video_columns(out, [source]):
         ext = ranges.get(vid, meta)
-        eps = minmax_normalize(c[source].astype(np.float64), ext["eps_prime_min"],
-                               ext["eps_prime_max"])
+        eps = minmax_normalize(c[source].astype(np.float64), ext.eps_prime_min, ext.eps_prime_max)
         hist += np.histogram(eps[~np.isnan(eps)], bins=HIST_BINS, range=(0.0, 1.0))[0]
     return hist
 
@@ -114,7 +114,7 @@ def _jpeg_uri(rgb: np.ndarray) -> str:
     return "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode() if ok else ""
 
 
-def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict[str, Path]:
+def render_stills(out: Path, meta: CorpusMeta, rows: list[dict], folder: Path) -> dict[str, Path]:
     """Peak overlay stills (``folder/<name>.jpg``) for manifest rows that have none, drawn by
     the export's renderer (one decode per video)."""
     ranges: dict[str, list[tuple[int, int]]] = {}
@@ -144,7 +144,7 @@ def render_stills(out: Path, meta: dict, rows: list[dict], folder: Path) -> dict
             for j in js if j.error is None}
 
 
-def _event_rows(out: Path, dest: Path, meta: dict, cfg: ReportConfig,
+def _event_rows(out: Path, dest: Path, meta: CorpusMeta, cfg: ReportConfig,
                 progress: bool = False) -> tuple[list[dict], Path]:
     """Manifest rows of the events shown, and the folder their paths are relative to."""
     if cfg.export_dir is not None:
@@ -181,19 +181,20 @@ def build_report(out: str | Path, dest: str | Path, cfg: ReportConfig | None = N
         still = stills.get(r["name"]) or (base / r["overlay_peak_path"] if r.get("overlay_peak_path") else None)
         img = cv2.imread(str(still)) if still is not None else None
         r["thumb"] = _jpeg_uri(cv2.cvtColor(img, cv2.COLOR_BGR2RGB)) if img is not None else ""
-    names = {v["video_id"]: v["rel_path"] for v in meta["videos"]}
+    names = {v.video_id: v.rel_path for v in meta.videos}
     top_videos = list(dict.fromkeys(r["video_id"] for r in rows))[: cfg.videos]
     timelines = []
     for vid in top_videos:
         evs = [r for r in rows if r["video_id"] == vid]
         timelines.append({"video_id": vid, "rel_path": names.get(vid, vid), "events": evs,
-                          "plot": timeline_plot(video_series(out, vid, ["time_s", sel.score, "mse", "mse_blur"]), evs, sel.score)})
+                          "plot": timeline_plot(video_series(out, vid, ["time_s", sel.score, "mse", "mse_blur"]),
+                                                evs, sel.score)})
     page = render_page(
         out=out, dest=dest, base=base, meta=meta, stats=stats, rows=rows, timelines=timelines,
         errors=read_errors(out).num_rows, score=sel.score, version=__version__,
         distribution=distribution_plot(stats["hist"], [r["eps_peak"] for r in rows], sel.score,
                                        minmax_histogram(out, meta, sel.score),
-                                       CorpusSettings.of(meta).name),
+                                       meta.settings.name),
     )
     path = dest / "index.html"
     with atomic_file(path) as tmp:

@@ -16,8 +16,10 @@ import time
 import urllib.parse
 from pathlib import Path
 
-from cornermine.corpus.groups import DEFAULT_GROUP_BY, GROUPED_MODES
-from cornermine.corpus.modes import CorpusSettings, range_text
+from cornermine.corpus.groups import DEFAULT_GROUP_BY
+from cornermine.corpus.meta import CorpusMeta
+from cornermine.corpus.modes import range_text
+from cornermine.corpus.registry import MODES
 from cornermine.report.review import (
     REVIEW_CSS,
     REVIEW_JS,
@@ -76,18 +78,16 @@ def href(target: Path, page_dir: Path) -> str:
     return esc(urllib.parse.quote(rel))
 
 
-def normalization_label(meta: dict, score: str = "eps") -> str:
+def normalization_label(meta: CorpusMeta, score: str = "eps") -> str:
     """How the corpus was normalised, in words (from the corpus metadata), naming what
     is not the paper's method (eps from another column, another mode, ``score``
     eps_smooth)."""
-    st = CorpusSettings.of(meta)
-    mode = st.normalize
-    words = {"corpus": "min-max over the corpus", "video": "min-max within each video",
-             "quantile": "corpus-wide, {q:g}th percentile -> 1, clipped above",
-             "video-quantile": "per video, {q:g}th percentile -> 1, clipped above"}
-    label = words.get(mode, mode).format(q=st.clip or 0.0)
-    if mode in GROUPED_MODES and st.group_by != DEFAULT_GROUP_BY:
-        label = label.replace("each video", "each group").replace("per video", "per group") + f", grouped by {st.group_by}"
+    st = meta.settings
+    mode = MODES[st.normalize]
+    label = mode.words.format(q=st.clip or 0.0)
+    if mode.grouped and st.group_by != DEFAULT_GROUP_BY:
+        label = (label.replace("each video", "each group").replace("per video", "per group")
+                 + f", grouped by {st.group_by}")
     unlike = st.not_the_papers(smoothed=score == "eps_smooth")
     return label + (f" (not the paper's method: {'; '.join(unlike)})" if unlike else "")
 
@@ -104,20 +104,20 @@ def _duration(seconds: float) -> str:
     return f"{seconds:.1f} s"
 
 
-def ranking_phrase(meta: dict, score: str) -> str:
+def ranking_phrase(meta: CorpusMeta, score: str) -> str:
     """The column the events are ranked by and the smoothing it really used: the corpus'
     ``smooth`` (which a scan without ``--smooth`` leaves at the default), not the scan
     setting stored in its config."""
-    smooth = CorpusSettings.of(meta).smooth
+    smooth = meta.settings.smooth
     if score == "eps_smooth" and smooth > 0:
         return f"ranked by {score} (causal moving average over {smooth:g} s)"
     return f"ranked by {score} (no smoothing)"
 
 
-def _stats_block(meta: dict, stats: dict, rows: list, errors: int, score: str) -> str:
-    cfg = meta.get("config") or {}
+def _stats_block(meta: CorpusMeta, stats: dict, rows: list, errors: int, score: str) -> str:
+    cfg = meta.config or {}  # as stored, so that sizes read [512, 256]
     cards = [
-        _stat(meta.get("n_videos", 0), "videos"), _stat(f"{stats['frames']:,}", "frames"),
+        _stat(meta.n_videos, "videos"), _stat(f"{stats['frames']:,}", "frames"),
         _stat(f"{stats['scored']:,}", "scored frames"), _stat(_duration(stats["seconds"]), "of video"),
         _stat(len(rows), "events shown"), _stat(errors, "failed videos"),
     ]
@@ -126,7 +126,7 @@ def _stats_block(meta: dict, stats: dict, rows: list, errors: int, score: str) -
     return (f'<div class="stats">{"".join(cards)}</div>'
             f'<div class="config">Scan: {conf}; {esc(ranking_phrase(meta, score))}; '
             f'{esc(range_text(meta))}; config hash '
-            f'<code>{esc(meta.get("config_hash"))}</code></div>')
+            f'<code>{esc(meta.config_hash)}</code></div>')
 
 
 def _event_card(idx: int, r: dict, base: Path, dest: Path) -> str:
@@ -153,20 +153,20 @@ def _event_card(idx: int, r: dict, base: Path, dest: Path) -> str:
     )
 
 
-def render_page(*, out: Path, dest: Path, base: Path, meta: dict, stats: dict, rows: list,
+def render_page(*, out: Path, dest: Path, base: Path, meta: CorpusMeta, stats: dict, rows: list,
                 timelines: list, errors: int, score: str, version: str, distribution: str) -> str:
     """The whole page as a string."""
     cards = "".join(_event_card(i, r, base, dest) for i, r in enumerate(rows)) \
         or "<p>No events were selected.</p>"
     names = {r["video_id"]: r["rel_path"] for r in rows}
     tools = toolbar(sorted(((esc(v), esc(n)) for v, n in names.items()), key=lambda x: x[1]))
-    report_id = esc(f"{Path(out).resolve()}:{meta.get('config_hash')}")
+    report_id = esc(f"{Path(out).resolve()}:{meta.config_hash}")
     norm = normalization_label(meta, score)
     tl = "".join(
         f'<div class="panel timeline"><h3>{esc(t["rel_path"])}</h3>'
         f'<img src="{t["plot"]}" alt="timeline of {esc(t["rel_path"])}"></div>' for t in timelines)
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    seg = (meta.get("config") or {}).get("segmenter", "none")
+    seg = (meta.config or {}).get("segmenter", "none")  # as stored: absent is none
     mask_note = "" if seg == "none" else ", cyan outline: relevant classes"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">

@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Sequence
 
 from cornermine.config import ScanConfig, config_hash
-from cornermine.corpus.build import build_corpus, config_diff, inventory
+from cornermine.corpus.build import build_corpus
 from cornermine.corpus.groups import check_group_by
-from cornermine.corpus.modes import DEFAULT_NORMALIZE
+from cornermine.corpus.inventory import config_diff, inventory
 from cornermine.corpus.read import corpus_settings, top_frames
 from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.allocator import limit_malloc_arenas
@@ -233,7 +233,7 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
     summary.videos_failed = len(summary.failures)
     # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
     summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked,
-                                  group_by=opts.group_by)
+                                  group_by=opts.group_by).to_dict()
     summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
 
 
@@ -257,7 +257,7 @@ def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> No
     regex that misses a video just found (tables of earlier runs are checked at the build)."""
     if group_by is None:
         return
-    spec = check_group_by(group_by, corpus_settings(out).get("normalize") or DEFAULT_NORMALIZE)
+    spec = check_group_by(group_by, corpus_settings(out).mode)
     if not spec.per_video:
         for ref in found.refs:
             spec.key(ref.rel_path, "")

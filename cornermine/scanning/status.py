@@ -11,15 +11,15 @@ import os
 import time
 from pathlib import Path
 
-from cornermine.corpus.build import inventory
-from cornermine.corpus.modes import CorpusSettings
-from cornermine.corpus.read import settings_phrase
+from cornermine.corpus.inventory import inventory
+from cornermine.corpus.meta import CorpusMeta
+from cornermine.corpus.read import recorded_corpus_settings, settings_phrase
 from cornermine.errors import LegacyLayoutError, StoreError
 from cornermine.scanning.plan import Planner
 from cornermine.store.index import read_rechecks
 from cornermine.store.layout import CORPUS_FILE, check_out_folder
 from cornermine.store.lock import holder_alive, read_holder
-from cornermine.store.runs import read_runs, recorded_settings
+from cornermine.store.runs import read_runs
 from cornermine.store.tables import read_errors, read_meta, video_tables
 from cornermine.video.discover import discover_archive
 from cornermine.video.identity import source_stat
@@ -53,12 +53,12 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
     if legacy:
         warnings.append(legacy)
     pending = _pending(out, start, {e["path"] for e in errors}) if start and not legacy else None
-    corpus: dict = {}
+    corpus: CorpusMeta | None = None
     if (out / CORPUS_FILE).exists():
         try:
-            corpus = read_meta(out / CORPUS_FILE)
+            corpus = CorpusMeta.from_dict(read_meta(out / CORPUS_FILE), out / CORPUS_FILE)
         except StoreError as exc:
-            recorded = recorded_settings(out)
+            recorded = recorded_corpus_settings(out)
             warnings.append(f"{exc}; run `cornermine normalize {out}` to rebuild it with its "
                             f"recorded settings ({settings_phrase(recorded)})" if recorded else
                             f"{exc}; rebuild it with `cornermine normalize {out} --normalize MODE "
@@ -77,7 +77,7 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
     return {
         "out": str(out), "scanned": len(video_tables(out)), "failed": len(errors),
         "pending": None if pending is None else len(pending),
-        "frames": corpus.get("n_frames", 0), "scored_frames": corpus.get("n_scored_frames", 0),
+        "frames": corpus.n_frames if corpus else 0, "scored_frames": corpus.n_scored_frames if corpus else 0,
         "roots": start.get("roots") if start else None, "last_run": last, "running": running,
         "normalization": normalization(corpus) if corpus else None,
         "last_busy_run": None if busy is None else {
@@ -89,9 +89,10 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
     }
 
 
-def normalization(meta: dict) -> dict:
-    """The corpus' normalisation settings, from its metadata (:class:`CorpusSettings`)."""
-    settings = CorpusSettings.of(meta)
+def normalization(meta: CorpusMeta) -> dict:
+    """The corpus' normalisation settings, from its metadata
+    (:class:`~cornermine.corpus.meta.CorpusSettings`), as ``status --json`` prints them."""
+    settings = meta.settings
     return {**dataclasses.asdict(settings), "name": settings.name}
 
 

@@ -39,9 +39,9 @@ def test_eps_from_another_column(tmp_path):
     # min 0, max 4 -> 1, 0, 0.5; eps_prime itself stays as stored
     np.testing.assert_allclose(corpus["eps"], [np.nan, 1.0, 0.0, 0.5])
     np.testing.assert_allclose(corpus["eps_prime"], [np.nan, 1.0, 2.0, 3.0])
-    assert meta["eps_source"] == "eps_prime_exposure"
+    assert meta.eps_source == "eps_prime_exposure"
     # a later build without --eps-source keeps it; the paper's is one flag away
-    assert build_corpus(tmp_path, force=True)["eps_source"] == "eps_prime_exposure"
+    assert build_corpus(tmp_path, force=True).eps_source == "eps_prime_exposure"
     meta = build_corpus(tmp_path, source=PAPER_SOURCE)
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
     np.testing.assert_allclose(corpus["eps"], [np.nan, 0.0, 0.5, 1.0])
@@ -54,7 +54,7 @@ def test_table_without_the_column_falls_back_to_the_paper(tmp_path, caplog):
     _table(tmp_path, "b", [np.nan, 2.0, 5.0])
     _set_column(tmp_path, "b", "eps_prime_exposure", None, drop=True)  # scanned before it existed
     meta = build_corpus(tmp_path, source="eps_prime_exposure", normalize="corpus")
-    assert meta["eps_source"] == PAPER_SOURCE and meta["eps_source_asked"] == "eps_prime_exposure"
+    assert meta.eps_source == PAPER_SOURCE and meta.eps_source_asked == "eps_prime_exposure"
     assert "scanned before column eps_prime_exposure existed" in caplog.text
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
     np.testing.assert_allclose(np.sort(corpus["eps"].dropna()), [0.0, 0.25, 0.5, 1.0])
@@ -69,7 +69,7 @@ def test_default_source_falls_back_along_the_chain(tmp_path, caplog):
     _set_column(tmp_path, "a", "eps_prime_splat", [np.nan, np.nan, np.nan])
     with caplog.at_level("DEBUG", logger="cornermine"):
         meta = build_corpus(tmp_path, normalize="corpus")
-    assert meta["eps_source"] == "eps_prime_exposure" and meta["eps_source_asked"] == "eps_prime_splat"
+    assert meta.eps_source == "eps_prime_exposure" and meta.eps_source_asked == "eps_prime_splat"
     assert "its predictor does not compute it" in caplog.text
     assert not [r for r in caplog.records if r.levelname == "WARNING"]
     # a table scanned before both columns existed: on to the paper's, with a warning each step
@@ -78,7 +78,7 @@ def test_default_source_falls_back_along_the_chain(tmp_path, caplog):
     _set_column(tmp_path, "b", "eps_prime_exposure", None, drop=True)
     caplog.clear()
     meta = build_corpus(tmp_path, force=True)
-    assert meta["eps_source"] == PAPER_SOURCE and meta["eps_source_asked"] == "eps_prime_splat"
+    assert meta.eps_source == PAPER_SOURCE and meta.eps_source_asked == "eps_prime_splat"
     assert "scanned before column eps_prime_exposure existed" in caplog.text
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
     np.testing.assert_allclose(np.sort(corpus["eps"].dropna()), [0.0, 0.25, 0.5, 1.0])
@@ -106,14 +106,14 @@ def test_auto_score_takes_eps_smooth_when_the_corpus_has_it():
 
 
 def test_corpus_settings_read_a_missing_key_as_what_an_older_corpus_did():
-    from cornermine.corpus.modes import CorpusSettings
+    from cornermine.corpus.meta import CorpusMeta, CorpusSettings
 
-    old = CorpusSettings.of({})  # a corpus written before any of these keys existed
+    old = CorpusMeta.from_dict({}, "corpus.parquet").settings  # written before any of these keys existed
     assert old == CorpusSettings(normalize="corpus", eps_source=PAPER_SOURCE, smooth=0.0, clip=None,
                                  group_by="video", n_groups=None)
     assert old.name == "corpus" and old.not_the_papers() == []
-    new = CorpusSettings.of({"normalize": "video-quantile", "clip": 95, "smooth": 0.12, "group_by": "folder",
-                             "eps_source": DEFAULT_SOURCE, "groups": [{}, {}]})
+    new = CorpusMeta.from_dict({"normalize": "video-quantile", "clip": 95, "smooth": 0.12, "group_by": "folder",
+                                "eps_source": DEFAULT_SOURCE, "groups": [{}, {}]}, "corpus.parquet").settings
     assert (new.clip, new.smooth, new.n_groups) == (95.0, 0.12, 2)
     assert new.name == "video-quantile (95th percentile), grouped by folder"
     assert len(new.not_the_papers()) == 3 and len(new.not_the_papers(smoothed=False)) == 2
@@ -122,10 +122,12 @@ def test_corpus_settings_read_a_missing_key_as_what_an_older_corpus_did():
 def test_evaluate_of_an_older_corpus_ranks_by_the_column_that_corpus_normalised():
     import pandas as pd
 
+    from cornermine.corpus.meta import CorpusMeta
     from cornermine.evaluation.ablations import main_source
     from cornermine.evaluation.config import EvalConfig
 
     df = pd.DataFrame({"eps_prime": [1.0, 2.0], DEFAULT_SOURCE: [1.0, 3.0]})
-    assert main_source(df, EvalConfig(), {}) == PAPER_SOURCE  # its eps came from eps'
-    assert main_source(df, EvalConfig(), {"eps_source": DEFAULT_SOURCE}) == DEFAULT_SOURCE
-    assert main_source(df, EvalConfig(eps_source=DEFAULT_SOURCE), {}) == DEFAULT_SOURCE
+    older = CorpusMeta.from_dict({}, "corpus.parquet")
+    assert main_source(df, EvalConfig(), older) == PAPER_SOURCE  # its eps came from eps'
+    assert main_source(df, EvalConfig(), CorpusMeta(eps_source=DEFAULT_SOURCE)) == DEFAULT_SOURCE
+    assert main_source(df, EvalConfig(eps_source=DEFAULT_SOURCE), older) == DEFAULT_SOURCE

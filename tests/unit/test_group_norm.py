@@ -141,21 +141,21 @@ def test_corpus_grouped_by_folder_by_hand(tmp_path):
     np.testing.assert_allclose(eps["a.mp4"], np.array([np.nan, 0, 1, 2]) / 99, rtol=1e-12)
     np.testing.assert_allclose(eps["b.mp4"], np.array([np.nan, 3, 99]) / 99, rtol=1e-12)
     np.testing.assert_allclose(eps["c.mp4"], np.array([np.nan, 1, 2, 3]) / 99, rtol=1e-12)
-    assert meta["group_by"] == "folder" and meta["normalize"] == "robust"
-    assert [(g["group"], g["n_videos"], g["eps_prime_median"], g["eps_prime_sigma"]) for g in meta["groups"]] == [
+    assert meta.group_by == "folder" and meta.normalize == "robust"
+    assert [(g.group, g.n_videos, g.eps_prime_median, g.eps_prime_sigma) for g in meta.groups] == [
         ("arch/cam1", 2, 3.0, pytest.approx(S)), ("arch/cam2", 1, 20.0, pytest.approx(10 * S))]
-    assert {v["rel_path"]: v["group"] for v in meta["videos"]}["arch/cam1/b.mp4"] == "arch/cam1"
-    assert {v["rel_path"]: v["eps_prime_median"] for v in meta["videos"]}["arch/cam1/b.mp4"] == 3.0
+    assert {v.rel_path: v.group for v in meta.videos}["arch/cam1/b.mp4"] == "arch/cam1"
+    assert {v.rel_path: v.eps_prime_median for v in meta.videos}["arch/cam1/b.mp4"] == 3.0
     # the setting is kept by a rebuild that does not name it, and survives another mode
-    assert build_corpus(tmp_path, force=True)["group_by"] == "folder"
+    assert build_corpus(tmp_path, force=True).group_by == "folder"
     corpus = build_corpus(tmp_path, normalize="corpus")
-    assert corpus["group_by"] == "folder" and "groups" not in corpus
+    assert corpus.group_by == "folder" and corpus.groups is None
     np.testing.assert_allclose(_eps(tmp_path)["b.mp4"], [np.nan, 3 / 99, 1.0])  # plain min-max 1..100
     build_corpus(tmp_path, normalize="robust")
     np.testing.assert_allclose(_eps(tmp_path)["b.mp4"], np.array([np.nan, 3, 99]) / 99, rtol=1e-12)
     # back to per video: no grouped (raw) extremes are reused as per-video standardised ones
     per_video = build_corpus(tmp_path, group_by="video")
-    assert per_video["group_by"] == "video" and "groups" not in per_video
+    assert per_video.group_by == "video" and per_video.groups is None
     # per video every z is -1, 0 or +1 sigma (b = 4 100: median 52, MAD 48): range [-1, 1] / S
     np.testing.assert_allclose(_eps(tmp_path)["a.mp4"][1:], [0, 0.5, 1])
     np.testing.assert_allclose(_eps(tmp_path)["b.mp4"][1:], [0, 1])
@@ -165,10 +165,10 @@ def test_grouped_video_quantile_and_causal(tmp_path):
     _two_cameras(tmp_path)
     meta = build_corpus(tmp_path, normalize="video", smooth=0.0, group_by="depth:2")
     np.testing.assert_allclose(_eps(tmp_path)["a.mp4"][1:], np.array([0, 1, 2]) / 99)
-    assert meta["groups"][0]["eps_prime_max"] == 100.0
+    assert meta.groups[0].eps_prime_max == 100.0
     meta = build_corpus(tmp_path, normalize="video-quantile", clip=50)
-    g1 = meta["groups"][0]
-    assert g1["group"] == "arch/cam1" and g1["eps_prime_max"] == 100.0 and g1["eps_prime_q"] == 3.0
+    g1 = meta.groups[0]
+    assert g1.group == "arch/cam1" and g1.eps_prime_max == 100.0 and g1.eps_prime_q == 3.0
     np.testing.assert_allclose(_eps(tmp_path)["b.mp4"][1:], [1.0, 1.0])  # 4 and 100 above the median 3
     build_corpus(tmp_path, normalize="robust-causal", smooth=0.2)
     # cam1 in corpus order: a then b -> nan 1 2 3 nan 4 100; b[1] = 4 sees 1 2 3
@@ -191,7 +191,7 @@ def test_bad_grouping_leaves_the_corpus_as_it_was(tmp_path):
         build_corpus(tmp_path, group_by="depth:0")
     assert (tmp_path / "corpus.parquet").read_bytes() == before
     meta = build_corpus(tmp_path, group_by="regex:(cam\\d)")
-    assert [g["group"] for g in meta["groups"]] == ["cam1", "cam2"]
+    assert [g.group for g in meta.groups] == ["cam1", "cam2"]
 
 
 def test_a_new_video_recomputes_its_group_only(tmp_path, monkeypatch):
@@ -210,17 +210,18 @@ def test_a_new_video_recomputes_its_group_only(tmp_path, monkeypatch):
     _table(tmp_path, "d", [np.nan, 11.0, 12.0], rel_path="arch/cam2/d.mp4")
     meta = build_corpus(tmp_path)
     assert len(seen) == 1 and len(seen[0]) == 2  # cam2 only, now with two tables
-    assert [g["n_videos"] for g in meta["groups"]] == [2, 2]
+    assert [g.n_videos for g in meta.groups] == [2, 2]
 
 
 def test_report_label_names_the_grouping():
+    from cornermine.corpus.meta import CorpusMeta
     from cornermine.report.html import normalization_label
 
-    meta = {"normalize": "video-quantile", "clip": 95, "group_by": "folder", "eps_source": "eps_prime"}
+    meta = CorpusMeta(normalize="video-quantile", clip=95, group_by="folder", eps_source="eps_prime")
     label = normalization_label(meta)
     assert label.startswith("per group, 95th percentile -> 1, clipped above, grouped by folder")
     assert "video-quantile (95th percentile), grouped by folder" in label
-    assert normalization_label({**meta, "normalize": "corpus"}) == "min-max over the corpus"
+    assert normalization_label(CorpusMeta(normalize="corpus")) == "min-max over the corpus"
 
 
 def test_large_groups_are_streamed_with_the_same_result(tmp_path, monkeypatch):
@@ -230,7 +231,7 @@ def test_large_groups_are_streamed_with_the_same_result(tmp_path, monkeypatch):
     monkeypatch.setattr(group_corpus, "IN_MEMORY_FRAMES", 0)  # every group streamed
     big = build_corpus(tmp_path, group_by="folder", smooth=0.2, force=True, normalize="robust-causal")
     big = build_corpus(tmp_path, group_by="folder", smooth=0.2, normalize="robust")
-    assert big["groups"] == small["groups"]
+    assert big.groups == small.groups
     for name, v in _eps(tmp_path).items():
         np.testing.assert_allclose(v, eps[name], rtol=1e-12)
 

@@ -54,7 +54,7 @@ def test_robust_causal_mode_in_evaluate_and_corpus(tmp_path):
     _table(tmp_path, "b", [np.nan, 10.0, 20.0, 40.0])
     meta = build_corpus(tmp_path, normalize="robust-causal", smooth=0.2)
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
-    assert meta["normalize"] == "robust-causal"
+    assert meta.normalize == "robust-causal"
     by_path = {p: g["eps"].to_numpy() for p, g in corpus.groupby("path")}
     np.testing.assert_allclose(np.concatenate([by_path["/v/a.mp4"], by_path["/v/b.mp4"]]),
                                (np.concatenate([za, zb]) - lo) / (hi - lo), rtol=1e-9)

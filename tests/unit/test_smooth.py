@@ -70,9 +70,9 @@ def test_corpus_eps_smooth_column(tmp_path):
     # smoothed a: nan 2 3 5; b: nan 10 5 0 -> corpus range [0, 10]
     np.testing.assert_allclose(corpus["eps_smooth"], [np.nan, 0.2, 0.3, 0.5, np.nan, 1.0, 0.5, 0.0])
     np.testing.assert_allclose(corpus["eps"], [np.nan, 0.2, 0.4, 0.6, np.nan, 1.0, 0.0, 0.0])
-    assert meta["smooth"] == 0.2 and meta["eps_smooth_max"] == 10.0
+    assert meta.smooth == 0.2 and meta.eps_smooth_max == 10.0
     # A later rebuild without a setting keeps the smoothing; 0 removes it.
-    assert build_corpus(tmp_path, force=True)["smooth"] == 0.2
+    assert build_corpus(tmp_path, force=True).smooth == 0.2
     build_corpus(tmp_path, smooth=0.0)
     assert "eps_smooth" not in pq.read_schema(tmp_path / "corpus.parquet").names
 
@@ -80,7 +80,7 @@ def test_corpus_eps_smooth_column(tmp_path):
 def test_scan_smooth_setting_is_used(tmp_path):
     _table(tmp_path, "a", [np.nan, 2.0, 4.0, 6.0], config={"smooth": 0.2})
     meta = build_corpus(tmp_path)
-    assert meta["smooth"] == 0.2
+    assert meta.smooth == 0.2
     assert "eps_smooth" in pq.read_schema(tmp_path / "corpus.parquet").names
 
 
@@ -90,12 +90,12 @@ def test_corpus_per_video_normalisation(tmp_path):
     meta = build_corpus(tmp_path, normalize="video")
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
     np.testing.assert_allclose(corpus["eps"], [np.nan, 0.0, 0.5, 1.0, np.nan, 1.0, 0.0, 0.5])
-    assert meta["normalize"] == "video"
-    assert [v["eps_prime_max"] for v in meta["videos"]] == [6.0, 10.0]
+    assert meta.normalize == "video"
+    assert [v.eps_prime_max for v in meta.videos] == [6.0, 10.0]
     assert read_meta(tmp_path / "corpus.parquet")["normalize"] == "video"
     # The mode sticks until changed.
-    assert build_corpus(tmp_path, force=True)["normalize"] == "video"
-    assert build_corpus(tmp_path, normalize="corpus")["normalize"] == "corpus"
+    assert build_corpus(tmp_path, force=True).normalize == "video"
+    assert build_corpus(tmp_path, normalize="corpus").normalize == "corpus"
 
 
 def test_bad_settings(tmp_path):
@@ -119,9 +119,9 @@ def test_corpus_robust_normalisation(tmp_path):
     lo, hi = z.min(), z.max()
     expected = np.concatenate([[np.nan], (z - lo) / (hi - lo), [np.nan], (zb - lo) / (hi - lo)])
     np.testing.assert_allclose(corpus["eps"], expected)
-    assert meta["normalize"] == "robust"
-    assert [v["eps_prime_median"] for v in meta["videos"]] == [3.0, 20.0]
-    assert meta["videos"][1]["eps_prime_sigma"] == pytest.approx(14.826)
+    assert meta.normalize == "robust"
+    assert [v.eps_prime_median for v in meta.videos] == [3.0, 20.0]
+    assert meta.videos[1].eps_prime_sigma == pytest.approx(14.826)
     # Robust extremes are not mistaken for raw ones when the mode changes back.
     build_corpus(tmp_path, normalize="corpus")
     corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
