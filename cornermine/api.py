@@ -32,7 +32,7 @@ from pathlib import Path
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.events import SCORE_COLUMNS, Selection
 from cornermine.corpus.groups import GROUP_BY_HELP, groups_phrase, parse_group_by
-from cornermine.corpus.meta import CorpusMeta, CorpusSettings
+from cornermine.corpus.meta import CorpusMeta, CorpusSettings, range_text
 from cornermine.corpus.migrate import MigrationSummary, migrate
 from cornermine.corpus.modes import (
     DEFAULT_CLIP,
@@ -40,7 +40,6 @@ from cornermine.corpus.modes import (
     DEFAULT_SOURCE,
     check_mode,
     not_the_papers,
-    range_text,
 )
 from cornermine.corpus.read import read_corpus, top_frames
 from cornermine.corpus.registry import DEFAULT_NORMALIZE, NORMALIZE_MODES, modes_help

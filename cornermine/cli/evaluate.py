@@ -6,11 +6,10 @@ import json
 import math
 from enum import Enum
 from pathlib import Path
-from typing import Optional
 
 import typer
 
-from cornermine.api import GROUP_BY_HELP, EvalConfig, EvalReport, Selection, evaluate
+from cornermine.api import GROUP_BY_HELP, EvalConfig, EvalReport, Selection, evaluate, modes_help
 from cornermine.cli.common import (
     NormalizeMode,
     emit_summary,
@@ -98,19 +97,16 @@ def evaluate_cli(
     out: Path = out_argument(),
     labels: Path = typer.Option(..., "--labels", "-l", metavar="PATH",
                                 help="Labels: CSV or Parquet, intervals or per frame."),
-    unit: Optional[Unit] = typer.Option(field_default(_V, "unit"),
+    unit: Unit | None = typer.Option(field_default(_V, "unit"),
                                         help="Unit of start/end when the labels have no unit column."),
     normalize: NormalizeMode = typer.Option(
         NormalizeMode(field_default(_V, "normalize")), "--normalize",
-        help="Min-max over the whole corpus (the paper's offline mode) or per video; robust: "
-             "per-video median/MAD standardisation, then min-max; robust-causal: the same "
-             "with the median/MAD of the 750 frames before each frame; quantile / video-quantile: "
-             "the --clip percentile maps to 1."),
+        help=f"{modes_help()}."),
     clip: float = typer.Option(field_default(_V, "clip"), "--clip", metavar="Q",
                                help="Percentile that the quantile modes map to 1."),
     smooth: float = typer.Option(field_default(_V, "smooth"), metavar="SECONDS",
                                  help="Score by a causal moving average of eps' over this many seconds."),
-    theta: Optional[float] = typer.Option(field_default(_V, "theta"), metavar="THETA",
+    theta: float | None = typer.Option(field_default(_V, "theta"), metavar="THETA",
                                           help="Report FAR and FRR at this threshold on eps."),
     target_far: float = typer.Option(field_default(_V, "target_far"), metavar="FAR",
                                      help="Report the smallest theta whose FAR is at most this."),
@@ -120,15 +116,15 @@ def evaluate_cli(
                                 help="Also score by each ingredient of eps."),
     only_labelled: bool = typer.Option(field_default(_V, "only_labelled"), "--only-labelled",
                                        help="Evaluate only videos the labels name (default: all are)."),
-    group_by: Optional[str] = typer.Option(
+    group_by: str | None = typer.Option(
         field_default(_V, "group_by"), "--group-by", metavar="SPEC",
         help=f"{GROUP_BY_HELP}; default: the corpus' setting where --normalize groups, else video"),
-    eps_source: Optional[str] = typer.Option(
+    eps_source: str | None = typer.Option(
         field_default(_V, "eps_source"), "--eps-source", metavar="COLUMN",
         help="Stored score column the main score normalises (eps_prime is the paper's); "
              "default: the corpus' eps source"),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
-    plot: Optional[Path] = typer.Option(None, metavar="DIR",
+    plot: Path | None = typer.Option(None, metavar="DIR",
                                         help="Write roc.png and score timelines into this folder."),
     quiet: bool = quiet_option("no progress bars, no table"),
 ) -> None:

@@ -31,7 +31,7 @@ from typing import Any, TypeVar
 from cornermine.config import ScanConfig
 from cornermine.corpus.groups import DEFAULT_GROUP_BY, parse_group_by
 from cornermine.corpus.modes import PAPER_SOURCE, normalize_name, not_the_papers
-from cornermine.corpus.registry import DEFAULT_NORMALIZE, LEGACY_NORMALIZE, NORMALIZE_MODES
+from cornermine.corpus.registry import DEFAULT_NORMALIZE, LEGACY_NORMALIZE, MODES, NORMALIZE_MODES
 from cornermine.errors import MetadataError, UsageError
 
 META_VERSION = 2  # 1: files written before the metadata carried a version
@@ -44,14 +44,15 @@ class _Fields:
     """Typed reads of one JSON object of a metadata file: each read names the file and
     the key when the value is of the wrong type; :meth:`rest` gives the keys not read."""
 
-    def __init__(self, d: Any, where: str, prefix: str = "") -> None:
+    def __init__(self, d: Any, where: str, prefix: str = "",
+                 fix: str = "; rebuild it with `cornermine normalize`") -> None:
         if not isinstance(d, dict):
-            raise MetadataError(f"{where}: metadata {prefix or 'footer'} is not an object: {d!r}")
-        self.d, self.where, self.prefix, self.read = d, where, prefix, set()
+            raise MetadataError(f"{where}: metadata {prefix.rstrip('.') or 'footer'} is not an object: {d!r}")
+        self.d, self.where, self.prefix, self.fix = d, where, prefix, fix
+        self.read: set[str] = set()
 
     def _bad(self, key: str, value: Any, wanted: str) -> MetadataError:
-        return MetadataError(f"{self.where}: metadata key {self.prefix}{key!r} is {value!r}, "
-                             f"not {wanted}; rebuild it with `cornermine normalize`")
+        return MetadataError(f"{self.where}: metadata key '{self.prefix}{key}' is {value!r}, not {wanted}{self.fix}")
 
     def get(self, key: str, kind: type[T] | tuple[type, ...], default: Any = None,
             wanted: str = "") -> Any:
@@ -310,7 +311,7 @@ class RebuildSettings:
 
     @classmethod
     def from_dict(cls, d: Any, where: str) -> RebuildSettings:
-        f = _Fields(d, where)  # a recorded line without a mode: see the module docstring
+        f = _Fields(d, where, fix="")  # a recorded line without a mode: see the module docstring
         return cls(normalize=f.choice("normalize", NORMALIZE_MODES, LEGACY_NORMALIZE), clip=f.number("clip"),
                    smooth=f.number("smooth"),
                    eps_source_asked=f.text("eps_source_asked"), group_by=f.text("group_by"))
@@ -433,3 +434,24 @@ class CorpusMeta(Stats):
     def video(self, video_id: str) -> VideoRecord | None:
         """The record of one video, or None."""
         return next((v for v in self.videos if v.video_id == video_id), None)
+
+
+def range_label(meta: CorpusMeta) -> str:
+    """What the corpus' ``eps_prime_min``/``eps_prime_max`` are the range of, in words:
+    the stored column eps normalises (``eps_source``), raw under the min-max and quantile
+    modes, and standardised per video (or group) by median/MAD under the robust modes, where
+    it is no longer in eps' units and can be negative."""
+    st = meta.settings
+    mode = MODES[st.normalize]
+    if mode.robust:
+        per = "group" if st.group_by != DEFAULT_GROUP_BY else "video"
+        causal = " of the frames before" if mode.causal else ""
+        return f"{st.eps_source} standardised by its {per}'s median/MAD{causal}"
+    return st.eps_source
+
+
+def range_text(meta: CorpusMeta) -> str:
+    """``"<range_label> range [lo, hi]"`` of a corpus' metadata."""
+    lo, hi = meta.eps_prime_min, meta.eps_prime_max
+    num = lambda x: "nan" if x is None else f"{x:.4g}"  # noqa: E731
+    return f"{range_label(meta)} range [{num(lo)}, {num(hi)}]"

@@ -10,7 +10,6 @@ frame; ``quantile`` / ``video-quantile`` map the ``clip``-th percentile to 1 and
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -40,9 +39,6 @@ from cornermine.score import (
 from cornermine.store.tables import (
     VIDEO_SCHEMA,
 )
-
-if TYPE_CHECKING:
-    from cornermine.corpus.meta import CorpusMeta
 
 DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
@@ -128,27 +124,6 @@ def not_the_papers(source: str | None, normalize: str | None, smooth: float = 0.
     if smooth and smooth > 0:
         out.append(f"causal moving average over {smooth:g} s (the paper: none)")
     return out
-
-
-def range_label(meta: CorpusMeta) -> str:
-    """What the corpus' ``eps_prime_min``/``eps_prime_max`` are the range of, in words:
-    the stored column eps normalises (``eps_source``), raw under the min-max and quantile
-    modes, and standardised per video (or group) by median/MAD under the robust modes, where
-    it is no longer in eps' units and can be negative."""
-    st = meta.settings
-    mode = MODES[st.normalize]
-    if mode.robust:
-        per = "group" if st.group_by != DEFAULT_GROUP_BY else "video"
-        causal = " of the frames before" if mode.causal else ""
-        return f"{st.eps_source} standardised by its {per}'s median/MAD{causal}"
-    return st.eps_source
-
-
-def range_text(meta: CorpusMeta) -> str:
-    """``"<range_label> range [lo, hi]"`` of a corpus' metadata."""
-    lo, hi = meta.eps_prime_min, meta.eps_prime_max
-    num = lambda x: "nan" if x is None else f"{x:.4g}"  # noqa: E731
-    return f"{range_label(meta)} range [{num(lo)}, {num(hi)}]"
 
 
 def check_mode(mode: str) -> str:

@@ -17,8 +17,7 @@ import urllib.parse
 from pathlib import Path
 
 from cornermine.corpus.groups import DEFAULT_GROUP_BY
-from cornermine.corpus.meta import CorpusMeta
-from cornermine.corpus.modes import range_text
+from cornermine.corpus.meta import CorpusMeta, range_text
 from cornermine.corpus.registry import MODES
 from cornermine.report.review import (
     REVIEW_CSS,
