@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from cornermine.api import GROUP_BY_HELP, EvalConfig, EvalReport, Selection, evaluate, modes_help
+from cornermine.api import GROUP_BY_HELP, EvalConfig, EvalReport, Selection, evaluate
 from cornermine.cli.common import (
     NormalizeMode,
     emit_summary,
@@ -101,7 +101,7 @@ def evaluate_cli(
                                         help="Unit of start/end when the labels have no unit column."),
     normalize: NormalizeMode = typer.Option(
         NormalizeMode(field_default(_V, "normalize")), "--normalize",
-        help=f"{modes_help()}."),
+        help="How eps' is normalised: a mode of `cornermine normalize --normalize`, which says what each does."),
     clip: float = typer.Option(field_default(_V, "clip"), "--clip", metavar="Q",
                                help="Percentile that the quantile modes map to 1."),
     smooth: float = typer.Option(field_default(_V, "smooth"), metavar="SECONDS",
