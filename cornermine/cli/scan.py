@@ -36,8 +36,8 @@ def format_summary(s: ScanSummary) -> str:
         f"scanned {s.videos_scanned} video(s), skipped {s.videos_skipped} unchanged, "
         f"failed {s.videos_failed}: {s.frames_scanned} frames in {s.seconds:.1f} s "
         f"({s.fps:.1f} frames/s)",
-        f"corpus: {c.get('n_videos', 0)} video(s), {c.get('n_frames', 0)} frames, "
-        f"{c.get('n_scored_frames', 0)} scored; {range_text(c)}"
+        f"corpus: {c.n_videos} video(s), {c.n_frames} frames, "
+        f"{c.n_scored_frames} scored; {range_text(c)}"
         f" -> {s.out / 'corpus.parquet'}",
     ]
     if s.videos_pending:
@@ -70,7 +70,7 @@ def summary_data(s: ScanSummary) -> dict:
             "videos_failed": s.videos_failed, "videos_pending": s.videos_pending,
             "videos_pruned": s.videos_pruned, "videos_duplicate": s.videos_duplicate,
             "videos_moved": s.videos_moved, "frames_scanned": s.frames_scanned,
-            "seconds": round(s.seconds, 3), "fps": round(s.fps, 3), "corpus": s.corpus,
+            "seconds": round(s.seconds, 3), "fps": round(s.fps, 3), "corpus": s.corpus.to_dict(),
             "top": s.top, "failures": s.failures}
 
 

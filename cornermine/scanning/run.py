@@ -22,6 +22,7 @@ from cornermine.config import ScanConfig, config_hash
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.inventory import config_diff, inventory
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.read import corpus_settings, top_frames
 from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.allocator import limit_malloc_arenas
@@ -68,7 +69,7 @@ class ScanSummary:
     frames_scanned: int = 0
     seconds: float = 0.0
     failures: list[dict] = field(default_factory=list)
-    corpus: dict = field(default_factory=dict)
+    corpus: CorpusMeta = field(default_factory=CorpusMeta)
     top: list[dict] = field(default_factory=list)
     run_id: str = ""
 
@@ -233,8 +234,8 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
     summary.videos_failed = len(summary.failures)
     # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
     summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked,
-                                  group_by=opts.group_by).to_dict()
-    summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
+                                  group_by=opts.group_by)
+    summary.top = top_frames(out, 5) if summary.corpus.n_videos else []
 
 
 def _warn_about(planner: Planner, fate: TableFate, prune: bool) -> None:
