@@ -29,11 +29,14 @@ to a group of videos (a folder, the first N folders, a regex key), whose statist
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
 
 from cornermine.corpus.extremes import (
     Extremes,
@@ -142,15 +145,7 @@ def robust_stats(e: Extremes) -> Stats:
     return Stats(eps_prime_median=e.center, eps_prime_sigma=e.scale)
 
 
-def _merged(*parts: Stats) -> dict[str, float]:
-    """The statistics set in any of ``parts`` (a later one wins), as keywords."""
-    out: dict[str, float] = {}
-    for p in parts:
-        out.update(p.stats_dict())
-    return out
-
-
-def _mode_stats(mode: str, smooth: float, minmax: Extremes, scaled: Extremes) -> dict[str, float]:
+def _mode_stats(mode: str, smooth: float, minmax: Extremes, scaled: Extremes) -> list[Stats]:
     """What a per-video (or per-group) record stores under ``mode``: its min-max extremes
     (``minmax``) in the per-group modes, its percentiles (``scaled``) under video-quantile,
     its median and sigma under robust."""
@@ -162,7 +157,7 @@ def _mode_stats(mode: str, smooth: float, minmax: Extremes, scaled: Extremes) ->
         parts.append(quantile_stats(scaled, smooth))
     if kind.robust and not kind.causal:
         parts.append(robust_stats(scaled))
-    return _merged(*parts)
+    return parts
 
 
 def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
@@ -249,10 +244,11 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     scale_ext = ext
     if grouped and mode == "video-quantile":  # own: the group's min-max; scale_per: its percentiles
         own = [raw_by_group[k] for k in keys]
+    q = DEFAULT_CLIP if clip is None else clip  # resolve_settings sets clip in the quantile modes
     if mode == "quantile":
-        scale_ext = quantile_extremes(tables, ext, clip, smooth, source)
+        scale_ext = quantile_extremes(tables, ext, q, smooth, source)
     elif mode == "video-quantile" and not grouped:
-        scale_per = [quantile_extremes([t], e, clip, smooth, source) for t, e in zip(tables, per)]
+        scale_per = [quantile_extremes([t], e, q, smooth, source) for t, e in zip(tables, per)]
     first = read_meta(tables[0]) if tables else None
     grid = first["patch_grid"] if first else None
     meta = CorpusMeta(
@@ -260,16 +256,16 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
         eps_source=source, eps_source_asked=asked, group_by=str(spec), config_hash=chash,
         config=first["config"] if first else None,
         patch_grid=None if grid is None else (grid[0], grid[1]),
-        **_merged(extremes_stats(ext, smooth), quantile_stats(scale_ext, smooth) if mode == "quantile" else Stats()),
         n_videos=len(tables), n_frames=ext.n_frames, n_scored_frames=ext.n_scored, inputs_digest=digest,
         videos=_video_records(metas, order, mode, smooth, own, scale_per, keys if grouped else None),
         groups=groups, group_cache=group_cache, table_cache=cache, extremes_kind=robust,
     )
+    meta.add_stats(extremes_stats(ext, smooth), *([quantile_stats(scale_ext, smooth)] if mode == "quantile" else []))
     if ext.n_scored and ext.hi == ext.lo:
         log.warning("every scored frame has the same eps' (%g); eps is 0 everywhere", ext.lo)
 
-    def batches():
-        past: dict[str, dict] = {}  # robust-causal per group: the group's last frames so far
+    def batches() -> Iterator[pa.Table]:
+        past: dict[str, dict[str, np.ndarray]] = {}  # robust-causal per group: its last frames so far
         for i in order:
             t = read_video_table(tables[i])
             yield normalize_table(t, scale_per[i] if kind.per_group else scale_ext, smooth,
@@ -289,7 +285,8 @@ def _video_records(metas: list[TableMeta], order: list[int], mode: str, smooth: 
     with (its own, or its group's)."""
     videos = []
     for i in order:
-        v = dataclasses.replace(metas[i].record(), **_mode_stats(mode, smooth, own[i], scale_per[i]))
+        v = metas[i].record()
+        v.add_stats(*_mode_stats(mode, smooth, own[i], scale_per[i]))
         if keys is not None:
             v.group = group_label(keys[i])
         videos.append(v)
@@ -300,6 +297,9 @@ def _group_records(by_group: dict[str, Extremes], raw: dict[str, Extremes], keys
                    smooth: float) -> list[GroupRecord]:
     """One record per group: its key, size and the statistics it was normalised with."""
     sizes = Counter(keys)
-    return [GroupRecord(group=group_label(key), n_videos=sizes[key], n_frames=e.n_frames,
-                        n_scored_frames=e.n_scored, **_mode_stats(mode, smooth, raw[key], e))
-            for key, e in by_group.items()]
+    records = []
+    for key, e in by_group.items():
+        g = GroupRecord(group=group_label(key), n_videos=sizes[key], n_frames=e.n_frames, n_scored_frames=e.n_scored)
+        g.add_stats(*_mode_stats(mode, smooth, raw[key], e))
+        records.append(g)
+    return records

@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
@@ -66,7 +67,7 @@ class Selection:
             raise UsageError(f"--score must be one of {', '.join(SCORE_COLUMNS)}, got {self.score!r}")
 
 
-def resolve_score(score: str, columns) -> str:
+def resolve_score(score: str, columns: Collection[str]) -> str:
     """The corpus column that ``score`` selects on: ``auto`` is ``eps_smooth`` when
     ``columns`` (the corpus' column names) hold it (a scan or ``normalize --smooth``
     made it), else ``eps``; any other name is itself."""
@@ -184,9 +185,9 @@ def video_events(video_id: str, frames: np.ndarray, times: np.ndarray, scores: n
     caps = [x for x in (sel.top, sel.per_video_max) if x is not None]
     cap = min(caps) if caps else None
     if sel.top is not None:
-        evs = peak_events(video_id, frames, times, scores, cap, sel.min_gap, sel.extent)
-    else:
-        evs = threshold_events(video_id, frames, times, scores, sel.threshold, sel.min_gap)
+        evs = peak_events(video_id, frames, times, scores, min(caps), sel.min_gap, sel.extent)
+    else:  # a Selection has exactly one of top and threshold
+        evs = threshold_events(video_id, frames, times, scores, cast(float, sel.threshold), sel.min_gap)
     evs.sort(key=sort_key)
     return evs[:cap] if cap is not None else evs
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from cornermine.corpus.groups import (
     streaming_center_scale,
 )
 from cornermine.corpus.meta import TableRecord
-from cornermine.corpus.modes import PAPER_SOURCE, smooth_eps_prime
+from cornermine.corpus.modes import DEFAULT_CLIP, PAPER_SOURCE, smooth_eps_prime
 from cornermine.errors import SourceMissing
 from cornermine.score import (
     causal_robust_standardize,
@@ -59,6 +60,12 @@ class Extremes:
     scale: float = np.nan
     smooth_center: float = np.nan
     smooth_scale: float = np.nan
+
+    @classmethod
+    def from_list(cls, values: Sequence[float]) -> Extremes:
+        """The Extremes that :func:`dataclasses.astuple` gave as ``values`` (a cache record)."""
+        lo, hi, plo, phi, n_scored, n_frames, *rest = values
+        return cls(lo, hi, plo, phi, int(n_scored), int(n_frames), *rest)
 
 
 def _minmax(arr: pa.Array | pa.ChunkedArray) -> tuple[float, float]:
@@ -151,11 +158,12 @@ def fold_extremes(parts: list[Extremes]) -> Extremes:
                     sum(e.n_frames for e in parts), slo, shi)
 
 
-def column_chunks(tables: list[Path], column: str, smooth: float = 0.0, source: str = PAPER_SOURCE):
+def column_chunks(tables: list[Path], column: str, smooth: float = 0.0, source: str = PAPER_SOURCE
+                  ) -> Callable[[], Iterator[np.ndarray]]:
     """One pass over a float column of every table, as ``score.kth_values`` wants it:
     a score column, ``patch_eps_prime`` (flattened) or ``eps_smooth`` (computed from
     ``source``)."""
-    def chunks():
+    def chunks() -> Iterator[np.ndarray]:
         for p in tables:
             if column == "eps_smooth":
                 t = _read(p, [source, "time_s"])
@@ -235,7 +243,7 @@ def one_group(mode: str, paths: list[Path], per: list[Extremes], smooth: float, 
     if mode == "video":
         return ext
     if mode == "video-quantile":
-        return quantile_extremes(paths, ext, clip, smooth, source)
+        return quantile_extremes(paths, ext, DEFAULT_CLIP if clip is None else clip, smooth, source)
     if mode == "robust-causal":
         return _causal_extremes(ext, paths, smooth, source)
     c, s, sc, ss = _center_scale(paths, ext.n_frames, smooth, source)

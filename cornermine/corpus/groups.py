@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import posixpath
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -125,9 +125,12 @@ def check_group_by(group_by: object, mode: str) -> GroupBy:
 class Located(Protocol):
     """A video as grouping sees it: its id, its path below the scan root and on disk."""
 
-    video_id: str
-    rel_path: str
-    path: str
+    @property
+    def video_id(self) -> str: ...
+    @property
+    def rel_path(self) -> str: ...
+    @property
+    def path(self) -> str: ...
 
 
 def group_keys(spec: GroupBy, videos: Sequence[Located]) -> list[str]:
@@ -164,7 +167,8 @@ def finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float
     return float(f.min()), float(f.max() if clip is None else np.percentile(f, clip))
 
 
-def streaming_center_scale(chunks, max_exact: int = 1 << 20) -> tuple[float, float]:
+def streaming_center_scale(chunks: Callable[[], Iterable[np.ndarray]], max_exact: int = 1 << 20
+                           ) -> tuple[float, float]:
     """(median, robust sigma) of the finite values of ``chunks``, exactly as
     :func:`score.robust_center_scale` gives them for the values joined, in flat memory.
 
@@ -177,7 +181,7 @@ def streaming_center_scale(chunks, max_exact: int = 1 << 20) -> tuple[float, flo
     middle = ((n - 1) // 2, n // 2)  # np.median: the mean of the two middle values
     med = float(np.mean(kth_values(chunks, middle, max_exact=max_exact)))
 
-    def deviations():
+    def deviations() -> Iterator[np.ndarray]:
         for c in chunks():
             f = np.asarray(c, dtype=np.float64)
             yield np.abs(f[np.isfinite(f)] - med)

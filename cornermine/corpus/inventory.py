@@ -130,7 +130,7 @@ def table_facts(tables: list[Path], current: CorpusMeta | None, smooth: float, r
         c = cache.get(p.name)
         meta = table_meta(p, c, (known or {}).get(p.name))
         if c and same_kind and c.stat == stat and c.extremes is not None and len(c.extremes) == width:
-            ext = Extremes(*c.extremes)
+            ext = Extremes.from_list(c.extremes)
         else:
             ext = table_extremes(p, smooth, robust, source)
         metas.append(meta)

@@ -44,11 +44,11 @@ class _Fields:
     """Typed reads of one JSON object of a metadata file: each read names the file and
     the key when the value is of the wrong type; :meth:`rest` gives the keys not read."""
 
-    def __init__(self, d: Any, where: str, prefix: str = "",
+    def __init__(self, d: Any, where: str | Path, prefix: str = "",
                  fix: str = "; rebuild it with `cornermine normalize`") -> None:
         if not isinstance(d, dict):
             raise MetadataError(f"{where}: metadata {prefix.rstrip('.') or 'footer'} is not an object: {d!r}")
-        self.d, self.where, self.prefix, self.fix = d, where, prefix, fix
+        self.d, self.where, self.prefix, self.fix = d, str(where), prefix, fix
         self.read: set[str] = set()
 
     def _bad(self, key: str, value: Any, wanted: str) -> MetadataError:
@@ -132,6 +132,12 @@ class Stats:
         return {s.name: getattr(self, s.name) for s in dataclasses.fields(Stats)
                 if getattr(self, s.name) is not None}
 
+    def add_stats(self, *parts: Stats) -> None:
+        """Set the statistics that are set in ``parts`` (a later one wins)."""
+        for part in parts:
+            for name, value in part.stats_dict().items():
+                setattr(self, name, value)
+
 
 @dataclass
 class SourceFacts:
@@ -144,7 +150,7 @@ class SourceFacts:
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_dict(cls, d: Any, where: str, prefix: str = "source.") -> SourceFacts:
+    def from_dict(cls, d: Any, where: str | Path, prefix: str = "source.") -> SourceFacts:
         f = _Fields(d if d is not None else {}, where, prefix)
         return cls(fps=f.number("fps", 0.0), frame_count=int(f.count("frame_count", 0) or 0),
                    width=f.count("width", 0), height=f.count("height", 0), extra=f.rest())
@@ -168,7 +174,7 @@ class VideoRecord(Stats):
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_dict(cls, d: Any, where: str, prefix: str = "videos[].") -> VideoRecord:
+    def from_dict(cls, d: Any, where: str | Path, prefix: str = "videos[].") -> VideoRecord:
         f = _Fields(d, where, prefix)
         return cls(video_id=f.text("video_id", ""), path=f.text("path", ""),
                    rel_path=f.text("rel_path", ""), kind=f.text("kind", "file"),
@@ -194,7 +200,7 @@ class GroupRecord(Stats):
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> GroupRecord:
+    def from_dict(cls, d: Any, where: str | Path) -> GroupRecord:
         f = _Fields(d, where, "groups[].")
         return cls(group=f.text("group", ""), n_videos=f.count("n_videos"), n_frames=f.count("n_frames"),
                    n_scored_frames=f.count("n_scored_frames"), **Stats.read(f), extra=f.rest())
@@ -221,7 +227,7 @@ class TableMeta:
     KEYS = ("video_id", "path", "rel_path", "kind", "source", "config_hash", "fingerprint")
 
     @classmethod
-    def from_dict(cls, d: Any, where: str, prefix: str = "") -> TableMeta:
+    def from_dict(cls, d: Any, where: str | Path, prefix: str = "") -> TableMeta:
         f = _Fields(d, where, prefix)
         return cls(video_id=f.text("video_id", ""), path=f.text("path", ""), rel_path=f.text("rel_path", ""),
                    kind=f.text("kind", "file"),
@@ -250,7 +256,7 @@ class TableRecord:
     extremes: list[float] | None = None
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> TableRecord:
+    def from_dict(cls, d: Any, where: str | Path) -> TableRecord:
         f = _Fields(d, where, "table_cache[].")
         meta = f.obj("meta")
         return cls(table=f.text("table"), stat=list(f.items("stat")),
@@ -310,7 +316,7 @@ class RebuildSettings:
     KEYS = ("normalize", "clip", "smooth", "eps_source_asked", "group_by")
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> RebuildSettings:
+    def from_dict(cls, d: Any, where: str | Path) -> RebuildSettings:
         f = _Fields(d, where, fix="")  # a recorded line without a mode: see the module docstring
         return cls(normalize=f.choice("normalize", NORMALIZE_MODES, LEGACY_NORMALIZE), clip=f.number("clip"),
                    smooth=f.number("smooth"),

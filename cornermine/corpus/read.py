@@ -12,11 +12,14 @@ import dataclasses
 import functools
 import logging
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cornermine.corpus.events import (
@@ -37,6 +40,7 @@ from cornermine.store.runs import recorded_settings
 from cornermine.store.tables import read_errors, read_meta, reading
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 def corpus_path(out: str | Path) -> Path:
@@ -53,15 +57,15 @@ def corpus_path(out: str | Path) -> Path:
     return path
 
 
-def _reading(out: str | Path):
+def _reading(out: str | Path) -> AbstractContextManager[None]:
     """A failed read of the corpus as one line naming it and the command that rebuilds it."""
     return reading(Path(out) / CORPUS_FILE, f"rebuild it with `cornermine normalize {out}`")
 
 
-def _reads_corpus(fn):
+def _reads_corpus(fn: Callable[..., T]) -> Callable[..., T]:
     """Run ``fn(out, ...)`` under :func:`_reading`."""
     @functools.wraps(fn)
-    def wrapper(out, *args, **kwargs):
+    def wrapper(out: str | Path, *args: Any, **kwargs: Any) -> T:
         with _reading(out):
             return fn(out, *args, **kwargs)
     return wrapper
@@ -80,7 +84,7 @@ def corpus_meta(out: str | Path) -> CorpusMeta:
         raise UsageError(f"OUT {out} is not a folder; give the --out folder of a scan")
     meta = _parse(corpus_path(out))
     if not meta.n_scored_frames:
-        failed = read_errors(out).num_rows
+        failed = read_errors(Path(out)).num_rows
         why = (f"{failed} failed, listed in {Path(out) / ERRORS_FILE}" if failed else
                "none failed: the scan found no video")
         raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
@@ -203,7 +207,9 @@ def _iter_video_columns(pf: pq.ParquetFile, columns: list[str]
     if missing:
         raise UsageError(f"the corpus has no column {', '.join(missing)}; "
                          f"it has {', '.join(n for n in pf.schema_arrow.names if n.startswith('eps'))}")
-    cur, parts, seen = None, [], set()
+    cur: str | None = None
+    parts: list[dict[str, np.ndarray]] = []
+    seen: set[str] = set()
     for b in pf.iter_batches(batch_size=1 << 16, columns=["video_id", *columns]):
         vids = b.column(0).to_numpy(zero_copy_only=False)
         cols = {c: b.column(c).to_numpy(zero_copy_only=False) for c in columns}
@@ -248,7 +254,8 @@ def find_events(out: str | Path, sel: Selection) -> list[Event]:
     return select(per_video, sel)
 
 
-def _rows_in_ranges(out: str | Path, columns: list[str], ranges: dict[str, list[tuple[int, int]]]):
+def _rows_in_ranges(out: str | Path, columns: list[str], ranges: dict[str, list[tuple[int, int]]]
+                    ) -> Iterator[tuple[pa.RecordBatch, np.ndarray, np.ndarray, list[int]]]:
     """(batch, positions) of the corpus rows whose frame lies in ``ranges`` (video_id ->
     [(lo, hi)], frames inclusive), a batch of ``["video_id", "frame", *columns]`` at a time."""
     pf = pq.ParquetFile(corpus_path(out))

@@ -11,9 +11,9 @@ from __future__ import annotations
 import logging
 import os
 import re
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 from cornermine.errors import disk_full_error, is_disk_full
 from cornermine.store.lock import pid_alive

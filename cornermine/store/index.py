@@ -12,6 +12,7 @@ import json
 import logging
 import os
 from pathlib import Path
+from typing import Protocol
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -75,7 +76,18 @@ def write_index(out: Path, entries: dict[str, dict]) -> None:
     write_table_atomic(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA), Path(out) / INDEX_FILE)
 
 
-def index_entry(ref, fingerprint: dict, chash: str, table: Path) -> dict | None:
+class Located(Protocol):
+    """A path found by a scan, with its video's id (a :class:`cornermine.video.discover.VideoRef`)."""
+
+    @property
+    def video_id(self) -> str: ...
+    @property
+    def rel_path(self) -> str: ...
+    @property
+    def path(self) -> Path: ...
+
+
+def index_entry(ref: Located, fingerprint: dict, chash: str, table: Path) -> dict | None:
     """The index row of a path ``ref`` (a :class:`video.VideoRef` with its id)
     whose video's (just verified) table is ``table``; None if it is gone."""
     key = stat_key(table)

@@ -23,8 +23,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from cornermine.errors import UsageError
 from cornermine.store.files import atomic_file

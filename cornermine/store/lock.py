@@ -95,7 +95,7 @@ class OutLock:
         self._fd: int | None = None
         self.took_over: dict | None = None  # the dead holder whose lock was taken over
 
-    def acquire(self) -> "OutLock":
+    def acquire(self) -> OutLock:
         if not self.out.is_dir():
             raise UsageError(f"{self.out} is not a folder (no output of a scan to lock)")
         try:
@@ -135,6 +135,8 @@ class OutLock:
     def _write_holder(self) -> None:
         doc = {"pid": os.getpid(), "host": socket.gethostname(), "time": time.time(),
                "command": self.command, "argv": sys.argv[:8]}
+        if self._fd is None:  # not held: nothing to describe
+            return
         try:
             os.ftruncate(self._fd, 0)
             os.pwrite(self._fd, json.dumps(doc).encode(), 0)
@@ -153,8 +155,8 @@ class OutLock:
         os.close(self._fd)
         self._fd = None
 
-    def __enter__(self) -> "OutLock":
+    def __enter__(self) -> OutLock:
         return self.acquire()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.release()

@@ -11,9 +11,10 @@ import json
 import logging
 import shutil
 import time
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -248,7 +249,7 @@ def check_video_table(path: Path) -> dict:
     return meta
 
 
-def rewrite_table(src: Path, dest: Path, **meta_updates) -> Path:
+def rewrite_table(src: Path, dest: Path, **meta_updates: Any) -> Path:
     """Write video table ``src`` to ``dest`` (atomically, one row group at a
     time) with footer fields replaced by ``meta_updates``; the ``video_id`` and
     ``path`` columns follow the footer. Used when a video moves or is renamed;
