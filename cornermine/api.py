@@ -51,6 +51,7 @@ from cornermine.evaluation.predictors import (
     format_table,
 )
 from cornermine.export.config import ExportConfig, ExportSummary
+from cornermine.export.formats.registry import FORMAT_NAMES, LABELLING_VIEWS
 from cornermine.export.run import export
 from cornermine.models import registry
 from cornermine.predict.registry import PREDICTORS, learned_kinds, predictor_specs
@@ -72,7 +73,8 @@ from cornermine.training.run import TrainConfig, TrainResult, recipe_class, trai
 __all__ = [
     "BASELINES", "CorpusMeta", "CorpusSettings", "DEFAULT_CLIP", "DEFAULT_NORMALIZE", "DEFAULT_SMOOTH",
     "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
-    "ExportConfig", "ExportSummary", "GROUP_BY_HELP", "MigrationSummary", "NORMALIZE_MODES", "modes_help",
+    "ExportConfig", "ExportSummary", "FORMAT_NAMES", "LABELLING_VIEWS", "GROUP_BY_HELP", "MigrationSummary",
+    "NORMALIZE_MODES", "modes_help",
     "PREDICTORS", "ReportConfig", "SCORE_COLUMNS", "ScanOptions", "ScanSummary", "Selection",
     "build_report", "check_out", "download_model", "evaluate", "evaluate_predictors", "export",
     "format_table", "groups_phrase", "import_model", "learned_kinds", "list_models",

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import pandas as pd
 import typer
 
-from cornermine.api import ExportConfig, ExportSummary, Selection, export
+from cornermine.api import LABELLING_VIEWS, ExportConfig, ExportSummary, Selection, export
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
 from cornermine.cli.options import (
     dest_option,
@@ -85,7 +84,7 @@ def export_cli(
                                  help="Seconds of video before each event."),
     after: float = typer.Option(field_default(_E, "after"), metavar="SECONDS",
                                 help="Seconds of video after each event."),
-    frames: Optional[str] = typer.Option(field_default(_E, "frames"), metavar="peak|all",
+    frames: str | None = typer.Option(field_default(_E, "frames"), metavar="peak|all",
                                          help="Also write PNG frames: peak | all."),
     overlay: bool = typer.Option(field_default(_E, "overlay"), "--overlay",
                                  help="Also write heat-map + mask review copies."),
@@ -95,8 +94,8 @@ def export_cli(
         field_default(_E, "max_weight"), metavar="W",
         help="Largest sample_weight at most W x the smallest (inf: unbounded)."),
     formats: list[str] = typer.Option(
-        [], "--format", metavar="VIEW", help="Also write a labelling-tool view: labelstudio | cvat | "
-        "fiftyone (repeatable; the manifest is always written)."),
+        [], "--format", metavar="VIEW", help=f"Also write a labelling-tool view: {' | '.join(LABELLING_VIEWS)} "
+        "(repeatable; the manifest is always written)."),
     codec: str = typer.Option(field_default(_E, "codec"), metavar="CODEC",
                               help="auto (H.264 if available, else mp4v) | h264 | mp4v."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the events; write nothing."),

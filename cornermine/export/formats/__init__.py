@@ -11,30 +11,29 @@ manifest's footer metadata -- and returns the paths it wrote.
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
-from typing import Callable
+from typing import Any
 
 from cornermine.errors import UsageError
-from cornermine.export.formats import cvat, fiftyone_view, labelstudio
+from cornermine.export.formats.registry import VIEWS
 
-Writer = Callable[[Path, list, dict], list]
 
-# "manifest" is always written; it is listed so that `--format manifest` is valid.
-FORMATS: dict[str, Writer | None] = {
-    "manifest": None,
-    "labelstudio": labelstudio.write,
-    "cvat": cvat.write,
-    "fiftyone": fiftyone_view.write,
-}
+def _load(spec: str) -> Any:
+    """The object that ``"package.module:name"`` names (imported now)."""
+    module, _, name = spec.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def check_formats(names: tuple[str, ...]) -> tuple[str, ...]:
     """The formats in order without repeats; a UsageError names an unknown one."""
-    bad = [n for n in names if n not in FORMATS]
+    bad = [n for n in names if n not in VIEWS]
     if bad:
-        raise UsageError(f"--format must be one of {', '.join(FORMATS)}, got {bad[0]!r}")
-    if "fiftyone" in names:
-        fiftyone_view.check_installed()
+        raise UsageError(f"--format must be one of {', '.join(VIEWS)}, got {bad[0]!r}")
+    for name in dict.fromkeys(names):
+        check = VIEWS[name].check
+        if check is not None:
+            _load(check)()
     return tuple(dict.fromkeys(names))
 
 
@@ -42,10 +41,10 @@ def write_formats(dest: Path, rows: list[dict], meta: dict, names: tuple[str, ..
     """Write every named view of the manifest rows into DEST; returns the files written."""
     written: list[Path] = []
     for name in check_formats(names):
-        writer = FORMATS[name]
+        writer = VIEWS[name].write
         if writer is not None:
-            written += writer(Path(dest), rows, meta)
+            written += _load(writer)(Path(dest), rows, meta)
     return written
 
 
-__all__ = ["FORMATS", "check_formats", "write_formats"]
+__all__ = ["check_formats", "write_formats"]
