@@ -33,6 +33,7 @@ from cornermine.corpus.groups import DEFAULT_GROUP_BY, parse_group_by
 from cornermine.corpus.modes import PAPER_SOURCE, normalize_name, not_the_papers
 from cornermine.corpus.registry import DEFAULT_NORMALIZE, LEGACY_NORMALIZE, MODES, NORMALIZE_MODES
 from cornermine.errors import MetadataError, UsageError
+from cornermine.store.runs import SETTINGS_KEYS
 
 META_VERSION = 2  # 1: files written before the metadata carried a version
 
@@ -313,7 +314,7 @@ class RebuildSettings:
     eps_source_asked: str | None = None
     group_by: str | None = None
 
-    KEYS = ("normalize", "clip", "smooth", "eps_source_asked", "group_by")
+    KEYS = SETTINGS_KEYS  # the runs log's corpus_settings line
 
     @classmethod
     def from_dict(cls, d: Any, where: str | Path) -> RebuildSettings:

@@ -13,8 +13,10 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from cornermine.corpus.build import build_corpus
+from cornermine.corpus.meta import TableMeta
 from cornermine.store.layout import (
     INDEX_FILE,
     mark_tool_folder,
@@ -46,16 +48,16 @@ class MigrationSummary:
     restarted: int = 0
 
 
-def _current_fingerprint(meta: dict) -> dict:
+def _current_fingerprint(meta: TableMeta) -> dict[str, Any]:
     """0.1 hashed frame mtimes into image-folder fingerprints; take the
     content-only one from the folder while it exists."""
-    folder = Path(meta["path"])
-    if meta["kind"] == "images" and folder.is_dir():
+    folder = Path(meta.path)
+    if meta.kind == "images" and folder.is_dir():
         try:
             return file_fingerprint(folder)
         except OSError:
             pass
-    return meta["fingerprint"]
+    return meta.fingerprint
 
 
 def migrate(out: str | Path, *, wait: float = 0.0) -> MigrationSummary:
@@ -74,17 +76,17 @@ def migrate(out: str | Path, *, wait: float = 0.0) -> MigrationSummary:
         mark_tool_folder(out, "out")
         sweep_temporaries(out)
         for table in video_tables(out):
-            meta = check_video_table(table)
+            meta = TableMeta.from_dict(check_video_table(table), table)
             fp = _current_fingerprint(meta)
-            vid = content_id(meta["kind"], fp)
-            if table.stem == vid == meta["video_id"] and same_content(fp, meta["fingerprint"]):
+            vid = content_id(meta.kind, fp)
+            if table.stem == vid == meta.video_id and same_content(fp, meta.fingerprint):
                 summary.unchanged += 1
                 continue
             target = video_table_path(out, vid)
             if target.exists() and target != table:
                 log.warning("%s and another table hold the same video (%s); keeping one",
-                            table.name, meta["path"])
-                summary.merged.append(meta["path"])
+                            table.name, meta.path)
+                summary.merged.append(meta.path)
             else:
                 rewrite_table(table, target, video_id=vid, fingerprint=fp)
                 summary.renamed += 1
