@@ -268,6 +268,7 @@ def test_renormalising_reads_only_new_tables(video_from_frames, tmp_path, monkey
     import importlib
 
     norm = importlib.import_module("cornermine.corpus.build")  # the package exports a function of that name
+    facts = importlib.import_module("cornermine.corpus.inventory")  # where the extremes are read
     for i in range(2):
         video_from_frames(f"a/v{i}.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=6 + i))
     out = tmp_path / "out"
@@ -275,15 +276,15 @@ def test_renormalising_reads_only_new_tables(video_from_frames, tmp_path, monkey
     assert scan(tmp_path / "a", *common).exit_code == 0
     reference = pd.read_parquet(out / "corpus.parquet")
     calls = []
-    real = norm.table_extremes
-    monkeypatch.setattr(norm, "table_extremes", lambda p, *a: calls.append(p.name) or real(p, *a))
+    real = facts.table_extremes
+    monkeypatch.setattr(facts, "table_extremes", lambda p, *a: calls.append(p.name) or real(p, *a))
     video_from_frames("a/v2.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=9))
     assert scan(tmp_path / "a", *common).exit_code == 0
     assert len(calls) == 1  # only the new video's table was read for the extremes
     (out / "corpus.parquet").unlink()  # a cold rebuild agrees with the cached one
     cached = norm.build_corpus(out, force=True)
     cold = pd.read_parquet(out / "corpus.parquet")
-    assert len(calls) == 4 and cached["n_videos"] == 3
+    assert len(calls) == 4 and cached.n_videos == 3
     pd.testing.assert_frame_equal(cold[cold["path"].isin(reference["path"])].reset_index(drop=True)
                                   .drop(columns=["eps", "patch_eps", "eps_smooth"]),
                                   reference.drop(columns=["eps", "patch_eps", "eps_smooth"]))
