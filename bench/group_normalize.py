@@ -35,8 +35,8 @@ def timed(label: str, fn) -> float:
     t0 = time.perf_counter()
     meta = fn()
     dt = time.perf_counter() - t0
-    groups = f"{len(meta['groups'])} groups" if "groups" in meta else "per video"
-    print(f"{label:<58} {dt:7.2f} s   {meta['n_videos']} videos, {groups}")
+    groups = f"{len(meta.groups)} groups" if meta.groups is not None else "per video"
+    print(f"{label:<58} {dt:7.2f} s   {meta.n_videos} videos, {groups}")
     return dt
 
 
