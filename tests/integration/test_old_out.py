@@ -107,3 +107,19 @@ def test_a_rescan_moves_its_tables_runs_no_model_and_keeps_the_scores(old, tmp_p
                               "--min-gap", "0.5", "--quiet"])
     assert res.exit_code == 0, res.output
     assert len(list((tmp_path / "clips" / "clips").iterdir())) == 2
+
+
+def test_an_invalid_value_is_named_and_the_corpus_rebuilt_as_recorded(old, tmp_path):
+    _, out = old
+    path = out / "corpus.parquet"
+    table = pq.read_table(path)
+    raw = read_meta(path)
+    raw["smooth"] = "0.2 s"  # a hand edit, or a foreign writer
+    pq.write_table(table.replace_schema_metadata({b"cornermine": json.dumps(raw).encode()}), path)
+    res = runner.invoke(app, ["export", str(out), "--dest", str(tmp_path / "clips"), "--top", "1", "--dry-run"])
+    assert res.exit_code != 0
+    assert f"{path}: metadata key 'smooth' is '0.2 s', not a number" in res.output
+    assert any(f"{path}: metadata key 'smooth'" in w for w in status(out)["warnings"])
+    res = runner.invoke(app, ["normalize", str(out), "--quiet"])  # rebuilt with the runs log's settings
+    assert res.exit_code == 0, res.output
+    assert (corpus_meta(out).normalize, corpus_meta(out).smooth) == ("video", 0.2)
