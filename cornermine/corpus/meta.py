@@ -24,6 +24,7 @@ naming the file and the key.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -97,6 +98,12 @@ class _Fields:
 
     def rest(self) -> dict[str, Any]:
         return {k: v for k, v in self.d.items() if k not in self.read}
+
+
+def _warn_dict_access() -> None:
+    warnings.warn("the corpus metadata is a CorpusMeta: read its attributes (meta.n_videos), or "
+                  "meta.to_dict() for the stored JSON; reading it as a dict will stop working",
+                  DeprecationWarning, stacklevel=3)
 
 
 def _drop_none(d: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
@@ -437,6 +444,19 @@ class CorpusMeta(Stats):
     def scan_config(self) -> ScanConfig:
         """The scan configuration of the corpus' tables (the default one where none is stored)."""
         return ScanConfig.from_dict(self.config or {})
+
+    # Until callers of api.normalize and ScanSummary.corpus move to attributes: the dict they got.
+    def __getitem__(self, key: str) -> Any:
+        _warn_dict_access()
+        return self.to_dict()[key]
+
+    def get(self, key: str, default: Any = None) -> Any:
+        _warn_dict_access()
+        return self.to_dict().get(key, default)
+
+    def __contains__(self, key: str) -> bool:
+        _warn_dict_access()
+        return key in self.to_dict()
 
     def video(self, video_id: str) -> VideoRecord | None:
         """The record of one video, or None."""

@@ -134,3 +134,9 @@ def test_the_cli_and_the_docs_name_every_registered_mode():
     assert sorted(documented) == sorted(registry.NORMALIZE_MODES), "docs/method.md lists other modes"
     for name in registry.NORMALIZE_MODES:
         assert f"{name}: {registry.MODES[name].help}" in registry.modes_help()
+
+
+def test_reading_it_as_the_dict_it_was_still_works_with_a_warning():
+    meta = CorpusMeta(normalize="video", n_videos=2)
+    with pytest.warns(DeprecationWarning, match="read its attributes"):
+        assert meta["n_videos"] == 2 and meta.get("normalize") == "video" and "groups" not in meta
