@@ -38,7 +38,6 @@ from cornermine.store.runs import SETTINGS_KEYS
 
 META_VERSION = 2  # 1: files written before the metadata carried a version
 
-_MISSING: Any = object()
 T = TypeVar("T")
 
 
@@ -90,8 +89,6 @@ class _Fields:
 
     def choice(self, key: str, choices: tuple[str, ...], default: str) -> str:
         value = self.text(key, default)
-        if value is None:
-            return default
         if value not in choices:
             raise self._bad(key, value, f"one of {', '.join(choices)}")
         return value
