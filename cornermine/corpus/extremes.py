@@ -14,8 +14,10 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -27,7 +29,8 @@ from cornermine.corpus.groups import (
     causal_standardize_after,
     streaming_center_scale,
 )
-from cornermine.corpus.modes import PAPER_SOURCE, smooth_eps_prime
+from cornermine.corpus.meta import TableRecord
+from cornermine.corpus.modes import DEFAULT_CLIP, PAPER_SOURCE, smooth_eps_prime
 from cornermine.errors import SourceMissing
 from cornermine.score import (
     causal_robust_standardize,
@@ -57,6 +60,12 @@ class Extremes:
     scale: float = np.nan
     smooth_center: float = np.nan
     smooth_scale: float = np.nan
+
+    @classmethod
+    def from_list(cls, values: Sequence[float]) -> Extremes:
+        """The Extremes that :func:`dataclasses.astuple` gave as ``values`` (a cache record)."""
+        lo, hi, plo, phi, n_scored, n_frames, *rest = values
+        return cls(lo, hi, plo, phi, int(n_scored), int(n_frames), *rest)
 
 
 def _minmax(arr: pa.Array | pa.ChunkedArray) -> tuple[float, float]:
@@ -149,11 +158,12 @@ def fold_extremes(parts: list[Extremes]) -> Extremes:
                     sum(e.n_frames for e in parts), slo, shi)
 
 
-def column_chunks(tables: list[Path], column: str, smooth: float = 0.0, source: str = PAPER_SOURCE):
+def column_chunks(tables: list[Path], column: str, smooth: float = 0.0, source: str = PAPER_SOURCE
+                  ) -> Callable[[], Iterator[np.ndarray]]:
     """One pass over a float column of every table, as ``score.kth_values`` wants it:
     a score column, ``patch_eps_prime`` (flattened) or ``eps_smooth`` (computed from
     ``source``)."""
-    def chunks():
+    def chunks() -> Iterator[np.ndarray]:
         for p in tables:
             if column == "eps_smooth":
                 t = _read(p, [source, "time_s"])
@@ -195,22 +205,23 @@ def members_by_group(keys: list[str], order: list[int]) -> dict[str, list[int]]:
     return out
 
 
-def _digest(settings: str, records: list[dict], idx: list[int]) -> str:
-    blob = json.dumps([settings] + [[records[i]["table"], records[i]["stat"]] for i in idx])
+def _digest(settings: str, records: list[TableRecord], idx: list[int]) -> str:
+    blob = json.dumps([settings] + [[records[i].table, records[i].stat] for i in idx])
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def group_extremes(tables: list[Path], per: list[Extremes], records: list[dict], keys: list[str], order: list[int],
-                   mode: str, spec: GroupBy, smooth: float, clip: float | None, source: str,
-                   current: dict) -> tuple[dict[str, Extremes], list[dict]]:
+def group_extremes(tables: list[Path], per: list[Extremes], records: list[TableRecord], keys: list[str],
+                   order: list[int], mode: str, spec: GroupBy, smooth: float, clip: float | None, source: str,
+                   group_cache: list[dict[str, Any]] | None) -> tuple[dict[str, Extremes], list[dict[str, Any]]]:
     """({group: Extremes}, cache records) for every group of ``tables``.
 
     per: the tables' raw (not standardised) Extremes; records: their cache records
-    (``table``, ``stat``) from :func:`cornermine.corpus.build.table_facts`; keys: each table's
-    group; order: the corpus order of the tables.
+    (``table``, ``stat``) from :func:`cornermine.corpus.inventory.table_facts`; keys: each table's
+    group; order: the corpus order of the tables; group_cache: the last corpus' records
+    ({group, digest, extremes}), reused where a group's tables and settings are unchanged.
     """
     settings = f"{mode}:{spec}:{smooth!r}:{clip!r}:{source}"
-    cached = {c["group"]: c for c in current.get("group_cache", [])}
+    cached = {c["group"]: c for c in group_cache or []}
     width = len(dataclasses.fields(Extremes))
     out, cache = {}, []
     for key, idx in members_by_group(keys, order).items():
@@ -232,7 +243,7 @@ def one_group(mode: str, paths: list[Path], per: list[Extremes], smooth: float, 
     if mode == "video":
         return ext
     if mode == "video-quantile":
-        return quantile_extremes(paths, ext, clip, smooth, source)
+        return quantile_extremes(paths, ext, DEFAULT_CLIP if clip is None else clip, smooth, source)
     if mode == "robust-causal":
         return _causal_extremes(ext, paths, smooth, source)
     c, s, sc, ss = _center_scale(paths, ext.n_frames, smooth, source)

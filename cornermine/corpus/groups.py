@@ -26,11 +26,14 @@ from __future__ import annotations
 
 import math
 import posixpath
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Protocol
 
 import numpy as np
 
 # The spellings and their parser sit with the scan's settings, which check --group-by.
 from cornermine.config import NO_FOLDER, GroupBy, parse_group_by
+from cornermine.corpus.registry import GROUPED_MODES
 from cornermine.errors import UsageError
 from cornermine.score import (
     CAUSAL_ROBUST_WINDOW,
@@ -45,8 +48,6 @@ GROUP_BY_HELP = ("Videos that share one median/MAD (robust, robust-causal) or on
                  "video-quantile): video (each its own), folder (its folder below the scan root), "
                  "depth:N (the first N folders of its path, root name included), regex:PATTERN (the "
                  "first capture group of a Python regex over that path; a video it misses is an error)")
-# The modes in which --group-by applies: each group is normalised on its own.
-GROUPED_MODES = ("video", "video-quantile", "robust", "robust-causal")
 
 
 def check_group_by(group_by: object, mode: str) -> GroupBy:
@@ -59,17 +60,28 @@ def check_group_by(group_by: object, mode: str) -> GroupBy:
     return spec
 
 
-def group_keys(spec: GroupBy, videos: list[dict]) -> list[str]:
+class Located(Protocol):
+    """A video as grouping sees it: its id, its path below the scan root and on disk."""
+
+    @property
+    def video_id(self) -> str: ...
+    @property
+    def rel_path(self) -> str: ...
+    @property
+    def path(self) -> str: ...
+
+
+def group_keys(spec: GroupBy, videos: Sequence[Located]) -> list[str]:
     """The group of each video record (``rel_path``, ``video_id`` and ``path``), in order.
 
     Under ``folder``, videos whose rel_path folders read the same but lie in different
     folders on disk (same-named folders below two roots scanned by different runs) are
     kept apart: their key is then their absolute folder."""
-    keys = [spec.key(v.get("rel_path") or "", v["video_id"]) for v in videos]
+    keys = [spec.key(v.rel_path or "", v.video_id) for v in videos]
     if spec.kind != "folder":
         return keys
     where: dict[str, set[str]] = {}
-    folders = [posixpath.dirname(str(v.get("path") or "").replace("\\", "/")) for v in videos]
+    folders = [posixpath.dirname(str(v.path or "").replace("\\", "/")) for v in videos]
     for k, f in zip(keys, folders):
         where.setdefault(k, set()).add(f)
     return [f if len(where[k]) > 1 and f else k for k, f in zip(keys, folders)]
@@ -93,7 +105,8 @@ def finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float
     return float(f.min()), float(f.max() if clip is None else np.percentile(f, clip))
 
 
-def streaming_center_scale(chunks, max_exact: int = 1 << 20) -> tuple[float, float]:
+def streaming_center_scale(chunks: Callable[[], Iterable[np.ndarray]], max_exact: int = 1 << 20
+                           ) -> tuple[float, float]:
     """(median, robust sigma) of the finite values of ``chunks``, exactly as
     :func:`score.robust_center_scale` gives them for the values joined, in flat memory.
 
@@ -106,7 +119,7 @@ def streaming_center_scale(chunks, max_exact: int = 1 << 20) -> tuple[float, flo
     middle = ((n - 1) // 2, n // 2)  # np.median: the mean of the two middle values
     med = float(np.mean(kth_values(chunks, middle, max_exact=max_exact)))
 
-    def deviations():
+    def deviations() -> Iterator[np.ndarray]:
         for c in chunks():
             f = np.asarray(c, dtype=np.float64)
             yield np.abs(f[np.isfinite(f)] - med)

@@ -12,11 +12,14 @@ import dataclasses
 import functools
 import logging
 import math
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import Iterator
+from typing import Any, TypeVar
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cornermine.corpus.events import (
@@ -28,13 +31,16 @@ from cornermine.corpus.events import (
     video_events,
 )
 from cornermine.corpus.groups import DEFAULT_GROUP_BY
-from cornermine.corpus.modes import DEFAULT_NORMALIZE, DEFAULT_SMOOTH, DEFAULT_SOURCE
+from cornermine.corpus.meta import CorpusMeta, RebuildSettings
+from cornermine.corpus.modes import DEFAULT_SMOOTH, DEFAULT_SOURCE
+from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
-from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, SCORES_DIR
+from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, RUNS_FILE, SCORES_DIR
 from cornermine.store.runs import recorded_settings
 from cornermine.store.tables import read_errors, read_meta, reading
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 def corpus_path(out: str | Path) -> Path:
@@ -51,95 +57,111 @@ def corpus_path(out: str | Path) -> Path:
     return path
 
 
-def _reading(out: str | Path):
+def _reading(out: str | Path) -> AbstractContextManager[None]:
     """A failed read of the corpus as one line naming it and the command that rebuilds it."""
     return reading(Path(out) / CORPUS_FILE, f"rebuild it with `cornermine normalize {out}`")
 
 
-def _reads_corpus(fn):
+def _reads_corpus(fn: Callable[..., T]) -> Callable[..., T]:
     """Run ``fn(out, ...)`` under :func:`_reading`."""
     @functools.wraps(fn)
-    def wrapper(out, *args, **kwargs):
+    def wrapper(out: str | Path, *args: Any, **kwargs: Any) -> T:
         with _reading(out):
             return fn(out, *args, **kwargs)
     return wrapper
 
 
-def corpus_meta(out: str | Path) -> dict:
+def _parse(path: Path) -> CorpusMeta:
+    """The typed metadata of the corpus at ``path`` (StoreError: unreadable or invalid)."""
+    return CorpusMeta.from_dict(read_meta(path), path)
+
+
+def corpus_meta(out: str | Path) -> CorpusMeta:
     """The metadata of ``OUT/corpus.parquet``: StoreError if there is none,
     EmptyCorpus (exit 0) if it holds no scored frame; UsageError (exit 2) if OUT is not
     a folder."""
     if not Path(out).is_dir():
         raise UsageError(f"OUT {out} is not a folder; give the --out folder of a scan")
-    meta = read_meta(corpus_path(out))
-    if not meta.get("n_scored_frames"):
-        failed = read_errors(out).num_rows
+    meta = _parse(corpus_path(out))
+    if not meta.n_scored_frames:
+        failed = read_errors(Path(out)).num_rows
         why = (f"{failed} failed, listed in {Path(out) / ERRORS_FILE}" if failed else
                "none failed: the scan found no video")
         raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
-                          f"({meta.get('n_videos', 0)} video(s); {why}); nothing to do")
+                          f"({meta.n_videos} video(s); {why}); nothing to do")
     return meta
 
 
-def current_meta(out: str | Path) -> dict:
-    """The corpus metadata if a readable corpus exists, else ``{}`` (never raises)."""
-    path = Path(out) / CORPUS_FILE
-    if not path.exists():
-        return {}
-    try:
-        return read_meta(path)
-    except StoreError:
-        return {}
-
-
-def damaged_corpus(out: str | Path) -> str | None:
-    """Why ``OUT/corpus.parquet`` cannot be read (its footer), or None if it is fine or absent."""
+def current_meta(out: str | Path) -> CorpusMeta | None:
+    """The corpus metadata if a readable corpus exists, else None (never raises)."""
     path = Path(out) / CORPUS_FILE
     if not path.exists():
         return None
     try:
-        read_meta(path)
+        return _parse(path)
+    except StoreError:
+        return None
+
+
+def damaged_corpus(out: str | Path) -> str | None:
+    """Why ``OUT/corpus.parquet`` cannot be read (its footer, or a value in its metadata),
+    or None if it is fine or absent."""
+    path = Path(out) / CORPUS_FILE
+    if not path.exists():
+        return None
+    try:
+        _parse(path)
     except StoreError as exc:
         return str(exc)
     return None
 
 
-def corpus_settings(out: str | Path) -> dict:
+def recorded_corpus_settings(out: str | Path) -> RebuildSettings | None:
+    """The settings the runs log recorded for the last corpus build, or None."""
+    recorded = recorded_settings(Path(out))
+    return None if recorded is None else RebuildSettings.from_dict(recorded, Path(out) / RUNS_FILE)
+
+
+def corpus_settings(out: str | Path) -> RebuildSettings:
     """The normalisation settings the corpus has: from its metadata, else (a damaged
-    corpus) those recorded in the runs log, else ``{}``."""
-    return current_meta(out) or recorded_settings(out) or {}
+    corpus) those recorded in the runs log, else none (every field None: a new corpus)."""
+    current = current_meta(out)
+    if current is not None:
+        return current.rebuild_settings()
+    return recorded_corpus_settings(out) or RebuildSettings()
 
 
-def damaged_corpus_settings(out: Path, explicit: bool) -> dict:
+def damaged_corpus_settings(out: Path, explicit: bool) -> RebuildSettings | None:
     """The settings to rebuild a corpus whose file cannot be read: those the runs log
-    recorded (with a warning); else, when the call names none, a StoreError with the
-    command that rebuilds it (defaults would silently change the ranking)."""
+    recorded (with a warning); else, when the call names some, None (those given and the
+    defaults); else a StoreError with the command that rebuilds it (defaults would
+    silently change the ranking)."""
     why = damaged_corpus(out)
-    recorded = recorded_settings(out)
-    if recorded:
+    recorded = recorded_corpus_settings(out)
+    if recorded is not None:
         log.warning("%s; rebuilt with its recorded settings (%s)", why, settings_phrase(recorded),
                     extra={"event": "corpus_rebuilt"})
         return recorded
     if explicit:
         log.warning("%s; rebuilt with the settings given", why, extra={"event": "corpus_rebuilt"})
-        return {}
-    defaults = {"normalize": DEFAULT_NORMALIZE, "group_by": DEFAULT_GROUP_BY, "smooth": DEFAULT_SMOOTH,
-                "eps_source_asked": DEFAULT_SOURCE}
+        return None
+    defaults = RebuildSettings(normalize=DEFAULT_NORMALIZE, group_by=DEFAULT_GROUP_BY, smooth=DEFAULT_SMOOTH,
+                               eps_source_asked=DEFAULT_SOURCE)
     raise StoreError(f"{why}, and {out} records no settings for it; rebuild it with `cornermine "
                      f"normalize {out} {settings_phrase(defaults)}`, changing what it was not built with")
 
 
-def settings_phrase(settings: dict | None) -> str:
+def settings_phrase(settings: RebuildSettings | None) -> str:
     """The flags of ``cornermine normalize`` that rebuild a corpus with ``settings``."""
-    if not settings:
+    if settings is None:
         return ""
-    flags = [f"--normalize {settings.get('normalize') or 'robust'}"]
-    if settings.get("clip") is not None:
-        flags.append(f"--clip {settings['clip']:g}")
-    flags.append(f"--group-by '{settings.get('group_by') or 'video'}'")
-    flags.append(f"--smooth {float(settings.get('smooth') or 0.0):g}")
-    if settings.get("eps_source_asked"):
-        flags.append(f"--eps-source {settings['eps_source_asked']}")
+    flags = [f"--normalize {settings.normalize or DEFAULT_NORMALIZE}"]
+    if settings.clip is not None:
+        flags.append(f"--clip {settings.clip:g}")
+    flags.append(f"--group-by '{settings.group_by or DEFAULT_GROUP_BY}'")
+    flags.append(f"--smooth {float(settings.smooth or 0.0):g}")
+    if settings.eps_source_asked:
+        flags.append(f"--eps-source {settings.eps_source_asked}")
     return " ".join(flags)
 
 
@@ -151,7 +173,7 @@ def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFra
 
 
 def read_frames(out: str | Path, columns: list[str], only: set[str] | None = None
-                ) -> tuple[pd.DataFrame, dict]:
+                ) -> tuple[pd.DataFrame, CorpusMeta]:
     """``video_id``, ``frame`` and ``columns`` of every frame (of the videos in ``only``),
     sorted by video (in corpus order) then frame, and the corpus metadata. A column that
     the corpus lacks (built by an older version) is all NaN."""
@@ -165,7 +187,7 @@ def read_frames(out: str | Path, columns: list[str], only: set[str] | None = Non
     for c in wanted:
         if c not in df:
             df[c] = np.nan
-    order = {v["video_id"]: i for i, v in enumerate(meta.get("videos", []))}
+    order = {v.video_id: i for i, v in enumerate(meta.videos)}
     df["_v"] = df["video_id"].map(order)
     df = df.sort_values(["_v", "frame"], kind="stable").drop(columns="_v").reset_index(drop=True)
     return df, meta
@@ -185,7 +207,9 @@ def _iter_video_columns(pf: pq.ParquetFile, columns: list[str]
     if missing:
         raise UsageError(f"the corpus has no column {', '.join(missing)}; "
                          f"it has {', '.join(n for n in pf.schema_arrow.names if n.startswith('eps'))}")
-    cur, parts, seen = None, [], set()
+    cur: str | None = None
+    parts: list[dict[str, np.ndarray]] = []
+    seen: set[str] = set()
     for b in pf.iter_batches(batch_size=1 << 16, columns=["video_id", *columns]):
         vids = b.column(0).to_numpy(zero_copy_only=False)
         cols = {c: b.column(c).to_numpy(zero_copy_only=False) for c in columns}
@@ -230,7 +254,8 @@ def find_events(out: str | Path, sel: Selection) -> list[Event]:
     return select(per_video, sel)
 
 
-def _rows_in_ranges(out: str | Path, columns: list[str], ranges: dict[str, list[tuple[int, int]]]):
+def _rows_in_ranges(out: str | Path, columns: list[str], ranges: dict[str, list[tuple[int, int]]]
+                    ) -> Iterator[tuple[pa.RecordBatch, np.ndarray, np.ndarray, list[int]]]:
     """(batch, positions) of the corpus rows whose frame lies in ``ranges`` (video_id ->
     [(lo, hi)], frames inclusive), a batch of ``["video_id", "frame", *columns]`` at a time."""
     pf = pq.ParquetFile(corpus_path(out))

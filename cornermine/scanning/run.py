@@ -21,9 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from cornermine.config import ScanConfig, ScanOptions
-from cornermine.corpus.build import build_corpus, config_diff, inventory
+from cornermine.corpus.build import build_corpus
 from cornermine.corpus.groups import check_group_by
-from cornermine.corpus.modes import DEFAULT_NORMALIZE
+from cornermine.corpus.inventory import config_diff, inventory
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.read import corpus_settings, top_frames
 from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.allocator import limit_malloc_arenas
@@ -70,7 +71,7 @@ class ScanSummary:
     frames_scanned: int = 0
     seconds: float = 0.0
     failures: list[dict] = field(default_factory=list)
-    corpus: dict = field(default_factory=dict)
+    corpus: CorpusMeta = field(default_factory=CorpusMeta)
     top: list[dict] = field(default_factory=list)
     run_id: str = ""
 
@@ -219,7 +220,7 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
     # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
     summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked,
                                   group_by=opts.group_by)
-    summary.top = top_frames(out, 5) if summary.corpus.get("n_videos") else []
+    summary.top = top_frames(out, 5) if summary.corpus.n_videos else []
 
 
 def _warn_about(planner: Planner, fate: TableFate, prune: bool) -> None:
@@ -242,7 +243,7 @@ def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> No
     regex that misses a video just found (tables of earlier runs are checked at the build)."""
     if group_by is None:
         return
-    spec = check_group_by(group_by, corpus_settings(out).get("normalize") or DEFAULT_NORMALIZE)
+    spec = check_group_by(group_by, corpus_settings(out).mode)
     if not spec.per_video:
         for ref in found.refs:
             spec.key(ref.rel_path, "")
