@@ -49,7 +49,8 @@ from cornermine.evaluation.metrics import roc_auc
 
 SOURCE_MODE = "robust per source"  # robust, one median/MAD per source (clip_source)
 NORMALIZE_MODES = ("corpus", "video", "robust", SOURCE_MODE)
-SMOOTH_WINDOWS = (0.0, 0.08, 0.12, 0.25, 0.5, 1.0)  # seconds of causal moving average (2, 3, 6, 13, 25 frames at 25 fps)
+# Seconds of causal moving average (2, 3, 6, 13, 25 frames at 25 fps).
+SMOOTH_WINDOWS = (0.0, 0.08, 0.12, 0.25, 0.5, 1.0)
 PAPER_COLUMN = "eps_prime"
 POSITIVE_KINDS = ("relevant",)  # the one positive kind of the bench before object behaviour (fall, stop, touch, cutin)
 POOLED = "all"  # the ``positive`` of the pooled records

@@ -208,7 +208,7 @@ def event_mask(plan: cs.FramePlan, f: int, k: int, hw: tuple[int, int], hood=Non
     """(H, W) bool: the pixels of event ``k``'s objects (alpha > 0.5) and shadows in frame
     ``f``, less those behind the ``hood`` (``corner_scenes.hood_overlay``) if any."""
     mask = np.zeros(hw, bool)
-    for kk, spr, alp, cx, cy in plan.pastes.get(f, []):
+    for kk, _sprite, alp, cx, cy in plan.pastes.get(f, []):
         if kk == k:
             mask |= cs.paste_alpha(np.zeros(hw, np.float32), alp, cx, cy) > 0.5
     for kk, m, _ in plan.shadows.get(f, []):
@@ -427,7 +427,8 @@ def format_results(results: list[BenchResult], markdown: bool = False) -> str:
         + ", ".join(f"{k} {n_of[k]}" for k in cs.POSITIVE_KINDS) + "), negatives "
         + ", ".join(f"{k} {n_of[k]}" for k in cs.NEGATIVE_KINDS) + f" ({r0.sprite})",
         (f"predictor {r0.predictor}, segmenter {r0.segmenter} at seg size "
-        f"{r0.seg_size[0]}x{r0.seg_size[1]}, keyframes every {r0.seg_every}; AUC mean±sd over {len(results)} seed(s)"), ""]
+        f"{r0.seg_size[0]}x{r0.seg_size[1]}, keyframes every {r0.seg_every}; "
+        f"AUC mean±sd over {len(results)} seed(s)"), ""]
     best = ct.best_setting(agg, kinds)
     for mode in ct.NORMALIZE_MODES:
         if not any(k[0] == mode for k in agg):
