@@ -53,15 +53,7 @@ from cornermine.corpus.groups import (
     parse_group_by,
 )
 from cornermine.corpus.inventory import check_compatible, check_identity, table_facts
-from cornermine.corpus.meta import (
-    CorpusMeta,
-    GroupRecord,
-    RebuildSettings,
-    Stats,
-    TableMeta,
-    TableRecord,
-    VideoRecord,
-)
+from cornermine.corpus.meta import CorpusMeta, GroupRecord, RebuildSettings, Stats, VideoRecord
 from cornermine.corpus.modes import (
     DEFAULT_CLIP,
     DEFAULT_SMOOTH,
@@ -75,6 +67,7 @@ from cornermine.corpus.modes import (
 from cornermine.corpus.read import current_meta, damaged_corpus, damaged_corpus_settings
 from cornermine.corpus.registry import DEFAULT_NORMALIZE, MODES
 from cornermine.corpus.scaling import normalize_table
+from cornermine.corpus.table_meta import TableMeta, TableRecord
 from cornermine.errors import SourceMissing, StoreError, UsageError
 from cornermine.store.index import tables_digest
 from cornermine.store.layout import CORPUS_FILE
@@ -285,7 +278,7 @@ def _video_records(metas: list[TableMeta], order: list[int], mode: str, smooth: 
     with (its own, or its group's)."""
     videos = []
     for i in order:
-        v = metas[i].record()
+        v = VideoRecord.of_table(metas[i])
         v.add_stats(*_mode_stats(mode, smooth, own[i], scale_per[i]))
         if keys is not None:
             v.group = group_label(keys[i])

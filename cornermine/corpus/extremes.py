@@ -29,8 +29,8 @@ from cornermine.corpus.groups import (
     causal_standardize_after,
     streaming_center_scale,
 )
-from cornermine.corpus.meta import TableRecord
 from cornermine.corpus.modes import DEFAULT_CLIP, PAPER_SOURCE, smooth_eps_prime
+from cornermine.corpus.table_meta import TableRecord
 from cornermine.errors import SourceMissing
 from cornermine.score import (
     causal_robust_standardize,

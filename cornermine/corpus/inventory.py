@@ -15,10 +15,11 @@ from typing import Any
 
 from cornermine.config import NON_SCORING_FIELDS
 from cornermine.corpus.extremes import Extremes, table_extremes
-from cornermine.corpus.meta import CorpusMeta, TableMeta, TableRecord
+from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.modes import PAPER_SOURCE
 from cornermine.corpus.read import current_meta
 from cornermine.corpus.registry import MODES
+from cornermine.corpus.table_meta import TableMeta, TableRecord
 from cornermine.errors import LegacyLayoutError, StoreError
 from cornermine.store.tables import check_video_table, read_meta, video_tables
 from cornermine.video.identity import content_id
@@ -76,9 +77,9 @@ def _cache(current: CorpusMeta | None) -> dict[str, TableRecord]:
     return {c.table: c for c in (current.table_cache if current else []) if c.table}
 
 
-def inventory(out: Path, records: dict[str, TableRecord] | None = None) -> dict[str, dict[str, Any]]:
-    """video_id -> checked facts (path, rel_path, kind, source, config_hash, fingerprint)
-    of every table in ``OUT/scores``, as stored (the scan's planner reads them).
+def inventory(out: Path, records: dict[str, TableRecord] | None = None) -> dict[str, TableMeta]:
+    """video_id -> checked facts (:class:`TableMeta`: path, rel_path, kind, source,
+    config_hash, fingerprint) of every table in ``OUT/scores`` (the scan's planner reads them).
 
     Reads only the footers of tables added or rewritten since the last corpus
     build. StoreError names a foreign or malformed file; LegacyLayoutError
@@ -96,7 +97,7 @@ def inventory(out: Path, records: dict[str, TableRecord] | None = None) -> dict[
         if records is not None:
             records[p.name] = TableRecord(table=None, stat=_stat(p), meta=meta)
     check_identity(out, metas, tables)
-    return {m.video_id: m.to_dict() for m in metas}
+    return {m.video_id: m for m in metas}
 
 
 def cached_kind(current: CorpusMeta | None) -> str:

@@ -1,4 +1,5 @@
-"""The corpus metadata (the footer of ``OUT/corpus.parquet``) and its parts, typed.
+"""The corpus metadata (the footer of ``OUT/corpus.parquet``) and its parts, typed (a
+video table's own facts are :mod:`cornermine.corpus.table_meta`'s).
 
 :meth:`CorpusMeta.from_dict` and :meth:`CorpusMeta.to_dict` are the storage edge: the
 footer's JSON is read into these dataclasses once, and every reader gets attributes.
@@ -27,85 +28,25 @@ import dataclasses
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 from cornermine.config import ScanConfig
+from cornermine.corpus.fields import MetadataFields, drop_none
 from cornermine.corpus.groups import DEFAULT_GROUP_BY, parse_group_by
 from cornermine.corpus.modes import PAPER_SOURCE, normalize_name, not_the_papers
 from cornermine.corpus.registry import DEFAULT_NORMALIZE, LEGACY_NORMALIZE, MODES, NORMALIZE_MODES
-from cornermine.errors import MetadataError, UsageError
+from cornermine.corpus.table_meta import SourceFacts, TableMeta, TableRecord
+from cornermine.errors import UsageError
 from cornermine.store.runs import SETTINGS_KEYS
 
 META_VERSION = 2  # 1: files written before the metadata carried a version
 
-T = TypeVar("T")
-
-
-class _Fields:
-    """Typed reads of one JSON object of a metadata file: each read names the file and
-    the key when the value is of the wrong type; :meth:`rest` gives the keys not read."""
-
-    def __init__(self, d: Any, where: str | Path, prefix: str = "",
-                 fix: str = "; rebuild it with `cornermine normalize`") -> None:
-        if not isinstance(d, dict):
-            raise MetadataError(f"{where}: metadata {prefix.rstrip('.') or 'footer'} is not an object: {d!r}")
-        self.d, self.where, self.prefix, self.fix = d, str(where), prefix, fix
-        self.read: set[str] = set()
-
-    def _bad(self, key: str, value: Any, wanted: str) -> MetadataError:
-        return MetadataError(f"{self.where}: metadata key '{self.prefix}{key}' is {value!r}, not {wanted}{self.fix}")
-
-    def get(self, key: str, kind: type[T] | tuple[type, ...], default: Any = None,
-            wanted: str = "") -> Any:
-        """The value at ``key`` if it has type ``kind`` (None allowed where the default
-        is None), else ``default`` when absent; MetadataError otherwise."""
-        self.read.add(key)
-        if key not in self.d:
-            return default
-        value = self.d[key]
-        if value is None:  # written as null: as if absent
-            return default
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-            return float(value)
-        if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
-            raise self._bad(key, value, wanted or " or ".join(k.__name__ for k in kinds))
-        return value
-
-    def text(self, key: str, default: Any = None) -> Any:
-        return self.get(key, str, default, "a string")
-
-    def number(self, key: str, default: Any = None) -> Any:
-        return self.get(key, float, default, "a number")
-
-    def count(self, key: str, default: Any = 0) -> Any:
-        return self.get(key, int, default, "an integer")
-
-    def obj(self, key: str, default: Any = None) -> Any:
-        return self.get(key, dict, default, "an object")
-
-    def items(self, key: str) -> list:
-        return self.get(key, list, [], "a list") or []
-
-    def choice(self, key: str, choices: tuple[str, ...], default: str) -> str:
-        value = self.text(key, default)
-        if value not in choices:
-            raise self._bad(key, value, f"one of {', '.join(choices)}")
-        return value
-
-    def rest(self) -> dict[str, Any]:
-        return {k: v for k, v in self.d.items() if k not in self.read}
 
 
 def _warn_dict_access() -> None:
     warnings.warn("the corpus metadata is a CorpusMeta: read its attributes (meta.n_videos), or "
                   "meta.to_dict() for the stored JSON; reading it as a dict will stop working",
                   DeprecationWarning, stacklevel=3)
-
-
-def _drop_none(d: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
-    """``d`` without the keys in ``keys`` whose value is None (written only when known)."""
-    return {k: v for k, v in d.items() if not (k in keys and v is None)}
 
 
 @dataclass
@@ -129,7 +70,7 @@ class Stats:
     eps_prime_sigma: float | None = None
 
     @staticmethod
-    def read(f: _Fields) -> dict[str, float | None]:
+    def read(f: MetadataFields) -> dict[str, float | None]:
         return {s.name: f.number(s.name) for s in dataclasses.fields(Stats)}
 
     def stats_dict(self) -> dict[str, float]:
@@ -142,27 +83,6 @@ class Stats:
         for part in parts:
             for name, value in part.stats_dict().items():
                 setattr(self, name, value)
-
-
-@dataclass
-class SourceFacts:
-    """What a video is, as probed: frames per second, frame count and size in pixels."""
-
-    fps: float = 0.0
-    frame_count: int = 0
-    width: int = 0
-    height: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    @classmethod
-    def from_dict(cls, d: Any, where: str | Path, prefix: str = "source.") -> SourceFacts:
-        f = _Fields(d if d is not None else {}, where, prefix)
-        return cls(fps=f.number("fps", 0.0), frame_count=int(f.count("frame_count", 0) or 0),
-                   width=f.count("width", 0), height=f.count("height", 0), extra=f.rest())
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"fps": self.fps, "frame_count": self.frame_count, "height": self.height,
-                "width": self.width, **self.extra}
 
 
 @dataclass
@@ -180,11 +100,17 @@ class VideoRecord(Stats):
 
     @classmethod
     def from_dict(cls, d: Any, where: str | Path, prefix: str = "videos[].") -> VideoRecord:
-        f = _Fields(d, where, prefix)
+        f = MetadataFields(d, where, prefix)
         return cls(video_id=f.text("video_id", ""), path=f.text("path", ""),
                    rel_path=f.text("rel_path", ""), kind=f.text("kind", "file"),
                    source=SourceFacts.from_dict(f.obj("source"), where, f"{prefix}source."),
                    group=f.text("group"), **Stats.read(f), extra=f.rest())
+
+    @classmethod
+    def of_table(cls, table: TableMeta) -> VideoRecord:
+        """The corpus' record of one table's video (no statistics yet)."""
+        return cls(video_id=table.video_id, path=table.path, rel_path=table.rel_path, kind=table.kind,
+                   source=dataclasses.replace(table.source, extra=dict(table.source.extra)))
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"video_id": self.video_id, "path": self.path, "rel_path": self.rel_path,
@@ -206,75 +132,13 @@ class GroupRecord(Stats):
 
     @classmethod
     def from_dict(cls, d: Any, where: str | Path) -> GroupRecord:
-        f = _Fields(d, where, "groups[].")
+        f = MetadataFields(d, where, "groups[].")
         return cls(group=f.text("group", ""), n_videos=f.count("n_videos"), n_frames=f.count("n_frames"),
                    n_scored_frames=f.count("n_scored_frames"), **Stats.read(f), extra=f.rest())
 
     def to_dict(self) -> dict[str, Any]:
         return {"group": self.group, "n_videos": self.n_videos, "n_frames": self.n_frames,
                 "n_scored_frames": self.n_scored_frames, **self.stats_dict(), **self.extra}
-
-
-@dataclass
-class TableMeta:
-    """The facts of one per-video table (``scores/<id>.parquet``) a corpus build needs:
-    its video's id, path, rel_path (below the scan root), kind (file or images), source
-    facts, the config hash it was scored with and the video's fingerprint."""
-
-    video_id: str
-    path: str
-    rel_path: str
-    kind: str
-    source: SourceFacts
-    config_hash: str | None
-    fingerprint: dict[str, Any]
-
-    KEYS = ("video_id", "path", "rel_path", "kind", "source", "config_hash", "fingerprint")
-
-    @classmethod
-    def from_dict(cls, d: Any, where: str | Path, prefix: str = "") -> TableMeta:
-        f = _Fields(d, where, prefix)
-        return cls(video_id=f.text("video_id", ""), path=f.text("path", ""), rel_path=f.text("rel_path", ""),
-                   kind=f.text("kind", "file"),
-                   source=SourceFacts.from_dict(f.obj("source"), where, f"{prefix}source."),
-                   config_hash=f.text("config_hash"), fingerprint=f.obj("fingerprint") or {})
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"config_hash": self.config_hash, "fingerprint": self.fingerprint, "kind": self.kind,
-                "path": self.path, "rel_path": self.rel_path, "source": self.source.to_dict(),
-                "video_id": self.video_id}
-
-    def record(self) -> VideoRecord:
-        """The corpus' record of this table's video (no statistics yet)."""
-        return VideoRecord(video_id=self.video_id, path=self.path, rel_path=self.rel_path, kind=self.kind,
-                           source=dataclasses.replace(self.source, extra=dict(self.source.extra)))
-
-
-@dataclass
-class TableRecord:
-    """What the last build knew of one table, so that an unchanged one is not read again:
-    its file name, [size, mtime_ns], its facts and (from a build) its Extremes as a list."""
-
-    table: str | None
-    stat: list[int]
-    meta: TableMeta | None
-    extremes: list[float] | None = None
-
-    @classmethod
-    def from_dict(cls, d: Any, where: str | Path) -> TableRecord:
-        f = _Fields(d, where, "table_cache[].")
-        meta = f.obj("meta")
-        return cls(table=f.text("table"), stat=list(f.items("stat")),
-                   meta=None if meta is None else TableMeta.from_dict(meta, where, "table_cache[].meta."),
-                   extremes=f.get("extremes", list, None, "a list"))
-
-    def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"stat": self.stat, "meta": self.meta.to_dict() if self.meta else None}
-        if self.table is not None:
-            d["table"] = self.table
-        if self.extremes is not None:
-            d["extremes"] = self.extremes
-        return d
 
 
 @dataclass(frozen=True)
@@ -322,7 +186,7 @@ class RebuildSettings:
 
     @classmethod
     def from_dict(cls, d: Any, where: str | Path) -> RebuildSettings:
-        f = _Fields(d, where, fix="")  # a recorded line without a mode: see the module docstring
+        f = MetadataFields(d, where, fix="")  # a recorded line without a mode: see the module docstring
         return cls(normalize=f.choice("normalize", NORMALIZE_MODES, LEGACY_NORMALIZE), clip=f.number("clip"),
                    smooth=f.number("smooth"),
                    eps_source_asked=f.text("eps_source_asked"), group_by=f.text("group_by"))
@@ -383,7 +247,7 @@ class CorpusMeta(Stats):
     def from_dict(cls, d: Any, where: str | Path) -> CorpusMeta:
         """Read the footer's JSON object of ``where`` (the file, for errors)."""
         at = str(where)
-        f = _Fields(d, at)
+        f = MetadataFields(d, at)
         group_by = f.text("group_by", DEFAULT_GROUP_BY)
         try:
             parse_group_by(group_by)
@@ -424,7 +288,7 @@ class CorpusMeta(Stats):
             "group_cache": self.group_cache, "table_cache": [c.to_dict() for c in self.table_cache],
             "extremes_kind": self.extremes_kind,
         }
-        return {**_drop_none(d, _OPTIONAL_KEYS), **self.extra}
+        return {**drop_none(d, _OPTIONAL_KEYS), **self.extra}
 
     @property
     def settings(self) -> CorpusSettings:

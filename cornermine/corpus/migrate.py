@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cornermine.corpus.build import build_corpus
-from cornermine.corpus.meta import TableMeta
+from cornermine.corpus.table_meta import TableMeta
 from cornermine.store.layout import (
     INDEX_FILE,
     mark_tool_folder,

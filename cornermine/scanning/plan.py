@@ -30,6 +30,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cornermine.corpus.table_meta import TableMeta
 from cornermine.errors import StoreError
 from cornermine.scanning.jobs import INPUT_STAGES, Task
 from cornermine.store.index import read_index, stat_key
@@ -97,15 +98,15 @@ class TableFate:
 class Planner:
     """Identifies discovered videos and sorts them (see the module docstring).
 
-    ``tables``: video_id -> footer facts (``path``, ``config_hash``,
-    ``fingerprint``, ...) of every table in OUT, from :func:`store.check_tables`.
+    ``tables``: video_id -> footer facts (:class:`TableMeta`: ``path``, ``config_hash``,
+    ``fingerprint``, ...) of every table in OUT, from :func:`cornermine.corpus.inventory.inventory`.
     ``verify``: ``quick`` (unchanged stats mean unchanged content; changed stats are
     settled by the size and the first and last MiB) or ``full`` (every file hashed in
     full on every run). ``rechecks``: paths that an export or a report found changed
     (:func:`cornermine.store.index.flag_changed`): hashed again whatever their stats.
     """
 
-    def __init__(self, out: Path, config_hash: str, tables: dict[str, dict], retry_failed: bool,
+    def __init__(self, out: Path, config_hash: str, tables: dict[str, TableMeta], retry_failed: bool,
                  min_age: float, verify: str = "quick", rechecks: dict[str, Path] | None = None) -> None:
         self.out, self.config_hash, self.tables = out, config_hash, tables
         self.retry_failed, self.min_age = retry_failed, min_age
@@ -146,7 +147,7 @@ class Planner:
             return
         ref = identify(ref, fp)
         table = self.tables.get(ref.video_id)
-        done = bool(table and table["config_hash"] == self.config_hash
+        done = bool(table and table.config_hash == self.config_hash
                     and same_content(self._reference(table, entry, ref.video_id), fp))
         self._place(ref, fp, done)
 
@@ -175,16 +176,16 @@ class Planner:
         facts = self.tables.get(entry["video_id"])
         if facts is None:
             try:
-                facts = read_meta(table)
-            except StoreError:
+                facts = TableMeta.from_dict(read_meta(table), table)
+            except StoreError:  # MetadataError included: an unreadable footer is not fresh
                 return False
-        return (facts.get("config_hash") == self.config_hash
-                and same_content(facts.get("fingerprint"), entry_fingerprint(entry)))
+        return (facts.config_hash == self.config_hash
+                and same_content(facts.fingerprint, entry_fingerprint(entry)))
 
-    def _reference(self, table: dict, entry: dict | None, vid: str) -> dict:
+    def _reference(self, table: TableMeta, entry: dict | None, vid: str) -> dict:
         """The fingerprint a file must match to be done: its table's, with the whole-file
         hash an earlier ``--verify full`` run recorded in the index where the table has none."""
-        fp = table["fingerprint"]
+        fp = table.fingerprint
         if not fp.get("full") and entry and entry.get("video_id") == vid and entry.get("full"):
             fp = {**fp, "full": entry["full"]}
         return fp
@@ -225,13 +226,13 @@ class Planner:
         id_at = {p: ref.video_id for p, (ref, _) in self.identified.items()}
         tasks = {t.ref.video_id for t in self.tasks}
         for vid, facts in self.tables.items():
-            stored = facts.get("path") or ""
+            stored = facts.path
             if vid in tasks:
                 continue  # rescanned at its new path anyway
             if vid in self.first:
                 ref = self.first[vid]
                 if stored == str(ref.path):
-                    if facts.get("rel_path") != ref.rel_path:
+                    if facts.rel_path != ref.rel_path:
                         fate.relocate[vid] = ref  # the same file below this run's roots
                 elif id_at.get(stored) == vid or not self._still_holds(stored, vid, facts):
                     # moved, or a copy that sorts before the recorded path: as a fresh scan
@@ -248,16 +249,16 @@ class Planner:
                     fate.kept_gone[vid] = guard
         return fate
 
-    def _still_holds(self, path: str, vid: str, facts: dict) -> bool:
+    def _still_holds(self, path: str, vid: str, facts: TableMeta) -> bool:
         """Whether ``path`` (outside this run's discovery) still holds video ``vid``."""
         if not path or not os.path.exists(path):
             return False
         entry = self.old_index.get(path)
-        ref = VideoRef(Path(path), facts.get("kind") or "file", facts.get("rel_path") or "")
+        ref = VideoRef(Path(path), facts.kind or "file", facts.rel_path)
         if entry and entry["video_id"] == vid and _entry_stat(entry) == source_stat(ref):
             return True
         try:
-            return same_content(file_fingerprint(Path(path)), facts.get("fingerprint"))
+            return same_content(file_fingerprint(Path(path)), facts.fingerprint)
         except OSError:
             return False
 
@@ -272,7 +273,7 @@ def below_roots(path: str, roots: list[Path]) -> bool:
     return any(p == r or r in p.parents for r in roots)
 
 
-def plan(out: Path, refs: list[VideoRef], rejects: list, config_hash: str, tables: dict[str, dict], *,
+def plan(out: Path, refs: list[VideoRef], rejects: list, config_hash: str, tables: dict[str, TableMeta], *,
          retry_failed: bool = False, min_age: float = 0.0, verify: str = "quick",
          rechecks: dict[str, Path] | None = None) -> Planner:
     """Identify and classify every discovered (and rejected) video; see :class:`Planner`."""

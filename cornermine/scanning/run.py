@@ -26,6 +26,7 @@ from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.inventory import config_diff, inventory
 from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.read import corpus_settings, top_frames
+from cornermine.corpus.table_meta import TableMeta
 from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.allocator import limit_malloc_arenas
 from cornermine.scanning.jobs import Job, Outcome, Task
@@ -191,13 +192,13 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
         old = tables[vid]
         table = video_table_path(out, vid)
         rewrite_table(table, table, path=str(ref.path), rel_path=ref.rel_path)
-        if old["path"] != str(ref.path):
+        if old.path != str(ref.path):
             moved += 1
-            log.info("video moved: %s -> %s (table updated, no model work)", old["path"], ref.path,
+            log.info("video moved: %s -> %s (table updated, no model work)", old.path, ref.path,
                      extra={"event": "video_moved", "video_id": vid})
         else:
             log.info("%s: rel_path %s -> %s, as this run's roots give it (table updated)",
-                     ref.path, old.get("rel_path"), ref.rel_path,
+                     ref.path, old.rel_path, ref.rel_path,
                      extra={"event": "video_renamed", "video_id": vid})
     summary.videos_skipped, summary.videos_pending = planner.skipped, planner.pending
     summary.videos_duplicate, summary.videos_moved = len(planner.duplicates), moved
@@ -249,7 +250,7 @@ def check_scan_grouping(out: Path, group_by: str | None, found: Discovery) -> No
             spec.key(ref.rel_path, "")
 
 
-def refuse_other_configs(out: Path, cfg: ScanConfig, tables: dict[str, dict],
+def refuse_other_configs(out: Path, cfg: ScanConfig, tables: dict[str, TableMeta],
                          planner: Planner, fate: TableFate, prune: bool) -> None:
     """StoreError, before any model runs, when OUT would end with tables of two
     configurations: tables of another configuration that this run neither
@@ -257,7 +258,7 @@ def refuse_other_configs(out: Path, cfg: ScanConfig, tables: dict[str, dict],
     going = {t.ref.video_id for t in planner.tasks} | set(fate.superseded)
     if prune:
         going |= set(fate.prunable)
-    odd = [vid for vid, m in tables.items() if m["config_hash"] != cfg.config_hash and vid not in going]
+    odd = [vid for vid, m in tables.items() if m.config_hash != cfg.config_hash and vid not in going]
     if not odd:
         return
     example = tables[odd[0]]
@@ -267,7 +268,7 @@ def refuse_other_configs(out: Path, cfg: ScanConfig, tables: dict[str, dict],
     raise StoreError(
         f"{out} holds {len(odd)} video table(s) made with another configuration "
         f"(differs in {', '.join(diff) or 'config'}) that this run would not rescan, e.g. "
-        f"{example['path']}; scan their folders in the same run, or use another --out")
+        f"{example.path}; scan their folders in the same run, or use another --out")
 
 
 def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Outcome) -> None:

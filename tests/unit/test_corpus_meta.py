@@ -14,13 +14,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from cornermine.corpus import registry
-from cornermine.corpus.meta import (
-    META_VERSION,
-    CorpusMeta,
-    RebuildSettings,
-    TableMeta,
-    VideoRecord,
-)
+from cornermine.corpus.meta import META_VERSION, CorpusMeta, RebuildSettings, VideoRecord
+from cornermine.corpus.table_meta import TableMeta
 from cornermine.errors import MetadataError, StoreError
 
 REPO = Path(__file__).resolve().parents[2]
