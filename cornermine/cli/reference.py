@@ -61,6 +61,35 @@ def _option_row(p) -> str:
     return f"| {cell(names)} | {cell(text)} |"
 
 
+def settings_table(scan) -> list[str]:
+    """The settings of ``cornermine scan`` (one row per key of :data:`cornermine.settings.KEYS`,
+    which are made from the fields of ``ScanConfig`` and ``ScanOptions``): key, variable, flag,
+    default and what it sets, with the flag's help."""
+    from cornermine.config import NON_SCORING_FIELDS, ScanConfig, ScanOptions
+    from cornermine.settings import KEYS, env_name, flag_name, format_value
+
+    params = {o: p for p in scan.params for o in getattr(p, "opts", ())}
+    params.update({p.name: p for p in scan.params if p.param_type_name == "argument"})
+    sets = {ScanConfig: "`ScanConfig`", ScanOptions: "`ScanOptions`", None: "the command"}
+    lines = ["### Settings of `cornermine scan`", "",
+             "Each is a key of `cornermine.toml`'s `[scan]` table, a variable and a flag (flags > "
+             "variables > file > defaults). The keys are the fields of `ScanConfig` (what a scan "
+             "computes; a change is another configuration) and of `ScanOptions` (how the run goes), "
+             "so this table is made from those dataclasses.", "",
+             "`ScanConfig` fields marked * change no score and are left out of the config hash "
+             "(`batch` counts when `seg_every` > 1: keyframes restart at each chunk).", "",
+             "| key | variable | flag | default | sets | meaning |", "|---|---|---|---|---|---|"]
+    for name, key in KEYS.items():
+        p = params.get(flag_name(name)) or params.get(name)
+        flag = (f"`{flag_name(name)}`" if p is not None and p.param_type_name == "option"
+                else name.upper() if p is not None else "–")
+        text = (getattr(p, "help", None) or "").replace("\n", " ").replace("|", "\\|")
+        unhashed = " *" if key.feeds is ScanConfig and name in NON_SCORING_FIELDS else ""
+        lines.append(f"| `{name}` | `{env_name(name)}` | {flag} | {format_value(key.default)} | "
+                     f"{sets[key.feeds]}{unhashed} | {text} |")
+    return lines + [""]
+
+
 def reference(app: typer.Typer) -> str:
     """The Markdown reference of every command: usage line, summary, options."""
     root = typer.main.get_command(app)
@@ -74,6 +103,7 @@ def reference(app: typer.Typer) -> str:
                 if p.param_type_name == "option" and p.name != "help" and not p.hidden]
         if opts:
             lines += ["| option | meaning |", "|---|---|"] + [_option_row(p) for p in opts] + [""]
+    lines += settings_table(root.get_command(None, "scan"))
     lines.append(END)
     return "\n".join(lines)
 
