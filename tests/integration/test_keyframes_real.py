@@ -39,8 +39,8 @@ def test_carried_masks_track_per_frame_segmentation(monkeypatch):
         eps[k] = score_frames(x_hat, grey[pos], masks[k], cfg.blur, cfg.patch).eps_prime
     inter = (masks[1] & masks[2]).sum()
     iou = inter / (masks[1] | masks[2]).sum()
-    assert iou > 0.8  # the issue measured 0.885 at K = 2 on this clip (1024x512)
-    # 22 frames at 256x128 gave 0.81 here (the issue: 0.977 over 120 frames at 1024x512)
+    assert iou > 0.8  # 0.885 at K = 2 on this clip at 1024x512
+    # 22 frames at 256x128 gave 0.81 here (0.977 over 120 frames at 1024x512)
     assert spearmanr(eps[1], eps[2]).statistic > 0.75
 
 
