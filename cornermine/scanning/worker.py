@@ -29,6 +29,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cornermine.config import FLUSH_FRAMES, ScanConfig
+from cornermine.corpus.table_meta import TableMeta
 from cornermine.cues.fuse import FUSED_INPUTS, fused_score
 from cornermine.errors import DiskFullError, InputError, ModelError, VideoFailure
 from cornermine.predict.base import Predictor
@@ -108,8 +109,8 @@ def resume_point(out: Path, ref: VideoRef, cfg: ScanConfig, fingerprint: dict) -
     if not parts:
         return 0, -1
     try:
-        meta = read_meta(parts[-1])
-        same = meta["config_hash"] == cfg.config_hash and meta["fingerprint"] == fingerprint
+        facts = TableMeta.from_dict(read_meta(parts[-1]), parts[-1])
+        same = facts.config_hash == cfg.config_hash and facts.fingerprint == fingerprint
         last = pq.read_table(parts[-1], columns=["frame"])["frame"]
     except Exception:  # noqa: BLE001 - any unreadable part means start over
         same = False
