@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 import posixpath
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from typing import Protocol
 
 import numpy as np
 
@@ -42,6 +41,7 @@ from cornermine.score import (
     causal_robust_standardize,
     kth_values,
 )
+from cornermine.store.index import Located
 
 DEFAULT_GROUP_BY = "video"
 GROUP_BY_HELP = ("Videos that share one median/MAD (robust, robust-causal) or one min-max (video, "
@@ -58,17 +58,6 @@ def check_group_by(group_by: object, mode: str) -> GroupBy:
         raise UsageError(f"--group-by {spec} needs a per-group --normalize ({', '.join(GROUPED_MODES)}); "
                          f"--normalize {mode} scales the whole corpus at once")
     return spec
-
-
-class Located(Protocol):
-    """A video as grouping sees it: its id, its path below the scan root and on disk."""
-
-    @property
-    def video_id(self) -> str: ...
-    @property
-    def rel_path(self) -> str: ...
-    @property
-    def path(self) -> str: ...
 
 
 def group_keys(spec: GroupBy, videos: Sequence[Located]) -> list[str]:

@@ -77,14 +77,15 @@ def write_index(out: Path, entries: dict[str, dict]) -> None:
 
 
 class Located(Protocol):
-    """A path found by a scan, with its video's id (a :class:`cornermine.video.discover.VideoRef`)."""
+    """A video with its id, its path below the scan root and on disk: a scan's
+    :class:`cornermine.video.discover.VideoRef`, or a corpus' record of it (path as text)."""
 
     @property
     def video_id(self) -> str: ...
     @property
     def rel_path(self) -> str: ...
     @property
-    def path(self) -> Path: ...
+    def path(self) -> str | Path: ...
 
 
 def index_entry(ref: Located, fingerprint: dict, config_hash: str, table: Path) -> dict | None:
