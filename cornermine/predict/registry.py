@@ -7,11 +7,11 @@ registry imports nothing from :mod:`cornermine.models`.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 
 from cornermine.config import ScanConfig
 from cornermine.errors import UsageError
+from cornermine.lazy import import_object
 from cornermine.predict.base import Predictor
 
 
@@ -76,9 +76,3 @@ def build_predictor(cfg: ScanConfig) -> Predictor:
                          f"{kind.size_multiple}, got {w}x{h}")
     return import_object(kind.build)(path, cfg)
 
-
-def import_object(spec: str):
-    """The object that ``"package.module:name"`` names (imported now: torch's model code
-    loads only when a learned predictor is asked for)."""
-    module, _, name = spec.partition(":")
-    return getattr(importlib.import_module(module), name)

@@ -19,6 +19,7 @@ import torch
 
 from cornermine.config import VOID_ID, ScanConfig
 from cornermine.errors import ModelError, UsageError, first_line
+from cornermine.lazy import import_object
 from cornermine.models.builder import ModelRequest, Usage, build_model, file_card
 from cornermine.models.loading import pick_device
 from cornermine.models.registry import MODELS, ModelLocations, get_card, sha256_file
@@ -34,7 +35,6 @@ from cornermine.segment.registry import (
     USER_MODEL_BUILD,
     USER_MODEL_KINDS,
     SegmenterKind,
-    import_object,
     segmenter_specs,
 )
 

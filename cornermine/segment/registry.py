@@ -6,7 +6,6 @@ builder is imported only when its kind is asked for (:func:`cornermine.segment.b
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 
 PRETRAINED = "cornermine.segment.build:build_pretrained"
@@ -56,9 +55,3 @@ def pretrained_names() -> tuple[str, ...]:
     """The ``--segmenter`` names that run a pretrained network."""
     return tuple(n for n, k in SEGMENTERS.items() if k.card is not None)
 
-
-def import_object(spec: str):
-    """The object that ``"package.module:name"`` names, imported now (a network's code loads
-    only when its kind is asked for)."""
-    module, _, name = spec.partition(":")
-    return getattr(importlib.import_module(module), name)

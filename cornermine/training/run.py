@@ -27,9 +27,10 @@ import torch.nn.functional as F
 
 from cornermine.config import ScanConfig
 from cornermine.errors import UsageError
+from cornermine.lazy import import_object
 from cornermine.models import checkpoint
 from cornermine.predict import predae
-from cornermine.predict.registry import PREDICTORS, import_object, learned_kinds
+from cornermine.predict.registry import PREDICTORS, learned_kinds
 from cornermine.progress import Progress
 from cornermine.training.samples import readable_videos, sample_stream
 from cornermine.video.discover import discover

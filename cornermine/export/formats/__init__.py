@@ -11,18 +11,11 @@ manifest's footer metadata -- and returns the paths it wrote.
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
-from typing import Any
 
 from cornermine.errors import UsageError
 from cornermine.export.formats.registry import VIEWS
-
-
-def _load(spec: str) -> Any:
-    """The object that ``"package.module:name"`` names (imported now)."""
-    module, _, name = spec.partition(":")
-    return getattr(importlib.import_module(module), name)
+from cornermine.lazy import import_object
 
 
 def check_formats(names: tuple[str, ...]) -> tuple[str, ...]:
@@ -33,7 +26,7 @@ def check_formats(names: tuple[str, ...]) -> tuple[str, ...]:
     for name in dict.fromkeys(names):
         check = VIEWS[name].check
         if check is not None:
-            _load(check)()
+            import_object(check)()
     return tuple(dict.fromkeys(names))
 
 
@@ -43,7 +36,7 @@ def write_formats(dest: Path, rows: list[dict], meta: dict, names: tuple[str, ..
     for name in check_formats(names):
         writer = VIEWS[name].write
         if writer is not None:
-            written += _load(writer)(Path(dest), rows, meta)
+            written += import_object(writer)(Path(dest), rows, meta)
     return written
 
 
