@@ -23,7 +23,9 @@ class MetadataFields:
         self.d, self.where, self.prefix, self.fix = d, str(where), prefix, fix
         self.read: set[str] = set()
 
-    def _bad(self, key: str, value: Any, wanted: str) -> MetadataError:
+    def bad(self, key: str, value: Any, wanted: str) -> MetadataError:
+        """The error for ``key`` holding ``value`` where ``wanted`` was expected (a caller's own
+        check of a value the typed reads cannot express raises it too)."""
         return MetadataError(f"{self.where}: metadata key '{self.prefix}{key}' is {value!r}, not {wanted}{self.fix}")
 
     def get(self, key: str, kind: type[T] | tuple[type, ...], default: Any = None,
@@ -40,7 +42,7 @@ class MetadataFields:
         if float in kinds and isinstance(value, int) and not isinstance(value, bool):
             return float(value)
         if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
-            raise self._bad(key, value, wanted or " or ".join(k.__name__ for k in kinds))
+            raise self.bad(key, value, wanted or " or ".join(k.__name__ for k in kinds))
         return value
 
     def text(self, key: str, default: Any = None) -> Any:
@@ -61,7 +63,7 @@ class MetadataFields:
     def choice(self, key: str, choices: tuple[str, ...], default: str) -> str:
         value = self.text(key, default)
         if value not in choices:
-            raise self._bad(key, value, f"one of {', '.join(choices)}")
+            raise self.bad(key, value, f"one of {', '.join(choices)}")
         return value
 
     def rest(self) -> dict[str, Any]:

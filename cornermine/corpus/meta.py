@@ -252,10 +252,10 @@ class CorpusMeta(Stats):
         try:
             parse_group_by(group_by)
         except UsageError as exc:
-            raise f._bad("group_by", group_by, f"a --group-by spec ({exc})") from None
+            raise f.bad("group_by", group_by, f"a --group-by spec ({exc})") from None
         grid = f.get("patch_grid", list, None, "a list [rows, cols]")
         if grid is not None and (len(grid) != 2 or not all(isinstance(x, int) for x in grid)):
-            raise f._bad("patch_grid", grid, "a list [rows, cols]")
+            raise f.bad("patch_grid", grid, "a list [rows, cols]")
         groups = f.get("groups", list, None, "a list")
         group_cache = f.get("group_cache", list, None, "a list")
         return cls(
@@ -318,10 +318,6 @@ class CorpusMeta(Stats):
     def __contains__(self, key: str) -> bool:
         _warn_dict_access()
         return key in self.to_dict()
-
-    def video(self, video_id: str) -> VideoRecord | None:
-        """The record of one video, or None."""
-        return next((v for v in self.videos if v.video_id == video_id), None)
 
 
 def range_label(meta: CorpusMeta) -> str:
