@@ -50,11 +50,10 @@ def _stat(p: Path) -> list[int]:
     return [st.st_size, st.st_mtime_ns]
 
 
-def table_meta(p: Path, *cached: TableRecord | None) -> TableMeta:
-    """The facts of one table: from a record (the last corpus', or an inventory of this
-    run) whose stats still match (committed tables are immutable), else read and checked
-    (:func:`cornermine.store.tables.check_video_table`)."""
-    stat = _stat(p)
+def table_meta(p: Path, stat: list[int], *cached: TableRecord | None) -> TableMeta:
+    """The facts of one table whose [size, mtime_ns] is ``stat``: from a record (the last
+    corpus', or an inventory of this run) whose stats still match (committed tables are
+    immutable), else read and checked (:func:`cornermine.store.tables.check_video_table`)."""
     for c in cached:
         if c and c.stat == stat and c.meta is not None and c.meta.fingerprint:
             return c.meta
@@ -92,10 +91,11 @@ def inventory(out: Path, records: dict[str, TableRecord] | None = None) -> dict[
     cache = _cache(current_meta(out))
     metas = []
     for p in tables:
-        meta = table_meta(p, cache.get(p.name))
+        stat = _stat(p)
+        meta = table_meta(p, stat, cache.get(p.name))
         metas.append(meta)
         if records is not None:
-            records[p.name] = TableRecord(table=None, stat=_stat(p), meta=meta)
+            records[p.name] = TableRecord(table=None, stat=stat, meta=meta)
     check_identity(out, metas, tables)
     return {m.video_id: m for m in metas}
 
@@ -129,7 +129,7 @@ def table_facts(tables: list[Path], current: CorpusMeta | None, smooth: float, r
     for p in tables:
         stat = _stat(p)
         c = cache.get(p.name)
-        meta = table_meta(p, c, (known or {}).get(p.name))
+        meta = table_meta(p, stat, c, (known or {}).get(p.name))
         if c and same_kind and c.stat == stat and c.extremes is not None and len(c.extremes) == width:
             ext = Extremes.from_list(c.extremes)
         else:
