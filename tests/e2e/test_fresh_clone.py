@@ -28,6 +28,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from cornermine.corpus.read import stored_meta
 from tests.conftest import REPO
 
 pytestmark = pytest.mark.slow  # every test here scans video end to end
@@ -91,7 +92,7 @@ def test_readme_quick_start_runs_from_a_fresh_clone_offline(clone, tmp_path):
         assert r.returncode == 0, f"{shlex.join(argv)} failed:\n{r.stdout}\n{r.stderr}"
 
     out = clone / "out"
-    meta = json.loads(pq.read_schema(out / "scan" / "corpus.parquet").metadata[b"cornermine"])
+    meta = stored_meta(out / "scan").to_dict()
     assert meta["n_videos"] == 2
     scores = pq.read_table(next((out / "scan" / "scores").glob("*.parquet")))
     config = json.loads(scores.schema.metadata[b"cornermine"])["config"]

@@ -16,6 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
+from cornermine.corpus.read import read_corpus
 
 from ..conftest import write_video
 
@@ -138,7 +139,7 @@ def tables(out: Path) -> dict:
     for p in sorted((out / "scores").glob("*.parquet")):
         found[f"scores/{p.name}"] = pq.read_table(p).to_pandas()
     if (out / "corpus.parquet").exists():
-        found["corpus.parquet"] = pq.read_table(out / "corpus.parquet").to_pandas()
+        found["corpus.parquet"] = read_corpus(out)
     if (out / "errors.parquet").exists():
         err = pq.read_table(out / "errors.parquet").to_pandas().drop(columns=["time"])
         found["errors.parquet"] = err.sort_values("path").reset_index(drop=True)

@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
+from cornermine.corpus.read import read_corpus
 from tests.conftest import CLIPS
 
 pytestmark = pytest.mark.slow  # every test here scans video end to end
@@ -35,7 +36,7 @@ def real_out(tmp_path_factory):
 
 
 def test_a_real_scan_stores_every_cue(real_out):
-    d = pd.read_parquet(real_out / "corpus.parquet")
+    d = read_corpus(real_out)
     s = d[d["eps_prime"].notna()]
     assert len(s) == 30 and s[CUES].notna().all().all()
     assert (s[CUES] >= 0).all().all()
@@ -63,7 +64,7 @@ def test_export_selects_ego_motion_events_and_draws_objects(real_out, tmp_path):
     dest = tmp_path / "ego"
     cli("export", real_out, "--top", "2", "--score", "ego", "--overlay", "--dest", dest)
     m = pd.read_parquet(dest / "manifest.parquet")
-    d = pd.read_parquet(real_out / "corpus.parquet").set_index("frame")
+    d = read_corpus(real_out).set_index("frame")
     assert len(m) >= 1 and set(m["score"]) == {"ego"}
     assert m["eps_peak"].iloc[0] == pytest.approx(d["ego"].max())  # the strongest jolt first
     assert (dest / m["overlay_path"].iloc[0]).is_file()

@@ -5,11 +5,11 @@ import json
 import cv2
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
+from cornermine.corpus.read import corpus_columns, read_corpus, stored_meta
 
 from ..conftest import private_copy
 
@@ -100,7 +100,7 @@ def test_event_view_without_top_takes_k_from_the_labels(scanned):
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
     assert rep["top"] is None and rep["event_top"] == rep["n_events"] == 2 and rep["min_gap_s"] == 0.5
-    df = pq.read_table(out / "corpus.parquet", columns=["path", "frame", "eps_prime"]).to_pandas().dropna()
+    df = read_corpus(out, columns=["path", "frame", "eps_prime"]).dropna()
     best = {p.split("/")[-1]: int(g.loc[g["eps_prime"].idxmax(), "frame"]) for p, g in df.groupby("path")}
     hits = int(EVENT[0] <= best["a.mp4"] <= EVENT[1] + 1) + int(40 <= best["b.mp4"] <= 46)
     assert (rep["best_frame_hits"], rep["best_frame_videos"]) == (hits, 2)
@@ -126,7 +126,7 @@ def test_theta_matches_the_corpus_eps(scanned):
     lab = labels_file(root, f"path,start,end,unit\na.mp4,{EVENT[0]},{EVENT[1] + 1},frames\n")
     rep = json.loads(evaluate(out, "--labels", lab, "--json", "--target-far", "0.1").output)
     score = rep["score"]  # eps_smooth by default, as export --score auto selects
-    df = pq.read_table(out / "corpus.parquet", columns=["path", "frame", score]).to_pandas().dropna()
+    df = read_corpus(out, columns=["path", "frame", score]).dropna()
     pos = df["path"].str.endswith("a.mp4") & df["frame"].between(EVENT[0], EVENT[1] + 1)
     theta = rep["at_target_far"]["theta"]
     assert (df.loc[~pos, score] > theta).mean() == pytest.approx(rep["at_target_far"]["far"])
@@ -160,11 +160,11 @@ def test_normalize_smooth_adds_eps_smooth(scanned_copy):
     r = runner.invoke(app, ["normalize", str(out), "--smooth", "0.3"])
     assert r.exit_code == 0, r.output
     assert "eps_smooth over 0.3 s" in r.output
-    t = pq.read_table(out / "corpus.parquet", columns=["eps", "eps_smooth"]).to_pandas().dropna()
+    t = read_corpus(out, columns=["eps", "eps_smooth"]).dropna()
     assert t["eps_smooth"].max() == pytest.approx(1.0) and t["eps_smooth"].min() == pytest.approx(0.0)
     assert not np.allclose(t["eps"], t["eps_smooth"])
     r = runner.invoke(app, ["normalize", str(out), "--smooth", "0"])
-    assert r.exit_code == 0 and "eps_smooth" not in pq.read_schema(out / "corpus.parquet").names
+    assert r.exit_code == 0 and "eps_smooth" not in corpus_columns(out)
 
 
 @pytest.mark.parametrize("text, message", [
@@ -197,9 +197,9 @@ def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned_copy, t
     r = runner.invoke(app, ["normalize", str(out), "--normalize", "quantile", "--clip", "90"])
     assert r.exit_code == 0, r.output
     assert "per quantile; " in r.output and "90th percentile -> 1" in r.output
-    meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
+    meta = stored_meta(out).to_dict()
     src = meta["eps_source"]  # the column eps normalises (eps_prime_q: its percentile)
-    t = pq.read_table(out / "corpus.parquet", columns=[src, "eps"]).to_pandas().dropna()
+    t = read_corpus(out, columns=[src, "eps"]).dropna()
     q = np.percentile(t[src], 90)
     assert meta["normalize"] == "quantile" and meta["clip"] == 90 and meta["eps_prime_q"] == pytest.approx(q)
     lo = t[src].min()
@@ -213,7 +213,7 @@ def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned_copy, t
     assert json.loads(r.stdout)["normalize"] == "video-quantile (95th percentile)"
     r = runner.invoke(app, ["normalize", str(out), "--normalize", "video-quantile"])
     assert r.exit_code == 0 and "90th percentile" in r.output  # --clip kept from last time
-    videos = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])["videos"]
+    videos = stored_meta(out).to_dict()["videos"]
     assert all("eps_prime_q" in v for v in videos)
     bad = runner.invoke(app, ["normalize", str(out), "--normalize", "corpus", "--clip", "90"])
     assert bad.exit_code == 2 and "--clip needs --normalize quantile" in bad.output
@@ -222,7 +222,7 @@ def test_quantile_normalisation_in_normalize_export_and_evaluate(scanned_copy, t
 
 def test_evaluate_reads_the_reports_review_csv(scanned):
     root, out = scanned
-    meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
+    meta = stored_meta(out).to_dict()
     vid = {v["rel_path"].split("/")[-1]: v["video_id"] for v in meta["videos"]}
     review = labels_file(root, "video_id,path,rank,peak_frame,start_frame,end_frame,start_s,end_s,"
                                "eps_peak,verdict,note\n"

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 from cornermine.corpus.events import Selection
-from cornermine.corpus.read import find_events
+from cornermine.corpus.read import find_events, read_corpus, stored_meta
 from cornermine.store.tables import read_meta
 from tests.conftest import CLIPS, REPO
 
@@ -129,7 +129,7 @@ def test_top5_on_shared_clips(shared_out, tmp_path):
 
 @pytest.mark.slow
 def test_threshold_is_strict_at_the_boundary(shared_out):
-    eps = pd.read_parquet(shared_out / "corpus.parquet", columns=["video_id", "frame", "eps"]).dropna()
+    eps = read_corpus(shared_out, columns=["video_id", "frame", "eps"]).dropna()
     theta = float(np.sort(eps["eps"].unique())[len(eps) // 2])
     assert 0 < theta < 1
 
@@ -311,7 +311,7 @@ def test_overlay_reruns_the_scan_segmenter(tmp_path, monkeypatch):
     cli("export", out, "--top", "1", "--before", "0.2", "--after", "0.2", "--overlay", "--dest", dest)
     r = pd.read_parquet(dest / "manifest.parquet").iloc[0]
     assert len(decode(dest / r["overlay_path"])) == r["clip_frames"]
-    assert read_meta(out / "corpus.parquet")["config"]["segmenter"] == "espnetv2"
+    assert stored_meta(out).to_dict()["config"]["segmenter"] == "espnetv2"
 
 
 def test_export_of_a_folder_never_scanned_is_a_bad_path(tmp_path):

@@ -10,12 +10,11 @@ import json
 
 import cv2
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
-from cornermine.store.tables import read_meta
+from cornermine.corpus.read import read_corpus, stored_meta
 
 from ..conftest import private_copy
 
@@ -63,7 +62,7 @@ def scanned_copy(scanned, tmp_path):
 
 
 def corpus(out):
-    t = pq.read_table(out / "corpus.parquet").to_pandas()
+    t = read_corpus(out)
     t["rel"] = t["path"].str.split("/arch/").str[1]
     return t
 
@@ -89,7 +88,7 @@ def top_share(t, column, k):
 def test_group_by_folder_ranks_the_odd_clip_of_a_camera_first(scanned_copy):
     root, out = scanned_copy
     t = corpus(out)
-    meta = read_meta(out / "corpus.parquet")  # the scan's corpus: per video
+    meta = stored_meta(out).to_dict()  # the scan's corpus: per video
     assert meta["group_by"] == "video" and meta["normalize"] == "robust"
     source = meta["eps_source"]
     levels = t.groupby("rel")[source].median()
@@ -123,7 +122,7 @@ def test_group_by_folder_ranks_the_odd_clip_of_a_camera_first(scanned_copy):
 def test_bad_group_by_is_one_line_and_keeps_the_corpus(scanned_copy):
     root, out = scanned_copy
     assert cli("normalize", out, "--group-by", "folder").exit_code == 0
-    before = (out / "corpus.parquet").read_bytes()
+    before = (out / "corpus.parquet" / "_corpus.parquet").read_bytes()
     for args, words in [(["--group-by", "depth:0"], "N >= 1"),
                         (["--group-by", "regex:("], "not a valid Python regex"),
                         # the first video of the corpus it misses: the corpus is in video_id
@@ -134,12 +133,12 @@ def test_bad_group_by_is_one_line_and_keeps_the_corpus(scanned_copy):
         r = cli("normalize", out, *args)
         assert r.exit_code == 2, (args, r.output)
         assert words in r.output and len(r.output.strip().splitlines()) == 1, r.output
-    assert (out / "corpus.parquet").read_bytes() == before
+    assert (out / "corpus.parquet" / "_corpus.parquet").read_bytes() == before
     # a scan refuses a regex that misses a found video before it scans anything
     r = cli("scan", root / "arch", "--out", out, "--segmenter", "none", "--predictor", "last",
             "--size", "128x64", "--group-by", "regex:camA/(a\\d)")
     assert r.exit_code == 2 and "does not match video 'arch/camB/b1.mp4'" in r.output
-    assert (out / "corpus.parquet").read_bytes() == before
+    assert (out / "corpus.parquet" / "_corpus.parquet").read_bytes() == before
 
 
 def test_scan_and_config_file_set_the_grouping(scanned_copy):

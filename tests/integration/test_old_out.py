@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 from cornermine.corpus.meta import META_VERSION
-from cornermine.corpus.read import corpus_meta
+from cornermine.corpus.read import corpus_meta, read_corpus, stored_meta
 from cornermine.scanning.status import status
 from cornermine.store.runs import read_runs
 from cornermine.store.tables import read_meta
@@ -34,11 +34,11 @@ def old(tmp_path) -> tuple[Path, Path]:
 
 
 def _frames(out: Path):
-    return pq.read_table(out / "corpus.parquet", columns=SCORES).to_pandas()
+    return read_corpus(out, columns=SCORES)
 
 
 def test_the_old_out_is_what_it_claims_to_be():
-    raw = read_meta(OLD / "out" / "corpus.parquet")
+    raw = stored_meta(OLD / "out").to_dict()
     assert raw["cornermine_version"] == "0.2.0" and "meta_version" not in raw
     assert (raw["normalize"], raw["smooth"], raw["n_videos"]) == ("video", 0.2, 2)
 

@@ -10,6 +10,8 @@ import shutil
 import pyarrow.parquet as pq
 import pytest
 
+from cornermine.corpus.read import read_corpus
+
 from .ops_common import (
     FAST,
     assert_same_tables,
@@ -89,7 +91,7 @@ def test_every_broken_file_is_recorded_and_the_rest_is_scanned(broken, tmp_path)
     for name, (stage, words) in EXPECTED.items():
         assert got[name][0] == stage, (name, got[name])
         assert words in got[name][1], (name, got[name])
-    corpus = pq.read_table(out / "corpus.parquet").to_pandas()
+    corpus = read_corpus(out)
     assert set(corpus.path.map(os.path.basename)) == {"good.mp4"}
     assert len(corpus) == 30
     assert stray_files(out) == []
@@ -103,13 +105,13 @@ def test_a_video_failing_halfway_keeps_no_rows(tmp_path):
     out = tmp_path / "out"
     args = ["scan", vids, "--out", out, *ARGS, "--checkpoint-frames", "4", "--batch", "4"]
     assert invoke(args).exit_code == 0
-    corpus = pq.read_table(out / "corpus.parquet").to_pandas()
+    corpus = read_corpus(out)
     assert (corpus.path == str(full)).sum() == 60
     cut(full, tmp_path / "c.mp4")
     shutil.move(tmp_path / "c.mp4", full)  # the video changes into a truncated file
     r = invoke(args)
     assert r.exit_code == 3 and "truncated" in r.stdout
-    corpus = pq.read_table(out / "corpus.parquet").to_pandas()
+    corpus = read_corpus(out)
     assert (corpus.path == str(full)).sum() == 0  # neither its new partial rows nor stale ones
     assert len(list((out / "scores").glob("*.parquet"))) == 1
     assert stray_files(out) == []  # its committed parts were removed too

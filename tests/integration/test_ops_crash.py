@@ -13,6 +13,8 @@ import time
 import pyarrow.parquet as pq
 import pytest
 
+from cornermine.corpus.read import read_corpus
+
 from .ops_common import (
     FAST,
     REPO,
@@ -126,7 +128,7 @@ def test_a_resumed_scan_rebuilds_the_cues_even_with_one_frame_chunks(tmp_path):
     done = subprocess.run(command(ref), cwd=REPO, env=cli_env(), capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr
-    frames = pq.read_table(ref / "corpus.parquet", columns=["obj_max", "sem_js"]).to_pandas()
+    frames = read_corpus(ref, columns=["obj_max", "sem_js"])
     assert (frames["obj_max"] > 0).sum() >= 5 and (frames["sem_js"] > 0).sum() >= 5  # cues at work
     for parts in (3, 7):  # kill after some committed parts, twice
         proc = subprocess.Popen(command(out), cwd=REPO, env=cli_env(), stdout=subprocess.DEVNULL,

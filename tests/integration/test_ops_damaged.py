@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 import cornermine.scanning.worker
+from cornermine.corpus.read import read_corpus, stored_meta
 from cornermine.store.tables import read_meta
 
 from .ops_common import (
@@ -104,7 +105,7 @@ def test_a_corpus_damaged_inside_is_one_line_naming_the_rebuild(tmp_path):
     vids = _archive(tmp_path)
     out = tmp_path / "out"
     scan_fast(vids, "--out", out)
-    _damage_inside(out / "corpus.parquet")
+    _damage_inside(out / "corpus.parquet" / "_corpus.parquet")
     for cmd in (["export", out, "--top", 2, "--dest", tmp_path / "d"],
                 ["report", out, "--dest", tmp_path / "r"]):
         _one_line(invoke(cmd), 1, "corpus.parquet", f"cornermine normalize {out}")
@@ -165,8 +166,8 @@ def test_a_truncated_corpus_is_rebuilt_with_its_recorded_settings(tmp_path):
     out = tmp_path / "out"
     scan_fast(vids, "--out", out)
     assert invoke(["normalize", out, *SETTINGS]).exit_code == 0
-    good = pq.read_table(out / "corpus.parquet").to_pandas()
-    corpus = out / "corpus.parquet"
+    good = read_corpus(out)
+    corpus = out / "corpus.parquet" / "_corpus.parquet"  # the side table: the corpus' metadata
     corpus.write_bytes(corpus.read_bytes()[: corpus.stat().st_size // 2])
     st = invoke(["status", out])
     assert st.exit_code == 0 and f"run `cornermine normalize {out}` to rebuild it" in st.stderr
@@ -176,7 +177,7 @@ def test_a_truncated_corpus_is_rebuilt_with_its_recorded_settings(tmp_path):
     meta = read_meta(corpus)
     assert (meta["normalize"], meta["group_by"], meta["smooth"], meta["eps_source"]) == \
         ("video", "folder", 0.5, "eps_prime")
-    pd.testing.assert_frame_equal(pq.read_table(corpus).to_pandas(), good)
+    pd.testing.assert_frame_equal(read_corpus(out), good)
     # An OUT that recorded no settings (an older version): refused, with the command.
     runs = out / "runs.jsonl"
     runs.write_text("".join(ln for ln in runs.read_text().splitlines(keepends=True)
@@ -231,7 +232,7 @@ def test_tables_without_a_newer_column_warn_when_it_is_asked_for(tmp_path):
     r = invoke(["normalize", out, "--eps-source", "eps_prime_exposure"])
     assert r.exit_code == 0, r.output
     assert "scanned before column eps_prime_exposure existed" in r.stderr
-    assert read_meta(out / "corpus.parquet")["eps_source"] == "eps_prime"
+    assert stored_meta(out).to_dict()["eps_source"] == "eps_prime"
 
 
 @pytest.mark.slow

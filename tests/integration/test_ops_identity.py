@@ -15,6 +15,7 @@ import pytest
 
 import cornermine.scanning.plan
 import cornermine.scanning.worker
+from cornermine.corpus.read import read_corpus
 from cornermine.store.tables import META_KEY, read_meta
 
 from .ops_common import FAST, forbid, invoke, make_video, scan_fast, tables
@@ -23,7 +24,7 @@ N = 24
 
 
 def _corpus(out) -> pd.DataFrame:
-    return pq.read_table(out / "corpus.parquet", columns=["video_id", "path", "frame"]).to_pandas()
+    return read_corpus(out, columns=["video_id", "path", "frame"])
 
 
 @pytest.mark.slow
@@ -439,7 +440,7 @@ def test_tables_without_a_later_ablation_column_stay_valid(tmp_path):
     pq.write_table(t.drop_columns(["eps_prime_exposure"]), table)
     r = invoke(["normalize", out])
     assert r.exit_code == 0, r.output
-    corpus = pq.read_table(out / "corpus.parquet").to_pandas()
+    corpus = read_corpus(out)
     old = corpus["video_id"] == table.stem
     assert corpus.loc[old, "eps_prime_exposure"].isna().all()
     assert corpus.loc[~old & corpus["eps_prime"].notna(), "eps_prime_exposure"].notna().all()

@@ -10,6 +10,7 @@ import pytest
 
 import cornermine.scanning.plan
 import cornermine.scanning.worker
+from cornermine.corpus.read import read_corpus
 from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, forbid, invoke, make_video, tables
@@ -82,11 +83,11 @@ def test_new_videos_are_scanned_vanished_ones_kept_until_prune(archive, tmp_path
     (archive / "drive0.mp4").unlink()
     r = _scan(archive, out)
     assert "skipped 3 unchanged" in r.stdout
-    corpus = pq.read_table(out / "corpus.parquet", columns=["path"]).to_pandas()
+    corpus = read_corpus(out, columns=["path"])
     assert corpus["path"].str.endswith("drive0.mp4").any()  # kept without --prune
     r = _scan(archive, out, "--prune")
     assert "pruned 1 table(s)" in r.stdout
-    corpus = pq.read_table(out / "corpus.parquet", columns=["path"]).to_pandas()
+    corpus = read_corpus(out, columns=["path"])
     assert not corpus["path"].str.endswith("drive0.mp4").any()
     assert len(list((out / "scores").glob("*.parquet"))) == 3
     assert len(pq.read_table(out / "index.parquet")) == 3

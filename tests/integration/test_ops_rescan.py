@@ -11,12 +11,12 @@ import time
 from fractions import Fraction
 
 import numpy as np
-import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
 import cornermine.scanning.worker
 import cornermine.video.identity
+from cornermine.corpus.read import read_corpus, stored_meta
 from cornermine.store.tables import read_meta
 
 from .ops_common import FAST, assert_same_tables, forbid, invoke, make_video, scan_fast
@@ -27,7 +27,7 @@ N = 24
 
 
 def _meta(out):
-    return read_meta(out / "corpus.parquet")
+    return stored_meta(out).to_dict()
 
 
 def _overwrite_middle(path, n=2000, seed=7, keep_mtime=True):
@@ -368,7 +368,7 @@ def test_a_variable_frame_rate_video_keeps_its_container_times(tmp_path):
     table = pq.read_table(next((out / "scores").glob("*.parquet")), columns=["frame", "time_s"]).to_pandas()
     assert table["frame"].tolist() == list(range(40))
     assert np.allclose(table["time_s"], stamps, atol=1e-6)
-    corpus = pd.read_parquet(out / "corpus.parquet", columns=["time_s"])
+    corpus = read_corpus(out, columns=["time_s"])
     assert np.allclose(corpus["time_s"], stamps, atol=1e-6)
     # A constant-rate video keeps exact multiples of 1 / fps.
     make_video(vids / "cfr.mp4", N, seed=1)

@@ -7,12 +7,12 @@ import json
 
 import cv2
 import numpy as np
-import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
+from cornermine.corpus.read import read_corpus
 from tests.conftest import CLIPS, write_video
 
 runner = CliRunner()
@@ -51,7 +51,7 @@ def test_ignore_mask_and_static_pixels_on_a_generated_hood(tmp_path):
     res = runner.invoke(app, ["scan", str(vid.parent), "--out", str(out), "--segmenter", "none",
                               "--ignore-mask", str(tmp_path / "hood.png"), *SMALL])
     assert res.exit_code == 0, res.output
-    d = pd.read_parquet(out / "corpus.parquet")
+    d = read_corpus(out)
     s = d[d["eps_prime"].notna()]
     assert set(NEW) <= set(d.columns) and s[NEW].notna().all().all()
     # no segmenter: every pixel is relevant, so soft and consistent relevance are the paper's
@@ -70,7 +70,7 @@ def test_ignore_mask_and_static_pixels_on_a_generated_hood(tmp_path):
                               "--auto-mask", *SMALL])
     assert res.exit_code == 0, res.output
     assert _meta(out2)["config_hash"] != meta["config_hash"]
-    d2 = pd.read_parquet(out2 / "corpus.parquet")
+    d2 = read_corpus(out2)
     s2 = d2[d2["eps_prime"].notna()]
     np.testing.assert_allclose(s2["eps_prime_ignore"], s2["eps_prime"])  # no mask given
     none = s2["ignore_frac"] == 0
@@ -107,7 +107,7 @@ def test_ignore_mask_from_the_config_file_is_relative_to_it(tmp_path):
     res = runner.invoke(app, ["scan", str(vid), "--out", str(out), "--segmenter", "none",
                               "--config", str(tmp_path / "cornermine.toml"), *SMALL])
     assert res.exit_code == 0, res.output
-    d = pd.read_parquet(out / "corpus.parquet")
+    d = read_corpus(out)
     assert (d["ignore_frac"].dropna() >= 0.25 - 1e-9).all()
 
 
@@ -120,7 +120,7 @@ def test_soft_and_consistent_relevance_on_a_real_clip(tmp_path, monkeypatch, seg
                               "--size", "256x128", "--seg-size", "256x128", "--runtime", "torch",
                               "--seg-every", str(seg_every), "--quiet"])
     assert res.exit_code == 0, res.output
-    d = pd.read_parquet(out / "corpus.parquet")
+    d = read_corpus(out)
     s = d[d["eps_prime"].notna()]
     assert len(s) == 30 and s[NEW].notna().all().all()
     # the consistent mask is a subset of the hard mask, so its eps' is never larger

@@ -4,7 +4,6 @@ no network resources, and file names are escaped."""
 from __future__ import annotations
 
 import html
-import json
 import re
 import shutil
 import subprocess
@@ -12,11 +11,11 @@ import tempfile
 from pathlib import Path
 from urllib.parse import unquote
 
-import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
+from cornermine.corpus.read import stored_meta
 
 from ..conftest import private_copy
 from .test_export_cli import two_videos
@@ -87,7 +86,7 @@ def test_report_is_self_contained_and_escaped(report):
 
 def test_report_header_names_the_smoothing_and_range_it_used(report):
     page = html.unescape(report.read_text())
-    meta = json.loads(pq.read_schema(report.parent.parent / "out" / "corpus.parquet").metadata[b"cornermine"])
+    meta = stored_meta(report.parent.parent / "out").to_dict()
     assert meta["config"]["smooth"] == 0.0 and meta["smooth"] == 0.12  # the scan left it to the corpus
     header = page.split('<div class="config">')[1].split("</div>")[0]
     assert "ranked by eps_smooth (causal moving average over 0.12 s)" in header

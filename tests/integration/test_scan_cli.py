@@ -1,6 +1,7 @@
 """The real ``cornermine scan`` / ``normalize`` CLI on real and generated videos."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -12,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
+from cornermine.corpus.read import read_corpus, stored_meta
 from cornermine.score import row_weights
 from cornermine.version import __version__
 from tests.conftest import CLIPS, private_copy, sudden_object_frames, textured_background
@@ -44,7 +46,7 @@ def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
     out, output = shared_scan
     tables = sorted((out / "scores").glob("*.parquet"))
     assert len(tables) == 2
-    corpus = pd.read_parquet(out / "corpus.parquet")
+    corpus = read_corpus(out)
     assert corpus["eps"].min() == 0.0 and corpus["eps"].max() == 1.0
     for _vid, g in corpus.groupby("video_id"):
         assert g["frame"].tolist() == list(range(len(g)))  # complete, 0-based
@@ -65,8 +67,8 @@ def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
 @pytest.mark.slow
 def test_scan_summary_prints_the_range_it_names_and_the_exports_top_events(shared_scan):
     out, output = shared_scan
-    corpus = pd.read_parquet(out / "corpus.parquet")
-    meta = json.loads(pq.read_schema(out / "corpus.parquet").metadata[b"cornermine"])
+    corpus = read_corpus(out)
+    meta = stored_meta(out).to_dict()
     # robust: the range is that of eps_prime_splat standardised per video, and it says so
     assert meta["normalize"] == "robust" and meta["eps_source"] == "eps_prime_splat"
     line = next(ln for ln in output.splitlines() if ln.startswith("corpus:"))
@@ -91,13 +93,13 @@ def test_scan_summary_prints_the_range_it_names_and_the_exports_top_events(share
 @pytest.mark.slow
 def test_rescan_skips_and_normalize_rebuilds_identically(shared_scan, tmp_path):
     out = private_copy(shared_scan[0], tmp_path / "out")  # rescanned and its corpus rebuilt
-    before = pd.read_parquet(out / "corpus.parquet")
+    before = read_corpus(out)
     res = scan(CLIPS, "--out", out, "--segmenter", "none")
     assert res.exit_code == 0 and "skipped 2 unchanged" in res.output
-    (out / "corpus.parquet").unlink()
+    shutil.rmtree(out / "corpus.parquet")
     res = runner.invoke(app, ["normalize", str(out)])
     assert res.exit_code == 0, res.output
-    after = pd.read_parquet(out / "corpus.parquet")
+    after = read_corpus(out)
     pd.testing.assert_frame_equal(before, after)
 
 
@@ -125,7 +127,7 @@ def test_last_predictor_without_blur_matches_formula(tmp_path):
     res = scan(clip, "--out", tmp_path, "--predictor", "last", "--blur", "0",
                "--segmenter", "none", "--size", "128x64", "--history", "1")
     assert res.exit_code == 0, res.output
-    got = pd.read_parquet(tmp_path / "corpus.parquet")["eps_prime"].to_numpy()
+    got = read_corpus(tmp_path)["eps_prime"].to_numpy()
     want = _independent_eps_prime(clip)
     assert np.isnan(got[0])
     np.testing.assert_allclose(got[1:], want, rtol=1e-9)
@@ -137,7 +139,7 @@ def test_sudden_object_near_bottom_scores_higher_than_calm(video_from_frames, tm
     video = video_from_frames("drive/sudden.mp4", sudden_object_frames(n=28, appear_at=18, row=0.8))
     res = scan(video.parent, "--out", tmp_path / "out", "--segmenter", "none", "--size", "256x128")
     assert res.exit_code == 0, res.output
-    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet").set_index("frame")
+    df = read_corpus(tmp_path / "out").set_index("frame")
     calm = df.loc[8:17, "eps"]
     assert df.loc[18, "eps"] == 1.0
     assert df.loc[18, "eps"] > 10 * calm.max()
@@ -161,7 +163,7 @@ def test_same_change_scores_higher_near_bottom_than_top(video_from_frames, tmp_p
     res = scan(tmp_path / "drive", "--out", tmp_path / "out", "--segmenter", "none",
                "--predictor", "last", "--size", "256x128")
     assert res.exit_code == 0, res.output
-    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet")
+    df = read_corpus(tmp_path / "out")
     at = df[df["frame"] == 10].copy()
     at.index = at["path"].str.extract(r"(\w+)\.mp4$")[0]
     assert at.loc["bottom", "eps_prime"] > 3 * at.loc["top", "eps_prime"]
@@ -177,7 +179,7 @@ def test_image_sequence_folder(tmp_path):
     res = scan(tmp_path / "cityscapes_demo", "--out", tmp_path / "out", "--segmenter", "none",
                "--image-fps", "17", "--size", "128x64", "--history", "2")
     assert res.exit_code == 0, res.output
-    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet")
+    df = read_corpus(tmp_path / "out")
     assert len(df) == 12 and df["time_s"].iloc[-1] == pytest.approx(11 / 17)
     assert df["eps"].idxmax() == 9
 
@@ -190,7 +192,7 @@ def test_new_video_is_scanned_alone_and_corpus_renormalised(video_from_frames, t
     video_from_frames("a/sudden.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=10))
     res = scan(tmp_path / "a", "--out", out, "--segmenter", "none", "--size", "128x64")
     assert res.exit_code == 0 and "scanned 1 video(s), skipped 1 unchanged" in res.output
-    df = pd.read_parquet(out / "corpus.parquet")
+    df = read_corpus(out)
     assert df["video_id"].nunique() == 2 and df["eps"].max() == 1.0
 
 
@@ -228,14 +230,14 @@ def test_changing_smooth_needs_no_rescan(video_from_frames, tmp_path):
     assert scan(tmp_path / "a", *common).exit_code == 0
     res = scan(tmp_path / "a", *common, "--smooth", "0.2")
     assert res.exit_code == 0 and "skipped 1 unchanged" in res.output
-    df = pd.read_parquet(out / "corpus.parquet")
+    df = read_corpus(out)
     assert df["eps_smooth"].max() == 1.0
     # 0.2 s at 25 fps = 5 frames, causal: the first scored frame is its own mean
     first = df["eps_prime"].first_valid_index()
     assert df.loc[first, "eps_smooth"] == pytest.approx(df.loc[first, "eps"])
     res = runner.invoke(app, ["normalize", str(out), "--smooth", "0"])
     assert res.exit_code == 0, res.output
-    assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
+    assert "eps_smooth" not in read_corpus(out).columns
 
 
 @pytest.mark.slow
@@ -255,7 +257,7 @@ def test_no_relevant_pixel_means_eps_prime_zero(video_from_frames, tmp_path):
     res = scan(video, "--out", tmp_path / "out", "--segmenter", f"torchscript:{model}",
                "--seg-size", "128x64", "--size", "128x64")
     assert res.exit_code == 0, res.output
-    df = pd.read_parquet(tmp_path / "out" / "corpus.parquet").dropna(subset=["eps_prime"])
+    df = read_corpus(tmp_path / "out").dropna(subset=["eps_prime"])
     assert (df["rel_frac"] == 0).all() and (df["eps_prime"] == 0).all()
     assert df["mse"].max() > 100  # the box's appearance is still a prediction error
     assert (df["eps"] == 0).all()  # max == min: nothing stands out
@@ -287,16 +289,16 @@ def test_renormalising_reads_only_new_tables(video_from_frames, tmp_path, monkey
     out = tmp_path / "out"
     common = ("--out", out, "--segmenter", "none", "--size", "128x64")
     assert scan(tmp_path / "a", *common).exit_code == 0
-    reference = pd.read_parquet(out / "corpus.parquet")
+    reference = read_corpus(out)
     calls = []
     real = facts.table_extremes
     monkeypatch.setattr(facts, "table_extremes", lambda p, *a: calls.append(p.name) or real(p, *a))
     video_from_frames("a/v2.mp4", sudden_object_frames(n=12, h=64, w=128, appear_at=9))
     assert scan(tmp_path / "a", *common).exit_code == 0
     assert len(calls) == 1  # only the new video's table was read for the extremes
-    (out / "corpus.parquet").unlink()  # a cold rebuild agrees with the cached one
+    shutil.rmtree(out / "corpus.parquet")  # a cold rebuild agrees with the cached one
     cached = norm.build_corpus(out, force=True)
-    cold = pd.read_parquet(out / "corpus.parquet")
+    cold = read_corpus(out)
     assert len(calls) == 4 and cached.n_videos == 3
     pd.testing.assert_frame_equal(cold[cold["path"].isin(reference["path"])].reset_index(drop=True)
                                   .drop(columns=["eps", "patch_eps", "eps_smooth"]),

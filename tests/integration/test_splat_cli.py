@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
 from cornermine.cli.main import app
+from cornermine.corpus.read import read_corpus
 from tests.conftest import write_video
 
 pytestmark = pytest.mark.slow  # every test here scans video end to end
@@ -60,5 +60,5 @@ def test_other_predictors_store_null_and_normalize_falls_back(crossing, tmp_path
     assert s["eps_prime_splat"].isna().all() and s["eps_prime_exposure"].notna().sum() > 0
     res = runner.invoke(app, ["normalize", str(out), "--eps-source", "eps_prime_splat"])
     assert res.exit_code == 0, res.output
-    corpus = pd.read_parquet(out / "corpus.parquet")
+    corpus = read_corpus(out)
     assert corpus["eps"].notna().sum() == s["eps_prime"].notna().sum()

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cornermine.corpus.read import read_corpus
+
 pytestmark = pytest.mark.slow  # every test here scans video end to end
 
 REPO = Path(__file__).resolve().parents[2]
@@ -97,10 +99,9 @@ def test_labels_and_events(tiny):
 def test_unpredictable_object_outscores_constant_velocity(tiny):
     """The erratic, suddenly appearing car carries more error than the car crossing
     at constant velocity, which the flow predictor predicts: within clips and pooled."""
-    import pandas as pd
 
     bench, res, work = tiny
-    df = pd.read_parquet(work / "out" / "corpus.parquet", columns=["path", "frame", "eps_prime"])
+    df = read_corpus(work / "out", columns=["path", "frame", "eps_prime"])
     df["clip"] = [Path(p).name for p in df["path"]]
     wins = 0
     for clip, g in df.groupby("clip"):

@@ -10,6 +10,7 @@ import pytest
 
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.modes import DEFAULT_SOURCE, PAPER_SOURCE, not_the_papers
+from cornermine.corpus.read import read_corpus
 from cornermine.errors import UsageError
 from cornermine.store.tables import video_tables
 
@@ -35,7 +36,7 @@ def test_eps_from_another_column(tmp_path):
     _table(tmp_path, "a", [np.nan, 1.0, 2.0, 3.0])
     _set_column(tmp_path, "a", "eps_prime_exposure", [np.nan, 4.0, 0.0, 2.0])
     meta = build_corpus(tmp_path, source="eps_prime_exposure")
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     # min 0, max 4 -> 1, 0, 0.5; eps_prime itself stays as stored
     np.testing.assert_allclose(corpus["eps"], [np.nan, 1.0, 0.0, 0.5])
     np.testing.assert_allclose(corpus["eps_prime"], [np.nan, 1.0, 2.0, 3.0])
@@ -43,7 +44,7 @@ def test_eps_from_another_column(tmp_path):
     # a later build without --eps-source keeps it; the paper's is one flag away
     assert build_corpus(tmp_path, force=True).eps_source == "eps_prime_exposure"
     meta = build_corpus(tmp_path, source=PAPER_SOURCE)
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     np.testing.assert_allclose(corpus["eps"], [np.nan, 0.0, 0.5, 1.0])
     with pytest.raises(UsageError):
         build_corpus(tmp_path, source="rel_frac")
@@ -56,7 +57,7 @@ def test_table_without_the_column_falls_back_to_the_paper(tmp_path, caplog):
     meta = build_corpus(tmp_path, source="eps_prime_exposure", normalize="corpus")
     assert meta.eps_source == PAPER_SOURCE and meta.eps_source_asked == "eps_prime_exposure"
     assert "scanned before column eps_prime_exposure existed" in caplog.text
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     np.testing.assert_allclose(np.sort(corpus["eps"].dropna()), [0.0, 0.25, 0.5, 1.0])
 
 
@@ -80,7 +81,7 @@ def test_default_source_falls_back_along_the_chain(tmp_path, caplog):
     meta = build_corpus(tmp_path, force=True)
     assert meta.eps_source == PAPER_SOURCE and meta.eps_source_asked == "eps_prime_splat"
     assert "scanned before column eps_prime_exposure existed" in caplog.text
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     np.testing.assert_allclose(np.sort(corpus["eps"].dropna()), [0.0, 0.25, 0.5, 1.0])
 
 

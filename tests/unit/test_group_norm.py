@@ -1,7 +1,6 @@
 """Per-group normalisation (--group-by): parsing, keys, and the arithmetic, by hand."""
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 from cornermine.corpus import extremes as group_corpus
@@ -14,6 +13,7 @@ from cornermine.corpus.groups import (
     streaming_center_scale,
 )
 from cornermine.corpus.modes import normalize_by_group, normalize_name, not_the_papers
+from cornermine.corpus.read import read_corpus
 from cornermine.errors import UsageError
 from cornermine.score import causal_robust_standardize, robust_center_scale
 
@@ -129,7 +129,7 @@ def _two_cameras(tmp_path):
 
 
 def _eps(out):
-    t = pq.read_table(out / "corpus.parquet").to_pandas()
+    t = read_corpus(out)
     return {p.rsplit("/", 1)[1]: g["eps"].to_numpy() for p, g in t.groupby("path")}
 
 
@@ -182,14 +182,14 @@ def test_grouped_video_quantile_and_causal(tmp_path):
 def test_bad_grouping_leaves_the_corpus_as_it_was(tmp_path):
     _two_cameras(tmp_path)
     build_corpus(tmp_path)
-    before = (tmp_path / "corpus.parquet").read_bytes()
+    before = (tmp_path / "corpus.parquet" / "_corpus.parquet").read_bytes()
     with pytest.raises(UsageError, match="does not match video 'arch/cam2/c.mp4'"):
         build_corpus(tmp_path, group_by="regex:cam1")
     with pytest.raises(UsageError, match="needs a per-group --normalize"):
         build_corpus(tmp_path, normalize="corpus", group_by="folder")
     with pytest.raises(UsageError, match="N >= 1"):
         build_corpus(tmp_path, group_by="depth:0")
-    assert (tmp_path / "corpus.parquet").read_bytes() == before
+    assert (tmp_path / "corpus.parquet" / "_corpus.parquet").read_bytes() == before
     meta = build_corpus(tmp_path, group_by="regex:(cam\\d)")
     assert [g.group for g in meta.groups] == ["cam1", "cam2"]
 

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
 from cornermine.corpus.build import build_corpus
+from cornermine.corpus.read import read_corpus
 from cornermine.evaluation.ablations import minmax_by_video
 from cornermine.score import causal_robust_standardize
 
@@ -53,7 +53,7 @@ def test_robust_causal_mode_in_evaluate_and_corpus(tmp_path):
     _table(tmp_path, "a", [np.nan, 1.0, 2.0, 3.0, 10.0])
     _table(tmp_path, "b", [np.nan, 10.0, 20.0, 40.0])
     meta = build_corpus(tmp_path, normalize="robust-causal", smooth=0.2)
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     assert meta.normalize == "robust-causal"
     by_path = {p: g["eps"].to_numpy() for p, g in corpus.groupby("path")}
     np.testing.assert_allclose(np.concatenate([by_path["/v/a.mp4"], by_path["/v/b.mp4"]]),
@@ -61,4 +61,4 @@ def test_robust_causal_mode_in_evaluate_and_corpus(tmp_path):
     assert corpus["eps_smooth"].max() == pytest.approx(1.0)
     # switching back to corpus min-max does not reuse the causal extremes
     build_corpus(tmp_path, normalize="corpus")
-    assert pq.read_table(tmp_path / "corpus.parquet").to_pandas()["eps"].max() == 1.0
+    assert read_corpus(tmp_path)["eps"].max() == 1.0

@@ -2,16 +2,15 @@
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.modes import smooth_eps_prime, smooth_window
+from cornermine.corpus.read import corpus_columns, read_corpus, stored_meta
 from cornermine.store.layout import video_table_path
 from cornermine.store.tables import (
     FLOAT_SCORE_COLUMNS,
     VIDEO_SCHEMA,
-    read_meta,
     with_meta,
     write_table_atomic,
 )
@@ -66,7 +65,7 @@ def test_corpus_eps_smooth_column(tmp_path):
     _table(tmp_path, "a", [np.nan, 2.0, 4.0, 6.0])
     _table(tmp_path, "b", [np.nan, 10.0, 0.0, 0.0])
     meta = build_corpus(tmp_path, smooth=0.2, normalize="corpus")  # 2 frames at 10 fps
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     # smoothed a: nan 2 3 5; b: nan 10 5 0 -> corpus range [0, 10]
     np.testing.assert_allclose(corpus["eps_smooth"], [np.nan, 0.2, 0.3, 0.5, np.nan, 1.0, 0.5, 0.0])
     np.testing.assert_allclose(corpus["eps"], [np.nan, 0.2, 0.4, 0.6, np.nan, 1.0, 0.0, 0.0])
@@ -74,25 +73,25 @@ def test_corpus_eps_smooth_column(tmp_path):
     # A later rebuild without a setting keeps the smoothing; 0 removes it.
     assert build_corpus(tmp_path, force=True).smooth == 0.2
     build_corpus(tmp_path, smooth=0.0)
-    assert "eps_smooth" not in pq.read_schema(tmp_path / "corpus.parquet").names
+    assert "eps_smooth" not in corpus_columns(tmp_path)
 
 
 def test_scan_smooth_setting_is_used(tmp_path):
     _table(tmp_path, "a", [np.nan, 2.0, 4.0, 6.0], config={"smooth": 0.2})
     meta = build_corpus(tmp_path)
     assert meta.smooth == 0.2
-    assert "eps_smooth" in pq.read_schema(tmp_path / "corpus.parquet").names
+    assert "eps_smooth" in corpus_columns(tmp_path)
 
 
 def test_corpus_per_video_normalisation(tmp_path):
     _table(tmp_path, "a", [np.nan, 2.0, 4.0, 6.0])
     _table(tmp_path, "b", [np.nan, 10.0, 0.0, 5.0])
     meta = build_corpus(tmp_path, normalize="video")
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     np.testing.assert_allclose(corpus["eps"], [np.nan, 0.0, 0.5, 1.0, np.nan, 1.0, 0.0, 0.5])
     assert meta.normalize == "video"
     assert [v.eps_prime_max for v in meta.videos] == [6.0, 10.0]
-    assert read_meta(tmp_path / "corpus.parquet")["normalize"] == "video"
+    assert stored_meta(tmp_path).to_dict()["normalize"] == "video"
     # The mode sticks until changed.
     assert build_corpus(tmp_path, force=True).normalize == "video"
     assert build_corpus(tmp_path, normalize="corpus").normalize == "corpus"
@@ -113,7 +112,7 @@ def test_corpus_robust_normalisation(tmp_path):
     _table(tmp_path, "a", [np.nan, 1.0, 2.0, 3.0, 4.0, 100.0])
     _table(tmp_path, "b", [np.nan, 10.0, 20.0, 30.0])
     meta = build_corpus(tmp_path, normalize="robust")
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     z = np.array([-2, -1, 0, 1, 97]) / 1.4826
     zb = np.array([-10, 0, 10]) / 14.826
     lo, hi = z.min(), z.max()
@@ -124,5 +123,5 @@ def test_corpus_robust_normalisation(tmp_path):
     assert meta.videos[1].eps_prime_sigma == pytest.approx(14.826)
     # Robust extremes are not mistaken for raw ones when the mode changes back.
     build_corpus(tmp_path, normalize="corpus")
-    corpus = pq.read_table(tmp_path / "corpus.parquet").to_pandas()
+    corpus = read_corpus(tmp_path)
     assert corpus["eps"].max() == 1.0 and corpus["eps"].iloc[5] == 1.0
