@@ -158,12 +158,12 @@ def auc_records(out: Path, kinds_of, seed: int, modes=NORMALIZE_MODES, windows=S
     derived: (name, column, fn) scores computed from the stored ones, ``fn(df) -> (N,)`` on the
     frames of ``evaluate``'s table (``bench/fusion_search.py`` measures combinations so).
     """
-    import pyarrow.parquet as pq
+    from cornermine.corpus.read import read_corpus
 
     df, _ = load_frames(out)
     for _, col, fn in derived:
         df[col] = fn(df)
-    paths = pq.read_table(Path(out) / "corpus.parquet", columns=["video_id", "path"]).to_pandas()
+    paths = read_corpus(out, columns=["video_id", "path"])
     clip_of = dict(zip(paths["video_id"], (Path(p).name for p in paths["path"])))
     clips = df["video_id"].map(clip_of).to_numpy()
     kinds = kinds_of(clips, df["frame"].to_numpy())

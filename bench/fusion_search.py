@@ -54,12 +54,13 @@ def fused_per_video(weights: dict[str, float]):
 
 
 def seed_records(work: Path) -> list[dict]:
-    import pyarrow.parquet as pq
     from synthetic_corner_cases import Inserted, frame_kinds
+
+    from cornermine.corpus.read import corpus_columns
 
     data = json.loads((work / "result.json").read_text())
     events = [Inserted(**e) for e in data["events"]]
-    stored = set(pq.read_schema(work / "out" / "corpus.parquet").names)
+    stored = set(corpus_columns(work / "out"))
     derived = [(name, "fuse:" + name, fused_per_video(w)) for name, w in CANDIDATES.items()
                if all(c in stored for c in w)]
     return ct.auc_records(work / "out", lambda c, f: frame_kinds(c, f, events), data["seed"],

@@ -31,6 +31,7 @@ from machine import machine_line  # noqa: E402
 import cornermine
 from cornermine.api import scan
 from cornermine.config import ScanConfig, ScanOptions, parse_size
+from cornermine.corpus.read import read_corpus
 
 
 def machine() -> str:
@@ -59,7 +60,7 @@ def same(a: Path, b: Path) -> bool:
     if [p.name for p in ta] != [p.name for p in tb]:
         return False
     return all(pq.read_table(x).equals(pq.read_table(y)) for x, y in zip(ta, tb)) and \
-        pq.read_table(a / "corpus.parquet").equals(pq.read_table(b / "corpus.parquet"))
+        read_corpus(a).equals(read_corpus(b))
 
 
 def main() -> None:

@@ -29,14 +29,14 @@ to a group of videos (a folder, the first N folders, a regex key), whose statist
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 
 from cornermine.corpus.extremes import (
     Extremes,
@@ -64,9 +64,9 @@ from cornermine.corpus.modes import (
     check_source,
     corpus_schema,
 )
+from cornermine.corpus.parts import PartsWriter, level_table, part_key, parts_complete
 from cornermine.corpus.read import current_meta, damaged_corpus, damaged_corpus_settings
 from cornermine.corpus.registry import DEFAULT_NORMALIZE, MODES
-from cornermine.corpus.scaling import normalize_table
 from cornermine.corpus.table_meta import TableMeta, TableRecord
 from cornermine.errors import SourceMissing, StoreError, UsageError
 from cornermine.store.index import tables_digest
@@ -76,8 +76,6 @@ from cornermine.store.tables import (
     read_meta,
     read_video_table,
     video_tables,
-    with_meta,
-    write_batches_atomic,
 )
 from cornermine.version import __version__
 
@@ -196,7 +194,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     schema = corpus_schema(smooth)
     settings = f"{__version__}:{schema}:{mode}:{smooth!r}:{clip!r}:{source}" + (f":{spec}" if grouped else "")
     digest = tables_digest(tables, settings)
-    if not force and current is not None and current.inputs_digest == digest and current.group_by == str(spec):
+    if (not force and current is not None and current.inputs_digest == digest and current.group_by == str(spec)
+            and parts_complete(out / CORPUS_FILE)):
         return current
     asked = source
     robust = mode if kind.robust and not grouped else ""
@@ -257,18 +256,41 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     if ext.n_scored and ext.hi == ext.lo:
         log.warning("every scored frame has the same eps' (%g); eps is 0 everywhere", ext.lo)
 
-    def batches() -> Iterator[pa.Table]:
-        past: dict[str, dict[str, np.ndarray]] = {}  # robust-causal per group: its last frames so far
-        for i in order:
-            t = read_video_table(tables[i])
-            yield normalize_table(t, scale_per[i] if kind.per_group else scale_ext, smooth,
-                                  clip=kind.quantile, own=own[i] if kind.robust and not kind.causal else None,
-                                  causal=kind.causal, source=source,
-                                  past=past.setdefault(keys[i], {}) if grouped and kind.causal else None)
-
-    write_batches_atomic(with_meta(schema, meta.to_dict()), batches(), out / CORPUS_FILE)
+    writer = PartsWriter(out, smooth, force=force)
+    own_of = (lambda i: own[i]) if kind.robust and not kind.causal else (lambda i: None)
+    scale_of = (lambda i: scale_per[i]) if kind.per_group else (lambda i: scale_ext)
+    _write_parts(writer, tables, metas, cache, order, keys, smooth, source, kind.causal and grouped,
+                 kind.causal, own_of, scale_of)
+    writer.commit(meta.to_dict())
     record_settings(out, meta.rebuild_settings().to_dict())
     return meta
+
+
+def _write_parts(writer: PartsWriter, tables: list[Path], metas: list[TableMeta], records: list[TableRecord],
+                 order: list[int], keys: list[str], smooth: float, source: str, chained: bool, causal: bool,
+                 own_of: Callable[[int], Extremes | None], scale_of: Callable[[int], Extremes]) -> None:
+    """Add every video to ``writer`` in corpus order, writing only the parts whose key
+    changed (:func:`cornermine.corpus.parts.part_key`). ``chained`` (robust-causal over
+    groups): a part continues the frames of its group's earlier videos, so its key holds
+    theirs, and a group with a changed part is read from its first video on for that past."""
+    keyed: list[tuple[int, str, bool]] = []
+    before: dict[str, str] = {}  # group -> digest of its parts' keys so far
+    for i in order:
+        g = keys[i]
+        key = part_key(records[i].table or tables[i].name, records[i].stat, smooth, source, causal,
+                       own_of(i), before.get(g) if chained else None)
+        if chained:
+            before[g] = hashlib.sha256(f"{before.get(g)}:{key}".encode()).hexdigest()[:16]
+        keyed.append((i, key, writer.reusable(metas[i].video_id, key)))
+    stale = {keys[i] for i, _, reuse in keyed if not reuse} if chained else set()
+    past: dict[str, dict[str, np.ndarray]] = {}  # chained: group -> its last frames so far
+    for i, key, reuse in keyed:
+        g = keys[i]
+        table = None
+        if g in stale or not reuse:
+            table = level_table(read_video_table(tables[i]), smooth, source, causal, own_of(i),
+                                past.setdefault(g, {}) if chained else None)
+        writer.add(metas[i].video_id, key, scale_of(i), None if reuse else table)
 
 
 def _video_records(metas: list[TableMeta], order: list[int], mode: str, smooth: float, own: list[Extremes],

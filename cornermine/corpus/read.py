@@ -2,8 +2,10 @@
 metadata, its frames one video at a time, the frames of given ranges, the top frames and
 the events a selection picks. Writes belong to :mod:`cornermine.store`.
 
-``OUT/corpus.parquet`` holds one row per frame, grouped by video (one row group each);
-the columns are listed in docs/schema.md.
+``OUT/corpus.parquet`` holds one row per frame, grouped by video: a folder of parts with
+their side table (:mod:`cornermine.corpus.parts`), or a single file in an OUT of cornermine
+<= 0.2; :mod:`cornermine.corpus.dataset` reads either. The columns are listed in
+docs/schema.md.
 """
 
 from __future__ import annotations
@@ -20,8 +22,17 @@ from typing import Any, TypeVar
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
+from cornermine.corpus.dataset import (
+    Filters,
+    clipped,
+    column_names,
+    frame_rows,
+    iter_video_tables,
+    meta_file,
+    parts,
+    read_corpus_table,
+)
 from cornermine.corpus.events import (
     Event,
     Selection,
@@ -33,6 +44,7 @@ from cornermine.corpus.events import (
 from cornermine.corpus.groups import DEFAULT_GROUP_BY
 from cornermine.corpus.meta import CorpusMeta, RebuildSettings
 from cornermine.corpus.modes import DEFAULT_SMOOTH, DEFAULT_SOURCE
+from cornermine.corpus.parts import PartScale
 from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
 from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, RUNS_FILE, SCORES_DIR
@@ -73,7 +85,14 @@ def _reads_corpus(fn: Callable[..., T]) -> Callable[..., T]:
 
 def _parse(path: Path) -> CorpusMeta:
     """The typed metadata of the corpus at ``path`` (StoreError: unreadable or invalid)."""
-    return CorpusMeta.from_dict(read_meta(path), path)
+    where = meta_file(path)
+    return CorpusMeta.from_dict(read_meta(where), where)
+
+
+def stored_meta(out: str | Path) -> CorpusMeta:
+    """The metadata of OUT's corpus as stored, even one with no scored frame (StoreError:
+    none, unreadable or invalid)."""
+    return _parse(corpus_path(out))
 
 
 def corpus_meta(out: str | Path) -> CorpusMeta:
@@ -165,11 +184,20 @@ def settings_phrase(settings: RebuildSettings | None) -> str:
     return " ".join(flags)
 
 
-def read_corpus(out: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
-    """The corpus table as a DataFrame (one row per frame)."""
+def read_corpus(out: str | Path, columns: list[str] | None = None, filters: Filters | None = None
+                ) -> pd.DataFrame:
+    """The corpus of OUT as one DataFrame, one row per frame, in corpus order (videos by
+    their path below the scan root, each in frame order).
+
+    ``columns``: those to read (default: all, docs/schema.md); ``filters``: rows to keep, in
+    pyarrow's form (``[("video_id", "in", ids), ("eps", ">", 0.9)]``, a list of such lists
+    for OR), on any corpus column, eps included. Only the parts of the videos that a
+    ``video_id`` filter names are read. For more rows than memory holds, stream with
+    :func:`iter_video_columns`. UsageError (exit 2) for a column the corpus lacks.
+    """
     path = corpus_path(out)
     with _reading(out):
-        return pq.read_table(path, columns=columns).to_pandas()
+        return read_corpus_table(path, columns, filters).to_pandas()
 
 
 def read_frames(out: str | Path, columns: list[str], only: set[str] | None = None
@@ -182,8 +210,8 @@ def read_frames(out: str | Path, columns: list[str], only: set[str] | None = Non
     wanted = list(dict.fromkeys(["video_id", "frame", *columns]))
     filters = [("video_id", "in", sorted(only))] if only else None
     with _reading(out):
-        names = pq.read_schema(path).names
-        df = pq.read_table(path, columns=[c for c in wanted if c in names], filters=filters).to_pandas()
+        names = column_names(path)
+        df = read_corpus_table(path, [c for c in wanted if c in names], filters).to_pandas()
     for c in wanted:
         if c not in df:
             df[c] = np.nan
@@ -198,41 +226,26 @@ def iter_video_columns(out: str | Path, columns: list[str]
     """Stream the corpus one video at a time: (video_id, {column: (N,) array})."""
     path = corpus_path(out)
     with _reading(out):
-        yield from _iter_video_columns(pq.ParquetFile(path), columns)
-
-
-def _iter_video_columns(pf: pq.ParquetFile, columns: list[str]
-                        ) -> Iterator[tuple[str, dict[str, np.ndarray]]]:
-    missing = [c for c in columns if c not in pf.schema_arrow.names]
-    if missing:
-        raise UsageError(f"the corpus has no column {', '.join(missing)}; "
-                         f"it has {', '.join(n for n in pf.schema_arrow.names if n.startswith('eps'))}")
-    cur: str | None = None
-    parts: list[dict[str, np.ndarray]] = []
-    seen: set[str] = set()
-    for b in pf.iter_batches(batch_size=1 << 16, columns=["video_id", *columns]):
-        vids = b.column(0).to_numpy(zero_copy_only=False)
-        cols = {c: b.column(c).to_numpy(zero_copy_only=False) for c in columns}
-        cuts = [0, *(np.flatnonzero(vids[1:] != vids[:-1]) + 1).tolist(), len(vids)]
-        for a, z in zip(cuts, cuts[1:]):
-            if vids[a] != cur:
-                if cur is not None:
-                    yield cur, {c: np.concatenate([p[c] for p in parts]) for c in columns}
-                if vids[a] in seen:
-                    raise StoreError("corpus.parquet is not grouped by video; run `cornermine normalize`")
-                cur, parts = vids[a], []
-                seen.add(cur)
-            parts.append({c: v[a:z] for c, v in cols.items()})
-    if cur is not None:
-        yield cur, {c: np.concatenate([p[c] for p in parts]) for c in columns}
+        for vid, t in iter_video_tables(path, columns):
+            yield vid, {c: t[c].to_numpy(zero_copy_only=False) for c in columns}
 
 
 def video_series(out: str | Path, video_id: str, columns: list[str]) -> dict[str, np.ndarray]:
     """``columns`` of one video as float64 arrays (reads only its rows)."""
     path = corpus_path(out)
     with _reading(out):
-        t = pq.read_table(path, columns=columns, filters=[("video_id", "==", video_id)])
+        found = dict(iter_video_tables(path, columns, {video_id}))
+    t = found.get(video_id)
+    if t is None:
+        return {c: np.empty(0) for c in columns}
     return {c: t[c].to_numpy(zero_copy_only=False).astype(np.float64) for c in t.column_names}
+
+
+def corpus_columns(out: str | Path) -> list[str]:
+    """The names of the corpus' columns, in order (docs/schema.md)."""
+    path = corpus_path(out)
+    with _reading(out):
+        return column_names(path)
 
 
 def corpus_selection(out: str | Path, sel: Selection) -> Selection:
@@ -240,7 +253,7 @@ def corpus_selection(out: str | Path, sel: Selection) -> Selection:
     when the corpus has it, else eps)."""
     path = corpus_path(out)
     with _reading(out):
-        names = pq.read_schema(path).names
+        names = column_names(path)
     return dataclasses.replace(sel, score=resolve_score(sel.score, names))
 
 
@@ -254,33 +267,18 @@ def find_events(out: str | Path, sel: Selection) -> list[Event]:
     return select(per_video, sel)
 
 
-def _rows_in_ranges(out: str | Path, columns: list[str], ranges: dict[str, list[tuple[int, int]]]
-                    ) -> Iterator[tuple[pa.RecordBatch, np.ndarray, np.ndarray, list[int]]]:
-    """(batch, positions) of the corpus rows whose frame lies in ``ranges`` (video_id ->
-    [(lo, hi)], frames inclusive), a batch of ``["video_id", "frame", *columns]`` at a time."""
-    pf = pq.ParquetFile(corpus_path(out))
-    for b in pf.iter_batches(batch_size=1 << 14, columns=["video_id", "frame", *columns]):
-        vids = b.column(0).to_numpy(zero_copy_only=False)
-        frames = b.column(1).to_numpy()
-        hit = np.zeros(len(vids), dtype=bool)
-        for vid in set(np.unique(vids).tolist()) & ranges.keys():
-            same = vids == vid
-            for lo, hi in ranges[vid]:
-                hit |= same & (frames >= lo) & (frames <= hi)
-        yield b, vids, frames, np.flatnonzero(hit).tolist()
-
-
 @_reads_corpus
 def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], score: str
                   ) -> tuple[dict[tuple[str, int], np.ndarray], dict[tuple[str, int], float]]:
     """``patch_eps`` (float32, one value per patch) and ``score`` of the frames in
     ``ranges`` (video_id -> [(lo, hi)], frames inclusive), keyed by (video_id, frame)."""
     patches, scores = {}, {}
-    for b, vids, frames, rows in _rows_in_ranges(out, [score, "patch_eps"], ranges):
-        eps = b.column(2).to_numpy(zero_copy_only=False)
-        lists = b.column(3)
-        for i in rows:
-            key = (vids[i], int(frames[i]))
+    for vid, t in frame_rows(corpus_path(out), [score, "patch_eps"], ranges):
+        frames = t["frame"].to_numpy()
+        eps = t[score].to_numpy(zero_copy_only=False)
+        lists = t["patch_eps"].combine_chunks()
+        for i in range(t.num_rows):
+            key = (vid, int(frames[i]))
             scores[key] = float(eps[i])
             if lists[i].is_valid:
                 patches[key] = np.asarray(lists[i].values.to_numpy(zero_copy_only=False), np.float32)
@@ -293,15 +291,15 @@ def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]]
     """The stored top tracked objects of the frames in ``ranges`` (video_id -> [(lo, hi)],
     frames inclusive), keyed by (video_id, frame): lists of (x0, y0, x1, y1, score, event),
     the box as fractions of the frame. Empty for a corpus built before objects were stored."""
-    if "objects" not in pq.read_schema(corpus_path(out)).names:
+    path = corpus_path(out)
+    if "objects" not in column_names(path):
         return {}
     found: dict[tuple[str, int], list[tuple]] = {}
-    for b, vids, frames, rows in _rows_in_ranges(out, ["objects"], ranges):
-        objects = b.column(2)
-        for i in rows:
-            top = objects[i].as_py()
+    for vid, t in frame_rows(path, ["objects"], ranges):
+        frames = t["frame"].to_numpy()
+        for i, top in enumerate(t["objects"].to_pylist()):
             if top:
-                found[(vids[i], int(frames[i]))] = [
+                found[(vid, int(frames[i]))] = [
                     (o["x0"], o["y0"], o["x1"], o["y1"], o["score"], o["event"]) for o in top]
     return found
 
@@ -315,36 +313,46 @@ def top_frames(out: str | Path, k: int = 5, score: str = "auto") -> list[dict]:
     scan's list is the export's. Each row holds path, frame (the peak), time_s, eps,
     eps_prime, the score column, ``score`` (its name) and the event's start/end frames.
 
-    Reads only the row groups (one per video) whose maximum, from the Parquet statistics,
-    can still beat the k-th best event so far (an event's peak is its video's maximum at
-    best), so that an archive of 10,000 videos costs a few row groups, not the whole corpus.
+    Reads the parts in the order of the largest value each can hold (the side table's
+    bound, :meth:`cornermine.corpus.parts.PartScale.bound`) and stops when none left can
+    beat the k-th best event so far (an event's peak is its video's maximum at best), so an
+    archive of 10,000 videos costs a few parts, not the whole corpus. A single-file corpus
+    (cornermine <= 0.2) is read whole, one video at a time.
     """
-    pf = pq.ParquetFile(corpus_path(out))
-    md = pf.metadata
-    names = [md.schema.column(j).path for j in range(md.num_columns)]
-    col = resolve_score(score, names)
-    if col not in names:
-        raise UsageError(f"the corpus has no column {col}")
-    cols = list(dict.fromkeys(["video_id", "path", "frame", "time_s", "eps", "eps_prime", col]))
-    j = names.index(col)
-    groups = []
-    for i in range(md.num_row_groups):
-        st = md.row_group(i).column(j).statistics
-        if st is not None and st.null_count == md.row_group(i).num_rows:
-            continue  # no scored frame in this group
-        groups.append((float(st.max) if st is not None and st.has_min_max else math.inf, i))
+    path = corpus_path(out)
+    col = resolve_score(score, column_names(path))
+    cols = list(dict.fromkeys(["path", "frame", "time_s", "eps", "eps_prime", col]))
+    order, bound = None, {}
+    if path.is_dir():
+        clip = clipped(path)
+        bound = {p.video_id: p.bound(col, clip) for p in parts(path)}
+        order = sorted((p for p in parts(path) if bound[p.video_id] > -math.inf),
+                       key=lambda p: -bound[p.video_id])
     sel = Selection(top=k, score=col)
     best: list[tuple[Event, dict]] = []
-    for hi, i in sorted(groups, key=lambda g: (-g[0], g[1])):
-        if len(best) >= k and hi < best[-1][0].eps_peak:
-            break
-        df = pf.read_row_group(i, columns=cols).to_pandas()
-        for vid, g in df.groupby("video_id", sort=False):
-            at = dict(zip(g["frame"].astype(int), g.index))
-            for e in video_events(vid, g["frame"].to_numpy(), g["time_s"].to_numpy(),
-                                  g[col].to_numpy(np.float64), sel):
-                row = df.loc[at[e.peak_frame]].drop(labels="video_id").to_dict()
-                best.append((e, {**row, "score": col, "start_frame": e.start_frame,
-                                 "end_frame": e.end_frame}))
-        best = sorted(best, key=lambda b: sort_key(b[0]))[:k]
+
+    def beaten(vid: str) -> bool:  # no frame of this part can enter the top k
+        return len(best) >= k and bound[vid] < best[-1][0].eps_peak
+
+    for vid, t in _bounded(path, cols, order, beaten):
+        df = t.to_pandas()
+        at = dict(zip(df["frame"].astype(int), df.index))
+        for e in video_events(vid, df["frame"].to_numpy(), df["time_s"].to_numpy(),
+                              df[col].to_numpy(np.float64), sel):
+            row = df.loc[at[e.peak_frame]].to_dict()
+            best.append((e, {**row, "score": col, "start_frame": e.start_frame, "end_frame": e.end_frame}))
+        best[:] = sorted(best, key=lambda b: sort_key(b[0]))[:k]
     return [row for _, row in best]
+
+
+def _bounded(path: Path, columns: list[str], order: list[PartScale] | None, done: Callable[[str], bool]
+             ) -> Iterator[tuple[str, pa.Table]]:
+    """The videos of ``order`` (all, for a single file) until ``done(video_id)``, checked
+    before its part is read."""
+    if order is None:
+        yield from iter_video_tables(path, columns)
+        return
+    for p in order:
+        if done(p.video_id):
+            return
+        yield from iter_video_tables(path, columns, order=[p])

@@ -13,14 +13,14 @@ from pathlib import Path
 
 from cornermine.corpus.inventory import inventory
 from cornermine.corpus.meta import CorpusMeta
-from cornermine.corpus.read import recorded_corpus_settings, settings_phrase
+from cornermine.corpus.read import recorded_corpus_settings, settings_phrase, stored_meta
 from cornermine.errors import LegacyLayoutError, StoreError
 from cornermine.scanning.plan import Planner
 from cornermine.store.index import read_rechecks
 from cornermine.store.layout import CORPUS_FILE, check_out_folder
 from cornermine.store.lock import holder_alive, read_holder
 from cornermine.store.runs import read_runs
-from cornermine.store.tables import read_errors, read_meta, video_tables
+from cornermine.store.tables import read_errors, video_tables
 from cornermine.video.discover import discover_archive
 from cornermine.video.identity import source_stat
 
@@ -56,7 +56,7 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
     corpus: CorpusMeta | None = None
     if (out / CORPUS_FILE).exists():
         try:
-            corpus = CorpusMeta.from_dict(read_meta(out / CORPUS_FILE), out / CORPUS_FILE)
+            corpus = stored_meta(out)
         except StoreError as exc:
             recorded = recorded_corpus_settings(out)
             warnings.append(f"{exc}; run `cornermine normalize {out}` to rebuild it with its "

@@ -5,7 +5,10 @@ Layout of OUT::
 
     scores/<video_id>.parquet          one table per fully scanned video
     scores/.parts/<video_id>/part-*.parquet   progress of a video being scanned
-    corpus.parquet                     every frame with normalised eps
+    corpus.parquet/                    the corpus: every frame with normalised eps, as parts
+      part-<video_id>-<key>.parquet      one video's frames and their levels (cornermine.corpus.parts)
+      _corpus.parquet                    the side table: one row per video, its scaling, and
+                                         the corpus metadata in its footer (written last)
     errors.parquet                     videos that failed, with stage and reason
     index.parquet                      cache: source and table stats of done videos
     runs.jsonl                         one line when a run starts, one when it ends
@@ -34,7 +37,8 @@ log = logging.getLogger(__name__)
 
 SCORES_DIR = "scores"
 PARTS_DIR = ".parts"
-CORPUS_FILE = "corpus.parquet"
+CORPUS_FILE = "corpus.parquet"  # a folder of parts; a single file in OUTs of cornermine <= 0.2
+CORPUS_SIDE_TABLE = "_corpus.parquet"  # inside CORPUS_FILE: the commit record of the parts
 ERRORS_FILE = "errors.parquet"
 INDEX_FILE = "index.parquet"
 RUNS_FILE = "runs.jsonl"
@@ -171,7 +175,7 @@ def sweep_temporaries(out: Path) -> int:
     """Delete ``.*.tmp-*`` files left by killed writers; call only under the lock."""
     out = Path(out)
     n = 0
-    dirs = [out, scores_dir(out)]
+    dirs = [out, scores_dir(out), out / CORPUS_FILE]
     pdir = scores_dir(out) / PARTS_DIR
     if pdir.is_dir():
         dirs += [d for d in pdir.iterdir() if d.is_dir()]
