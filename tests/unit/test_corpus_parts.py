@@ -85,6 +85,18 @@ def test_an_unchanged_build_writes_nothing(tmp_path):
     assert (side.stat().st_mtime_ns, _parts(tmp_path)) == stamp
 
 
+def test_a_part_deleted_by_hand_is_written_again_by_the_next_build(tmp_path):
+    _table(tmp_path, "a", [NAN, 2.0, 4.0])
+    _table(tmp_path, "b", [NAN, 1.0, 8.0])
+    build_corpus(tmp_path)
+    good = read_corpus(tmp_path)
+    victim = sorted(_parts(tmp_path))[0]
+    (tmp_path / "corpus.parquet" / victim).unlink()
+    build_corpus(tmp_path)  # nothing else changed
+    assert victim in _parts(tmp_path) and len(_parts(tmp_path)) == 2
+    pd.testing.assert_frame_equal(read_corpus(tmp_path), good)
+
+
 def test_a_single_corpus_file_reads_and_migrates_in_place(tmp_path):
     _table(tmp_path, "a", [NAN, 2.0, 4.0, 6.0])
     _table(tmp_path, "b", [NAN, 10.0, 0.0, 0.0])
