@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from cornermine.corpus.meta import CorpusMeta, CorpusSettings
@@ -171,8 +170,8 @@ def frame_rows(corpus: Path, columns: list[str], ranges: dict[str, list[tuple[in
     ``ranges`` (video_id -> [(lo, hi)], frames inclusive); only those videos are read."""
     cols = list(dict.fromkeys(["frame", *columns]))
     for vid, t in iter_video_tables(corpus, cols, set(ranges)):
-        frames = t["frame"]
-        hit = pc.scalar(False)
+        frames = t["frame"].to_numpy()
+        hit = np.zeros(len(frames), dtype=bool)
         for lo, hi in ranges[vid]:
-            hit = pc.or_(hit, pc.and_(pc.greater_equal(frames, lo), pc.less_equal(frames, hi)))
-        yield vid, t.filter(hit)
+            hit |= (frames >= lo) & (frames <= hi)
+        yield vid, t.filter(pa.array(hit))

@@ -11,7 +11,14 @@ import pytest
 
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.parts import PartScale, view_table
-from cornermine.corpus.read import corpus_columns, read_corpus, stored_meta, top_frames
+from cornermine.corpus.read import (
+    corpus_columns,
+    frame_objects,
+    frame_patches,
+    read_corpus,
+    stored_meta,
+    top_frames,
+)
 from cornermine.errors import UsageError
 from cornermine.store.tables import with_meta
 
@@ -129,6 +136,22 @@ def test_columns_and_filters(tmp_path):
     assert set(read_corpus(tmp_path, ["video_id"], [("video_id", "==", one)])["video_id"]) == {one}
     with pytest.raises(UsageError, match="no column nope"):
         read_corpus(tmp_path, ["nope"])
+
+
+def test_the_frames_of_ranges_read_only_their_videos(tmp_path):
+    _table(tmp_path, "a", [NAN, 2.0, 4.0, 6.0])
+    _table(tmp_path, "b", [NAN, 10.0, 0.0, 0.0])
+    build_corpus(tmp_path, normalize="corpus", smooth=0.0)
+    whole = read_corpus(tmp_path)
+    b = whole["video_id"].iloc[-1]
+    a = whole["video_id"].iloc[0]
+    folder = tmp_path / "corpus.parquet"
+    side = pq.read_table(folder / "_corpus.parquet").to_pandas()
+    (folder / side.loc[side["video_id"] == a, "part"].item()).unlink()  # never read
+    patches, scores = frame_patches(tmp_path, {b: [(1, 1), (3, 5)]}, "eps")
+    assert scores == {(b, 1): 1.0, (b, 3): 0.0}  # patch eps' 10 and 0 over [0, 10]
+    assert patches[(b, 1)].tolist() == [1.0] and patches[(b, 3)].tolist() == [0.0]
+    assert frame_objects(tmp_path, {b: [(0, 3)]}) == {}  # no tracked objects stored
 
 
 def test_top_frames_reads_the_parts_that_can_win(tmp_path):
