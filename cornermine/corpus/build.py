@@ -64,7 +64,7 @@ from cornermine.corpus.modes import (
     check_source,
     corpus_schema,
 )
-from cornermine.corpus.parts import PartsWriter, level_table, part_key, parts_complete
+from cornermine.corpus.parts import PartsWriter, level_table, part_key, parts_complete, recover_corpus
 from cornermine.corpus.read import current_meta, damaged_corpus, damaged_corpus_settings
 from cornermine.corpus.registry import DEFAULT_NORMALIZE, MODES
 from cornermine.corpus.table_meta import TableMeta, TableRecord
@@ -180,6 +180,7 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
     anything is written; the corpus is replaced atomically.
     """
     out = Path(out)
+    recover_corpus(out)
     tables = video_tables(out)
     current = current_meta(out)
     kept = current.rebuild_settings() if current is not None else RebuildSettings()

@@ -49,6 +49,7 @@ from cornermine.version import __version__
 LEVEL = {"eps": "eps_level", "eps_smooth": "eps_smooth_level"}  # view column -> part column
 PATCH_SOURCE = "patch_eps_prime"  # patch_eps is this, min-max mapped: the part does not repeat it
 NEW_DIR = ".corpus.new"  # where a corpus folder is built when OUT holds a single file (or none)
+OLD_DIR = ".corpus.old"  # the single file (or a broken folder) while the new folder moves in
 # min-max by (0, 1) is the identity on float64, (v - 0.0) / 1.0 == v: normalize_table then
 # returns the levels themselves, whatever its robust or causal arithmetic is.
 _IDENTITY = Extremes(0.0, 1.0, 0.0, 1.0, 0, 0, 0.0, 1.0)
@@ -184,6 +185,21 @@ def _nanmax(col: pa.ChunkedArray) -> float:
     return float(np.nanmax(v)) if np.isfinite(v).any() else np.nan
 
 
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def recover_corpus(out: Path) -> None:
+    """Put back the corpus that a build killed between its two renames left aside (call
+    under the lock, before reading the corpus metadata)."""
+    final, old = Path(out) / CORPUS_FILE, Path(out) / OLD_DIR
+    if old.exists() and not final.exists():
+        os.replace(old, final)
+
+
 class PartsWriter:
     """Writes one corpus build into ``OUT/corpus.parquet/``: the parts whose key changed,
     then (:meth:`commit`) the side table, then removes the parts it no longer names.
@@ -246,17 +262,13 @@ class PartsWriter:
                         schema=SIDE_SCHEMA)
         write_batches_atomic(with_meta(SIDE_SCHEMA, meta), iter([side]), self.folder / CORPUS_SIDE_TABLE)
         final = self.out / CORPUS_FILE
-        if not self.in_place:
-            old = self.out / ".corpus.old"
-            if final.is_dir():
-                shutil.rmtree(old, ignore_errors=True)
-            if final.exists():  # a single file (or a folder without a side table): aside, then gone
+        if not self.in_place:  # a single file (or a folder without a side table): aside, then gone
+            old = self.out / OLD_DIR
+            _remove(old)
+            if final.exists():
                 os.replace(final, old)
             os.replace(self.folder, final)
-            if old.is_dir():
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                old.unlink(missing_ok=True)
+            _remove(old)
         named = {r.part for r in self.rows} | {CORPUS_SIDE_TABLE}
         for p in final.iterdir():
             if p.name not in named and p.is_file() and p.name.startswith("part-"):

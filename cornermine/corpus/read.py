@@ -325,8 +325,9 @@ def top_frames(out: str | Path, k: int = 5, score: str = "auto") -> list[dict]:
     order, bound = None, {}
     if path.is_dir():
         clip = clipped(path)
-        bound = {p.video_id: p.bound(col, clip) for p in parts(path)}
-        order = sorted((p for p in parts(path) if bound[p.video_id] > -math.inf),
+        side = parts(path)
+        bound = {p.video_id: p.bound(col, clip) for p in side}
+        order = sorted((p for p in side if bound[p.video_id] > -math.inf),
                        key=lambda p: -bound[p.video_id])
     sel = Selection(top=k, score=col)
     best: list[tuple[Event, dict]] = []

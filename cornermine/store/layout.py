@@ -9,6 +9,7 @@ Layout of OUT::
       part-<video_id>-<key>.parquet      one video's frames and their levels (cornermine.corpus.parts)
       _corpus.parquet                    the side table: one row per video, its scaling, and
                                          the corpus metadata in its footer (written last)
+    .corpus.new/, .corpus.old/         a corpus folder being built in place of a single file
     errors.parquet                     videos that failed, with stage and reason
     index.parquet                      cache: source and table stats of done videos
     runs.jsonl                         one line when a run starts, one when it ends

@@ -122,6 +122,15 @@ def test_a_single_corpus_file_reads_and_migrates_in_place(tmp_path):
     pd.testing.assert_frame_equal(read_corpus(tmp_path), parts)
 
 
+def test_a_build_killed_between_its_renames_finds_the_corpus_again(tmp_path):
+    _table(tmp_path, "a", [NAN, 2.0, 4.0])
+    build_corpus(tmp_path, normalize="video", smooth=0.0)
+    (tmp_path / "corpus.parquet").rename(tmp_path / ".corpus.old")  # the old one aside, the new not in
+    meta = build_corpus(tmp_path)
+    assert meta.normalize == "video" and not (tmp_path / ".corpus.old").exists()
+    assert read_corpus(tmp_path)["eps"].max() == 1.0
+
+
 def test_columns_and_filters(tmp_path):
     _table(tmp_path, "a", [NAN, 2.0, 4.0, 6.0])
     _table(tmp_path, "b", [NAN, 10.0, 0.0, 0.0])
