@@ -120,7 +120,11 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
         "time_s": pa.array(np.arange(frames) / 25.0),
     }
     for name in FLOAT_SCORE_COLUMNS:
-        cols[name] = pa.array(eps, pa.float64(), mask=~valid)
+        # eps_prime_splat: null, as predictor `last` (no optical flow) writes it, so that the
+        # corpus' eps source (falling back to eps_prime_exposure) is the same before and after
+        # the new real video; otherwise that video switches the source and rewrites everything
+        cols[name] = (pa.nulls(frames, pa.float64()) if name == "eps_prime_splat"
+                      else pa.array(eps, pa.float64(), mask=~valid))
     flat = pa.array(rng.random(frames * cells, dtype=np.float32))
     offsets = pa.array(np.arange(frames + 1, dtype=np.int32) * cells)
     cols["patch_eps_prime"] = pa.ListArray.from_arrays(offsets, flat, mask=pa.array(~valid))

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from cornermine.cli.main import app
 from cornermine.corpus.meta import META_VERSION
-from cornermine.corpus.read import corpus_meta, read_corpus, stored_meta
+from cornermine.corpus.read import corpus_meta, read_corpus
 from cornermine.scanning.status import status
 from cornermine.store.runs import read_runs
 from cornermine.store.tables import read_meta
@@ -38,7 +38,7 @@ def _frames(out: Path):
 
 
 def test_the_old_out_is_what_it_claims_to_be():
-    raw = stored_meta(OLD / "out").to_dict()
+    raw = read_meta(OLD / "out" / "corpus.parquet")  # the single file of 0.2.0, its footer as written
     assert raw["cornermine_version"] == "0.2.0" and "meta_version" not in raw
     assert (raw["normalize"], raw["smooth"], raw["n_videos"]) == ("video", 0.2, 2)
 

@@ -349,7 +349,7 @@ def test_status_warns_about_an_unreadable_corpus_and_forgets_deleted_failures(tm
     bad.unlink()
     st = json.loads(invoke(["status", out, "--json"]).stdout)
     assert st["failed"] == 0 and st["failed_videos"] == []
-    (out / "corpus.parquet").write_bytes(b"garbage")
+    (out / "corpus.parquet" / "_corpus.parquet").write_bytes(b"garbage")  # the side table
     r = invoke(["status", out])
     assert r.exit_code == 0 and "warning" in r.stderr and "corpus.parquet" in r.stderr
 
