@@ -12,7 +12,9 @@ fingerprint and config hash), then times ``cornermine.api.scan``:
 5. the same unchanged re-run through the CLI in a subprocess (adds Python
    start-up and imports);
 6. ``export --top 500 --dry-run`` (the event selection and its plan) and the report's
-   streaming pass over the corpus (``corpus_stats``), which must not load it whole.
+   streaming pass over the corpus (``corpus_stats``), which must not load it whole;
+7. one more synthetic table and ``cornermine.api.normalize`` (not forced): the corpus'
+   share of step 4, without the new video's scan.
 
 Each step prints its wall time, the bytes of the files under OUT that it created or
 rewrote, and the peak RSS of this process during the step (Linux: VmHWM, reset before
@@ -133,14 +135,17 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
     return pa.Table.from_pydict(cols, schema=VIDEO_SCHEMA)
 
 
-def build(root: Path, out: Path, n: int, frames: int, base: ScanConfig) -> None:
+def build(root: Path, out: Path, n: int, frames: int, base: ScanConfig, seed: int = 0,
+          name: str = "drive") -> None:
     cfg, _, _ = resolve_models(base)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     for k in range(n):  # 100 folders of 100 files, like days of drives
-        p = root / f"day{k // 100:03d}" / f"drive{k:05d}.mp4"
+        p = root / f"day{k // 100:03d}" / f"{name}{k:05d}.mp4"
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_bytes(rng.bytes(2048))
     for ref in discover([root]):
+        if not ref.path.name.startswith(name):
+            continue
         fp = file_fingerprint(ref.path)
         ref = identify(ref, fp)
         meta = video_meta(ref, VideoInfo(25.0, frames, 160, 96), cfg, fp)
@@ -218,6 +223,10 @@ def main() -> None:
     timed("6a. export --top 500 --dry-run (events and plan)",
           lambda: export(out, work / "export", ExportConfig(selection=Selection(top=500)), dry_run=True), out)
     timed("6b. report's streaming pass (corpus_stats)", lambda: corpus_stats(out, "eps"), out)
+    from cornermine.api import normalize
+
+    build(root, out, 1, args.frames, cfg, seed=1, name="extra")  # one more synthetic table
+    timed("7. one more new table, the corpus alone (normalize)", lambda: normalize(out), out)
     print(f"{'OUT on disk':<52} {du(out) / 1e9:8.2f} GB  (scores/ and the corpus)")
     if args.dir is None:
         shutil.rmtree(work, ignore_errors=True)
