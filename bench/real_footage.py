@@ -315,7 +315,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     default = resolve_score("auto", df.columns)
     rows = benchmark_rows(df, numeric_columns(df), default, args.min_gap)
     n_crash = int(df.loc[df.is_crash, "clip"].nunique())
-    print(f"{n_crash} crash clips, {df.clip.nunique() - n_crash} normal clips, {len(df)} frames "
+    print(f"{n_crash} crash clips, {df['clip'].nunique() - n_crash} normal clips, {len(df)} frames "
           f"({int((frame_truth(df.is_crash, df.frame) == 1).sum())} positive); scan flags: "
           f"{' '.join(flags) or '(defaults)'}")
     print(table(rows, args.markdown))
