@@ -24,8 +24,8 @@ from cornermine.corpus.events import Selection
 from cornermine.evaluation.config import EvalConfig
 from cornermine.export.config import ExportConfig
 from cornermine.relevance.preview import segment_media
-from cornermine.report.build import ReportConfig
-from cornermine.training.run import TrainConfig
+from cornermine.report.config import ReportConfig
+from cornermine.training.config import TrainConfig
 
 ROW = re.compile(r"^\W*(?P<opt>--[a-z][\w-]*)(?P<rest>.*)$")
 DEFAULT = re.compile(r"\[default: (?P<value>[^\]]*)\]")
@@ -132,7 +132,7 @@ def test_every_scan_field_is_a_setting_and_a_flag():
 
 def test_settings_make_the_scan_options_a_flag_gives(monkeypatch):
     """The CLI hands scan() the ScanOptions its settings give, ``wait`` in seconds."""
-    from cornermine.cli import scan as scan_cli
+    from cornermine import api  # the command imports scan from the API when it runs
 
     seen = {}
 
@@ -140,7 +140,7 @@ def test_settings_make_the_scan_options_a_flag_gives(monkeypatch):
         seen.update(roots=roots, cfg=cfg, options=options)
         raise SystemExit(0)
 
-    monkeypatch.setattr(scan_cli, "scan", fake_scan)
+    monkeypatch.setattr(api, "scan", fake_scan)
     res = CliRunner().invoke(app, ["scan", "vids", "--out", "o", "--segmenter", "none", "--prune",
                                    "--wait", "--wait-timeout", "7", "--workers", "3",
                                    "--checkpoint-frames", "64", "--group-by", "folder",

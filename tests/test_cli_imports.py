@@ -125,7 +125,7 @@ def test_import_cornermine_is_lazy_and_the_documented_api_works():
             f"assert not [m for m in {HEAVY_FOR_HELP!r} if m in sys.modules]; "
             "from cornermine import ScanConfig, read_corpus, scan, __version__; "
             "assert callable(scan) and ScanConfig().segmenter and __version__; "
-            "assert 'pandas' in sys.modules  # read_corpus imported on use")
+            "assert 'cornermine.corpus.read' in sys.modules  # imported on use")
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr

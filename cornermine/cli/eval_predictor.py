@@ -11,8 +11,6 @@ from cornermine.api import (
     BASELINES,
     PREDICTORS,
     TrainConfig,
-    evaluate_predictors,
-    format_table,
     learned_kinds,
 )
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
@@ -76,6 +74,8 @@ def eval_predictor_cli(
                            preset=preset, schedule=schedule, epochs=epochs, residual=residual,
                            seed=seed, device=device, arch=a.strip())
                for a in dict.fromkeys(arch.split(",")) if a.strip()]
+    from cornermine.api import evaluate_predictors, format_table  # the predictors' modules
+
     report = evaluate_predictors(videos, predictor, cfg, leave_one_out=loo, work_dir=work_dir,
                                  progress=show_progress(quiet))
     if as_json:

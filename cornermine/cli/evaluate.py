@@ -6,10 +6,11 @@ import json
 import math
 from enum import Enum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
-from cornermine.api import GROUP_BY_HELP, EvalConfig, EvalReport, Selection, evaluate
+from cornermine.api import GROUP_BY_HELP, EvalConfig, Selection
 from cornermine.cli.common import (
     NormalizeMode,
     emit_summary,
@@ -19,6 +20,9 @@ from cornermine.cli.common import (
 )
 from cornermine.cli.options import field_default, out_argument, quiet_option
 from cornermine.cli.selection import selection_options
+
+if TYPE_CHECKING:
+    from cornermine.api import EvalReport
 
 
 class Unit(str, Enum):
@@ -139,6 +143,8 @@ def evaluate_cli(
                      only_labelled=only_labelled, eps_source=eps_source, group_by=group_by,
                      spacing=spacing)
     set_quiet(quiet)
+    from cornermine.api import evaluate  # pandas: only once an evaluation runs
+
     report = evaluate(out, labels, cfg, plot_dir=plot, progress=show_progress(quiet))
     if as_json:  # kept as the indented document it always was
         typer.echo(json.dumps(report.to_dict(), indent=2))

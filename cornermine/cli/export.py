@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import typer
 
-from cornermine.api import LABELLING_VIEWS, ExportConfig, ExportSummary, Selection, export
+from cornermine.api import LABELLING_VIEWS, ExportConfig, Selection
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
 from cornermine.cli.options import (
     dest_option,
@@ -19,6 +19,11 @@ from cornermine.cli.options import (
 )
 from cornermine.cli.selection import selection_options
 from cornermine.errors import EXIT_OK, EXIT_PARTIAL
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from cornermine.api import ExportSummary
 
 
 def format_events(rows: pd.DataFrame) -> str:
@@ -111,6 +116,8 @@ def export_cli(
                        weighting=weighting, codec=codec, max_weight=max_weight,
                        formats=tuple(formats))
     set_quiet(quiet)
+    from cornermine.api import export  # pandas and OpenCV: only once an export runs
+
     summary = export(out, dest, cfg, dry_run=dry_run, progress=show_progress(quiet))
     data = summary_data(summary, top, dry_run)
     if dry_run:

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import typer
 
-from cornermine.api import migrate
 from cornermine.cli.common import handle_errors
 
 
@@ -22,6 +21,8 @@ def migrate_cli(
 
     Example: cornermine migrate /data/cm
     """
+    from cornermine.api import migrate  # pyarrow: only once a migration runs
+
     s = migrate(out, wait=float("inf") if wait else 0.0)
     typer.echo(f"migrated {out}: {s.renamed} table(s) renamed by content, {s.unchanged} already "
                f"current, {len(s.merged)} duplicate(s) of one video merged, {s.restarted} "

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cornermine.api import ReportConfig, Selection, build_report
+from cornermine.api import ReportConfig, Selection
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
 from cornermine.cli.options import (
     dest_option,
@@ -43,6 +43,8 @@ def report_cli(
     cfg = ReportConfig(selection=selection, videos=videos, export_dir=export_dir)
     set_quiet(quiet)
     t0 = time.perf_counter()
+    from cornermine.api import build_report  # OpenCV: only once a report is built
+
     path = build_report(out, dest, cfg, progress=show_progress(quiet))
     data = {"report": str(path), "out": str(out), "dest": str(dest), "top": selection.top,
             "seconds": round(time.perf_counter() - t0, 3)}

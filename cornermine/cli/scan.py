@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
@@ -16,15 +17,16 @@ from cornermine import settings
 from cornermine.api import (
     DEFAULT_SMOOTH,
     GROUP_BY_HELP,
-    ScanSummary,
     predictor_specs,
     range_text,
-    scan,
     segmenter_specs,
 )
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
 from cornermine.cli.options import given, json_option, quiet_option
 from cornermine.errors import EXIT_OK, EXIT_PARTIAL, UsageError
+
+if TYPE_CHECKING:
+    from cornermine.api import ScanSummary
 
 
 def format_summary(s: ScanSummary) -> str:
@@ -192,6 +194,8 @@ def scan_cli(
         raise UsageError("no output folder: pass --out DIR (or set CORNERMINE_OUT or out in "
                          "cornermine.toml)")
     set_quiet(quiet)
+    from cornermine.api import scan  # the models' modules: only once a scan runs
+
     summary = scan(st["roots"], st["out"], st.scan_config(),
                    st.scan_options(progress=show_progress(quiet)))
     emit_summary("scan_summary", format_summary(summary), summary_data(summary), quiet=quiet,

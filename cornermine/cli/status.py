@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cornermine.api import groups_phrase, status
+from cornermine.api import groups_phrase
 from cornermine.cli.common import emit_summary, handle_errors, json_logs
 from cornermine.cli.logfmt import json_record
 from cornermine.cli.options import out_argument
@@ -58,6 +58,8 @@ def status_cli(
     Pending videos are those below the last run's roots that the next run would scan.
     Reads only; needs no lock. Example: cornermine status /data/cm --json
     """
+    from cornermine.api import status  # here: --help reads no OUT code
+
     st = status(out)
     for w in st["warnings"]:
         typer.echo(json_record("warning", w, event="status_warning") if json_logs()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cornermine.api import TrainConfig, learned_kinds, recipe_class, train
+from cornermine.api import TrainConfig, learned_kinds, recipe_class
 from cornermine.cli.common import (
     emit_summary,
     handle_errors,
@@ -104,6 +104,8 @@ def train_cli(
                       upper_weight=upper_weight)
     set_quiet(quiet)
     log.info("%s preset %s: %s", arch, cfg.preset, parameter_line(cfg))
+    from cornermine.api import train  # torch: only once training starts
+
     result = train(videos, model, cfg, resume=resume, progress=show_progress(quiet))
     last = result.history[-1] if result.history else {}
     nan = float("nan")

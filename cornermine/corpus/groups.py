@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import posixpath
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,7 +42,9 @@ from cornermine.score import (
     causal_robust_standardize,
     kth_values,
 )
-from cornermine.store.index import Located
+
+if TYPE_CHECKING:
+    from cornermine.store.index import Located
 
 DEFAULT_GROUP_BY = "video"
 GROUP_BY_HELP = ("Videos that share one median/MAD (robust, robust-causal) or one min-max (video, "

@@ -10,10 +10,9 @@ frame; ``quantile`` / ``video-quantile`` map the ``clip``-th percentile to 1 and
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-import pyarrow as pa
 
 from cornermine.corpus.groups import (
     DEFAULT_GROUP_BY,
@@ -36,9 +35,9 @@ from cornermine.score import (
     robust_center_scale,
     robust_standardize,
 )
-from cornermine.store.tables import (
-    VIDEO_SCHEMA,
-)
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 DEFAULT_CLIP = 99.0  # percentile mapped to 1 by the quantile modes
 PAPER_SOURCE = "eps_prime"  # eq. 6, the paper's eps'; always stored
@@ -49,10 +48,6 @@ DEFAULT_SOURCE = "eps_prime_splat"  # the stored column that eps and eps_smooth 
 # compute it), the whole corpus falls back along this chain, ending at the paper's eps'.
 SOURCE_FALLBACK = {"eps_fused": "eps_prime_splat", "eps_prime_splat": "eps_prime_exposure"}
 DEFAULT_SMOOTH = 0.12  # seconds of eps_smooth in a new corpus (3 frames at 25 fps)
-
-CORPUS_SCHEMA = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
-    pa.field("patch_eps", pa.list_(pa.float32()))
-)
 
 
 def smooth_window(time_s: np.ndarray, seconds: float) -> int:
@@ -96,7 +91,14 @@ def check_source(source: str) -> str:
 def corpus_schema(smooth: float = 0.0) -> pa.Schema:
     """The corpus columns: the video columns, eps, patch_eps, eps_smooth when smoothing, and
     ``ego`` (the ego-motion shock in [0, 1), :func:`cornermine.cues.ego.shock_level`)."""
-    schema = CORPUS_SCHEMA.append(pa.field("eps_smooth", pa.float64())) if smooth > 0 else CORPUS_SCHEMA
+    import pyarrow as pa  # here: the modes' names and arithmetic are read without Parquet
+
+    from cornermine.store.tables import VIDEO_SCHEMA
+
+    schema = VIDEO_SCHEMA.append(pa.field("eps", pa.float64())).append(
+        pa.field("patch_eps", pa.list_(pa.float32())))
+    if smooth > 0:
+        schema = schema.append(pa.field("eps_smooth", pa.float64()))
     return schema.append(pa.field("ego", pa.float64()))
 
 
@@ -133,7 +135,8 @@ def check_mode(mode: str) -> str:
     return mode
 
 
-def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str, clip: float = 99.0) -> np.ndarray:
+def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str,
+                       clip: float = DEFAULT_CLIP) -> np.ndarray:
     """Normalise (N,) values as ``cornermine normalize --normalize MODE`` does, with
     ``groups`` (N,) the group key of each value (the video, or its ``--group-by`` group).
 
@@ -144,6 +147,8 @@ def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str, clip: 
     value by the 750 values before it *in its group*, in the order given (a group's
     videos one after the other, each in frame order). NaN stays NaN.
     """
+    import pandas as pd  # pd.unique: the groups in order of first appearance
+
     v = np.asarray(values, dtype=np.float64)
     groups = np.asarray(groups)
     kind = MODES[check_mode(mode)]

@@ -15,10 +15,9 @@ import math
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -38,6 +37,9 @@ from cornermine.errors import EmptyCorpus, StoreError, UsageError
 from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, RUNS_FILE, SCORES_DIR
 from cornermine.store.runs import recorded_settings
 from cornermine.store.tables import read_errors, read_meta, reading
+
+if TYPE_CHECKING:  # pandas comes with the first table read into a frame
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")

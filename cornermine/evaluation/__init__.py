@@ -8,7 +8,16 @@ Rooms: ``detection`` (the evaluate API: the report against labelled incidents),
 PSNR, SSIM as pure functions), ``plots`` (the figures ``evaluate --plots`` writes).
 """
 
-from cornermine.evaluation.config import EvalConfig
-from cornermine.evaluation.detection import EvalReport, evaluate
+from typing import TYPE_CHECKING
+
+from cornermine.lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from cornermine.evaluation.config import EvalConfig
+    from cornermine.evaluation.detection import EvalReport, evaluate
+
+_EXPORTS = {"EvalConfig": "cornermine.evaluation.config", "EvalReport": "cornermine.evaluation.detection",
+            "evaluate": "cornermine.evaluation.detection"}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)  # --help reads the config alone
 
 __all__ = ["EvalConfig", "EvalReport", "evaluate"]

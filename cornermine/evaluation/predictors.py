@@ -25,10 +25,8 @@ import numpy as np
 
 from cornermine.config import ScanConfig
 from cornermine.errors import UsageError
-from cornermine.evaluation import image_metrics
 from cornermine.predict.base import Predictor
 from cornermine.predict.registry import build_predictor
-from cornermine.video.decode import iter_chunks, to_analysis_grey
 from cornermine.video.discover import VideoRef, discover
 
 log = logging.getLogger(__name__)
@@ -42,6 +40,10 @@ def evaluate_video(ref: VideoRef, predictors: dict[str, Predictor], cfg: ScanCon
 
     mse on the 0-255 scale, psnr in dB (max 255), ssim in [-1, 1].
     """
+    # OpenCV here, not at import: `cornermine eval-predictor --help` reads BASELINES
+    from cornermine.evaluation import image_metrics
+    from cornermine.video.decode import iter_chunks, to_analysis_grey
+
     sums = {name: dict.fromkeys(METRICS, 0.0) for name in predictors}
     frames = 0
     streams = {name: pred.open_stream(cfg.history) for name, pred in predictors.items()}

@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from cornermine.corpus.events import (
     DEFAULT_MAX_WEIGHT,
@@ -18,7 +17,9 @@ from cornermine.corpus.events import (
 from cornermine.corpus.registry import LEGACY_NORMALIZE
 from cornermine.errors import UsageError
 from cornermine.export.formats import check_formats
-from cornermine.export.media import CODECS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 FRAME_MODES = (None, "peak", "all")  # --frames: none, the peak frame, every frame of the clip
 
@@ -48,6 +49,8 @@ class ExportConfig:
             raise UsageError(f"--weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
         bound_weights([1.0], self.max_weight)  # validates the bound
         object.__setattr__(self, "formats", check_formats(tuple(self.formats)))
+        from cornermine.export.media import CODECS  # OpenCV: not for --help, which reads the defaults
+
         if self.codec not in CODECS:
             raise UsageError(f"--codec must be one of {', '.join(CODECS)}, got {self.codec!r}")
 

@@ -4,21 +4,21 @@ to see what the segmentation model sees (and which pixels are ignored)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
-from cornermine.config import ScanConfig
 from cornermine.errors import InputError, UsageError
-from cornermine.models.registry import ModelLocations
-from cornermine.progress import Progress
-from cornermine.relevance.ignore import StaticPixelEstimator, load_ignore_mask
-from cornermine.segment.base import overlay
-from cornermine.segment.build import build_segmenter
 from cornermine.store.files import atomic_file
 from cornermine.store.layout import prepare_dest, refuse_out_inside
-from cornermine.video.decode import iter_chunks, read_image, to_analysis_grey
 from cornermine.video.discover import IMAGE_EXTS, discover
+
+# OpenCV, the models and the decoder are imported where used: `cornermine segment --help`
+# reads segment_media's defaults from this module.
+if TYPE_CHECKING:
+    from cornermine.config import ScanConfig
+    from cornermine.models.registry import ModelLocations
+    from cornermine.relevance.ignore import StaticPixelEstimator
 
 IGNORED_COLOUR = (255, 0, 255)  # magenta outline of ignored pixels in overlays
 
@@ -26,6 +26,8 @@ IGNORED_COLOUR = (255, 0, 255)  # magenta outline of ignored pixels in overlays
 def show_ignored(frame_rgb: np.ndarray, ignored: np.ndarray) -> np.ndarray:
     """(H, W, 3) uint8 RGB with the ignored pixels ((h, w) bool, nearest-resized to H, W)
     darkened to 40 % and outlined in magenta (``--ignore-mask`` and the automatic estimate)."""
+    import cv2
+
     h, w = frame_rgb.shape[:2]
     mask = ignored.astype(np.uint8)
     if mask.shape != (h, w):
@@ -38,6 +40,8 @@ def show_ignored(frame_rgb: np.ndarray, ignored: np.ndarray) -> np.ndarray:
 
 
 def write_png(path: Path, rgb_or_labels: np.ndarray) -> None:
+    import cv2
+
     img = rgb_or_labels if rgb_or_labels.ndim == 2 else cv2.cvtColor(rgb_or_labels, cv2.COLOR_RGB2BGR)
     ok, buf = cv2.imencode(".png", img)
     if not ok:
@@ -50,6 +54,10 @@ def preview_frames(source: Path, frames: list[int] | None, every: int, max_frame
             static: StaticPixelEstimator | None = None, size: tuple[int, int] = (512, 256)):
     """(frame index, (H, W, 3) uint8 RGB, (h, w) bool automatically ignored pixels or None)
     of the selected frames; every decoded frame feeds ``static`` (at the analysis ``size``)."""
+    import cv2
+
+    from cornermine.video.decode import iter_chunks, read_image, to_analysis_grey
+
     if source.suffix.lower() in IMAGE_EXTS:
         yield 0, cv2.cvtColor(read_image(source), cv2.COLOR_BGR2RGB), None
         return
@@ -80,6 +88,11 @@ def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
     ``max_frames``. alpha: weight of the class colours in the overlay, 0..1. ``progress``
     draws a bar over the frames; without it each finished frame is logged (INFO).
     """
+    from cornermine.progress import Progress
+    from cornermine.relevance.ignore import StaticPixelEstimator, load_ignore_mask
+    from cornermine.segment.base import overlay
+    from cornermine.segment.build import build_segmenter
+
     source, out = Path(source), Path(out)
     refuse_out_inside(out)
     if not source.is_file():

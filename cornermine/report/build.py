@@ -17,13 +17,11 @@ import base64
 import dataclasses
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from cornermine.corpus.events import Selection
 from cornermine.corpus.meta import CorpusMeta, Stats
 from cornermine.corpus.read import (
     corpus_meta,
@@ -34,7 +32,6 @@ from cornermine.corpus.read import (
     video_series,
 )
 from cornermine.corpus.registry import MODES
-from cornermine.errors import UsageError
 from cornermine.export.config import ExportConfig
 from cornermine.export.manifest import read_manifest
 from cornermine.export.media import resolve_codec, thumbnail
@@ -42,6 +39,7 @@ from cornermine.export.overlay import overlay_segmenter
 from cornermine.export.plan import check_dest
 from cornermine.export.render import RenderJob, render_corpus_videos
 from cornermine.export.run import export, source_problem, table_fingerprint
+from cornermine.report.config import ReportConfig
 from cornermine.report.html import render_page
 from cornermine.report.plots import distribution_plot, timeline_plot
 from cornermine.score import minmax_normalize
@@ -53,23 +51,6 @@ from cornermine.version import __version__
 log = logging.getLogger(__name__)
 
 HIST_BINS = 50
-
-
-@dataclass(frozen=True)
-class ReportConfig:
-    """``selection.top`` events shown (and exported), ``videos`` timelines, ``export_dir``
-    to reuse instead of exporting."""
-
-    selection: Selection = Selection(top=12)
-    videos: int = 4
-    export_dir: Path | None = None
-
-    def __post_init__(self) -> None:
-        top = self.selection.top
-        if top is None or not (1 <= top <= 500):
-            raise UsageError(f"--top must lie in 1..500 for a report, got {top}")
-        if not (0 <= self.videos <= 50):
-            raise UsageError(f"--videos must lie in 0..50, got {self.videos}")
 
 
 def corpus_stats(out: Path, score: str) -> dict:

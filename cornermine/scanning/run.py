@@ -31,7 +31,6 @@ from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.allocator import limit_malloc_arenas
 from cornermine.scanning.jobs import Job, Outcome, Task
 from cornermine.scanning.plan import Planner, TableFate, below_roots, error_row, plan
-from cornermine.scanning.worker import build_models
 from cornermine.store.index import (
     clear_rechecks,
     index_entry,
@@ -44,7 +43,7 @@ from cornermine.store.layout import (
     video_table_path,
     writable_folder,
 )
-from cornermine.store.lock import OutLock
+from cornermine.store.lock import OutLock, refuse_if_locked
 from cornermine.store.runs import append_run
 from cornermine.store.tables import drop_parts, read_meta, rewrite_table, write_errors
 from cornermine.video.discover import Discovery, discover_archive
@@ -90,6 +89,8 @@ def _show_progress(progress: bool | None) -> bool:
 def resolve_models(cfg: ScanConfig):
     """(``cfg`` with the models' fingerprints, predictor, segmenter): built once, as every
     executor's worker builds them (:func:`cornermine.scanning.worker.build_models`)."""
+    from cornermine.scanning.worker import build_models  # torch, OpenCV: once models are needed
+
     return build_models(cfg)
 
 
@@ -140,6 +141,8 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
     for r in roots:  # a missing root leaves no OUT behind
         if not Path(r).exists():
             raise UsageError(f"no such file or folder: {r}")
+    if opts.wait == 0:  # a run that another one holds off is told so at once, not after loading models
+        refuse_if_locked(Path(out).expanduser().absolute())
     # Models first: a missing or corrupt model fails before OUT is created or touched.
     cfg, predictor, segmenter = resolve_models(cfg)
     out = check_out(out)

@@ -6,7 +6,6 @@ Images are greyscale on a 0-255 scale, shaped (N, H, W); rows are indexed top-do
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 PIXEL_MAX = 255.0
@@ -38,6 +37,8 @@ def blur(frames: np.ndarray, k: int) -> np.ndarray:
     frames = np.asarray(frames, dtype=np.float32)
     if k <= 1:
         return frames
+    import cv2  # here, not at import: reading a corpus needs this package's maths, not OpenCV
+
     g = gaussian_kernel(k).astype(np.float32)
     out = np.empty_like(frames)
     for i, f in enumerate(frames):

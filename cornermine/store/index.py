@@ -15,11 +15,10 @@ from pathlib import Path
 from typing import Protocol
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from cornermine.errors import CornermineError
 from cornermine.store.layout import INDEX_FILE
-from cornermine.store.tables import write_table_atomic
+from cornermine.store.tables import read_whole, write_table_atomic
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +58,7 @@ def read_index(out: Path) -> dict[str, dict]:
     if not path.exists():
         return {}
     try:
-        table = pq.read_table(path)
+        table = read_whole(path)
         # An index of an older version lacks the newer columns: nulls, so that its rows
         # match no current stats and each file is hashed once more.
         rows = pa.Table.from_arrays(

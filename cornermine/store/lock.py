@@ -80,6 +80,31 @@ def describe(holder: dict | None) -> str:
             f"({holder.get('command', 'cornermine')}, since {since})")
 
 
+def busy_message(out: Path, holder: dict | None, waited: float = 0.0) -> str:
+    """What a run that finds ``out`` locked by ``holder`` says (after ``waited`` seconds)."""
+    after = f" after waiting {waited:g} s" if waited > 0 else ""
+    return (f"{out} is locked by {describe(holder)}{after}; "
+            "another run is writing there (use --wait to queue behind it)")
+
+
+def refuse_if_locked(out: Path) -> None:
+    """Raise the :class:`LockError` that ``OutLock(out, wait=0)`` would, without taking the
+    lock or creating anything: a run that would be refused says so before its slow set-up
+    (a scan loads its models before it takes the lock). A free or missing lock passes; the
+    run's own :class:`OutLock` still decides."""
+    try:
+        fd = os.open(lock_path(out), os.O_RDWR)
+    except OSError:
+        return  # no lock file yet (a new OUT), or none that can be opened: OutLock will say
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        if exc.errno in (errno.EAGAIN, errno.EACCES):
+            raise LockError(busy_message(out, read_holder(out))) from None
+    finally:
+        os.close(fd)  # closing also drops the lock if it was free and taken here
+
+
 class OutLock:
     """Context manager holding the exclusive lock on ``out``.
 
@@ -116,9 +141,7 @@ class OutLock:
             holder = read_holder(self.out)
             if time.monotonic() >= deadline:
                 os.close(fd)
-                waited = f" after waiting {self.wait:g} s" if self.wait > 0 else ""
-                raise LockError(f"{self.out} is locked by {describe(holder)}{waited}; "
-                                "another run is writing there (use --wait to queue behind it)")
+                raise LockError(busy_message(self.out, holder, self.wait))
             if not announced:
                 log.warning("waiting for the lock on %s held by %s", self.out, describe(holder))
                 announced = True

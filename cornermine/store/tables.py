@@ -287,16 +287,30 @@ def video_tables(out: Path) -> list[Path]:
 
 # --- errors -----------------------------------------------------------------
 
+def read_whole(path: Path) -> pa.Table:
+    """One Parquet file, whole. Not ``pq.read_table``: its dataset layer imports pandas, and
+    ``cornermine status`` reads OUT's small tables without pandas."""
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
+def empty_table(schema: pa.Schema) -> pa.Table:
+    """A table of no rows (``Schema.empty_table`` imports pandas)."""
+    return pa.Table.from_batches([], schema=schema)
+
+
 def read_errors(out: Path) -> pa.Table:
     """The errors table; an unreadable one is reported and treated as empty."""
     path = Path(out) / ERRORS_FILE
     if not path.exists():
-        return ERRORS_SCHEMA.empty_table()
+        return empty_table(ERRORS_SCHEMA)
     try:
-        return pq.read_table(path, schema=ERRORS_SCHEMA)
+        table = read_whole(path)
+        # another column set (an older table): let the dataset reader conform it
+        return table if table.schema.equals(ERRORS_SCHEMA) else pq.read_table(path, schema=ERRORS_SCHEMA)
     except (OSError, pa.ArrowInvalid) as exc:
         log.warning("ignoring unreadable %s (%s); failed videos will be retried", path, exc)
-        return ERRORS_SCHEMA.empty_table()
+        return empty_table(ERRORS_SCHEMA)
 
 
 def write_errors(out: Path, rows: list[dict]) -> None:

@@ -19,7 +19,8 @@ import torch.nn.functional as F
 
 from cornermine.models import checkpoint
 from cornermine.predict import prednet
-from cornermine.training.run import PREDNET_BATCH, TrainConfig, validate
+from cornermine.training.config import PREDNET_BATCH, TrainConfig
+from cornermine.training.run import validate
 
 LR = 1e-3  # Adam, Lotter et al.
 
