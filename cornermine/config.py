@@ -91,7 +91,8 @@ class ScanConfig:
     """Everything that decides how videos are decoded and scored.
 
     Sizes are (width, height) in pixels; ``fps`` and ``image_fps`` in frames/s;
-    ``smooth`` in seconds.
+    ``smooth`` in seconds of eps_smooth (0: off; None: the corpus' setting, for a new OUT
+    :data:`cornermine.corpus.modes.DEFAULT_SMOOTH`), as ``normalize --smooth`` takes it.
     """
 
     size: tuple[int, int] = (512, 256)
@@ -104,7 +105,7 @@ class ScanConfig:
     relevant: tuple[str, ...] = RELEVANT_DEFAULT
     blur: int = 10
     patch: int = 32
-    smooth: float = 0.0
+    smooth: float | None = None
     # Half the network's training size: 4x cheaper than 1024x512 at a mean AUC within 0.01
     # (docs/benchmarks.md, Speed); --seg-size 1024x512 gives the full-size maps.
     seg_size: tuple[int, int] = (512, 256)
@@ -137,7 +138,7 @@ class ScanConfig:
             raise UsageError(f"--blur must lie in 0..255 pixels (0 turns it off), got {self.blur}")
         if not (1 <= self.patch <= min(w, h)):
             raise UsageError(f"--patch must lie in 1..{min(w, h)} for size {w}x{h}, got {self.patch}")
-        if self.smooth < 0:
+        if self.smooth is not None and self.smooth < 0:
             raise UsageError(f"--smooth must be >= 0 seconds, got {self.smooth}")
         if not self.relevant:
             raise UsageError("--relevant needs at least one class")

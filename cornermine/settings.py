@@ -68,6 +68,13 @@ def _opt_float(v: Any) -> float | None:
     return _float(v)
 
 
+def _smooth(v: Any) -> float | None:
+    """``--smooth``: seconds (0 = off), or ``keep`` (None): the corpus' setting."""
+    if v is None or isinstance(v, str) and v.strip().lower() in ("", "keep"):
+        return None
+    return _float(v)
+
+
 def _bool(v: Any) -> bool:
     if isinstance(v, bool):
         return v
@@ -145,7 +152,7 @@ class Key:
 _CONFIG_PARSERS: dict[str, Callable[[Any], Any]] = {
     "size": _size, "fps": _opt_float, "image_fps": _float, "batch": _int, "history": _int,
     "predictor": _str, "segmenter": _str, "relevant": _joined(parse_relevant), "blur": _int,
-    "patch": _int, "smooth": _float, "seg_size": _size, "seg_scales": _joined(parse_scales),
+    "patch": _int, "smooth": _smooth, "seg_size": _size, "seg_scales": _joined(parse_scales),
     "seg_weights": _opt_str, "class_map": _opt_str, "device": _str, "runtime": _str,
     "precision": _opt_str, "seg_every": _int, "ignore_mask": _opt_str, "auto_mask": _bool,
 }

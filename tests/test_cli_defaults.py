@@ -93,14 +93,18 @@ def _check(command: tuple[str, ...], expected: dict[str, str | None]) -> None:
     assert compared >= 3, (command, shown)
 
 
+NONE_WORDS = {"fps": "native", "smooth": "keep"}
+
+
 def test_scan_help_defaults_are_the_settings_defaults():
     expected = {}
     for key, spec in config_file.KEYS.items():
         opt = config_file.flag_name(key)
         if isinstance(spec.default, bool):
             expected[opt] = _flag(key.replace("_", "-"), spec.default)
-        elif key == "fps":
-            expected[opt] = "native"  # None, typed as the word the parser reads back as None
+        elif key in NONE_WORDS:
+            expected[opt] = NONE_WORDS[key]  # None, typed as a word the parser reads back as None
+            assert spec.default is None and spec.parse(NONE_WORDS[key]) is None
         else:
             expected[opt] = _fmt(spec.default)
     assert config_file.KEYS["size"].default == ScanConfig().size  # the chain is ScanConfig's
@@ -151,6 +155,19 @@ def test_settings_make_the_scan_options_a_flag_gives(monkeypatch):
     assert seen["options"] == ScanOptions(prune=True, wait=7.0, workers=3, checkpoint_frames=64,
                                           group_by="folder", verify="full", retry_failed=True,
                                           min_age=5.0, progress=False)
+
+
+@pytest.mark.parametrize("typed,smooth", [((), None), (("--smooth", "keep"), None),
+                                          (("--smooth", "0"), 0.0), (("--smooth", "0.5"), 0.5)])
+def test_scan_smooth_0_is_off_as_in_normalize_and_keep_is_the_default(monkeypatch, typed, smooth):
+    """``--smooth 0`` turns eps_smooth off in scan as in normalize and evaluate; the scan's
+    default, ``keep`` (None), keeps the corpus' setting."""
+    from cornermine import api
+
+    seen = {}
+    monkeypatch.setattr(api, "scan", lambda roots, out, cfg, options: seen.update(cfg=cfg) or 1 / 0)
+    CliRunner().invoke(app, ["scan", "vids", "--out", "o", "--segmenter", "none", *typed], env={})
+    assert seen["cfg"].smooth == smooth
 
 
 def test_executor_names_are_the_executors():

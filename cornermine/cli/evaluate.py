@@ -109,7 +109,7 @@ def evaluate_cli(
     clip: float = typer.Option(field_default(_V, "clip"), "--clip", metavar="Q",
                                help="Percentile that the quantile modes map to 1."),
     smooth: float = typer.Option(field_default(_V, "smooth"), metavar="SECONDS",
-                                 help="Score by a causal moving average of eps' over this many seconds."),
+                                 help="Score by a causal moving average of eps' over this many seconds, 0 = off."),
     theta: float | None = typer.Option(field_default(_V, "theta"), metavar="THETA",
                                           help="Report FAR and FRR at this threshold on eps."),
     target_far: float = typer.Option(field_default(_V, "target_far"), metavar="FAR",

@@ -9,6 +9,7 @@ import typer
 from cornermine.api import (
     DEFAULT_CLIP,
     DEFAULT_NORMALIZE,
+    DEFAULT_SMOOTH,
     DEFAULT_SOURCE,
     GROUP_BY_HELP,
     groups_phrase,
@@ -25,7 +26,8 @@ def normalize_cli(
     smooth: float | None = typer.Option(
         None, metavar="SECONDS",
         help="Add eps_smooth: causal moving average of eps' over this many seconds, "
-             "0 = none; default: the scan's --smooth, else the corpus' last setting"),
+             "0 = off; default: the scan's --smooth, else the corpus' last setting, else (a new "
+             f"corpus) {DEFAULT_SMOOTH:g}"),
     normalize: NormalizeMode | None = typer.Option(
         None, "--normalize", help=f"{modes_help()}; default: the corpus' last setting, "
                                   f"else (a new corpus) {DEFAULT_NORMALIZE}"),

@@ -85,7 +85,10 @@ def settings_table(scan) -> list[str]:
                 else name.upper() if p is not None else "–")
         text = (getattr(p, "help", None) or "").replace("\n", " ").replace("|", "\\|")
         unhashed = " *" if key.feeds is ScanConfig and name in NON_SCORING_FIELDS else ""
-        lines.append(f"| `{name}` | `{env_name(name)}` | {flag} | {format_value(key.default)} | "
+        # the default as the flag takes it (``native``, ``keep``: words for None)
+        typed = p.default if p is not None and isinstance(p.default, str) else None
+        default = typed if typed is not None else format_value(key.default)
+        lines.append(f"| `{name}` | `{env_name(name)}` | {flag} | {default} | "
                      f"{sets[key.feeds]}{unhashed} | {text} |")
     return lines + [""]
 

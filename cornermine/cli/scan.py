@@ -75,7 +75,7 @@ def summary_data(s: ScanSummary) -> dict:
 
 
 # Settings whose default None is typed as a word that the parser reads back as None.
-_NONE_WORDS = {"fps": "native"}
+_NONE_WORDS = {"fps": "native", "smooth": "keep"}
 
 
 def shown_default(key: str) -> str | None:
@@ -115,9 +115,8 @@ def scan_cli(
     history: str = _opt("history", "Previous frames the predictor sees (n)", "N"),
     blur: str = _opt("blur", "Gaussian blur kernel in pixels, 0 = off", "PX"),
     patch: str = _opt("patch", "Patch size P for localisation", "PX"),
-    smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth; 0 = the "
-                       f"corpus' setting, for a new OUT {DEFAULT_SMOOTH:g} (normalize --smooth 0 "
-                       "turns it off)", "SECONDS"),
+    smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth, 0 = off; "
+                       f"keep: the corpus' setting, for a new OUT {DEFAULT_SMOOTH:g}", "SECONDS"),
     group_by: str | None = _opt("group_by", f"{GROUP_BY_HELP}; default: the corpus' setting, for "
                                    "a new OUT video", "SPEC"),
     seg_size: str = _opt("seg_size", "Segmentation input size", "WxH"),

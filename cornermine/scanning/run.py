@@ -221,8 +221,8 @@ def _scan_locked(summary: ScanSummary, out: Path, found: Discovery, cfg: ScanCon
     # Flags of paths hashed again above (or gone) have done their work; others wait.
     clear_rechecks([f for p, f in rechecks.items() if p in planner.identified or not os.path.lexists(p)])
     summary.videos_failed = len(summary.failures)
-    # smooth is not part of the config hash; a scan's --smooth > 0 sets it here.
-    summary.corpus = build_corpus(out, smooth=cfg.smooth if cfg.smooth > 0 else None, known=checked,
+    # smooth is not part of the config hash: a scan's --smooth (0 off, None keep) acts here.
+    summary.corpus = build_corpus(out, smooth=cfg.smooth, known=checked,
                                   group_by=opts.group_by)
     summary.top = top_frames(out, 5) if summary.corpus.n_videos else []
 

@@ -236,6 +236,15 @@ def test_changing_smooth_needs_no_rescan(video_from_frames, tmp_path):
     res = runner.invoke(app, ["normalize", str(out), "--smooth", "0"])
     assert res.exit_code == 0, res.output
     assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
+    # scan's --smooth means what normalize's does: a scan without it keeps the corpus' setting
+    # (here: off), one with 0.2 sets it, and 0 turns it off again
+    assert scan(tmp_path / "a", *common).exit_code == 0
+    assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
+    assert scan(tmp_path / "a", *common, "--smooth", "0.2").exit_code == 0
+    assert scan(tmp_path / "a", *common).exit_code == 0
+    assert "eps_smooth" in pd.read_parquet(out / "corpus.parquet").columns
+    assert scan(tmp_path / "a", *common, "--smooth", "0").exit_code == 0
+    assert "eps_smooth" not in pd.read_parquet(out / "corpus.parquet").columns
 
 
 @pytest.mark.slow
