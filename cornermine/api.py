@@ -35,7 +35,7 @@ from cornermine.lazy import lazy_exports
 if TYPE_CHECKING:  # the names below, for type checkers and the layer checks
     from cornermine.config import ScanOptions
     from cornermine.corpus.events import SCORE_COLUMNS, Selection
-    from cornermine.corpus.groups import GROUP_BY_HELP, groups_phrase
+    from cornermine.corpus.groups import DEFAULT_GROUP_BY, GROUP_BY_HELP, groups_phrase
     from cornermine.corpus.meta import CorpusMeta, CorpusSettings, range_text
     from cornermine.corpus.migrate import MigrationSummary, migrate
     from cornermine.corpus.modes import DEFAULT_CLIP, DEFAULT_SMOOTH, DEFAULT_SOURCE, not_the_papers
@@ -65,6 +65,7 @@ _EXPORTS = {
     "ScanOptions": "cornermine.config",
     "SCORE_COLUMNS": "cornermine.corpus.events",
     "Selection": "cornermine.corpus.events",
+    "DEFAULT_GROUP_BY": "cornermine.corpus.groups",
     "GROUP_BY_HELP": "cornermine.corpus.groups",
     "groups_phrase": "cornermine.corpus.groups",
     "CorpusMeta": "cornermine.corpus.meta",
@@ -117,7 +118,7 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
     "BASELINES", "CorpusMeta", "CorpusSettings", "DEFAULT_CLIP", "DEFAULT_NORMALIZE", "DEFAULT_SMOOTH",
-    "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
+    "DEFAULT_GROUP_BY", "DEFAULT_SOURCE", "EvalConfig", "EvalReport",
     "ExportConfig", "ExportSummary", "FORMAT_NAMES", "LABELLING_VIEWS", "GROUP_BY_HELP", "MigrationSummary",
     "ModelLocations",
     "NORMALIZE_MODES", "modes_help",

@@ -11,6 +11,7 @@ and every ``scan`` flag is a key.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import re
 
@@ -21,6 +22,9 @@ from cornermine import settings as config_file
 from cornermine.cli.main import app
 from cornermine.config import EXECUTOR_NAMES, ScanConfig, ScanOptions
 from cornermine.corpus.events import Selection
+from cornermine.corpus.groups import DEFAULT_GROUP_BY
+from cornermine.corpus.modes import DEFAULT_CLIP, DEFAULT_SMOOTH, DEFAULT_SOURCE
+from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.evaluation.config import EvalConfig
 from cornermine.export.config import ExportConfig
 from cornermine.relevance.preview import segment_media
@@ -226,3 +230,150 @@ def test_old_spellings_still_work_with_a_deprecation_warning(argv, old, new):
     # The value reached the command (it then refuses --epochs 0 with a usage error).
     assert res.exit_code == 2 and "--epochs must be >= 1" in res.output, res.output
     assert f"{old} is deprecated" in res.output and new in res.output
+
+
+# --- defaults stated in prose -------------------------------------------------------------
+
+# What a new corpus gets where a flag's default is "the corpus' setting" (normalize, scan):
+# the code's constants, so that the prose of --help and of the docs is compared with them.
+NEW_CORPUS = {"--normalize": DEFAULT_NORMALIZE, "--smooth": DEFAULT_SMOOTH,
+              "--eps-source": DEFAULT_SOURCE, "--clip": DEFAULT_CLIP, "--group-by": DEFAULT_GROUP_BY}
+# Words after "default" that begin a phrase, not a value ("default: the corpus' setting").
+PHRASE_WORDS = {"the", "a", "an", "its", "all", "every", "each", "one", "none", "no", "start",
+                "it", "is", "on", "off", "when", "this", "that", "from", "to", "of", "as", "in",
+                "by", "with", "what"}
+VALUE = r"(?P<tick>`)?(?P<value>[A-Za-z0-9_][\w.-]*?)`?(?=[\s,;:)\]|]|\.(?:\s|$)|$)"
+DEFAULT_VALUE = re.compile(r"\bdefault:?\s+" + VALUE)
+# the value a "default: the corpus' setting, else (a new corpus) robust" clause ends on
+FALLBACK_VALUE = re.compile(r"(?:\belse(?: \(a new corpus\))?|\bfor a new OUT)\s+" + VALUE)
+CLAUSE = re.compile(r"[^;|]+?(?=;|\||\.\s|\n\s*\n|$)", re.S)
+FLAG = re.compile(r"(?<![\w-])(--[a-z][a-z0-9-]*)")
+
+
+@functools.cache
+def value_words() -> frozenset[str]:
+    """The words that can be a default: every option's default and choices."""
+    import typer
+
+    words = set()
+    for _, cmd in _walk(typer.main.get_command(app)):
+        for p in getattr(cmd, "params", ()):
+            words |= {canonical(c) for c in getattr(getattr(p, "type", None), "choices", ()) or ()}
+    for values in flag_defaults().values():
+        words |= values
+    return frozenset(words)
+
+
+def clause_defaults(text: str) -> list[tuple[str, int]]:
+    """(value, offset) of each default that a clause of ``text`` states: the value after
+    "default", or, in a clause that says "default" and then "else X" or "for a new OUT X", that
+    X (what a new corpus gets). A value is a number, a size, something in backticks or a word
+    that some option takes; a phrase ("default: the corpus' setting", "a default scan") or a
+    name being defined ("default: k = ...") states none."""
+    words = value_words()
+    found = []
+    for clause in CLAUSE.finditer(text):
+        c = clause.group(0)
+        fallbacks = list(FALLBACK_VALUE.finditer(c))
+        if fallbacks and ("default" in c or "for a new OUT" in c):
+            m = fallbacks[-1]
+        else:
+            m = DEFAULT_VALUE.search(c)
+        if m is None or m["value"].lower() in PHRASE_WORDS or c[m.end():].lstrip().startswith("="):
+            continue
+        if not (m["tick"] or re.fullmatch(r"[\d.]+(x\d+)?", m["value"]) or canonical(m["value"]) in words):
+            continue
+        found.append((m["value"], clause.start() + m.start("value")))
+    return found
+
+
+def canonical(value) -> str:
+    """A default as text that compares across spellings: 2 == 2.0, `robust` == robust."""
+    text = str(getattr(value, "value", value)).strip("`").strip()
+    try:
+        return f"{float(text):g}"
+    except ValueError:
+        return text.lower()
+
+
+def _walk(cmd, path=()):
+    yield path, cmd
+    for name, sub in sorted(getattr(cmd, "commands", {}).items()):
+        yield from _walk(sub, (*path, name))
+
+
+@functools.cache
+def flag_defaults() -> dict[str, set[str]]:
+    """``--flag`` -> every default it has: each command's, as --help shows it (booleans left
+    out), and, for a flag whose default is the corpus' setting, what a new corpus gets."""
+    import typer
+
+    found: dict[str, set[str]] = {}
+    for _, cmd in _walk(typer.main.get_command(app)):
+        for p in getattr(cmd, "params", ()):
+            if p.param_type_name != "option" or getattr(p, "is_flag", False):
+                continue
+            if p.default is None or callable(p.default) or isinstance(p.default, (list, tuple)):
+                continue
+            for opt in p.opts:
+                found.setdefault(opt, set()).add(canonical(p.default))
+    for flag, value in NEW_CORPUS.items():
+        found.setdefault(flag, set()).add(canonical(value))
+    return found
+
+
+def stated_defaults(text: str) -> list[tuple[str, str, int]]:
+    """(flag, value, offset) for each default that ``text`` states (:func:`clause_defaults`),
+    credited to the last ``--flag`` named before it in the same paragraph and sentence."""
+    found = []
+    for value, at in clause_defaults(text):
+        before = text[max(0, at - 160):at]
+        before = re.split(r"\n\s*\n|\.\s|\|", before)[-1]  # this paragraph, sentence, table cell
+        flags = FLAG.findall(before)
+        if flags:
+            found.append((flags[-1], value, at))
+    return found
+
+
+def wrong_defaults(text: str, where: str, known: dict[str, set[str]]) -> list[str]:
+    """Each default ``text`` states that is not a default the code has for that flag."""
+    bad = []
+    for flag, value, at in stated_defaults(text):
+        allowed = known.get(flag)
+        if allowed and canonical(value) not in allowed:
+            line = text[:at].count("\n") + 1
+            bad.append(f"{where}:{line}: {flag} default {value!r}; the code's: {sorted(allowed)}")
+    return bad
+
+
+def test_the_prose_check_finds_a_stated_default_and_a_wrong_one():
+    known = {"--blur": {"10"}, "--normalize": {"robust"}}
+    text = ("blurred (`--blur k`, default 10). Modes: `--normalize` (default `corpus`), "
+            "by default the corpus' setting.\n\n`--blur` default: 12")
+    assert [(f, v) for f, v, _ in stated_defaults(text)] == [
+        ("--blur", "10"), ("--normalize", "corpus"), ("--blur", "12")]
+    assert len(wrong_defaults(text, "t", known)) == 2
+
+
+def test_defaults_in_the_prose_of_help_are_the_codes():
+    """Each default an option's help states in words ("default: ..., else (a new corpus)
+    robust", "for a new OUT 0.12") is one that the code has for that flag."""
+    import typer
+
+    known = flag_defaults()
+    bad, seen = [], 0
+    for path, cmd in _walk(typer.main.get_command(app)):
+        for p in getattr(cmd, "params", ()):
+            help_text = getattr(p, "help", None) or ""
+            flag = next((o for o in getattr(p, "opts", ()) if o.startswith("--")), None)
+            if not flag:
+                continue
+            for value, _ in clause_defaults(help_text):
+                allowed = known.get(flag)
+                if allowed:
+                    seen += 1
+                    if canonical(value) not in allowed:
+                        bad.append(f"cornermine {' '.join(path)} {flag}: help says default "
+                                   f"{value!r}; the code's: {sorted(allowed)}")
+    assert not bad, "\n".join(bad)
+    assert seen >= 6  # normalize's --smooth, --normalize, --clip, --group-by, --eps-source; scan's

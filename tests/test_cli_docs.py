@@ -104,3 +104,78 @@ def test_link_check_sees_links():
     assert "docs/report.png" in targets
     assert any(t.startswith("docs/cli.md") for t in targets)
     assert _links("`[not](a-link.md)` [yes](b.md)\n```\n[no](c.md)\n```\n") == ["b.md"]
+
+
+# --- defaults the docs state ---------------------------------------------------------------
+
+def _prose_pages() -> list[Path]:
+    """The manual and the README; not docs/cli.md (generated from --help, checked above) nor
+    docs/benchmarks.md (figures of earlier defaults, each with its date)."""
+    return [README, *(p for p in sorted((REPO / "docs").glob("*.md"))
+                      if p.name not in ("cli.md", "benchmarks.md"))]
+
+
+def test_defaults_in_the_docs_prose_are_the_codes():
+    """Every "`--flag ...` (default X)" of the manual and the README names a default that the
+    code has for that flag (some command's, or what a new corpus gets)."""
+    from tests.test_cli_defaults import flag_defaults, stated_defaults, wrong_defaults
+
+    known = flag_defaults()
+    bad, seen = [], 0
+    for page in _prose_pages():
+        text = page.read_text()
+        seen += sum(1 for flag, _, _ in stated_defaults(text) if flag in known)
+        bad += wrong_defaults(text, str(page.relative_to(REPO)), known)
+    assert not bad, "\n".join(bad)
+    assert seen >= 12, seen  # --size, --blur, --patch, --clip, --smooth, --min-gap, ...
+
+
+# The README's table of defaults: "| what `--flag`, `--flag` | value, value (...) | ... |".
+README_DEFAULTS = "| setting | default | note |"
+TOKEN = re.compile(r"`([^`]+)`|(\d+x\d+)|(\d+(?:\.\d+)?)|([a-z]+(?:, [a-z]+)+)")
+# Where a row states a default as words, the value those words mean.
+WORDS = {"one scale": "1", "every frame": "1"}
+
+
+def _readme_defaults_rows() -> list[tuple[list[str], list[str], str]]:
+    text = README.read_text()
+    assert README_DEFAULTS in text, "the README's table of defaults moved; update this test"
+    table = text.split(README_DEFAULTS, 1)[1].split("\n\n", 1)[0]
+    rows = []
+    for line in table.strip().splitlines()[1:]:
+        what, default = [c.strip() for c in line.strip("|").split("|")[:2]]
+        flags = re.findall(r"`(--[a-z-]+)`", what)
+        values = []
+        for m in TOKEN.finditer(default):
+            backticked, size, number, words = m.groups()
+            values.append(backticked or size or number or words.replace(", ", ","))
+        for words, value in WORDS.items():
+            if words in default:
+                values.append(value)
+        rows.append((flags, values, what))
+    return rows
+
+
+def test_the_readme_table_of_defaults_is_the_codes():
+    """Each row's values, in order, are its flags' defaults (``--before``/``--after`` 2 s / 2 s,
+    ``report --top`` 12): the command the row names first, else any command's, else what a new
+    corpus gets."""
+    import typer
+
+    from tests.test_cli_defaults import _walk, canonical, flag_defaults
+
+    commands = {path[0]: cmd for path, cmd in _walk(typer.main.get_command(app)) if len(path) == 1}
+    known = flag_defaults()
+    checked = 0
+    for flags, values, what in _readme_defaults_rows():
+        command = next((c for c in commands if what.startswith(c + " ")), None)
+        assert len(values) >= len(flags), f"README defaults row {what!r} states {values}"
+        for flag, value in zip(flags, values):  # the i-th value is the i-th flag's
+            own = {canonical(p.default) for p in commands[command].params
+                   if flag in getattr(p, "opts", ())} if command else set()
+            allowed = own or known.get(flag, set())
+            assert allowed, f"README defaults row {what!r}: no command has {flag}"
+            assert canonical(value) in allowed, \
+                f"README defaults row {what!r}: states {value!r}, the code's {flag} default is {sorted(allowed)}"
+            checked += 1
+    assert checked >= 20, checked

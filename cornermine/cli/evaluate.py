@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from cornermine.api import GROUP_BY_HELP, EvalConfig, Selection
+from cornermine.api import DEFAULT_GROUP_BY, GROUP_BY_HELP, EvalConfig, Selection
 from cornermine.cli.common import (
     NormalizeMode,
     emit_summary,
@@ -122,7 +122,8 @@ def evaluate_cli(
                                        help="Evaluate only videos the labels name (default: all are)."),
     group_by: str | None = typer.Option(
         field_default(_V, "group_by"), "--group-by", metavar="SPEC",
-        help=f"{GROUP_BY_HELP}; default: the corpus' setting where --normalize groups, else video"),
+        help=f"{GROUP_BY_HELP}; default: the corpus' setting where --normalize groups, else "
+             f"{DEFAULT_GROUP_BY}"),
     eps_source: str | None = typer.Option(
         field_default(_V, "eps_source"), "--eps-source", metavar="COLUMN",
         help="Stored score column the main score normalises (eps_prime is the paper's); "

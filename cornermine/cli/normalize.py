@@ -8,6 +8,7 @@ import typer
 
 from cornermine.api import (
     DEFAULT_CLIP,
+    DEFAULT_GROUP_BY,
     DEFAULT_NORMALIZE,
     DEFAULT_SMOOTH,
     DEFAULT_SOURCE,
@@ -36,7 +37,7 @@ def normalize_cli(
                                           f"1; default: {DEFAULT_CLIP:g}"),
     group_by: str | None = typer.Option(
         None, "--group-by", metavar="SPEC",
-        help=f"{GROUP_BY_HELP}; default: the corpus' last setting, else video"),
+        help=f"{GROUP_BY_HELP}; default: the corpus' last setting, else {DEFAULT_GROUP_BY}"),
     eps_source: str | None = typer.Option(
         None, "--eps-source", metavar="COLUMN",
         help=f"Stored score column that eps and eps_smooth normalise (eps_prime is the paper's); "

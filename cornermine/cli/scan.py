@@ -15,6 +15,7 @@ import typer
 
 from cornermine import settings
 from cornermine.api import (
+    DEFAULT_GROUP_BY,
     DEFAULT_SMOOTH,
     GROUP_BY_HELP,
     predictor_specs,
@@ -118,7 +119,7 @@ def scan_cli(
     smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth, 0 = off; "
                        f"keep: the corpus' setting, for a new OUT {DEFAULT_SMOOTH:g}", "SECONDS"),
     group_by: str | None = _opt("group_by", f"{GROUP_BY_HELP}; default: the corpus' setting, for "
-                                   "a new OUT video", "SPEC"),
+                                   f"a new OUT {DEFAULT_GROUP_BY}", "SPEC"),
     seg_size: str = _opt("seg_size", "Segmentation input size", "WxH"),
     seg_scales: str = _opt("seg_scales", "Multi-scale inference, e.g. 0.75,1,1.25", "SCALES"),
     seg_weights: str | None = _opt("seg_weights",

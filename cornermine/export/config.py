@@ -14,7 +14,6 @@ from cornermine.corpus.events import (
     Selection,
     bound_weights,
 )
-from cornermine.corpus.registry import LEGACY_NORMALIZE
 from cornermine.errors import UsageError
 from cornermine.export.formats import check_formats
 
@@ -67,5 +66,6 @@ class ExportSummary:
     removed: int = 0
     failures: list[dict] = field(default_factory=list)
     seconds: float = 0.0
-    normalize: str = LEGACY_NORMALIZE  # the corpus' mode as reports name it
+    # the corpus' mode as reports name it (CorpusSettings.name): given by the export, never a guess
+    normalize: str = field(kw_only=True)
     views: list[Path] = field(default_factory=list)

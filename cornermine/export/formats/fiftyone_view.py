@@ -32,7 +32,6 @@ import importlib.util
 import os
 from pathlib import Path
 
-from cornermine.corpus.registry import LEGACY_NORMALIZE
 from cornermine.errors import UsageError
 from cornermine.export.formats.common import LABEL, ClipEvent, score_fields, write_text
 
@@ -79,8 +78,9 @@ def write(dest: Path, rows: list[dict], meta: dict) -> list[Path]:
 
     folder = Path(dest) / FOLDER
     index = etad.LabeledDatasetIndex(etau.get_class_name(etad.LabeledVideoDataset))
-    index.description = (f"cornermine {meta.get('cornermine_version', '')} export, "
-                         f"normalize {meta.get('normalize', LEGACY_NORMALIZE)}")
+    # the mode the export's manifest records, as the Label Studio view names it; none guessed
+    normalized = f", normalize {meta['normalize']}" if meta.get("normalize") else ""
+    index.description = f"cornermine {meta.get('cornermine_version', '')} export{normalized}"
     written = []
     for r in rows:
         label, frames = sample_labels(fol, r)
