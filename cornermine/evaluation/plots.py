@@ -15,6 +15,7 @@ import pandas as pd
 
 from cornermine.corpus.meta import CorpusMeta
 from cornermine.store.files import atomic_file
+from cornermine.store.layout import ROC_PLOT, timeline_plot_name
 
 MAX_TIMELINES = 12  # videos with labels first, then the others
 
@@ -82,7 +83,7 @@ def write_plots(dest: Path, df: pd.DataFrame, y: np.ndarray, keep: np.ndarray, r
     events: labelled (video_id, start_frame, end_frame); peaks: (video_id, peak_frame).
     """
     dest.mkdir(parents=True, exist_ok=True)
-    written = [roc_plot(dest / "roc.png", rows, y, keep, report.normalize)]
+    written = [roc_plot(dest / ROC_PLOT, rows, y, keep, report.normalize)]
     rel = {v.video_id: v.rel_path for v in meta.videos}
     fps = {v.video_id: float(v.source.fps) for v in meta.videos}
     main = np.where(keep, rows[0].values, np.nan)
@@ -96,6 +97,6 @@ def write_plots(dest: Path, df: pd.DataFrame, y: np.ndarray, keep: np.ndarray, r
         f2t = dict(zip(frames.tolist(), times.tolist()))
         spans = [(f2t[a], f2t[b] + 1.0 / fps[vid]) for v, a, b in events if v == vid]
         pk = [f2t[f] for v, f in peaks if v == vid]
-        written.append(timeline_plot(dest / f"timeline_{n:02d}_{vid}.png", rel.get(vid, vid), times,
+        written.append(timeline_plot(dest / timeline_plot_name(n, vid), rel.get(vid, vid), times,
                                      main[idx], f"{report.score} ({report.normalize})", spans, theta, pk))
     return written

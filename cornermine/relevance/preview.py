@@ -10,7 +10,7 @@ import numpy as np
 
 from cornermine.errors import InputError, UsageError
 from cornermine.store.files import atomic_file
-from cornermine.store.layout import prepare_dest, refuse_out_inside
+from cornermine.store.layout import prepare_dest, refuse_out_inside, segment_frame_paths
 from cornermine.video.discover import IMAGE_EXTS, discover
 
 # OpenCV, the models and the decoder are imported where used: `cornermine segment --help`
@@ -110,15 +110,15 @@ def segment_media(source: str | Path, out: str | Path, cfg: ScanConfig, *,
     with Progress(total, "frames", "frame", bar=progress, event="frame_segmented") as tracker:
         for idx, rgb, auto in preview_frames(source, frames, every, max_frames, static, cfg.size):
             labels = segmenter.segment(rgb[None], rgb.shape[:2])[0]
-            base = out / f"{source.stem}_f{idx:06d}"
+            # named as the layout check knows them: a DEST whose marker is gone is still not mined
+            overlay_path, labels_path = segment_frame_paths(out, source.stem, idx)
             shown = overlay(rgb, labels, alpha)
             ignored = [m for m in (user, auto) if m is not None]
             if ignored:
                 shown = show_ignored(shown, np.logical_or.reduce(ignored))
-            write_png(base.with_name(base.name + ".png"), shown)
-            write_png(base.with_name(base.name + "_labels.png"), labels)
-            written += [base.with_name(base.name + ".png"),
-                        base.with_name(base.name + "_labels.png")]
+            write_png(overlay_path, shown)
+            write_png(labels_path, labels)
+            written += [overlay_path, labels_path]
             tracker.done(f"frame {idx}")
     if not written:
         raise InputError(f"{source}: none of the requested frames exist")

@@ -12,10 +12,12 @@ Layout of OUT::
     .lock                              see cornermine.store.lock
     .cornermine                        the tool marker (TOOL_MARKER)
 
-Every folder cornermine writes carries the marker: OUT, and the DEST of ``export``,
-``report`` and ``segment``. Discovery never descends into a folder that carries it (or,
-for folders from versions that wrote none, looks like an OUT, an export DEST or a report
-DEST), so a scan never mines its own output.
+Every folder cornermine writes carries the marker: OUT, the DEST of ``export``, ``report``
+and ``segment``, and the ``--plot`` folder of ``evaluate``. Discovery never descends into a
+folder that carries it, nor into one laid out as one of these (a folder of a version that wrote
+no marker, a copy, a marker deleted): an OUT, an export or report DEST by a file and a folder
+each holds, a segment DEST and a plots folder by the names of their pictures (named here, where
+the layout check reads them). So a scan never mines its own output.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -86,13 +89,48 @@ _DEST_SIGNS = ("manifest.parquet", "clips")
 _REPORT_SIGNS = ("index.html", "thumbs")
 
 
+# The pictures of a segment DEST: an overlay and a class map per frame of each source.
+SEGMENT_PICTURE = re.compile(r"(?P<frame>.+_f\d{6})(?P<labels>_labels)?\.png")
+# The pictures of evaluate's --plot folder: the ROC curve and one timeline per video.
+ROC_PLOT = "roc.png"
+PLOT_PICTURE = re.compile(r"roc\.png|timeline_\d{2}_.+\.png")
+_PICTURE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def segment_frame_paths(dest: Path, stem: str, frame: int) -> tuple[Path, Path]:
+    """(overlay, class map) that ``cornermine segment`` writes for 0-based ``frame`` of the
+    source named ``stem``: ``<stem>_f<frame:06d>.png`` and ``..._labels.png``."""
+    base = f"{stem}_f{frame:06d}"
+    return Path(dest) / f"{base}.png", Path(dest) / f"{base}_labels.png"
+
+
+def timeline_plot_name(n: int, video_id: str) -> str:
+    """The file name of ``evaluate --plot``'s ``n``-th timeline (0-based), of ``video_id``."""
+    return f"timeline_{n:02d}_{video_id}.png"
+
+
+def _pictures_laid_out(names: set[str]) -> bool:
+    """Whether the pictures among ``names`` are all a segment DEST's (and some frame has
+    both its overlay and its class map) or all a plots folder's (with its ROC curve)."""
+    pictures = [n for n in names if n.lower().endswith(_PICTURE_SUFFIXES)]
+    if not pictures:
+        return False
+    matches = [SEGMENT_PICTURE.fullmatch(n) for n in pictures]
+    if all(matches):
+        overlays = {m["frame"] for m in matches if m and not m["labels"]}
+        if overlays & {m["frame"] for m in matches if m and m["labels"]}:
+            return True
+    return ROC_PLOT in names and all(PLOT_PICTURE.fullmatch(n) for n in pictures)
+
+
 def is_tool_folder(folder: Path, names: Iterable[str]) -> bool:
-    """Whether ``folder`` (whose entries are ``names``) is a folder cornermine wrote."""
+    """Whether ``folder`` (whose entries are ``names``) is a folder cornermine wrote: marked
+    so, or laid out as one of them (see the module docstring)."""
     names = set(names)
     if TOOL_MARKER in names:
         return True
     return any(all(n in names for n in signs) and (folder / signs[1]).is_dir()
-               for signs in (_OUT_SIGNS, _DEST_SIGNS, _REPORT_SIGNS))
+               for signs in (_OUT_SIGNS, _DEST_SIGNS, _REPORT_SIGNS)) or _pictures_laid_out(names)
 
 
 def is_out_folder(folder: Path) -> bool:

@@ -106,6 +106,10 @@ def test_segment_marks_its_dest_and_refuses_an_out(tmp_path):
     r = scan_fast(root, "--out", out)
     assert "scanned 0 video(s), skipped 1 unchanged, failed 0" in r.stdout
     assert _meta(out)["n_videos"] == 1
+    (dest / ".cornermine").unlink()  # a copy, or a version that wrote none: its layout tells
+    r = scan_fast(root, "--out", out)
+    assert "scanned 0 video(s), skipped 1 unchanged, failed 0" in r.stdout
+    assert _meta(out)["n_videos"] == 1
     for bad in (out, out / "scores", out / "scores/sub"):
         r = invoke(["segment", video, "--dest", bad, "--frames", "0", "--seg-size", "256x128"])
         assert r.exit_code == 2, r.output
