@@ -8,7 +8,7 @@ import os
 import pytest
 
 from cornermine.errors import EXIT_LOCKED, LockError, UsageError
-from cornermine.store.lock import OutLock, describe, holder_alive, read_holder
+from cornermine.store.lock import OutLock, describe, holder_alive, read_holder, refuse_if_locked
 
 
 def test_second_lock_on_the_same_folder_fails_at_once(tmp_path):
@@ -44,3 +44,20 @@ def test_a_missing_folder_is_a_usage_error_not_created(tmp_path):
     with pytest.raises(UsageError, match="is not a folder"):
         OutLock(tmp_path / "missing").acquire()
     assert not (tmp_path / "missing").exists()
+
+
+def test_refuse_if_locked_says_what_the_lock_would_and_takes_nothing(tmp_path):
+    """The check a scan makes before loading its models: the same one-line LockError as
+    OutLock(wait=0) while the lock is held; otherwise it passes and leaves no file, no lock."""
+    refuse_if_locked(tmp_path)  # a new OUT: no lock file, nothing created
+    assert list(tmp_path.iterdir()) == []
+    with OutLock(tmp_path, command="first"):
+        with pytest.raises(LockError) as err:
+            refuse_if_locked(tmp_path)
+        assert err.value.exit_code == EXIT_LOCKED and "first" in str(err.value)
+        with pytest.raises(LockError) as direct:
+            OutLock(tmp_path).acquire()
+        assert str(err.value) == str(direct.value)
+    refuse_if_locked(tmp_path)  # free again: passes, and does not keep the lock
+    with OutLock(tmp_path) as lock:
+        assert lock.took_over is None
