@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from cornermine.corpus.events import (
     DEFAULT_MAX_WEIGHT,
@@ -15,10 +14,11 @@ from cornermine.corpus.events import (
     Selection,
     bound_weights,
 )
-from cornermine.corpus.registry import LEGACY_NORMALIZE
 from cornermine.errors import UsageError
 from cornermine.export.formats import check_formats
-from cornermine.export.media import CODECS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 FRAME_MODES = (None, "peak", "all")  # --frames: none, the peak frame, every frame of the clip
 
@@ -48,6 +48,8 @@ class ExportConfig:
             raise UsageError(f"--weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
         bound_weights([1.0], self.max_weight)  # validates the bound
         object.__setattr__(self, "formats", check_formats(tuple(self.formats)))
+        from cornermine.export.media import CODECS  # OpenCV: not for --help, which reads the defaults
+
         if self.codec not in CODECS:
             raise UsageError(f"--codec must be one of {', '.join(CODECS)}, got {self.codec!r}")
 
@@ -64,5 +66,6 @@ class ExportSummary:
     removed: int = 0
     failures: list[dict] = field(default_factory=list)
     seconds: float = 0.0
-    normalize: str = LEGACY_NORMALIZE  # the corpus' mode as reports name it
+    # the corpus' mode as reports name it (CorpusSettings.name): given by the export, never a guess
+    normalize: str = field(kw_only=True)
     views: list[Path] = field(default_factory=list)
