@@ -37,7 +37,7 @@ from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
 from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, RUNS_FILE, SCORES_DIR
 from cornermine.store.runs import recorded_settings
-from cornermine.store.tables import read_errors, read_meta, reading
+from cornermine.store.tables import FrameObject, read_errors, read_meta, reading
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -288,21 +288,23 @@ def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], sco
 
 
 @_reads_corpus
-def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]]
-                  ) -> dict[tuple[str, int], list[tuple]]:
-    """The stored top tracked objects of the frames in ``ranges`` (video_id -> [(lo, hi)],
-    frames inclusive), keyed by (video_id, frame): lists of (x0, y0, x1, y1, score, event),
-    the box as fractions of the frame. Empty for a corpus built before objects were stored."""
+def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]], *,
+                  with_empty: bool = False) -> dict[tuple[str, int], list[FrameObject]]:
+    """The stored objects of the frames in ``ranges`` (video_id -> [(lo, hi)], frames
+    inclusive), keyed by (video_id, frame): the flow-cue objects and the detector's tracks
+    (:class:`FrameObject`, the box as fractions of the frame), the detector fields None
+    where the tables are of objects version 1. Frames without objects are left out, or
+    with ``with_empty`` kept as [] where the frame was scored (null: not scored). Empty
+    for a corpus built before objects were stored."""
     if "objects" not in pq.read_schema(corpus_path(out)).names:
         return {}
-    found: dict[tuple[str, int], list[tuple]] = {}
+    found: dict[tuple[str, int], list[FrameObject]] = {}
     for b, vids, frames, rows in _rows_in_ranges(out, ["objects"], ranges):
         objects = b.column(2)
         for i in rows:
-            top = objects[i].as_py()
-            if top:
-                found[(vids[i], int(frames[i]))] = [
-                    (o["x0"], o["y0"], o["x1"], o["y1"], o["score"], o["event"]) for o in top]
+            entries = objects[i].as_py()
+            if entries or (with_empty and entries is not None):
+                found[(vids[i], int(frames[i]))] = [FrameObject.of(o) for o in entries]
     return found
 
 

@@ -14,7 +14,7 @@ import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -50,10 +50,42 @@ LATER_COLUMNS = ("eps_prime_exposure", "eps_prime_soft", "eps_prime_consistent",
 # Columns computed from a whole video's other columns when its parts are joined
 # (:func:`finalize_video`): the parts hold them as nulls.
 WHOLE_VIDEO_COLUMNS = ("eps_fused",)
-# One frame's most unpredictable tracked objects (cornermine.cues): box as fractions of the
-# analysis width and height, score as obj_max, event as cues.objects.TrackedObject.event.
-OBJECT_TYPE = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
-                         ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
+# One frame's objects (docs/schema.md), box as fractions of the frame's width and height.
+# Version 1: the top flow-tracked objects (cornermine.cues), score as obj_max, event as
+# cues.objects.TrackedObject.event. Version 2 (footer key ``objects_version``) adds the
+# detector's tracks: entries with ``track`` set, ``label`` one of DETECTOR_LABELS and
+# ``confidence`` the detector's (null where the tracker carried the box); flow-cue entries
+# keep the three null. A table without the key reads as version 1 (see :func:`conform`).
+OBJECT_TYPE_V1 = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
+                            ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
+OBJECT_TYPE = pa.struct([*OBJECT_TYPE_V1, ("label", pa.string()), ("confidence", pa.float32()),
+                         ("track", pa.int32())])
+OBJECTS_VERSION = 2
+DETECTOR_LABELS = ("person", "bicycle", "car", "motorcycle", "bus", "truck", "train")
+
+
+class FrameObject(NamedTuple):
+    """One entry of a frame's ``objects``: the box (x0, y0, x1, y1) as fractions of the
+    frame's width and height, ``score`` its unpredictability and ``event`` its state; for a
+    detector track (``track`` set) also its class ``label`` and the detector's
+    ``confidence`` (0-1, None where the tracker carried the box). A version-1 entry, and
+    every flow-cue entry, has the three None."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    score: float
+    event: str
+    label: str | None = None
+    confidence: float | None = None
+    track: int | None = None
+
+    @classmethod
+    def of(cls, entry: dict) -> FrameObject:
+        """From a stored struct as a dict, of either version (absent fields: None)."""
+        return cls(entry["x0"], entry["y0"], entry["x1"], entry["y1"], entry["score"], entry["event"],
+                   entry.get("label"), entry.get("confidence"), entry.get("track"))
 
 VIDEO_SCHEMA = pa.schema(
     [
@@ -204,19 +236,35 @@ _REQUIRED_META = ("video_id", "path", "rel_path", "kind", "fingerprint", "config
 
 
 def known_schema(schema: pa.Schema) -> bool:
-    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS."""
+    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS, with
+    ``objects`` of either version."""
     lacking = [n for n in LATER_COLUMNS if n not in schema.names]
     expected = VIDEO_SCHEMA
     for name in lacking:
         expected = expected.remove(expected.get_field_index(name))
+    if "objects" in schema.names and schema.field("objects").type == pa.list_(OBJECT_TYPE_V1):
+        i = expected.get_field_index("objects")
+        expected = expected.set(i, expected.field(i).with_type(pa.list_(OBJECT_TYPE_V1)))
     return schema.remove_metadata().equals(expected)
+
+
+def objects_version(meta: dict) -> int:
+    """The version of the ``objects`` column a table's footer metadata records (1: none)."""
+    return int(meta.get("objects_version") or 1)
 
 
 def conform(table: pa.Table) -> pa.Table:
     """A video table (or part of one) with VIDEO_SCHEMA's columns, in its order:
-    LATER_COLUMNS that an older version did not write become nulls."""
+    LATER_COLUMNS that an older version did not write become nulls, and so do the
+    detector fields of ``objects`` in a table whose footer records no objects_version 2."""
+    meta = table.schema.metadata or {}
+    version = objects_version(json.loads(meta[META_KEY])) if META_KEY in meta else 1
     cols = [table.column(f.name) if f.name in table.column_names
             else pa.nulls(table.num_rows, f.type) for f in VIDEO_SCHEMA]
+    i = VIDEO_SCHEMA.get_field_index("objects")
+    if version < OBJECTS_VERSION or cols[i].type != VIDEO_SCHEMA.field(i).type:
+        # by field name: the version-1 fields kept, the detector's null
+        cols[i] = cols[i].cast(pa.list_(OBJECT_TYPE_V1)).cast(VIDEO_SCHEMA.field(i).type)
     return pa.Table.from_arrays(cols, schema=VIDEO_SCHEMA)
 
 
