@@ -143,17 +143,23 @@ def test_cvat_xml_is_cvat_for_video_1_1(export_dir):
 
 def test_cvat_label_definition_declares_every_track_attribute(export_dir):
     """A task upload keeps a track's attributes only where the task's label declares them."""
-    (label,) = json.loads((export_dir / "cvat" / "labels.json").read_text())
+    label, *classes = json.loads((export_dir / "cvat" / "labels.json").read_text())
     assert label["name"] == "corner case" and label["type"] == "rectangle"
-    for a in label["attributes"]:  # CVAT's attribute spec, as its label editor and API take it
-        assert set(a) == {"name", "mutable", "input_type", "default_value", "values"}
-        assert a["input_type"] in {"checkbox", "radio", "number", "text", "select"}
-        assert isinstance(a["values"], list) and a["mutable"] is False
+    # the detector's classes, for its tracks (tests/integration/test_prelabels.py)
+    assert [c["name"] for c in classes] == ["person", "bicycle", "car", "motorcycle", "bus", "truck", "train"]
+    for spec in (label, *classes):
+        assert spec["type"] == "rectangle"
+        for a in spec["attributes"]:  # CVAT's attribute spec, as its label editor and API take it
+            assert set(a) == {"name", "mutable", "input_type", "default_value", "values"}
+            assert a["input_type"] in {"checkbox", "radio", "number", "text", "select"}
+            assert isinstance(a["values"], list) and a["mutable"] is (spec is not label and a["name"] != "track")
     declared = {a["name"] for a in label["attributes"]}
     for xml in (export_dir / "cvat").glob("*.xml"):
         root = ET.parse(xml).getroot()
-        assert {b.get("name") for b in root.iter("attribute") if b.get("name")} == declared
-        assert {a.findtext("name") for a in root.iter("attribute") if a.find("name") is not None} == declared
+        event = root.find("track[@label='corner case']")
+        assert {b.get("name") for b in event.iter("attribute")} == declared
+        specs = {el.findtext("name"): {a.findtext("name") for a in el.iter("attribute")} for el in root.iter("label")}
+        assert specs == {s["name"]: {a["name"] for a in s["attributes"]} for s in (label, *classes)}
 
 
 def test_cvat_bulk_script_creates_one_project_and_a_task_per_clip_and_resumes(export_dir, tmp_path):

@@ -1,11 +1,15 @@
-"""What every labelling-tool view needs from a manifest row: clip-relative frames, the box."""
+"""What every labelling-tool view needs from a manifest row: clip-relative frames, the box,
+and the detector's tracks in the clip (the pre-labels)."""
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+from cornermine.corpus.read import frame_objects
 from cornermine.store.files import atomic_file
+from cornermine.store.tables import DETECTOR_LABELS, FrameObject
 
 # The one label every view uses for a mined event.
 LABEL = "corner case"
@@ -59,3 +63,95 @@ def write_text(path: Path, text: str) -> Path:
     with atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return path
+
+
+@dataclass(frozen=True)
+class TrackBox:
+    """One frame of a detector track in its clip: ``frame`` the 0-based clip frame, the box
+    (x0, y0, x1, y1) as fractions of the frame's width and height, the detector's
+    ``confidence`` (None where the tracker carried the box), ``score`` and ``event`` as
+    stored (docs/schema.md)."""
+
+    frame: int
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    confidence: float | None
+    score: float
+    event: str
+
+
+@dataclass(frozen=True)
+class ClipTrack:
+    """A detector track within one clip. ``runs``: its boxes, frame after frame, split where
+    the track is missing from a scored frame; ``leaves[i]`` is the clip frame at which run i
+    ends (the first scored frame without the track, else the frame after its last box), or
+    None where the run lasts to the clip's last frame. ``label``: its most frequent class."""
+
+    track: int
+    label: str
+    runs: tuple[tuple[TrackBox, ...], ...]
+    leaves: tuple[int | None, ...]
+
+    @property
+    def boxes(self) -> tuple[TrackBox, ...]:
+        return tuple(b for run in self.runs for b in run)
+
+
+def clip_tracks(objects: dict[int, list[FrameObject]], clip_start: int, n_frames: int) -> list[ClipTrack]:
+    """The detector tracks of one clip, by track id, from the objects of its source frames.
+
+    objects: source frame -> that frame's stored objects, one key per *scored* frame
+    (an empty list where it holds none; flow-cue objects are ignored). clip_start: the
+    clip's first source frame; n_frames: its length. A track seen on two consecutive scored
+    frames continues between them (a scan with ``--fps`` scores only some frames)."""
+    scored = sorted(f - clip_start for f in objects if 0 <= f - clip_start < n_frames)
+    seen: dict[int, list[tuple[int, FrameObject]]] = {}
+    for f in scored:
+        for o in objects[f + clip_start]:
+            if o.track is not None:
+                seen.setdefault(int(o.track), []).append((f, o))
+    position = {f: i for i, f in enumerate(scored)}
+    tracks = []
+    for track, found in sorted(seen.items()):
+        runs: list[list[TrackBox]] = []
+        for f, o in found:
+            box = TrackBox(f, float(o.x0), float(o.y0), float(o.x1), float(o.y1),
+                           None if o.confidence is None else float(o.confidence), float(o.score), o.event)
+            if runs and position[f] == position[runs[-1][-1].frame] + 1:
+                runs[-1].append(box)
+            else:
+                runs.append([box])
+        leaves = []
+        for run in runs:
+            after = position[run[-1].frame] + 1
+            leave = scored[after] if after < len(scored) else run[-1].frame + 1
+            leaves.append(leave if leave < n_frames else None)
+        label = Counter(o.label or "object" for _, o in found).most_common(1)[0][0]
+        tracks.append(ClipTrack(track, label, tuple(map(tuple, runs)), tuple(leaves)))
+    return tracks
+
+
+def read_clip_tracks(rows: list[dict], meta: dict) -> dict[str, list[ClipTrack]]:
+    """Manifest row name -> the detector tracks of its clip, read from the scan output the
+    manifest was exported from (``meta["out"]``); empty where the tables hold none."""
+    out = meta.get("out")
+    if not out or not rows:
+        return {}
+    ranges: dict[str, list[tuple[int, int]]] = {}
+    for r in rows:
+        ranges.setdefault(r["video_id"], []).append((int(r["clip_start_frame"]), int(r["clip_end_frame"])))
+    objects = frame_objects(out, ranges, with_empty=True)
+    by_video: dict[str, dict[int, list[FrameObject]]] = {}
+    for (vid, f), entries in objects.items():
+        by_video.setdefault(vid, {})[f] = entries
+    return {r["name"]: clip_tracks(by_video.get(r["video_id"], {}), int(r["clip_start_frame"]),
+                                   int(r["clip_frames"])) for r in rows}
+
+
+def track_labels(tracks: dict[str, list[ClipTrack]]) -> list[str]:
+    """The detector's classes, then any other class the tracks carry (sorted), for the label
+    lists of the views."""
+    found = {t.label for ts in tracks.values() for t in ts}
+    return [*DETECTOR_LABELS, *sorted(found - set(DETECTOR_LABELS))]

@@ -9,7 +9,12 @@ files (``fiftyone.utils.eta.to_video_labels``). One video sample per clip:
   coordinates as its attributes (``eps_peak``, ``eps_mean``, ``rank``,
   ``video_id``, ``peak_frame``, ``sample_weight``, ...);
 * ``peak_patch`` on the peak frame: an ``fo.Detections`` with the peak-patch
-  box (relative [x, y, w, h], as FiftyOne stores boxes).
+  box (relative [x, y, w, h], as FiftyOne stores boxes);
+* ``tracks`` on every frame a detector track was seen on: an ``fo.Detections``
+  with one ``fo.Detection`` per track, its class as ``label``, the track id as
+  ``index`` (FiftyOne's object-track index), the detector's ``confidence``
+  (None where the tracker carried the box), and its ``score`` and ``event``
+  (docs/schema.md) as attributes.
 
 FiftyOne numbers frames from 1. ``manifest.json`` points at ``../clips/``,
 so nothing is copied and a copied DEST still loads::
@@ -34,7 +39,14 @@ from pathlib import Path
 
 from cornermine.corpus.registry import LEGACY_NORMALIZE
 from cornermine.errors import UsageError
-from cornermine.export.formats.common import LABEL, ClipEvent, score_fields, write_text
+from cornermine.export.formats.common import (
+    LABEL,
+    ClipEvent,
+    ClipTrack,
+    read_clip_tracks,
+    score_fields,
+    write_text,
+)
 
 FOLDER = "fiftyone"
 
@@ -57,17 +69,29 @@ def _fiftyone():
     return fol, foue
 
 
-def sample_labels(fol, r: dict) -> tuple[dict, dict]:
-    """(sample-level labels, {frame number: frame labels}) of one manifest row."""
+def track_detections(fol, tracks: list[ClipTrack]) -> dict[int, dict]:
+    """{frame number (from 1): {"tracks": fo.Detections}} of the detector ``tracks`` of a clip."""
+    per_frame: dict[int, list] = {}
+    for t in tracks:
+        for b in t.boxes:
+            per_frame.setdefault(b.frame + 1, []).append(fol.Detection(
+                label=t.label, bounding_box=[b.x0, b.y0, b.x1 - b.x0, b.y1 - b.y0],
+                confidence=b.confidence, index=t.track, score=b.score, event=b.event))
+    return {f: {"tracks": fol.Detections(detections=d)} for f, d in sorted(per_frame.items())}
+
+
+def sample_labels(fol, r: dict, tracks: list[ClipTrack] | None = None) -> tuple[dict, dict]:
+    """(sample-level labels, {frame number: frame labels}) of one manifest row, with the
+    detector's ``tracks`` in its clip."""
     e = ClipEvent.of(r)
     event = fol.TemporalDetection(label=LABEL, support=[e.start + 1, e.end + 1],
                                   confidence=float(r["eps_peak"]), **score_fields(r))
-    frames = {}
+    frames = track_detections(fol, tracks or [])
     if e.box is not None:
         x0, y0, x1, y1 = e.box
         box = [x0 / e.width, y0 / e.height, (x1 - x0) / e.width, (y1 - y0) / e.height]
-        frames[e.peak + 1] = {"peak_patch": fol.Detections(detections=[
-            fol.Detection(label=LABEL, bounding_box=box, confidence=float(r["eps_peak"]))])}
+        frames.setdefault(e.peak + 1, {})["peak_patch"] = fol.Detections(detections=[
+            fol.Detection(label=LABEL, bounding_box=box, confidence=float(r["eps_peak"]))])
     return {"event": event}, frames
 
 
@@ -81,9 +105,10 @@ def write(dest: Path, rows: list[dict], meta: dict) -> list[Path]:
     index = etad.LabeledDatasetIndex(etau.get_class_name(etad.LabeledVideoDataset))
     index.description = (f"cornermine {meta.get('cornermine_version', '')} export, "
                          f"normalize {meta.get('normalize', LEGACY_NORMALIZE)}")
+    tracks = read_clip_tracks(rows, meta)
     written = []
     for r in rows:
-        label, frames = sample_labels(fol, r)
+        label, frames = sample_labels(fol, r, tracks.get(r["name"], []))
         labels = foue.to_video_labels(label=label, frames=frames)
         path = folder / "labels" / f"{r['name']}.json"
         written.append(write_text(path, labels.to_str(pretty_print=True)))
