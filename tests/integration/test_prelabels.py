@@ -243,7 +243,7 @@ def test_overlay_draws_the_tracks_where_they_are_stored(exported):
     overlay, clip = decode(exported / r.overlay_path), decode(exported / r.clip_path)
     f, e = next(iter(expected_boxes(r, 8).items()))
     x, y = round(e["x0"] * WIDTH), round((e["y0"] + e["y1"]) / 2 * HEIGHT)  # the left edge
-    # the track's colour (ORANGE-ish or other) drawn over the frame; the clip itself untouched
+    # the box drawn in its track's colour over the frame, where the clip itself is untouched
     assert abs(overlay[f][y, x].astype(int) - clip[f][y, x].astype(int)).sum() > 120
 
 
