@@ -79,7 +79,7 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
 
 
 def build(root: Path, out: Path, n: int, frames: int) -> None:
-    cfg, _, _ = resolve_models(CFG)
+    cfg, _, _, _ = resolve_models(CFG)
     rng = np.random.default_rng(0)
     for k in range(n):  # 100 folders of 100 files, like days of drives
         p = root / f"day{k // 100:03d}" / f"drive{k:05d}.mp4"

@@ -48,6 +48,11 @@ EXECUTOR_NAMES = ("local", "ray")
 # unchanged stats and otherwise hashes head and tail; full hashes every byte of every file on every run.
 VERIFY_MODES = ("quick", "full")
 FLUSH_FRAMES = 512  # frames per committed part of a video: the resume granularity
+# ``--detector``: the names of cornermine.detect.registry.DETECTORS (a test keeps the two equal;
+# the config must not import the detector room); DEFAULT_DETECTOR for a new OUT.
+DETECTOR_NAMES = ("yolox-nano", "none")
+DEFAULT_DETECTOR = "yolox-nano"
+DETECT_SIZES = (320, 416)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -118,6 +123,11 @@ class ScanConfig:
     ignore_mask: str | None = None
     # Off: on the harder synthetic bench it changed no AUC by more than its spread (docs/benchmarks.md).
     auto_mask: bool = False
+    # None: the detector the OUT's tables record (none for tables made before the detector),
+    # DEFAULT_DETECTOR for a new OUT; scanning/run.py resolves it before any model is built.
+    detector: str | None = None
+    detect_size: int = 416  # square letterbox side, pixels: 320 or 416
+    detect_every: int = 1  # detect on every K-th frame of the video, the tracker carries the rest
     # Fingerprints of the models actually used, filled in by the pipeline.
     model_fingerprints: tuple[tuple[str, str], ...] = field(default=())
 
@@ -148,6 +158,13 @@ class ScanConfig:
                              f"got {self.precision!r}")
         if not (1 <= self.seg_every <= 64):
             raise UsageError(f"--seg-every must lie in 1..64 frames, got {self.seg_every}")
+        if self.detector is not None and self.detector not in DETECTOR_NAMES:
+            raise UsageError(f"--detector must be one of {' | '.join(DETECTOR_NAMES)}, got {self.detector!r}")
+        if self.detect_size not in DETECT_SIZES:
+            raise UsageError(f"--detect-size must be one of {', '.join(map(str, DETECT_SIZES))}, "
+                             f"got {self.detect_size}")
+        if not (1 <= self.detect_every <= 64):
+            raise UsageError(f"--detect-every must lie in 1..64 frames, got {self.detect_every}")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
             raise UsageError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
@@ -155,6 +172,11 @@ class ScanConfig:
     def relevant_ids(self) -> tuple[int, ...]:
         """trainIds of the relevant classes."""
         return tuple(CITYSCAPES_CLASSES.index(n) for n in self.relevant)
+
+    @property
+    def detector_kind(self) -> str:
+        """The detector that runs: ``detector``, or DEFAULT_DETECTOR where it is unresolved."""
+        return self.detector or DEFAULT_DETECTOR
 
     @functools.cached_property
     def config_hash(self) -> str:
@@ -178,6 +200,12 @@ class ScanConfig:
             del d["seg_every"]  # tables scanned before --seg-every existed keep their hash
         if not self.auto_mask:  # the default: tables scanned before --auto-mask keep their hash
             del d["auto_mask"]
+        # --detect-every counts frames from the start of the video, so --batch stays out
+        if self.detector_kind == "none":  # tables scanned before the detector keep their hash
+            for key in ("detector", "detect_size", "detect_every"):
+                del d[key]
+        else:
+            d["detector"] = self.detector_kind
         return d
 
     @classmethod

@@ -148,6 +148,7 @@ _CONFIG_PARSERS: dict[str, Callable[[Any], Any]] = {
     "patch": _int, "smooth": _float, "seg_size": _size, "seg_scales": _joined(parse_scales),
     "seg_weights": _opt_str, "class_map": _opt_str, "device": _str, "runtime": _str,
     "precision": _opt_str, "seg_every": _int, "ignore_mask": _opt_str, "auto_mask": _bool,
+    "detector": _opt_str, "detect_size": _int, "detect_every": _int,
 }
 # How the run is carried out; none of these change a score. ``group_by`` says how the corpus is
 # normalised after the scan (stored in its metadata; no rescan to change it).

@@ -77,7 +77,8 @@ def settings_table(scan) -> list[str]:
              "computes; a change is another configuration) and of `ScanOptions` (how the run goes), "
              "so this table is made from those dataclasses.", "",
              "`ScanConfig` fields marked * change no score and are left out of the config hash "
-             "(`batch` counts when `seg_every` > 1: keyframes restart at each chunk).", "",
+             "(`batch` counts when `seg_every` > 1: keyframes restart at each chunk; `detect_size` and "
+             "`detect_every` count only with a `detector`).", "",
              "| key | variable | flag | default | sets | meaning |", "|---|---|---|---|---|---|"]
     for name, key in KEYS.items():
         p = params.get(flag_name(name)) or params.get(name)

@@ -132,6 +132,14 @@ def scan_cli(
                                     "default: the runtime's, fp32 on CPU", "NAME"),
     seg_every: str = _opt("seg_every", "Segment every K-th frame, carry the class map to the "
                           "others by optical flow", "K"),
+    detector: str | None = _opt(
+        "detector", "Object detector whose tracked boxes every scanned frame stores: yolox-nano | "
+        "none; default: the one OUT's tables record (none for tables of cornermine before 0.3), "
+        "for a new OUT yolox-nano", "NAME"),
+    detect_size: str = _opt("detect_size", "Detector input, a square letterbox: 320 or 416",
+                            "PX"),
+    detect_every: str = _opt("detect_every", "Detect on every K-th frame of the video; the "
+                             "tracker carries the boxes between", "K"),
     ignore_mask: str | None = _opt(
         "ignore_mask", "PNG, non-zero where pixels are never relevant (hood, dashboard, "
         "overlays of this camera); resized to --size", "PNG"),

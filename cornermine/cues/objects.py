@@ -77,7 +77,9 @@ MERGE_SHARE = 0.5  # an unmatched track merged into a component that took this s
 BORDER_MARGIN = 2.0  # px: a box this near the image edge touches the border
 BORDER_ENTRY = 0.1  # an object entering across the border is normal traffic: a tenth counts
 
-EVENTS = ("moved", "appeared", "vanished", "merged", "split")
+# The events of the flow-tracked objects, then those of the detector's tracks
+# (cornermine.detect.tracker.EVENTS: "appeared" is the flow objects' word too).
+EVENTS = ("moved", "appeared", "vanished", "merged", "split", "tracked", "lost")
 # How merges and splits are scored: "union" (the default) compares the merged box with the union
 # of the merged tracks' predicted boxes and the union of the split parts with the parent's
 # prediction, so that a segmentation that breaks up and rejoins (or one road user passing

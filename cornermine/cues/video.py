@@ -28,6 +28,8 @@ from cornermine.cues.ego import fit_camera_motion, motion_shock, motion_size
 from cornermine.cues.features import frame_feature_error
 from cornermine.cues.objects import HISTORY as TRACK_HISTORY
 from cornermine.cues.semantic import semantic_error
+from cornermine.detect.kalman import forward_affine
+from cornermine.detect.tracker import ByteTracker, TrackView
 from cornermine.relevance.maps import warp_to_current
 from cornermine.segment.base import relevant_mask
 
@@ -59,8 +61,11 @@ class CueScores:
     ego_motion: (M,) camera motion, px/frame; ego_shock: (M,) its change from the previous frame,
     px/frame^2 (:mod:`cornermine.cues.ego`). feat_err: (M,) row-weighted cosine distance of
     the flow-carried previous segmenter features to this frame's on relevant cells
-    (:mod:`cornermine.cues.features`). objects: M tuples of the frame's top objects as
-    (x0, y0, x1, y1, score, event), box as fractions of the analysis width and height.
+    (:mod:`cornermine.cues.features`). objects: M tuples of the frame's objects as
+    (x0, y0, x1, y1, score, event, label, confidence, track) (store.tables.OBJECT_FIELDS), box
+    as fractions of the analysis width and height: the top flow-tracked objects (label,
+    confidence and track None), then the detector's tracks (score: the Mahalanobis distance of
+    the innovation). tracks: M tuples of the detector's TrackView, empty without a detector.
     """
 
     sem_js: np.ndarray
@@ -70,6 +75,9 @@ class CueScores:
     ego_shock: np.ndarray
     feat_err: np.ndarray
     objects: list[tuple]
+    # per scored frame the detector's confirmed tracks (cornermine.detect.tracker.TrackView),
+    # empty without a detector: what cue columns of the tracks are built from
+    tracks: list[tuple] = ()  # type: ignore[assignment]
 
     COLUMNS = ("sem_js", "obj_max", "obj_sum", "ego_motion", "ego_shock", "feat_err")
 
@@ -77,19 +85,33 @@ class CueScores:
 class VideoCues:
     """The cues of one video; ``relevant_ids`` are the trainIds that count as road users."""
 
-    def __init__(self, height: int, width: int, relevant_ids: tuple[int, ...]) -> None:
+    def __init__(self, height: int, width: int, relevant_ids: tuple[int, ...],
+                 detector: bool = False, tracker_state: dict | None = None) -> None:
         self.hw = (height, width)
         self.relevant_ids = tuple(relevant_ids)
         self._tracker = None  # built on the first class map (none without a segmenter)
+        # The detector's tracks: continued from a committed part's state on a resume (the
+        # replayed chunks do not step it), else new; None without a detector.
+        self._boxes: ByteTracker | None = None
+        if detector:
+            self._boxes = (ByteTracker.from_state(width, height, tracker_state) if tracker_state
+                           else ByteTracker(width, height))
         # (frame, labels, soft, affine, features) of the last scored frame
         self._prev: tuple | None = None
 
-    def chunk(self, rel) -> CueScores:
+    def tracker_state(self) -> dict | None:
+        """The detector tracker's state as plain data (None without a detector)."""
+        return None if self._boxes is None else self._boxes.state()
+
+    def chunk(self, rel, detections: list | None = None) -> CueScores:
         """Cues of the M scored frames of one chunk, in order.
 
         rel: :class:`cornermine.relevance.video.ChunkRelevance` of those frames (its labels,
         relevant-class probability ``maps.soft``, hard mask, frame numbers, flows and the
-        segmenter's features).
+        segmenter's features). detections: per frame the detector's
+        :class:`~cornermine.detect.tracker.Detections` in analysis pixels, or None where it
+        skipped the frame; None for the whole chunk leaves the detector's tracker alone (no
+        detector, or a chunk replayed on a resume, whose tracker state is restored instead).
         """
         h, w = self.hw
         m = len(rel.frames)
@@ -100,6 +122,7 @@ class VideoCues:
                        obj_sum=np.full(m, np.nan))
         feats_all = rel.features
         objects: list[tuple] = []
+        tracks: list[tuple] = []
         if rel.labels is not None and self._tracker is None:
             from cornermine.cues.objects import ObjectTracker
 
@@ -137,12 +160,25 @@ class VideoCues:
                 if flow is not None:
                     out["obj_max"][i], out["obj_sum"][i] = result.score_max, result.score_sum
                 objects.append(tuple((o.box[0] / w, o.box[1] / h, o.box[2] / w, o.box[3] / h,
-                                      o.score, o.event) for o in result.top))
+                                      o.score, o.event, None, None, None) for o in result.top))
             else:
                 objects.append(())
+            if self._boxes is not None and detections is not None:
+                views = tuple(self._boxes.step(detections[i], None if affine is None
+                                               else forward_affine(affine)))
+                tracks.append(views)
+                objects[-1] += tuple(track_object(v, w, h) for v in views)
             self._prev = (frame, labels, soft, affine, feats)
         if self._prev is not None and m:  # copies: the chunk's arrays are not kept alive
             f, lab, sft, aff, ft = self._prev
             self._prev = (f, None if lab is None else lab.copy(), sft.copy(), aff,
                           None if ft is None else ft.copy())
-        return CueScores(objects=objects, **out)
+        return CueScores(objects=objects, tracks=tracks, **out)
+
+
+def track_object(view: TrackView, width: int, height: int) -> tuple:
+    """One detector track in a frame as a stored object (store.tables.OBJECT_FIELDS): box as
+    fractions of the frame, clipped to it; score its innovation's Mahalanobis distance."""
+    x0, y0, x1, y1 = np.clip(view.box / np.array([width, height, width, height]), 0.0, 1.0)
+    return (float(x0), float(y0), float(x1), float(y1), view.mahalanobis, view.event, view.label,
+            view.confidence, view.track_id)

@@ -104,6 +104,61 @@ MODELS: dict[str, ModelCard] = {
     ),
 }
 
+
+
+@dataclass(frozen=True)
+class DetectorCard:
+    """One set of pretrained object-detector weights (the facts :func:`find_weights` and
+    :func:`resolve_weights` read are those of :class:`ModelCard`).
+
+    ``input_size``: the square letterbox side it was exported at, pixels; ``classes``: its
+    output classes in order; ``weights_format``: ``onnx`` (run under OpenVINO, which reshapes
+    it to the scan's ``--detect-size`` and batch: :func:`cornermine.models.runtimes.compile_detector`).
+    """
+
+    name: str
+    architecture: str
+    url: str
+    sha256: str
+    filename: str
+    licence: str
+    origin: str
+    paper: str
+    input_size: int
+    classes: tuple[str, ...]
+    weights_format: str = "onnx"
+
+
+# COCO's 80 detection classes in the order of the detectors' outputs.
+COCO_CLASSES: tuple[str, ...] = (
+    "person", "bicycle", "car", "motorcycle", "airplane", "bus", "train", "truck", "boat",
+    "traffic light", "fire hydrant", "stop sign", "parking meter", "bench", "bird", "cat", "dog",
+    "horse", "sheep", "cow", "elephant", "bear", "zebra", "giraffe", "backpack", "umbrella",
+    "handbag", "tie", "suitcase", "frisbee", "skis", "snowboard", "sports ball", "kite",
+    "baseball bat", "baseball glove", "skateboard", "surfboard", "tennis racket", "bottle",
+    "wine glass", "cup", "fork", "knife", "spoon", "bowl", "banana", "apple", "sandwich", "orange",
+    "broccoli", "carrot", "hot dog", "pizza", "donut", "cake", "chair", "couch", "potted plant",
+    "bed", "dining table", "toilet", "tv", "laptop", "mouse", "remote", "keyboard", "cell phone",
+    "microwave", "oven", "toaster", "sink", "refrigerator", "book", "clock", "vase", "scissors",
+    "teddy bear", "hair drier", "toothbrush",
+)
+
+DETECTOR_MODELS: dict[str, DetectorCard] = {
+    "yolox_nano.coco": DetectorCard(
+        name="yolox_nano.coco",
+        architecture="yolox-nano",
+        url="https://raw.githubusercontent.com/hamacom2004jp/iinfer/"
+        "c7f9a3c5216c6f8b3e8b35886f863dffa2dc0bf9/models/yolox_nano.onnx",
+        sha256="d39bee73564e338080378b0ad567fbb40e818b55bbfaf971de82a0267ed16b8a",
+        filename="yolox_nano.onnx",
+        licence="Apache-2.0 (Megvii Inc., YOLOX); trained on COCO 2017",
+        origin="github.com/Megvii-BaseDetection/YOLOX, ONNX from github.com/hamacom2004jp/iinfer",
+        paper="Ge et al., YOLOX: Exceeding YOLO Series in 2021, arXiv:2107.08430",
+        input_size=416,
+        classes=COCO_CLASSES,
+    ),
+}
+
 # ``--segmenter`` names -> card names.
 ALIASES: dict[str, str] = {"espnetv2": "espnetv2_s2.city"}
 
@@ -141,11 +196,13 @@ def default_locations(environ: Mapping[str, str] | None = None) -> ModelLocation
     )
 
 
-def get_card(name: str) -> ModelCard:
-    """The card for a card name or alias; ModelError naming the known ones otherwise."""
-    card = MODELS.get(ALIASES.get(name, name))
+def get_card(name: str) -> ModelCard | DetectorCard:
+    """The card for a card name or alias (a detector's too); ModelError naming the known ones
+    otherwise."""
+    card = MODELS.get(ALIASES.get(name, name)) or DETECTOR_MODELS.get(name)
     if card is None:
-        raise ModelError(f"unknown model {name!r}; known: {', '.join(sorted(MODELS))}")
+        known = sorted([*MODELS, *DETECTOR_MODELS])
+        raise ModelError(f"unknown model {name!r}; known: {', '.join(known)}")
     return card
 
 
@@ -261,7 +318,7 @@ def import_weights(src: str | Path, cache_dir: str | Path, name: str | None = No
         if digest != card.sha256:
             raise ModelError(f"{src} has sha256 {digest}, but {card.name} needs {card.sha256}")
     else:
-        matches = [c for c in MODELS.values() if c.sha256 == digest]
+        matches = [c for c in (*MODELS.values(), *DETECTOR_MODELS.values()) if c.sha256 == digest]
         if not matches:
             raise ModelError(f"{src} (sha256 {digest}) matches no known model; see cornermine models list")
         card = matches[0]
@@ -277,7 +334,7 @@ def list_models(locations: ModelLocations) -> list[dict[str, str]]:
     """One row per known model: name, location (path or "missing"), where, sha256, licence, url."""
     check_models_dir(locations)
     rows = []
-    for card in MODELS.values():
+    for card in (*MODELS.values(), *DETECTOR_MODELS.values()):
         try:
             found = find_weights(card, locations)
             location, where = (str(found[0]), found[1]) if found else ("missing", "")

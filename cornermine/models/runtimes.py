@@ -265,3 +265,50 @@ class ExportedRunner:
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         h, w = x.shape[-2:]
         return self.runner((int(w), int(h)))(x)
+
+
+# --- the object detector: an ONNX file reshaped and compiled by OpenVINO --------------------
+
+def detector_cache_path(cache_dir: Path, model_key: str, size: int, max_batch: int) -> Path:
+    """Where the detector reshaped to ``size`` x ``size`` and batches up to ``max_batch`` is
+    cached (``.xml`` + ``.bin``), beside the segmenter's exports."""
+    ver = runtime_version("openvino").replace("/", "_").replace(" ", "_")
+    return (Path(cache_dir) / "runtimes"
+            / f"{model_key}-{size}x{size}-b{max_batch}-openvino-{ver}-fp32.xml")
+
+
+def _reshape_detector(onnx_path: Path, size: int, max_batch: int, path: Path) -> None:
+    """Read the ONNX detector, give its input (N, 3, size, size) with N in 1..max_batch, and
+    save it to ``path`` atomically (the .bin before the .xml, as the segmenter's)."""
+    import openvino as ov
+
+    model = ov.Core().read_model(str(onnx_path))
+    model.reshape({model.inputs[0]: ov.PartialShape([ov.Dimension(1, max_batch), 3, size, size])})
+    with atomic_file(path) as tmp_xml, atomic_file(path.with_suffix(".bin")) as tmp_bin:
+        ov.save_model(model, str(tmp_xml), compress_to_fp16=False)
+        os.replace(tmp_xml.with_suffix(".bin"), tmp_bin)
+
+
+def compile_detector(onnx_path: Path, model_key: str, size: int, max_batch: int,
+                     cache_dir: Path, threads: int):
+    """The detector compiled by OpenVINO on the CPU for (N, 3, size, size) float32 BGR input
+    with N in 1..max_batch; the reshaped model is cached (:func:`detector_cache_path`) and a
+    cache that cannot be read is rebuilt. ModelError when neither works."""
+    import openvino as ov
+
+    path = detector_cache_path(cache_dir, model_key, size, max_batch)
+    core = ov.Core()
+    props = {"INFERENCE_PRECISION_HINT": "f32", "INFERENCE_NUM_THREADS": max(1, threads),
+             "PERFORMANCE_HINT": "LATENCY"}
+    try:
+        return core.compile_model(core.read_model(str(path)), "CPU", props)
+    except Exception as first:  # noqa: BLE001 - a missing or damaged cache: rebuild it
+        if path.exists():
+            log.warning("cached %s is unreadable (%s); reshaping again", path, first)
+    try:
+        _reshape_detector(Path(onnx_path), size, max_batch, path)
+        return core.compile_model(core.read_model(str(path)), "CPU", props)
+    except Exception as e:
+        first_line = str(e).splitlines()[0] if str(e) else ""
+        raise ModelError(f"cannot reshape or compile the detector {onnx_path} at {size}x{size} "
+                         f"({type(e).__name__}: {first_line})") from e

@@ -42,6 +42,7 @@ from cornermine.score import patch_grid, score_frames
 from cornermine.segment.base import Segmenter
 from cornermine.store.tables import (
     FLOAT_SCORE_COLUMNS,
+    OBJECT_FIELDS,
     OBJECT_TYPE,
     VIDEO_SCHEMA,
     WHOLE_VIDEO_COLUMNS,
@@ -53,6 +54,8 @@ from cornermine.video.discover import VideoRef
 log = logging.getLogger(__name__)
 
 PREFETCH = 2  # decoded chunks the decode thread may hold ready
+# The footer key of a part that holds the detector tracker's state after its last frame.
+TRACKER_KEY = "detector_tracker"
 
 
 @contextmanager
@@ -86,6 +89,8 @@ class VideoStart:
     meta: dict
     parts: int = 0
     last_done: int = -1
+    # the detector tracker's state after the last committed part (its footer's TRACKER_KEY)
+    tracker_state: dict | None = None
 
 
 @dataclass
@@ -104,12 +109,15 @@ class ChunkTally:
 
 
 def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: Segmenter,
-                 on_frames: Callable[[int], None] | None = None) -> ChunkTally:
+                 on_frames: Callable[[int], None] | None = None, detector=None) -> ChunkTally:
     """Score the chunks of ``start.ref`` and commit their rows part by part (``job.flush_frames``
     rows each); the rows of the last part are left in the tally. Frames up to
     ``start.last_done`` are committed: they are decoded and fed to the models' state again
     (the maps and cues are rebuilt from the last of them), but not scored or written.
-    ``on_frames`` is told the number of frames of each decoded chunk."""
+    ``on_frames`` is told the number of frames of each decoded chunk. ``detector``
+    (:class:`cornermine.detect.runner.YoloxDetector`, None for none) detects on every
+    ``cfg.detect_every``-th frame of the video; its tracker's state goes into each part's footer
+    and continues from ``start.tracker_state`` on a resume."""
     ref, info, meta, cfg = start.ref, start.info, start.meta, job.cfg
     out, flush_frames = Path(job.out), job.flush_frames
     n_parts, last_done = start.parts, start.last_done
@@ -122,7 +130,8 @@ def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: S
     with stage("open"):
         ignore = load_ignore_mask(cfg.ignore_mask, cfg.size) if cfg.ignore_mask else None
     relevance = VideoRelevance(cfg, ignore)
-    cues = VideoCues(h, w, cfg.relevant_ids)
+    cues = VideoCues(h, w, cfg.relevant_ids, detector=detector is not None,
+                     tracker_state=start.tracker_state)
     # The last committed chunks while resuming, (rgb, grey, scoreable positions, observed),
     # as few as hold cues.video.REPLAY_FRAMES scoreable frames: replayed to rebuild the maps and cues.
     skipped: list[tuple] = []
@@ -132,16 +141,28 @@ def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: S
     # scoring (scanning/lookahead.py). Only the segmenter reads the colour frames, so the chunks
     # hold them at its input size (a 1280x720 chunk of 16 frames: 44 -> 6 MB at 512x256).
     to_network = getattr(segmenter, "network_frames", None)
-    chunks = prefetch(((replace(c, rgb=to_network(c.rgb)) if to_network else c,
-                        to_analysis_grey(c.rgb, cfg.size))
-                       for c in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps)), PREFETCH)
-    with SegmentAhead(relevance, segmenter, enabled=segmenter.name != "none") as ahead:
+
+    def decoded() -> Iterator[tuple]:
+        seen = 0  # frames of the video before this chunk: --detect-every counts from its start
+        for c in iter_chunks(ref, cfg.batch, cfg.fps, cfg.image_fps):
+            boxed = None
+            if detector is not None:  # the detector reads the source frames, letterboxed here
+                at = np.flatnonzero((seen + np.arange(len(c.frame))) % cfg.detect_every == 0)
+                boxed = (at, detector.prepare(c.rgb[at]), c.rgb.shape[1:3])
+            seen += len(c.frame)
+            yield (replace(c, rgb=to_network(c.rgb)) if to_network else c,
+                   to_analysis_grey(c.rgb, cfg.size), boxed)
+
+    chunks = prefetch(decoded(), PREFETCH)
+    detect = None if detector is None else partial(detect_chunk, detector)
+    with SegmentAhead(relevance, segmenter, enabled=segmenter.name != "none",
+                      detect=detect) as ahead:
         with stage("decode"):
             upcoming = next(chunks, None)
         index = -1  # of the chunk in hand; SegmentAhead keys its work by it
         while upcoming is not None:
             index += 1
-            chunk, grey = upcoming
+            chunk, grey, boxed = upcoming
             vfr_offset = max(vfr_offset,
                              float(np.abs(chunk.time_s - chunk.frame / info.fps).max()))
             new = chunk.frame > last_done  # frames not yet committed
@@ -153,7 +174,7 @@ def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: S
                         cues.chunk(rel)  # rebuilds the cues' state; its rows are committed
                 skipped = []
             # after any replay, so that one thread at a time runs the segmenter
-            ahead.submit(index, chunk.rgb, scored_positions(cfg.history, frames_seen, new))
+            ahead.submit(index, chunk.rgb, scored_positions(cfg.history, frames_seen, new), boxed)
             with stage("score"):
                 observed = relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
             scoreable = scored_positions(cfg.history, frames_seen, np.ones(len(grey), bool))
@@ -168,13 +189,21 @@ def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: S
                 upcoming = next(chunks, None)
             if upcoming is not None and new.any():  # (a chunk after a skipped one replays first)
                 ahead.submit(index + 1, upcoming[0].rgb,
-                             scored_positions(cfg.history, frames_seen, upcoming[0].frame > last_done))
+                             scored_positions(cfg.history, frames_seen, upcoming[0].frame > last_done),
+                             upcoming[2])
             if not new.any():
                 skipped = replay_tail([*skipped, (chunk.rgb, grey, scoreable, observed)])
                 continue
+            detections = None
+            if detector is not None and len(pos):
+                with stage("detect"):
+                    found = ahead.take_detections(index, pos)
+                    if found is None:  # not run ahead: detect here
+                        found = detect_chunk(detector, boxed, pos)
+                    detections = frame_detections(found, pos, w, h)
             scores, computed, cue_scores = score_chunk(
                 chunk.rgb, grey, pred, pos, cfg, segmenter, relevance, cues, prediction.flows,
-                prediction.splat, partial(ahead.take, index, pos))
+                prediction.splat, partial(ahead.take, index, pos), detections)
             sel = np.flatnonzero(new)
             scored = np.searchsorted(sel, pos)  # positions of scored frames among the new ones
             pending.append(chunk_rows(ref, chunk.frame[sel], chunk.time_s[sel], scored, scores,
@@ -183,10 +212,36 @@ def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: S
             scored_total += len(pos)
             if pending_rows >= flush_frames:
                 with stage("store"):
-                    write_part(out, ref.video_id, n_parts, pa.concat_tables(pending), meta)
+                    write_part(out, ref.video_id, n_parts, pa.concat_tables(pending),
+                               part_meta(meta, cues))
                 n_parts += 1
                 pending, pending_rows = [], 0
     return ChunkTally(frames_seen, scored_total, last_src, vfr_offset, n_parts, pending)
+
+
+def part_meta(meta: dict, cues: VideoCues) -> dict:
+    """The footer of a part: the video's metadata and, with a detector, its tracker's state
+    after the part's last frame (what a resume continues from)."""
+    state = cues.tracker_state()
+    return meta if state is None else {**meta, TRACKER_KEY: state}
+
+
+def detect_chunk(detector, boxed: tuple, pos: np.ndarray) -> dict:
+    """position -> :class:`cornermine.detect.tracker.Detections` (boxes as fractions of the
+    frame) for the frames at ``pos`` that the decode thread letterboxed: boxed = (positions
+    (D,), (D, S, S, 3) uint8 letterboxed frames, (height, width) of the source)."""
+    at, frames, (height, width) = boxed
+    want = np.isin(at, pos)
+    found = detector.detect(frames[want], int(height), int(width))
+    return dict(zip((int(p) for p in at[want]), found))
+
+
+def frame_detections(found: dict, pos: np.ndarray, width: int, height: int) -> list:
+    """One entry per scored position: its detections in analysis pixels (``width`` x
+    ``height``), or None where the detector skipped the frame (the tracker carries it)."""
+    scale = np.array([width, height, width, height], np.float64)
+    return [None if int(p) not in found else
+            replace(found[int(p)], boxes=found[int(p)].boxes * scale) for p in pos]
 
 
 def chunk_rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.ndarray,
@@ -228,7 +283,7 @@ def chunk_rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.
     objects: list = [None] * n
     if cues is not None:
         for j, top in zip(scored, cues.objects):
-            objects[j] = [dict(zip(("x0", "y0", "x1", "y1", "score", "event"), o)) for o in top]
+            objects[j] = [dict(zip(OBJECT_FIELDS, o)) for o in top]
     cols["objects"] = pa.array(objects, pa.list_(OBJECT_TYPE))
     return pa.Table.from_pydict(cols, schema=VIDEO_SCHEMA)
 
@@ -242,16 +297,19 @@ def scored_positions(history: int, frames_seen: int, new: np.ndarray) -> np.ndar
 
 def score_chunk(rgb, grey, pred, pos, cfg: ScanConfig, segmenter, relevance: VideoRelevance,
                 cues: VideoCues, flows: np.ndarray | None, splat: np.ndarray | None = None,
-                segmented: Callable[[], Segmented | None] = lambda: None):
+                segmented: Callable[[], Segmented | None] = lambda: None,
+                detections: list | None = None):
     """(scores of the frames at ``pos`` of one chunk (``pred`` their x_hat) or None if none,
     (M,) bool "segmenter ran" per scored frame or None without a segmenter, their cues).
     flows: the flow predictor's flows for these frames, which --seg-every, temporal
     consistency and the cues reuse; splat: its occlusion-aware predictions (``eps_prime_splat``);
-    segmented: waits for these frames' segmentation if it ran ahead (None: segment here)."""
+    segmented: waits for these frames' segmentation if it ran ahead (None: segment here);
+    detections: per scored frame its detections or None (:func:`frame_detections`), None
+    without a detector."""
     if not len(pos):
         return None, None, None
     with stage("segment"):
         rel = relevance.chunk(segmenter, rgb, grey, pos, flows, segmented=segmented())
     with stage("score"):
         return (score_frames(pred, grey[pos], rel.mask, cfg.blur, cfg.patch, rel.maps, splat),
-                rel.computed, cues.chunk(rel))
+                rel.computed, cues.chunk(rel, detections))

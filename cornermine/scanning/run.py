@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cornermine.config import ScanConfig, ScanOptions
+from cornermine.config import DEFAULT_DETECTOR, ScanConfig, ScanOptions
 from cornermine.corpus.build import build_corpus
 from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.inventory import config_diff, inventory
@@ -46,7 +46,7 @@ from cornermine.store.layout import (
 )
 from cornermine.store.lock import OutLock
 from cornermine.store.runs import append_run
-from cornermine.store.tables import drop_parts, read_meta, rewrite_table, write_errors
+from cornermine.store.tables import drop_parts, read_meta, rewrite_table, video_tables, write_errors
 from cornermine.video.discover import Discovery, discover_archive
 
 log = logging.getLogger(__name__)
@@ -88,9 +88,37 @@ def _show_progress(progress: bool | None) -> bool:
 
 
 def resolve_models(cfg: ScanConfig):
-    """(``cfg`` with the models' fingerprints, predictor, segmenter): built once, as every
-    executor's worker builds them (:func:`cornermine.scanning.worker.build_models`)."""
+    """(``cfg`` with the models' fingerprints, predictor, segmenter, detector or None): built
+    once, as every executor's worker builds them (:func:`cornermine.scanning.worker.build_models`)."""
     return build_models(cfg)
+
+
+def recorded_detector(out: Path) -> str | None:
+    """The ``--detector`` that OUT's video tables record (their first, by name): ``none`` for
+    tables made before the detector; None when OUT holds no readable table."""
+    tables = video_tables(out) if out.is_dir() else []
+    if not tables:
+        return None
+    try:
+        config = read_meta(tables[0]).get("config") or {}
+    except StoreError:
+        return None  # the inventory names it, under the lock
+    return config.get("detector") or "none"
+
+
+def resolve_detector(out: Path, cfg: ScanConfig) -> ScanConfig:
+    """``cfg`` with an unset ``detector`` (None) made the one OUT's tables record, so that an
+    OUT keeps its configuration until the user asks for another; DEFAULT_DETECTOR for a new
+    OUT. Says so in one line where that is not the default."""
+    if cfg.detector is not None:
+        return cfg
+    recorded = recorded_detector(out)
+    if recorded is None or recorded == DEFAULT_DETECTOR:
+        return cfg.replace(detector=DEFAULT_DETECTOR)
+    log.warning("%s was scanned with --detector %s (cornermine before 0.3 had no detector); "
+                "keeping it: pass --detector %s to rescan it with the object detector", out,
+                recorded, DEFAULT_DETECTOR, extra={"event": "detector_kept", "detector": recorded})
+    return cfg.replace(detector=recorded)
 
 
 def check_out(out: str | Path) -> Path:
@@ -141,7 +169,8 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
         if not Path(r).exists():
             raise UsageError(f"no such file or folder: {r}")
     # Models first: a missing or corrupt model fails before OUT is created or touched.
-    cfg, predictor, segmenter = resolve_models(cfg)
+    cfg = resolve_detector(Path(out).expanduser().absolute(), cfg)
+    cfg, predictor, segmenter, detector = resolve_models(cfg)
     out = check_out(out)
     with OutLock(out, opts.wait, command="cornermine scan"):
         mark_tool_folder(out, "out")
@@ -156,7 +185,7 @@ def scan(roots: Sequence[str | Path], out: str | Path, cfg: ScanConfig | None = 
                          "videos_found": summary.videos_found})
         status = "error"
         try:
-            _scan_locked(summary, out, found, cfg, (predictor, segmenter),
+            _scan_locked(summary, out, found, cfg, (predictor, segmenter, detector),
                          opts.replace(progress=_show_progress(opts.progress)))
             status = "partial" if summary.failures else "ok"
         except DiskFullError:

@@ -31,17 +31,20 @@ import pyarrow.parquet as pq
 from cornermine.config import FLUSH_FRAMES, ScanConfig
 from cornermine.corpus.table_meta import TableMeta
 from cornermine.cues.fuse import FUSED_INPUTS, fused_score
+from cornermine.detect.runner import YoloxDetector, build_detector
 from cornermine.errors import DiskFullError, InputError, ModelError, VideoFailure
 from cornermine.predict.base import Predictor
 from cornermine.predict.registry import build_predictor
 from cornermine.relevance.ignore import ignore_mask_fingerprint, load_ignore_mask
 from cornermine.scanning.allocator import limit_malloc_arenas
 from cornermine.scanning.jobs import Job, Outcome, Task
-from cornermine.scanning.pipeline import VideoStart, score_chunks, stage
+from cornermine.scanning.pipeline import TRACKER_KEY, VideoStart, score_chunks, stage
 from cornermine.score import patch_grid
 from cornermine.segment.base import Segmenter
 from cornermine.segment.build import build_segmenter
 from cornermine.store.tables import (
+    OBJECTS_VERSION,
+    OBJECTS_VERSION_KEY,
     drop_parts,
     finalize_video,
     part_files,
@@ -87,6 +90,7 @@ def video_meta(ref: VideoRef, info: VideoInfo, cfg: ScanConfig, fingerprint: dic
         "config": cfg.to_dict(),
         "config_hash": cfg.config_hash,
         "patch_grid": list(patch_grid(h, w, cfg.patch)),
+        OBJECTS_VERSION_KEY: OBJECTS_VERSION,
     }
 
 
@@ -103,53 +107,60 @@ def with_whole_hash(ref: VideoRef, fingerprint: dict) -> dict:
     return {**fingerprint, "full": now["full"]}
 
 
-def resume_point(out: Path, ref: VideoRef, cfg: ScanConfig, fingerprint: dict) -> tuple[int, int]:
-    """(number of committed parts, last committed source frame or -1)."""
+def resume_point(out: Path, ref: VideoRef, cfg: ScanConfig, fingerprint: dict
+                 ) -> tuple[int, int, dict | None]:
+    """(number of committed parts, last committed source frame or -1, the detector tracker's
+    state after it or None)."""
     parts = part_files(out, ref.video_id)
     if not parts:
-        return 0, -1
+        return 0, -1, None
     try:
-        facts = TableMeta.from_dict(read_meta(parts[-1]), parts[-1])
+        raw = read_meta(parts[-1])
+        facts = TableMeta.from_dict(raw, parts[-1])
         same = facts.config_hash == cfg.config_hash and facts.fingerprint == fingerprint
+        # a part of a scan with a detector that lacks its tracker state cannot be continued
+        state = raw.get(TRACKER_KEY)
+        same = same and (cfg.detector_kind == "none" or isinstance(state, dict))
         last = pq.read_table(parts[-1], columns=["frame"])["frame"]
     except Exception:  # noqa: BLE001 - any unreadable part means start over
         same = False
     if not same or len(last) == 0:
         drop_parts(out, ref.video_id)
-        return 0, -1
-    return len(parts), int(last[-1].as_py())
+        return 0, -1, None
+    return len(parts), int(last[-1].as_py()), state
 
 
 def process_video(job: Job, task: Task, predictor: Predictor, segmenter: Segmenter,
-                  on_frames: Callable[[int], None] | None = None) -> VideoResult:
+                  on_frames: Callable[[int], None] | None = None, detector=None) -> VideoResult:
     """Score every frame of ``task.ref`` and commit ``scores/<video_id>.parquet`` in
     ``job.out``; ``on_frames`` is told the frames of each decoded chunk.
 
     Raises VideoFailure (with its stage) when the video cannot be opened or
     fully decoded, is no longer than the history, or a model fails on it; its
     partial rows are then removed. DiskFullError passes through and keeps the
-    committed parts, so that a later run resumes.
+    committed parts, so that a later run resumes. ``detector``: the object detector
+    (None for none).
     """
     try:
-        return _process(job, task, predictor, segmenter, on_frames)
+        return _process(job, task, predictor, segmenter, on_frames, detector)
     except VideoFailure:
         drop_parts(Path(job.out), task.ref.video_id)
         raise
 
 
 def _process(job: Job, task: Task, predictor: Predictor, segmenter: Segmenter,
-             on_frames: Callable[[int], None] | None) -> VideoResult:
+             on_frames: Callable[[int], None] | None, detector) -> VideoResult:
     t0 = time.perf_counter()
     ref, out, cfg = task.ref, Path(job.out), job.cfg
     with stage("open"):
         info = probe(ref, cfg.image_fps)
         fingerprint = with_whole_hash(ref, task.fingerprint)
     meta = video_meta(ref, info, cfg, fingerprint)
-    n_parts, last_done = resume_point(out, ref, cfg, fingerprint)
+    n_parts, last_done, tracker_state = resume_point(out, ref, cfg, fingerprint)
     if n_parts:
         log.info("resuming %s after frame %d (%d part(s) committed)", ref.path, last_done, n_parts)
-    tally = score_chunks(job, VideoStart(ref, info, meta, n_parts, last_done), predictor,
-                         segmenter, on_frames)
+    tally = score_chunks(job, VideoStart(ref, info, meta, n_parts, last_done, tracker_state),
+                         predictor, segmenter, on_frames, detector)
     check_complete(ref, info, cfg, tally.frames_seen, tally.last_src)
     if tally.vfr_offset > 0.5 / info.fps:
         log.warning("%s has a variable frame rate: time_s follows its container's timestamps "
@@ -170,22 +181,33 @@ def _process(job: Job, task: Task, predictor: Predictor, segmenter: Segmenter,
 
 
 def build_models(cfg: ScanConfig, threads: int | None = None
-                 ) -> tuple[ScanConfig, Predictor, Segmenter]:
+                 ) -> tuple[ScanConfig, Predictor, Segmenter, YoloxDetector | None]:
     """The one place a scan builds its models, for the driver (:func:`cornermine.api.scan`)
     and for every executor's worker: (``cfg`` with the models' fingerprints filled in,
-    predictor, segmenter). Weights are resolved and loaded here, so a missing or corrupt
-    model fails before any video is decoded. threads: torch CPU threads (None: torch's)."""
+    predictor, segmenter, detector or None). Weights are resolved and loaded here, so a
+    missing or corrupt model fails before any video is decoded. threads: torch CPU threads
+    (None: torch's), also the detector's."""
     segmenter = build_segmenter(cfg, threads=threads)
     predictor = build_predictor(cfg)
-    return (cfg.replace(model_fingerprints=scan_fingerprints(cfg, predictor, segmenter)),
-            predictor, segmenter)
+    detector = build_detector(cfg, threads=threads or torch_threads())
+    return (cfg.replace(model_fingerprints=scan_fingerprints(cfg, predictor, segmenter, detector)),
+            predictor, segmenter, detector)
 
 
-def scan_fingerprints(cfg: ScanConfig, predictor: Predictor, segmenter: Segmenter
-                      ) -> tuple[tuple[str, str], ...]:
+def torch_threads() -> int:
+    """torch's CPU threads (the segmenter's), which the detector takes too."""
+    import torch
+
+    return torch.get_num_threads()
+
+
+def scan_fingerprints(cfg: ScanConfig, predictor: Predictor, segmenter: Segmenter,
+                      detector: YoloxDetector | None = None) -> tuple[tuple[str, str], ...]:
     """What the scores depend on beyond the config's values: the models' fingerprints and the
     content hash of the ``--ignore-mask`` file (checked here, so a bad one fails first)."""
     got = [("predictor", predictor.fingerprint), ("segmenter", segmenter.fingerprint)]
+    if detector is not None:  # none: tables made before the detector keep their hash
+        got.append(("detector", detector.fingerprint))
     if cfg.ignore_mask:
         load_ignore_mask(cfg.ignore_mask, cfg.size)
         got.append(("ignore_mask", ignore_mask_fingerprint(cfg.ignore_mask)))
@@ -218,7 +240,7 @@ def check_complete(ref: VideoRef, info: VideoInfo, cfg: ScanConfig, frames_seen:
 class VideoWorker:
     """Holds the predictor and segmenter once and processes tasks one by one.
 
-    models: an already built ``(predictor, segmenter)`` pair to reuse (the
+    models: already built ``(predictor, segmenter, detector)`` to reuse (the
     local executor passes the driver's); None builds them from ``job.cfg``.
     """
 
@@ -228,13 +250,13 @@ class VideoWorker:
         self.name = name
         if models is None:  # a worker process of its own (Ray): its threads start here too
             limit_malloc_arenas()
-            built, predictor, segmenter = build_models(job.cfg, threads=threads)
+            built, predictor, segmenter, detector = build_models(job.cfg, threads=threads)
             got = built.model_fingerprints
             if got != tuple(job.cfg.model_fingerprints):
                 raise ModelError(f"worker {name} loaded different models than the driver: "
                                  f"{dict(got)} != {dict(job.cfg.model_fingerprints)}")
-            models = (predictor, segmenter)
-        self.predictor, self.segmenter = models
+            models = (predictor, segmenter, detector)
+        self.predictor, self.segmenter, self.detector = models
 
     def run(self, task: Task, on_frames: Callable[[int], None] | None = None) -> Outcome:
         """Process one video; never raises for a per-video problem."""
@@ -242,7 +264,8 @@ class VideoWorker:
         log.info("video started: %s", ref.path, extra={"event": "video_started",
                                                         "video_id": ref.video_id})
         try:
-            r = process_video(self.job, task, self.predictor, self.segmenter, on_frames=on_frames)
+            r = process_video(self.job, task, self.predictor, self.segmenter, on_frames=on_frames,
+                              detector=self.detector)
         except VideoFailure as exc:
             return Outcome(ref.video_id, False, stage=exc.stage, reason=exc.reason,
                            worker=self.name)

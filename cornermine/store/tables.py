@@ -50,10 +50,21 @@ LATER_COLUMNS = ("eps_prime_exposure", "eps_prime_soft", "eps_prime_consistent",
 # Columns computed from a whole video's other columns when its parts are joined
 # (:func:`finalize_video`): the parts hold them as nulls.
 WHOLE_VIDEO_COLUMNS = ("eps_fused",)
-# One frame's most unpredictable tracked objects (cornermine.cues): box as fractions of the
-# analysis width and height, score as obj_max, event as cues.objects.TrackedObject.event.
-OBJECT_TYPE = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
-                         ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
+# One frame's objects (cornermine.cues), box as fractions of the frame's width and height.
+# Entries with ``track`` null: the top flow-tracked objects (score as obj_max, event as
+# cues.objects.TrackedObject.event; label and confidence null). Entries with ``track`` set:
+# every confirmed detector track in the frame (label the detector's class, confidence its
+# score for the box matched here or null where carried, score the Mahalanobis distance of the
+# track's innovation, event the track's state).
+OBJECT_FIELDS = ("x0", "y0", "x1", "y1", "score", "event", "label", "confidence", "track")
+OBJECT_TYPE_V1 = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
+                            ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
+OBJECT_TYPE = pa.struct([*OBJECT_TYPE_V1, ("label", pa.string()), ("confidence", pa.float32()),
+                         ("track", pa.int32())])
+# The footer key (video tables and parts) of the objects struct's version; absent: 1 (before
+# the detector's fields), which reads with label, confidence and track null.
+OBJECTS_VERSION_KEY = "objects_version"
+OBJECTS_VERSION = 2
 
 VIDEO_SCHEMA = pa.schema(
     [
@@ -204,19 +215,44 @@ _REQUIRED_META = ("video_id", "path", "rel_path", "kind", "fingerprint", "config
 
 
 def known_schema(schema: pa.Schema) -> bool:
-    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS."""
+    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS, and possibly
+    with the objects struct of version 1 (OBJECT_TYPE_V1)."""
     lacking = [n for n in LATER_COLUMNS if n not in schema.names]
     expected = VIDEO_SCHEMA
     for name in lacking:
         expected = expected.remove(expected.get_field_index(name))
+    if "objects" in schema.names and schema.field("objects").type == pa.list_(OBJECT_TYPE_V1):
+        i = expected.get_field_index("objects")
+        expected = expected.set(i, pa.field("objects", pa.list_(OBJECT_TYPE_V1)))
     return schema.remove_metadata().equals(expected)
+
+
+def objects_v2(column: pa.ChunkedArray) -> pa.ChunkedArray:
+    """An ``objects`` column of version 1 (OBJECT_TYPE_V1) as version 2: label, confidence and
+    track null in every entry; the lists, their nulls and the other fields unchanged."""
+    chunks = []
+    for arr in column.chunks:
+        arr = pa.concat_arrays([arr])  # a slice copied to offset 0, so offsets and values agree
+        values = arr.values
+        n = len(values)
+        fields = [values.field(f.name) for f in OBJECT_TYPE_V1]
+        fields += [pa.nulls(n, OBJECT_TYPE.field(k).type) for k in ("label", "confidence", "track")]
+        structs = pa.StructArray.from_arrays(fields, fields=list(OBJECT_TYPE),
+                                             mask=values.is_null() if values.null_count else None)
+        chunks.append(pa.ListArray.from_arrays(arr.offsets, structs, type=pa.list_(OBJECT_TYPE),
+                                               mask=arr.is_null() if arr.null_count else None))
+    return pa.chunked_array(chunks, pa.list_(OBJECT_TYPE))
 
 
 def conform(table: pa.Table) -> pa.Table:
     """A video table (or part of one) with VIDEO_SCHEMA's columns, in its order:
-    LATER_COLUMNS that an older version did not write become nulls."""
+    LATER_COLUMNS that an older version did not write become nulls, and objects of
+    version 1 read as version 2 (:func:`objects_v2`)."""
     cols = [table.column(f.name) if f.name in table.column_names
             else pa.nulls(table.num_rows, f.type) for f in VIDEO_SCHEMA]
+    i = VIDEO_SCHEMA.get_field_index("objects")
+    if cols[i].type == pa.list_(OBJECT_TYPE_V1):
+        cols[i] = objects_v2(cols[i])
     return pa.Table.from_arrays(cols, schema=VIDEO_SCHEMA)
 
 

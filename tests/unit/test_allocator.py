@@ -37,9 +37,9 @@ def test_a_worker_that_builds_its_own_models_caps_its_process(monkeypatch, tmp_p
 
     calls = []
     monkeypatch.setattr(worker, "limit_malloc_arenas", lambda: calls.append(1))
-    cfg, predictor, segmenter = worker.build_models(ScanConfig(segmenter="none", predictor="last"))
+    cfg, predictor, segmenter, detector = worker.build_models(ScanConfig(segmenter="none", predictor="last"))
     job = worker.Job(str(tmp_path), cfg)
-    worker.VideoWorker(job, models=(predictor, segmenter))
+    worker.VideoWorker(job, models=(predictor, segmenter, detector))
     assert calls == []  # the local executor's worker shares the driver's process
     worker.VideoWorker(job)
     assert calls == [1]
