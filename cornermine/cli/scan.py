@@ -134,7 +134,7 @@ def scan_cli(
                           "others by optical flow", "K"),
     detector: str | None = _opt(
         "detector", "Object detector whose tracked boxes every scanned frame stores: yolox-nano | "
-        "none; default: the one OUT's tables record (none for tables of cornermine before 0.3), "
+        "none; default: the one OUT's tables record (none for tables made before the detector), "
         "for a new OUT yolox-nano", "NAME"),
     detect_size: str = _opt("detect_size", "Detector input, a square letterbox: 320 or 416",
                             "PX"),

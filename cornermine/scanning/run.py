@@ -115,7 +115,7 @@ def resolve_detector(out: Path, cfg: ScanConfig) -> ScanConfig:
     recorded = recorded_detector(out)
     if recorded is None or recorded == DEFAULT_DETECTOR:
         return cfg.replace(detector=DEFAULT_DETECTOR)
-    log.warning("%s was scanned with --detector %s (cornermine before 0.3 had no detector); "
+    log.warning("%s was scanned with --detector %s (tables made before the detector); "
                 "keeping it: pass --detector %s to rescan it with the object detector", out,
                 recorded, DEFAULT_DETECTOR, extra={"event": "detector_kept", "detector": recorded})
     return cfg.replace(detector=recorded)

@@ -45,7 +45,9 @@ def test_a_real_scan_stores_every_cue(real_out):
     assert (s["obj_sum"] >= s["obj_max"] - 1e-9).all()
     assert s["ego_motion"].between(0.0, 20.0).all()  # pixels per frame at 256x128
     np.testing.assert_allclose(s["ego"], 1 - np.exp(-s["ego_shock"] / 2.0))
-    tops = [o for o in s["objects"] if len(o)]
+    # the flow-tracked objects (track null); the detector's tracks: tests/integration/test_detector_scan.py
+    tops = [[o for o in objs if o["track"] is None] for objs in s["objects"]]
+    tops = [top for top in tops if len(top)]
     assert len(tops) > len(s) // 2  # two cars ahead: most frames track something
     for top in tops:
         scores = [o["score"] for o in top]
@@ -54,7 +56,8 @@ def test_a_real_scan_stores_every_cue(real_out):
             assert 0 <= o["x0"] < o["x1"] <= 1 and 0 <= o["y0"] < o["y1"] <= 1
             assert o["event"] in EVENTS and o["score"] > 0
     # obj_max is the stored top object's score
-    for top, m in zip(s["objects"], s["obj_max"]):
+    for objs, m in zip(s["objects"], s["obj_max"]):
+        top = [o for o in objs if o["track"] is None]
         if len(top):
             assert top[0]["score"] == pytest.approx(m, rel=1e-5)
 
