@@ -290,9 +290,10 @@ def frame_patches(out: str | Path, ranges: dict[str, list[tuple[int, int]]], sco
 @_reads_corpus
 def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]]
                   ) -> dict[tuple[str, int], list[tuple]]:
-    """The stored top tracked objects of the frames in ``ranges`` (video_id -> [(lo, hi)],
+    """The stored top flow-tracked objects of the frames in ``ranges`` (video_id -> [(lo, hi)],
     frames inclusive), keyed by (video_id, frame): lists of (x0, y0, x1, y1, score, event),
-    the box as fractions of the frame. Empty for a corpus built before objects were stored."""
+    the box as fractions of the frame; the detector's tracks (``track`` set) are left out.
+    Empty for a corpus built before objects were stored."""
     if "objects" not in pq.read_schema(corpus_path(out)).names:
         return {}
     found: dict[tuple[str, int], list[tuple]] = {}
@@ -301,8 +302,10 @@ def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]]
         for i in rows:
             top = objects[i].as_py()
             if top:
-                found[(vids[i], int(frames[i]))] = [
-                    (o["x0"], o["y0"], o["x1"], o["y1"], o["score"], o["event"]) for o in top]
+                flow = [(o["x0"], o["y0"], o["x1"], o["y1"], o["score"], o["event"]) for o in top
+                        if o.get("track") is None]  # objects of version 1 have no track
+                if flow:
+                    found[(vids[i], int(frames[i]))] = flow
     return found
 
 

@@ -25,8 +25,8 @@ pytestmark = pytest.mark.slow  # every test here scans video end to end
 class InLine(SegmentAhead):
     """What the scan did before: nothing runs ahead, each chunk is segmented when scored."""
 
-    def __init__(self, relevance, segmenter, enabled=True):
-        super().__init__(relevance, segmenter, enabled=False)
+    def __init__(self, relevance, segmenter, enabled=True, detect=None):
+        super().__init__(relevance, segmenter, enabled=False)  # the detector too runs in line
 
 
 @pytest.mark.parametrize("extra", [["--batch", "1"], ["--batch", "3"],
