@@ -75,7 +75,7 @@ def _kill_after_parts(out, parts: int, *extra) -> None:
     assert list((out / "scores" / ".parts").glob("*/part-*.parquet")), "killed too late: no part"
 
 
-@pytest.mark.parametrize("batch,parts", [(2, 1), (2, 3), (16, 1)])
+@pytest.mark.parametrize("batch,parts", [(1, 2), (2, 1), (2, 3), (16, 1)])
 def test_a_scan_killed_at_a_part_resumes_to_the_same_tables(reference, tmp_path, batch, parts):
     out = tmp_path / "out"
     _kill_after_parts(out, parts, "--batch", batch)
