@@ -56,10 +56,13 @@ WHOLE_VIDEO_COLUMNS = ("eps_fused",)
 # detector's tracks: entries with ``track`` set, ``label`` one of DETECTOR_LABELS and
 # ``confidence`` the detector's (null where the tracker carried the box); flow-cue entries
 # keep the three null. A table without the key reads as version 1 (see :func:`conform`).
+OBJECT_FIELDS = ("x0", "y0", "x1", "y1", "score", "event", "label", "confidence", "track")
 OBJECT_TYPE_V1 = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
                             ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
 OBJECT_TYPE = pa.struct([*OBJECT_TYPE_V1, ("label", pa.string()), ("confidence", pa.float32()),
                          ("track", pa.int32())])
+# The footer key (video tables and parts) of the objects struct's version; absent: 1.
+OBJECTS_VERSION_KEY = "objects_version"
 OBJECTS_VERSION = 2
 DETECTOR_LABELS = ("person", "bicycle", "car", "motorcycle", "bus", "truck", "train")
 
@@ -250,21 +253,40 @@ def known_schema(schema: pa.Schema) -> bool:
 
 def objects_version(meta: dict) -> int:
     """The version of the ``objects`` column a table's footer metadata records (1: none)."""
-    return int(meta.get("objects_version") or 1)
+    return int(meta.get(OBJECTS_VERSION_KEY) or 1)
+
+
+def objects_v2(column: pa.ChunkedArray) -> pa.ChunkedArray:
+    """An ``objects`` column of version 1 (OBJECT_TYPE_V1) as version 2: label, confidence and
+    track null in every entry; the lists, their nulls and the other fields unchanged."""
+    chunks = []
+    for arr in column.chunks:
+        arr = pa.concat_arrays([arr])  # a slice copied to offset 0, so offsets and values agree
+        values = arr.values
+        n = len(values)
+        fields = [values.field(f.name) for f in OBJECT_TYPE_V1]
+        fields += [pa.nulls(n, OBJECT_TYPE.field(k).type) for k in ("label", "confidence", "track")]
+        structs = pa.StructArray.from_arrays(fields, fields=list(OBJECT_TYPE),
+                                             mask=values.is_null() if values.null_count else None)
+        chunks.append(pa.ListArray.from_arrays(arr.offsets, structs, type=pa.list_(OBJECT_TYPE),
+                                               mask=arr.is_null() if arr.null_count else None))
+    return pa.chunked_array(chunks, pa.list_(OBJECT_TYPE))
 
 
 def conform(table: pa.Table) -> pa.Table:
     """A video table (or part of one) with VIDEO_SCHEMA's columns, in its order:
-    LATER_COLUMNS that an older version did not write become nulls, and so do the
-    detector fields of ``objects`` in a table whose footer records no objects_version 2."""
+    LATER_COLUMNS that an older version did not write become nulls, objects of version 1
+    read as version 2 (:func:`objects_v2`), and so do the detector fields of ``objects`` in a
+    table whose footer records no objects_version 2."""
     meta = table.schema.metadata or {}
     version = objects_version(json.loads(meta[META_KEY])) if META_KEY in meta else 1
     cols = [table.column(f.name) if f.name in table.column_names
             else pa.nulls(table.num_rows, f.type) for f in VIDEO_SCHEMA]
     i = VIDEO_SCHEMA.get_field_index("objects")
-    if version < OBJECTS_VERSION or cols[i].type != VIDEO_SCHEMA.field(i).type:
-        # by field name: the version-1 fields kept, the detector's null
-        cols[i] = cols[i].cast(pa.list_(OBJECT_TYPE_V1)).cast(VIDEO_SCHEMA.field(i).type)
+    if cols[i].type == pa.list_(OBJECT_TYPE_V1):
+        cols[i] = objects_v2(cols[i])
+    elif version < OBJECTS_VERSION:  # the version-1 fields kept, the detector's null
+        cols[i] = objects_v2(cols[i].cast(pa.list_(OBJECT_TYPE_V1)))
     return pa.Table.from_arrays(cols, schema=VIDEO_SCHEMA)
 
 
