@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from cornermine import settings as config_file
 from cornermine.cli.main import app
-from cornermine.config import EXECUTOR_NAMES, ScanConfig, ScanOptions
+from cornermine.config import DEFAULT_DETECTOR, EXECUTOR_NAMES, ScanConfig, ScanOptions
 from cornermine.corpus.events import Selection
 from cornermine.corpus.groups import DEFAULT_GROUP_BY
 from cornermine.corpus.modes import DEFAULT_CLIP, DEFAULT_SMOOTH, DEFAULT_SOURCE
@@ -237,7 +237,8 @@ def test_old_spellings_still_work_with_a_deprecation_warning(argv, old, new):
 # What a new corpus gets where a flag's default is "the corpus' setting" (normalize, scan):
 # the code's constants, so that the prose of --help and of the docs is compared with them.
 NEW_CORPUS = {"--normalize": DEFAULT_NORMALIZE, "--smooth": DEFAULT_SMOOTH,
-              "--eps-source": DEFAULT_SOURCE, "--clip": DEFAULT_CLIP, "--group-by": DEFAULT_GROUP_BY}
+              "--eps-source": DEFAULT_SOURCE, "--clip": DEFAULT_CLIP, "--group-by": DEFAULT_GROUP_BY,
+              "--detector": DEFAULT_DETECTOR}  # a new OUT; an older one keeps what its tables record
 # Words after "default" that begin a phrase, not a value ("default: the corpus' setting").
 PHRASE_WORDS = {"the", "a", "an", "its", "all", "every", "each", "one", "none", "no", "start",
                 "it", "is", "on", "off", "when", "this", "that", "from", "to", "of", "as", "in",
