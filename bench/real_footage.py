@@ -249,9 +249,13 @@ def _link_file(src: Path, dest: Path, root: Path) -> str:
 
 def scan(root: Path, work: Path, flags: Sequence[str]) -> Path:
     """Scan ``root`` with the benchmark's frame rates and ``flags`` into an OUT of its own
-    under ``work`` (kept: a re-run rescans only what changed). Returns the OUT."""
+    under ``work``, one per set of flags and scan defaults (kept: a re-run rescans only what
+    changed). Returns the OUT."""
     args = ["--fps", str(FPS), "--image-fps", str(FPS), *flags]
-    key = hashlib.sha256(json.dumps(args).encode()).hexdigest()[:12]
+    # the flags and every default they leave: a new default gets a scan of its own
+    defaults = subprocess.run([sys.executable, "-m", "cornermine", "config", "show", "--json"], cwd=REPO,
+                              capture_output=True, text=True, check=True).stdout
+    key = hashlib.sha256(json.dumps([args, json.loads(defaults)["settings"]]).encode()).hexdigest()[:12]
     out = work / f"scan-{key}"
     out.mkdir(parents=True, exist_ok=True)
     (out.parent / f"scan-{key}.flags.json").write_text(json.dumps(args) + "\n")
