@@ -137,7 +137,7 @@ def synthetic_table(video_id: str, path: str, frames: int, grid: tuple[int, int]
 
 def build(root: Path, out: Path, n: int, frames: int, base: ScanConfig, seed: int = 0,
           name: str = "drive") -> None:
-    cfg, _, _ = resolve_models(base)
+    cfg = resolve_models(base)[0]  # [0]: the resolved config, whatever else a version returns
     rng = np.random.default_rng(seed)
     for k in range(n):  # 100 folders of 100 files, like days of drives
         p = root / f"day{k // 100:03d}" / f"{name}{k:05d}.mp4"

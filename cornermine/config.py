@@ -48,6 +48,11 @@ EXECUTOR_NAMES = ("local", "ray")
 # unchanged stats and otherwise hashes head and tail; full hashes every byte of every file on every run.
 VERIFY_MODES = ("quick", "full")
 FLUSH_FRAMES = 512  # frames per committed part of a video: the resume granularity
+# ``--detector``: the names of cornermine.detect.registry.DETECTORS (a test keeps the two equal;
+# the config must not import the detector room); DEFAULT_DETECTOR for a new OUT.
+DETECTOR_NAMES = ("yolox-nano", "none")
+DEFAULT_DETECTOR = "yolox-nano"
+DETECT_SIZES = (320, 416)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -91,7 +96,8 @@ class ScanConfig:
     """Everything that decides how videos are decoded and scored.
 
     Sizes are (width, height) in pixels; ``fps`` and ``image_fps`` in frames/s;
-    ``smooth`` in seconds.
+    ``smooth`` in seconds of eps_smooth (0: off; None: the corpus' setting, for a new OUT
+    :data:`cornermine.corpus.modes.DEFAULT_SMOOTH`), as ``normalize --smooth`` takes it.
     """
 
     size: tuple[int, int] = (512, 256)
@@ -104,7 +110,7 @@ class ScanConfig:
     relevant: tuple[str, ...] = RELEVANT_DEFAULT
     blur: int = 10
     patch: int = 32
-    smooth: float = 0.0
+    smooth: float | None = None
     # Half the network's training size: 4x cheaper than 1024x512 at a mean AUC within 0.01
     # (docs/benchmarks.md, Speed); --seg-size 1024x512 gives the full-size maps.
     seg_size: tuple[int, int] = (512, 256)
@@ -118,6 +124,11 @@ class ScanConfig:
     ignore_mask: str | None = None
     # Off: on the harder synthetic bench it changed no AUC by more than its spread (docs/benchmarks.md).
     auto_mask: bool = False
+    # None: the detector the OUT's tables record (none for tables made before the detector),
+    # DEFAULT_DETECTOR for a new OUT; scanning/run.py resolves it before any model is built.
+    detector: str | None = None
+    detect_size: int = 416  # square letterbox side, pixels: 320 or 416
+    detect_every: int = 1  # detect on every K-th frame of the video, the tracker carries the rest
     # Fingerprints of the models actually used, filled in by the pipeline.
     model_fingerprints: tuple[tuple[str, str], ...] = field(default=())
 
@@ -137,7 +148,7 @@ class ScanConfig:
             raise UsageError(f"--blur must lie in 0..255 pixels (0 turns it off), got {self.blur}")
         if not (1 <= self.patch <= min(w, h)):
             raise UsageError(f"--patch must lie in 1..{min(w, h)} for size {w}x{h}, got {self.patch}")
-        if self.smooth < 0:
+        if self.smooth is not None and self.smooth < 0:
             raise UsageError(f"--smooth must be >= 0 seconds, got {self.smooth}")
         if not self.relevant:
             raise UsageError("--relevant needs at least one class")
@@ -148,6 +159,13 @@ class ScanConfig:
                              f"got {self.precision!r}")
         if not (1 <= self.seg_every <= 64):
             raise UsageError(f"--seg-every must lie in 1..64 frames, got {self.seg_every}")
+        if self.detector is not None and self.detector not in DETECTOR_NAMES:
+            raise UsageError(f"--detector must be one of {' | '.join(DETECTOR_NAMES)}, got {self.detector!r}")
+        if self.detect_size not in DETECT_SIZES:
+            raise UsageError(f"--detect-size must be one of {', '.join(map(str, DETECT_SIZES))}, "
+                             f"got {self.detect_size}")
+        if not (1 <= self.detect_every <= 64):
+            raise UsageError(f"--detect-every must lie in 1..64 frames, got {self.detect_every}")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
             raise UsageError(f"--device must be auto, cpu or cuda, got {self.device!r}")
 
@@ -155,6 +173,11 @@ class ScanConfig:
     def relevant_ids(self) -> tuple[int, ...]:
         """trainIds of the relevant classes."""
         return tuple(CITYSCAPES_CLASSES.index(n) for n in self.relevant)
+
+    @property
+    def detector_kind(self) -> str:
+        """The detector that runs: ``detector``, or DEFAULT_DETECTOR where it is unresolved."""
+        return self.detector or DEFAULT_DETECTOR
 
     @functools.cached_property
     def config_hash(self) -> str:
@@ -178,6 +201,12 @@ class ScanConfig:
             del d["seg_every"]  # tables scanned before --seg-every existed keep their hash
         if not self.auto_mask:  # the default: tables scanned before --auto-mask keep their hash
             del d["auto_mask"]
+        # --detect-every counts frames from the start of the video, so --batch stays out
+        if self.detector_kind == "none":  # tables scanned before the detector keep their hash
+            for key in ("detector", "detect_size", "detect_every"):
+                del d[key]
+        else:
+            d["detector"] = self.detector_kind
         return d
 
     @classmethod

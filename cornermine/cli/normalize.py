@@ -8,7 +8,9 @@ import typer
 
 from cornermine.api import (
     DEFAULT_CLIP,
+    DEFAULT_GROUP_BY,
     DEFAULT_NORMALIZE,
+    DEFAULT_SMOOTH,
     DEFAULT_SOURCE,
     GROUP_BY_HELP,
     groups_phrase,
@@ -25,7 +27,8 @@ def normalize_cli(
     smooth: float | None = typer.Option(
         None, metavar="SECONDS",
         help="Add eps_smooth: causal moving average of eps' over this many seconds, "
-             "0 = none; default: the scan's --smooth, else the corpus' last setting"),
+             "0 = off; default: the scan's --smooth, else the corpus' last setting, else (a new "
+             f"corpus) {DEFAULT_SMOOTH:g}"),
     normalize: NormalizeMode | None = typer.Option(
         None, "--normalize", help=f"{modes_help()}; default: the corpus' last setting, "
                                   f"else (a new corpus) {DEFAULT_NORMALIZE}"),
@@ -34,7 +37,7 @@ def normalize_cli(
                                           f"1; default: {DEFAULT_CLIP:g}"),
     group_by: str | None = typer.Option(
         None, "--group-by", metavar="SPEC",
-        help=f"{GROUP_BY_HELP}; default: the corpus' last setting, else video"),
+        help=f"{GROUP_BY_HELP}; default: the corpus' last setting, else {DEFAULT_GROUP_BY}"),
     eps_source: str | None = typer.Option(
         None, "--eps-source", metavar="COLUMN",
         help=f"Stored score column that eps and eps_smooth normalise (eps_prime is the paper's); "

@@ -77,7 +77,8 @@ def settings_table(scan) -> list[str]:
              "computes; a change is another configuration) and of `ScanOptions` (how the run goes), "
              "so this table is made from those dataclasses.", "",
              "`ScanConfig` fields marked * change no score and are left out of the config hash "
-             "(`batch` counts when `seg_every` > 1: keyframes restart at each chunk).", "",
+             "(`batch` counts when `seg_every` > 1: keyframes restart at each chunk; `detect_size` and "
+             "`detect_every` count only with a `detector`).", "",
              "| key | variable | flag | default | sets | meaning |", "|---|---|---|---|---|---|"]
     for name, key in KEYS.items():
         p = params.get(flag_name(name)) or params.get(name)
@@ -85,7 +86,10 @@ def settings_table(scan) -> list[str]:
                 else name.upper() if p is not None else "–")
         text = (getattr(p, "help", None) or "").replace("\n", " ").replace("|", "\\|")
         unhashed = " *" if key.feeds is ScanConfig and name in NON_SCORING_FIELDS else ""
-        lines.append(f"| `{name}` | `{env_name(name)}` | {flag} | {format_value(key.default)} | "
+        # the default as the flag takes it (``native``, ``keep``: words for None)
+        typed = p.default if p is not None and isinstance(p.default, str) else None
+        default = typed if typed is not None else format_value(key.default)
+        lines.append(f"| `{name}` | `{env_name(name)}` | {flag} | {default} | "
                      f"{sets[key.feeds]}{unhashed} | {text} |")
     return lines + [""]
 

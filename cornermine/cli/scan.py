@@ -9,22 +9,25 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from cornermine import settings
 from cornermine.api import (
+    DEFAULT_GROUP_BY,
     DEFAULT_SMOOTH,
     GROUP_BY_HELP,
-    ScanSummary,
     predictor_specs,
     range_text,
-    scan,
     segmenter_specs,
 )
 from cornermine.cli.common import emit_summary, handle_errors, set_quiet, show_progress
 from cornermine.cli.options import given, json_option, quiet_option
 from cornermine.errors import EXIT_OK, EXIT_PARTIAL, UsageError
+
+if TYPE_CHECKING:
+    from cornermine.api import ScanSummary
 
 
 def format_summary(s: ScanSummary) -> str:
@@ -73,7 +76,7 @@ def summary_data(s: ScanSummary) -> dict:
 
 
 # Settings whose default None is typed as a word that the parser reads back as None.
-_NONE_WORDS = {"fps": "native"}
+_NONE_WORDS = {"fps": "native", "smooth": "keep"}
 
 
 def shown_default(key: str) -> str | None:
@@ -113,11 +116,10 @@ def scan_cli(
     history: str = _opt("history", "Previous frames the predictor sees (n)", "N"),
     blur: str = _opt("blur", "Gaussian blur kernel in pixels, 0 = off", "PX"),
     patch: str = _opt("patch", "Patch size P for localisation", "PX"),
-    smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth; 0 = the "
-                       f"corpus' setting, for a new OUT {DEFAULT_SMOOTH:g} (normalize --smooth 0 "
-                       "turns it off)", "SECONDS"),
+    smooth: str = _opt("smooth", "Seconds of causal moving average for eps_smooth, 0 = off; "
+                       f"keep: the corpus' setting, for a new OUT {DEFAULT_SMOOTH:g}", "SECONDS"),
     group_by: str | None = _opt("group_by", f"{GROUP_BY_HELP}; default: the corpus' setting, for "
-                                   "a new OUT video", "SPEC"),
+                                   f"a new OUT {DEFAULT_GROUP_BY}", "SPEC"),
     seg_size: str = _opt("seg_size", "Segmentation input size", "WxH"),
     seg_scales: str = _opt("seg_scales", "Multi-scale inference, e.g. 0.75,1,1.25", "SCALES"),
     seg_weights: str | None = _opt("seg_weights",
@@ -132,6 +134,14 @@ def scan_cli(
                                     "default: the runtime's, fp32 on CPU", "NAME"),
     seg_every: str = _opt("seg_every", "Segment every K-th frame, carry the class map to the "
                           "others by optical flow", "K"),
+    detector: str | None = _opt(
+        "detector", "Object detector whose tracked boxes every scanned frame stores: yolox-nano | "
+        "none; default: the one OUT's tables record (none for tables made before the detector), "
+        "for a new OUT yolox-nano", "NAME"),
+    detect_size: str = _opt("detect_size", "Detector input, a square letterbox: 320 or 416",
+                            "PX"),
+    detect_every: str = _opt("detect_every", "Detect on every K-th frame of the video; the "
+                             "tracker carries the boxes between", "K"),
     ignore_mask: str | None = _opt(
         "ignore_mask", "PNG, non-zero where pixels are never relevant (hood, dashboard, "
         "overlays of this camera); resized to --size", "PNG"),
@@ -192,6 +202,8 @@ def scan_cli(
         raise UsageError("no output folder: pass --out DIR (or set CORNERMINE_OUT or out in "
                          "cornermine.toml)")
     set_quiet(quiet)
+    from cornermine.api import scan  # the models' modules: only once a scan runs
+
     summary = scan(st["roots"], st["out"], st.scan_config(),
                    st.scan_options(progress=show_progress(quiet)))
     emit_summary("scan_summary", format_summary(summary), summary_data(summary), quiet=quiet,

@@ -3,7 +3,10 @@
 T is every scored frame of every video table in OUT. ``build_corpus`` reads
 the stored eps' (no model runs), checks that all tables were made with one
 configuration, and writes ``corpus.parquet`` in two streaming passes: one for
-the extremes, one to write. The arithmetic is :func:`score.minmax_normalize`.
+the extremes, one to write the parts whose key changed (:mod:`cornermine.corpus.parts`:
+one per video, with the levels that eps scales, and a side table of the scaling, so
+that a new video writes its part and the side table). The arithmetic is
+:func:`score.minmax_normalize`, applied when the corpus is read.
 
 With ``normalize="video"`` the extremes are taken within each video instead.
 With ``normalize="robust"`` each video's eps' is first standardised by its own

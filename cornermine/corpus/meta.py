@@ -1,4 +1,5 @@
-"""The corpus metadata (the footer of ``OUT/corpus.parquet``) and its parts, typed (a
+"""The corpus metadata (the footer of the side table ``OUT/corpus.parquet/_corpus.parquet``,
+or of the single ``corpus.parquet`` file of cornermine <= 0.2) and its parts, typed (a
 video table's own facts are :mod:`cornermine.corpus.table_meta`'s).
 
 :meth:`CorpusMeta.from_dict` and :meth:`CorpusMeta.to_dict` are the storage edge: the

@@ -238,6 +238,15 @@ def test_changing_smooth_needs_no_rescan(video_from_frames, tmp_path):
     res = runner.invoke(app, ["normalize", str(out), "--smooth", "0"])
     assert res.exit_code == 0, res.output
     assert "eps_smooth" not in read_corpus(out).columns
+    # scan's --smooth means what normalize's does: a scan without it keeps the corpus' setting
+    # (here: off), one with 0.2 sets it, and 0 turns it off again
+    assert scan(tmp_path / "a", *common).exit_code == 0
+    assert "eps_smooth" not in read_corpus(out).columns
+    assert scan(tmp_path / "a", *common, "--smooth", "0.2").exit_code == 0
+    assert scan(tmp_path / "a", *common).exit_code == 0
+    assert "eps_smooth" in read_corpus(out).columns
+    assert scan(tmp_path / "a", *common, "--smooth", "0").exit_code == 0
+    assert "eps_smooth" not in read_corpus(out).columns
 
 
 @pytest.mark.slow
