@@ -17,7 +17,7 @@ app = typer.Typer(name="models", help="Pretrained segmentation weights: list, im
 
 
 def format_rows(rows: list[dict[str, str]]) -> str:
-    """One block per model: name, location, sha256, licence."""
+    """One block per model: name, its --segmenter names, location, sha256, licence."""
     lines = []
     for r in rows:
         where = f" ({r['where']})" if r["location"] not in ("missing", "corrupt") else ""
@@ -25,8 +25,8 @@ def format_rows(rows: list[dict[str, str]]) -> str:
             where = " (downloaded on first use, or 'cornermine models import FILE')"
         if r["location"] == "corrupt":
             where = f": {r['where']}"
-        lines += [r["name"], f"  location: {r['location']}{where}", f"  sha256:   {r['sha256']}",
-                  f"  licence:  {r['licence']}", f"  url:      {r['url']}"]
+        lines += [r["name"], f"  --segmenter: {r['segmenter']}", f"  location: {r['location']}{where}",
+                  f"  sha256:   {r['sha256']}", f"  licence:  {r['licence']}", f"  url:      {r['url']}"]
     return "\n".join(lines)
 
 

@@ -80,32 +80,59 @@ class ModelCard:
     weights_format: str = "state_dict"
 
 
-MODELS: dict[str, ModelCard] = {
-    "espnetv2_s2.city": ModelCard(
-        name="espnetv2_s2.city",
+_EDGENETS_ZOO = ("https://raw.githubusercontent.com/sacmehta/EdgeNets/master/model/segmentation/"
+                 "model_zoo/espnetv2/")
+
+
+def _espnetv2_card(name: str, width: float, trained_wh: tuple[int, int], sha256: str) -> ModelCard:
+    """A card for one EdgeNets Cityscapes checkpoint of ESPNetv2 at ``width`` (s), trained at
+    ``trained_wh`` = (w, h); only the width and the file differ between them."""
+    filename = f"espnetv2_s_{width:.1f}_city_{trained_wh[0]}x{trained_wh[1]}.pth"
+    return ModelCard(
+        name=name,
         architecture="espnetv2",
-        build=partial(espnetv2.espnetv2_city, width=2.0),
+        build=partial(espnetv2.espnetv2_city, width=width),
         native_output=espnetv2.NativeResolution,
         native_align_corners=espnetv2.UPSAMPLE_ALIGN_CORNERS,
         feature_output=espnetv2.WithFeatures,
         feature_level=espnetv2.FEATURE_LEVEL,
-        url="https://raw.githubusercontent.com/sacmehta/EdgeNets/master/model/segmentation/"
-        "model_zoo/espnetv2/espnetv2_s_2.0_city_1024x512.pth",
-        sha256="a72d59699801c7ce8e8b89a53af9097eaaa60dc12180ecde86fd700ba1222fe8",
-        filename="espnetv2_s_2.0_city_1024x512.pth",
+        url=_EDGENETS_ZOO + filename,
+        sha256=sha256,
+        filename=filename,
         licence="MIT (sacmehta/EdgeNets); trained on Cityscapes, whose terms are non-commercial",
         origin="github.com/sacmehta/EdgeNets",
         paper="Mehta et al., ESPNetv2, CVPR 2019, arXiv:1811.11431",
-        input_size=(1024, 512),
+        input_size=trained_wh,
         mean=(0.485, 0.456, 0.406),
         std=(0.229, 0.224, 0.225),
         classes=CITYSCAPES_CLASSES + ("background",),
         class_map=tuple(range(19)) + (VOID_ID,),
-    ),
+    )
+
+
+# The four EdgeNets Cityscapes checkpoints (published: 66.4 mIoU at 1024x512 for s = 2.0;
+# 52.2 / 54.6 / 50.4 mIoU and 272 / 429 / 675 MFLOPs at 512x256 for s = 1.0 / 1.5 / 2.0).
+MODELS: dict[str, ModelCard] = {
+    card.name: card for card in (
+        _espnetv2_card("espnetv2_s2.city", 2.0, (1024, 512),
+                       "a72d59699801c7ce8e8b89a53af9097eaaa60dc12180ecde86fd700ba1222fe8"),
+        _espnetv2_card("espnetv2_s2.city_512x256", 2.0, (512, 256),
+                       "6b6f26b567c82bb4d6624387f24ed505613edafad19222e1707993fbe0d1d8f6"),
+        _espnetv2_card("espnetv2_s1_5.city_512x256", 1.5, (512, 256),
+                       "711c76f0f814642953a68f485d64c5584772ca98db3d2d5f68d154749d75be2f"),
+        _espnetv2_card("espnetv2_s1.city_512x256", 1.0, (512, 256),
+                       "002121eee40c31c8b74186153878452e02ef834d35f3e4a8801b3a84fdc3ec7d"),
+    )
 }
 
-# ``--segmenter`` names -> card names.
-ALIASES: dict[str, str] = {"espnetv2": "espnetv2_s2.city"}
+# ``--segmenter`` names -> card names (cornermine.segment.registry.SEGMENTERS lists the same).
+ALIASES: dict[str, str] = {
+    "espnetv2": "espnetv2_s2.city",
+    "espnetv2-s2-1024": "espnetv2_s2.city",
+    "espnetv2-s2-512": "espnetv2_s2.city_512x256",
+    "espnetv2-s1.5-512": "espnetv2_s1_5.city_512x256",
+    "espnetv2-s1-512": "espnetv2_s1.city_512x256",
+}
 
 
 @dataclass(frozen=True)
@@ -274,7 +301,8 @@ def import_weights(src: str | Path, cache_dir: str | Path, name: str | None = No
 
 
 def list_models(locations: ModelLocations) -> list[dict[str, str]]:
-    """One row per known model: name, location (path or "missing"), where, sha256, licence, url."""
+    """One row per known model: name, segmenter (its ``--segmenter`` names, comma-separated),
+    location (path or "missing"), where, sha256, licence, url."""
     check_models_dir(locations)
     rows = []
     for card in MODELS.values():
@@ -283,7 +311,8 @@ def list_models(locations: ModelLocations) -> list[dict[str, str]]:
             location, where = (str(found[0]), found[1]) if found else ("missing", "")
         except ModelError as e:
             location, where = "corrupt", str(e)
-        rows.append({"name": card.name, "location": location, "where": where,
+        names = ", ".join(alias for alias, target in ALIASES.items() if target == card.name)
+        rows.append({"name": card.name, "segmenter": names, "location": location, "where": where,
                      "sha256": card.sha256, "licence": card.licence, "url": card.url})
     return rows
 

@@ -33,7 +33,14 @@ class UserModelKind:
 
 # The registry: a new pretrained segmenter is its model card and one line here.
 SEGMENTERS: dict[str, SegmenterKind] = {
-    "espnetv2": SegmenterKind("ESPNetv2 (s = 2.0) trained on Cityscapes", card="espnetv2_s2.city"),
+    "espnetv2": SegmenterKind("ESPNetv2 (s = 2.0) trained on Cityscapes at 1024x512 (today's default)",
+                              card="espnetv2_s2.city"),
+    "espnetv2-s2-1024": SegmenterKind("the same weights as espnetv2, named by width and training size",
+                                      card="espnetv2_s2.city"),
+    "espnetv2-s2-512": SegmenterKind("ESPNetv2 (s = 2.0) trained at 512x256", card="espnetv2_s2.city_512x256"),
+    "espnetv2-s1.5-512": SegmenterKind("ESPNetv2 (s = 1.5) trained at 512x256",
+                                       card="espnetv2_s1_5.city_512x256"),
+    "espnetv2-s1-512": SegmenterKind("ESPNetv2 (s = 1.0) trained at 512x256", card="espnetv2_s1.city_512x256"),
     "none": SegmenterKind("no network: every pixel is relevant", build="cornermine.segment.build:build_none"),
 }
 

@@ -27,8 +27,9 @@ def test_the_segmenter_registry_imports_nothing_heavy():
 
 
 def test_the_specs_read_the_registry():
-    assert segmenters.segmenter_specs() == "espnetv2 | none | torchscript:PATH | export:PATH.pt2 | onnx:PATH"
-    assert segmenters.segmenter_specs(with_none=False) == "espnetv2 | torchscript:PATH | export:PATH.pt2 | onnx:PATH"
+    named = "espnetv2 | espnetv2-s2-1024 | espnetv2-s2-512 | espnetv2-s1.5-512 | espnetv2-s1-512"
+    assert segmenters.segmenter_specs() == f"{named} | none | torchscript:PATH | export:PATH.pt2 | onnx:PATH"
+    assert segmenters.segmenter_specs(with_none=False) == f"{named} | torchscript:PATH | export:PATH.pt2 | onnx:PATH"
     assert set(segmenters.USER_MODEL_KINDS) <= set(builder.LOADERS)
 
 
