@@ -172,9 +172,10 @@ class ScanConfig:
     def scoring_dict(self) -> dict:
         """The fields that change scores; the input of :func:`config_hash`."""
         d = {k: v for k, v in self.to_dict().items() if k not in NON_SCORING_FIELDS}
-        if self.seg_every > 1:  # keyframes restart at every chunk (relevance/keyframes.py)
-            d["batch"] = self.batch
-        else:
+        # Keyframes count from the video's start (relevance/keyframes.py), so ``batch`` stays
+        # out; tables of older scans, whose keyframes restarted per chunk, stored a hash with
+        # ``batch`` in it, which no config gives now: they read as another configuration.
+        if self.seg_every == 1:
             del d["seg_every"]  # tables scanned before --seg-every existed keep their hash
         if not self.auto_mask:  # the default: tables scanned before --auto-mask keep their hash
             del d["auto_mask"]

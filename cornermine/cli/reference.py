@@ -77,7 +77,8 @@ def settings_table(scan) -> list[str]:
              "computes; a change is another configuration) and of `ScanOptions` (how the run goes), "
              "so this table is made from those dataclasses.", "",
              "`ScanConfig` fields marked * change no score and are left out of the config hash "
-             "(`batch` counts when `seg_every` > 1: keyframes restart at each chunk).", "",
+             "(keyframes of `seg_every` > 1 count from the video's start, so `batch` never counts; "
+             "tables scanned when they restarted at each chunk keep `batch` in their hash).", "",
              "| key | variable | flag | default | sets | meaning |", "|---|---|---|---|---|---|"]
     for name, key in KEYS.items():
         p = params.get(flag_name(name)) or params.get(name)

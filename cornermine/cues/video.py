@@ -37,12 +37,14 @@ TOP_OBJECTS = 3  # objects stored per frame (box, score) for export and report
 REPLAY_FRAMES = TRACK_HISTORY
 
 
-def replay_tail(chunks: list) -> list:
+def replay_tail(chunks: list, seg_every: int = 1) -> list:
     """The shortest tail of ``chunks`` ((rgb, grey, scoreable positions, observed) of committed
-    chunks, oldest first) that holds REPLAY_FRAMES scoreable frames; all of them if fewer."""
+    chunks, oldest first) that holds REPLAY_FRAMES scoreable frames, and ``seg_every`` (so a
+    keyframe, from which the carried class maps are as an uninterrupted scan's); all of them
+    if fewer."""
     start = len(chunks)
     held = 0
-    while start > 0 and held < REPLAY_FRAMES:
+    while start > 0 and held < max(REPLAY_FRAMES, seg_every):
         start -= 1
         held += len(chunks[start][2])
     return chunks[start:]

@@ -1,13 +1,15 @@
 """``--seg-every K``: segment every K-th scored frame, carry the class map to the frames between.
 
-Within each decoded chunk the scored frames are numbered 0, 1, 2, ...; frames 0, K, 2K, ...
-are *keyframes* and go through the segmenter. Every other frame t takes the class map of
-frame t-1, remapped by the dense optical flow from x_t back to x_{t-1} (DIS, OpenCV's
-``medium`` preset, on the analysis-size grey frames) with nearest-neighbour sampling, so
-labels stay labels. Keyframes restart at every chunk, so a chunk's class maps depend on that
-chunk alone: a resumed scan (which restarts at a chunk boundary) and an uninterrupted one
-give identical maps. ``--batch`` therefore changes where keyframes fall and, with K > 1,
-enters the config hash.
+The scored frames are counted from the video's first scored frame (``first``, the
+predictor's history): frames first, first + K, first + 2K, ... are *keyframes* and go through
+the segmenter, wherever the chunks of ``--batch`` frames begin. Every other frame t takes the
+class map of frame t-1 (of the chunk before, at a chunk's first frame), remapped by the dense
+optical flow from x_t back to x_{t-1} (DIS, OpenCV's ``medium`` preset, on the analysis-size
+grey frames) with nearest-neighbour sampling, so labels stay labels. So any ``--batch`` gives
+the same maps, and the batch size stays out of the config hash; a resumed scan rebuilds the
+map of the frame before its first chunk (:meth:`VideoRelevance.replay`), and a frame whose
+predecessor has no map (one after a gap) is a keyframe too. (Scans before this change restarted keyframes
+at every chunk; their tables keep ``batch`` in their config hash.)
 
 The flow x_t -> x_{t-1} is exactly what the ``flow`` predictor computes to predict frame
 t+1, so with that predictor it is reused (:attr:`cornermine.predict.base.Prediction.flows`);
@@ -100,8 +102,9 @@ class Keyframes:
     every: K >= 1 (1 segments every frame, as the paper does).
     """
 
-    def __init__(self, every: int) -> None:
+    def __init__(self, every: int, first: int = 0) -> None:
         self.every = max(1, int(every))
+        self.first = int(first)  # the video's first scored frame: keyframes count from it
         self._dis = cv2.DISOpticalFlow_create(DIS_PRESET)
 
     def flow_back(self, cur: np.ndarray, prev: np.ndarray) -> np.ndarray:
@@ -115,7 +118,8 @@ class Keyframes:
     def maps(self, segmenter, rgb: np.ndarray, grey: np.ndarray, pos: np.ndarray,
              out_hw: tuple[int, int], predictor_flows: np.ndarray | None = None
              ) -> tuple[np.ndarray | None, np.ndarray]:
-        """(class maps (M, h, w) uint8 or None, computed (M,) bool) for the frames at ``pos``.
+        """(class maps (M, h, w) uint8 or None, computed (M,) bool) for the frames at ``pos``
+        of a chunk that is the start of its video (no map before it).
 
         rgb: (N, H, W, 3) uint8 chunk at source size; grey: (N, h, w) uint8 at the analysis
         size; pos: (M,) increasing chunk positions of the scored frames.
@@ -127,26 +131,34 @@ class Keyframes:
                                               self.chunk_flows(grey, pos, predictor_flows), None)
         return maps, computed
 
-    def key_mask(self, segmenter, pos: np.ndarray) -> np.ndarray:
-        """(M,) bool: which of the scored frames at ``pos`` go through the segmenter; every
-        K-th from the chunk's first, and any frame whose predecessor is not scored."""
+    def key_mask(self, segmenter, pos: np.ndarray, start: int = 0,
+                 carried: bool = True) -> np.ndarray:
+        """(M,) bool: which of the scored frames at ``pos`` of a chunk whose first frame is
+        frame ``start`` of the video go through the segmenter: every K-th counted from
+        :attr:`first`, and any frame whose predecessor is not scored (a gap, the video's first
+        scored frame) or, at the chunk's first position, whose map is not ``carried`` over."""
         m = len(pos)
         if self.every == 1 or segmenter.name == "none":
             return np.ones(m, dtype=bool)
-        key = np.zeros(m, dtype=bool)
-        key[:: self.every] = True
+        frame = start + np.asarray(pos, dtype=np.int64)
+        key = (frame - self.first) % self.every == 0
         key[np.flatnonzero(np.diff(pos) != 1) + 1] = True  # a non-consecutive frame starts afresh
+        if m and (pos[0] != 0 or frame[0] <= self.first or not carried):
+            key[0] = True  # the frame before it has no map to carry
         return key
 
     def segment(self, segmenter, rgb: np.ndarray, pos: np.ndarray, out_hw: tuple[int, int],
-                relevant_ids: tuple[int, ...] | None) -> Segmented:
-        """The network's part of :meth:`relevance`: the segmenter on the chunk's keyframes.
+                relevant_ids: tuple[int, ...] | None, start: int = 0,
+                carried: bool = True) -> Segmented:
+        """The network's part of :meth:`relevance`: the segmenter on the chunk's keyframes
+        (:meth:`key_mask`; ``carried``: whether the map of the frame before the chunk will be
+        at hand).
 
-        It depends on the chunk's frames alone (keyframes restart at every chunk), so it may
-        run ahead, in another thread, while the chunk before is scored."""
+        It holds no state of the video, so it may run ahead, in another thread, while the
+        chunk before is scored."""
         from cornermine.segment.base import segment_with_features
 
-        key = self.key_mask(segmenter, pos)
+        key = self.key_mask(segmenter, pos, start, carried)
         frames = _frames(rgb, pos[key])
         if relevant_ids is None:
             return Segmented(pos, key, segmenter.segment(frames, out_hw), None, None)
@@ -154,7 +166,8 @@ class Keyframes:
 
     def relevance(self, segmenter, rgb: np.ndarray, pos: np.ndarray, out_hw: tuple[int, int],
                   flows: ChunkFlows, relevant_ids: tuple[int, ...] | None,
-                  segmented: Segmented | None = None
+                  segmented: Segmented | None = None,
+                  before: tuple[np.ndarray, np.ndarray | None] | None = None
                   ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray | None]:
         """(class maps, relevant-class probability maps (M, h, w) float32 or None, computed,
         features (M, h_f, w_f, C_f) float32 or None).
@@ -163,10 +176,14 @@ class Keyframes:
         segmenter calls (:func:`cornermine.segment.base.segment_with_features`) and are carried
         to the frames between keyframes by the same flows, bilinearly. Features, where the
         segmenter gives them, exist on keyframes only (the rows of carried frames are NaN).
-        segmented: :meth:`segment` of the same frames, already run (None: run it here).
+        segmented: :meth:`segment` of the same frames, already run (None: run it here, as for
+        the start of a video). before: (labels (h, w) uint8, relevant probability (h, w)
+        float32 or None) of the frame before the chunk, carried to its first frame where that
+        is not a keyframe.
         """
         if segmented is None:
-            segmented = self.segment(segmenter, rgb, pos, out_hw, relevant_ids)
+            segmented = self.segment(segmenter, rgb, pos, out_hw, relevant_ids,
+                                     carried=before is not None)
         elif not np.array_equal(segmented.pos, pos):
             raise ValueError("segmented: made for other positions than pos")
         key, seg, seg_soft, seg_feats = (segmented.key, segmented.labels, segmented.soft,
@@ -185,6 +202,14 @@ class Keyframes:
             feats[key] = seg_feats
         for i in np.flatnonzero(~key):
             flow = flows.back(i)
+            if i == 0:
+                if before is None or flow is None or (soft is not None and before[1] is None):
+                    raise ValueError("segmented: the chunk's first frame is carried, but the "
+                                     "map or the grey frame before the chunk is missing")
+                out[0] = propagate(before[0], flow)
+                if soft is not None:
+                    soft[0] = warp_to_current(before[1], flow, nearest=False)
+                continue
             out[i] = propagate(out[i - 1], flow)
             if soft is not None:
                 soft[i] = warp_to_current(soft[i - 1], flow, nearest=False)

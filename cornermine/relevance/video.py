@@ -17,8 +17,12 @@ State carried across the chunks of a video, so memory stays flat in its length:
 
 A resumed scan rebuilds both exactly: every decoded chunk goes through :meth:`observe`
 (also the committed ones it skips), and :meth:`replay` re-segments the last skipped chunks
-(as many as the cues need, :data:`cornermine.cues.video.REPLAY_FRAMES`) so the first new frame
-finds the maps an uninterrupted run had.
+(as many as the cues need, :data:`cornermine.cues.video.REPLAY_FRAMES`, and at least
+``--seg-every`` frames, so that they hold a keyframe) so the first new frame finds the maps
+an uninterrupted run had;
+* with ``--seg-every K``, the last scored frame's class map and probability, carried to the
+  next chunk's first frame when that is not a keyframe (keyframes count from the video's
+  first scored frame, :mod:`cornermine.relevance.keyframes`).
 """
 
 from __future__ import annotations
@@ -71,13 +75,15 @@ class VideoRelevance:
         self.cfg = cfg
         w, h = cfg.size
         self.out_hw = (h, w)
-        self.keyframes = Keyframes(cfg.seg_every)
+        self.keyframes = Keyframes(cfg.seg_every, first=cfg.history)
         self.ignore_user = ignore_user
         self.static = StaticPixelEstimator()
         self._seen = 0  # frames observed so far
         self._observed: Observed | None = None  # the chunk last passed to observe
         self._last: np.ndarray | None = None  # last grey frame of that chunk
         self._prev: tuple[int, np.ndarray, np.ndarray] | None = None  # (frame, hard, soft)
+        # (frame, labels, soft) of the last scored frame, for a keyframe carry into the next chunk
+        self._carry: tuple[int, np.ndarray, np.ndarray] | None = None
 
     def observe(self, grey: np.ndarray) -> Observed:
         """Every decoded chunk, in order, scored or not: (N, h, w) uint8 analysis frames."""
@@ -86,16 +92,31 @@ class VideoRelevance:
         self._seen += len(grey)
         return self._observed
 
-    def segment(self, segmenter, rgb: np.ndarray, pos: np.ndarray) -> Segmented:
-        """The segmenter's part of :meth:`chunk` for the frames at ``pos`` of ``rgb``, which
-        holds no state of the video: it may run ahead, in another thread, and be handed to
+    def segment(self, segmenter, rgb: np.ndarray, pos: np.ndarray, start: int) -> Segmented:
+        """The segmenter's part of :meth:`chunk` for the frames at ``pos`` of ``rgb``, the
+        chunk whose first frame is frame ``start`` of the video. It holds no state of the
+        video (it takes the frame before the chunk to have a map to carry, as in an
+        uninterrupted scan): it may run ahead, in another thread, and be handed to
         :meth:`chunk` as ``segmented``."""
-        return self.keyframes.segment(segmenter, rgb, pos, self.out_hw, self.cfg.relevant_ids)
+        return self.keyframes.segment(segmenter, rgb, pos, self.out_hw, self.cfg.relevant_ids,
+                                      start)
 
-    def _maps(self, segmenter, rgb, grey, pos, predictor_flows, before, segmented):
-        flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, before)
+    def _maps(self, segmenter, rgb, grey, pos, predictor_flows, seen: Observed, segmented):
+        flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, seen.before)
+        first = seen.start + int(pos[0])
+        carry = self._carry if self._carry is not None and self._carry[0] == first - 1 else None
+        if segmented is not None and not segmented.key[0] and carry is None:
+            segmented = None  # made ahead to carry a map that is not here: segment in line
+        if segmented is None:
+            segmented = self.keyframes.segment(segmenter, rgb, pos, self.out_hw,
+                                               self.cfg.relevant_ids, seen.start,
+                                               carried=carry is not None)
         labels, soft, computed, features = self.keyframes.relevance(
-            segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids, segmented)
+            segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids, segmented,
+            before=None if carry is None else carry[1:])
+        if labels is not None:
+            self._carry = (seen.start + int(pos[-1]), labels[-1].copy(),
+                           None if soft is None else soft[-1].copy())
         hard = relevant_mask(labels, self.cfg.relevant_ids, (len(pos), *self.out_hw))
         if soft is None:  # no segmenter: every pixel is relevant with probability 1
             soft = hard.astype(np.float32)
@@ -123,7 +144,7 @@ class VideoRelevance:
         """
         seen = observed or self._observed
         labels, hard, soft, computed, flows, features = self._maps(
-            segmenter, rgb, grey, pos, predictor_flows, seen.before, segmented)
+            segmenter, rgb, grey, pos, predictor_flows, seen, segmented)
         cons, cons_soft = hard.copy(), soft.copy()
         prev = self._prev
         for i, p in enumerate(pos):

@@ -45,13 +45,14 @@ class SegmentAhead:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def submit(self, index: int, rgb: np.ndarray, pos: np.ndarray) -> None:
-        """Start segmenting the frames at ``pos`` of chunk ``index`` (rgb: (N, H, W, 3) uint8),
+    def submit(self, index: int, rgb: np.ndarray, pos: np.ndarray, start: int = 0) -> None:
+        """Start segmenting the frames at ``pos`` of chunk ``index`` (rgb: (N, H, W, 3) uint8;
+        its first frame is frame ``start`` of the video, where ``--seg-every`` counts from),
         unless it is under way already or there is nothing to segment."""
         if self._pool is None or index in self._pending or not len(pos):
             return
         self._pending[index] = (pos, self._pool.submit(self.relevance.segment, self.segmenter,
-                                                       rgb, pos))
+                                                       rgb, pos, start))
 
     def take(self, index: int, pos: np.ndarray) -> Segmented | None:
         """Chunk ``index``'s segmentation for the frames at ``pos``, waiting for it; None when

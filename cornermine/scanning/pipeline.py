@@ -153,7 +153,8 @@ def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: S
                         cues.chunk(rel)  # rebuilds the cues' state; its rows are committed
                 skipped = []
             # after any replay, so that one thread at a time runs the segmenter
-            ahead.submit(index, chunk.rgb, scored_positions(cfg.history, frames_seen, new))
+            ahead.submit(index, chunk.rgb, scored_positions(cfg.history, frames_seen, new),
+                         frames_seen)
             with stage("score"):
                 observed = relevance.observe(grey)  # every frame: the static-pixel estimate is streamed
             scoreable = scored_positions(cfg.history, frames_seen, np.ones(len(grey), bool))
@@ -168,9 +169,11 @@ def score_chunks(job: Job, start: VideoStart, predictor: Predictor, segmenter: S
                 upcoming = next(chunks, None)
             if upcoming is not None and new.any():  # (a chunk after a skipped one replays first)
                 ahead.submit(index + 1, upcoming[0].rgb,
-                             scored_positions(cfg.history, frames_seen, upcoming[0].frame > last_done))
+                             scored_positions(cfg.history, frames_seen, upcoming[0].frame > last_done),
+                             frames_seen)
             if not new.any():
-                skipped = replay_tail([*skipped, (chunk.rgb, grey, scoreable, observed)])
+                skipped = replay_tail([*skipped, (chunk.rgb, grey, scoreable, observed)],
+                                      cfg.seg_every)
                 continue
             scores, computed, cue_scores = score_chunk(
                 chunk.rgb, grey, pred, pos, cfg, segmenter, relevance, cues, prediction.flows,

@@ -44,12 +44,14 @@ def test_carried_masks_track_per_frame_segmentation(monkeypatch):
     assert spearmanr(eps[1], eps[2]).statistic > 0.75
 
 
-def test_seg_every_enters_the_hash_and_with_it_the_batch():
+def test_seg_every_enters_the_hash_but_the_batch_does_not():
     a, b = ScanConfig(), ScanConfig(seg_every=2)
     assert config_hash(a) != config_hash(b)
     assert config_hash(a) == config_hash(a.replace(batch=8))  # K = 1: batch changes nothing
-    assert config_hash(b) != config_hash(b.replace(batch=8))  # K > 1: keyframes restart per chunk
+    # K > 1: keyframes count from the video's start, so the chunk size changes nothing either
+    assert config_hash(b) == config_hash(b.replace(batch=8))
     assert "seg_every" not in a.scoring_dict()  # older tables keep their hash
+    assert "batch" not in b.scoring_dict()  # so no hash of an older K > 1 table (with it) recurs
 
 
 def test_the_network_sized_frames_a_scan_holds_give_the_source_frames_maps(monkeypatch):

@@ -46,7 +46,7 @@ def test_keyframes_every_third_scored_frame_and_carried_maps():
     rgb, grey = _chunk()
     pos = np.arange(2, 10)
     seg = RecordingSegmenter()
-    maps, computed = Keyframes(3).maps(seg, rgb, grey, pos, (32, 48))
+    maps, computed = Keyframes(3, first=2).maps(seg, rgb, grey, pos, (32, 48))
     assert seg.seen == [2, 5, 8]
     assert computed.tolist() == [True, False, False, True, False, False, True, False]
     assert (maps[1] == 2).mean() > 0.99  # carried from keyframe 2 (a constant map stays)
@@ -76,3 +76,31 @@ def test_reusing_the_flow_predictors_flows_gives_the_same_maps():
     assert np.array_equal(reused, fresh)
     # the car edge follows the texture one pixel right per frame
     assert (reused[1][:, 24] == 13).mean() > 0.8 and (reused[0][:, 24] == 13).mean() == 0
+
+
+def test_keyframes_count_from_the_videos_first_scored_frame_not_the_chunks():
+    kf, seg = Keyframes(3, first=2), RecordingSegmenter()
+    # a chunk of frames 8..11 of the video: 8 and 11 are keyframes ((8 - 2) % 3 == 0)
+    assert kf.key_mask(seg, np.arange(4), start=8).tolist() == [True, False, False, True]
+    # frames 9..12, with the map of frame 8 carried in: 11 only
+    assert kf.key_mask(seg, np.arange(4), start=9).tolist() == [False, False, True, False]
+    # ... without it (a resume that could not rebuild it), the first frame is one too
+    assert kf.key_mask(seg, np.arange(4), start=9, carried=False).tolist() == [True, False, True, False]
+    # the video's first scored frame, a frame after an unscored one and one after a gap
+    assert kf.key_mask(seg, np.array([2, 3, 4]), start=0).tolist() == [True, False, False]
+    assert kf.key_mask(seg, np.array([1, 2, 3]), start=9).tolist() == [True, True, False]
+    assert kf.key_mask(seg, np.array([0, 1, 3, 4]), start=9).tolist() == [False, False, True, False]
+
+
+def test_a_chunks_first_frame_takes_the_map_carried_from_the_chunk_before():
+    rgb, grey = _chunk()
+    kf, seg = Keyframes(4, first=0), RecordingSegmenter()
+    pos = np.arange(0, 4)  # frames 5..8 of the video: 8 is the keyframe
+    before = (np.full((32, 48), 7, np.uint8), np.full((32, 48), 0.25, np.float32))
+    flows = kf.chunk_flows(grey[5:9], pos, None, before=grey[4])
+    labels, soft, computed, _ = kf.relevance(seg, rgb[5:9], pos, (32, 48), flows, (11, 13),
+                                             kf.segment(seg, rgb[5:9], pos, (32, 48), (11, 13),
+                                                        start=5),
+                                             before=before)
+    assert computed.tolist() == [False, False, False, True] and seg.seen == [8]
+    assert (labels[:3] == 7).all() and np.allclose(soft[:3], 0.25)  # a constant map stays

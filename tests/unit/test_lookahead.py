@@ -20,7 +20,7 @@ class FakeRelevance:
         self.fail, self.gate = fail, gate
         self.started = threading.Event()  # a segment call is under way
 
-    def segment(self, segmenter, rgb, pos):
+    def segment(self, segmenter, rgb, pos, start=0):
         self.started.set()
         if self.gate is not None:
             self.gate.wait(5)

@@ -66,8 +66,11 @@ def test_a_config_carries_the_hash_older_outs_stored():
     assert ScanConfig().config_hash == config_hash(ScanConfig()) == "b4aecf580af84fe5"
     cfg = ScanConfig(seg_every=3, batch=4, auto_mask=True,
                      model_fingerprints=(("predictor", "p1"), ("segmenter", "s1")))
-    assert cfg.config_hash == "f2d9890ab69e2ae2"
-    assert cfg.replace(batch=8).config_hash != cfg.config_hash  # not carried over by replace
+    # Scans whose keyframes restarted per chunk stored "f2d9890ab69e2ae2" (batch in the hash);
+    # keyframes now count from the video's start, so such tables read as another configuration.
+    assert cfg.config_hash == "bc46a3f9d7dcab4f" != "f2d9890ab69e2ae2"
+    assert cfg.replace(batch=8).config_hash == cfg.config_hash  # the batch changes no keyframe
+    assert cfg.replace(blur=5).config_hash != cfg.config_hash  # not carried over by replace
     assert cfg.replace(device="cpu").config_hash == cfg.config_hash  # not a scoring field
     again = pickle.loads(pickle.dumps(cfg))  # as Ray ships it to a worker
     assert again == cfg and again.config_hash == cfg.config_hash
