@@ -28,7 +28,7 @@ from pathlib import Path
 import torch
 
 from cornermine.errors import ModelError
-from cornermine.models import loading, runtimes
+from cornermine.models import loading, postprocess, runtimes
 from cornermine.models.registry import (
     ModelCard,
     ModelLocations,
@@ -91,6 +91,10 @@ class ModelRequest:
     weights: an explicit weights file for a card (``--seg-weights``).
     features: a card that can also hands over one level of its features.
     locations: where weights are looked for (None: the environment's).
+    relevant_outputs: one bool per output, whether it is a relevant class; with it, a card run
+    by an exported runtime is also compiled with the argmax and the relevant-class probability
+    in its graph (:class:`~cornermine.models.postprocess.LabelsAndRelevance`,
+    :attr:`BuiltModel.post`), for outputs at the network's input size (not ``native``).
     """
 
     device: torch.device
@@ -102,6 +106,7 @@ class ModelRequest:
     features: bool = False
     locations: ModelLocations | None = None
     usage: Usage = field(default_factory=Usage)
+    relevant_outputs: tuple[bool, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -114,6 +119,10 @@ class BuiltModel:
     without native bf16 runs fp32 under an exported runtime); native: logits at the
     network's own output resolution, upsampled with ``align_corners`` as the network would;
     fingerprint: :func:`fingerprint` of all of it and the request's usage.
+    post: None, or (n, 3, h, w) float32 -> ((n, h, w) uint8 output index of the argmax,
+    (n, h, w) float32 relevant-class probability[, features]) computed in the compiled graph
+    (the request's ``relevant_outputs``); ``run`` then compiles each size on first use only.
+    The fingerprint does not tell the two apart: they agree up to float rounding.
     """
 
     card: ModelCard | FileCard
@@ -126,6 +135,7 @@ class BuiltModel:
     native: bool = False
     align_corners: bool = False
     feature_level: str | None = None
+    post: Callable | None = None
 
 
 @dataclass(frozen=True)
@@ -138,6 +148,7 @@ class Loaded:
     native: bool = False
     align_corners: bool = False
     feature_level: str | None = None
+    post: Callable | None = None
 
 
 def build_model(card: ModelCard | FileCard, request: ModelRequest) -> BuiltModel:
@@ -155,7 +166,7 @@ def build_model(card: ModelCard | FileCard, request: ModelRequest) -> BuiltModel
     fp = fingerprint(f"{tag}@{sha[:16]}", request.usage, got.runtime, got.precision,
                      native=got.native)
     return BuiltModel(card, got.run, Path(weights), sha, got.runtime, got.precision, fp,
-                      got.native, got.align_corners, got.feature_level)
+                      got.native, got.align_corners, got.feature_level, got.post)
 
 
 def locate_weights(card: ModelCard | FileCard, request: ModelRequest) -> Path:
@@ -212,15 +223,24 @@ def _state_dict(card: ModelCard, weights: Path, sha: str, request: ModelRequest)
     key = (f"{card.name}-{sha[:16]}" + ("-native" if native else "")
            + (f"-feat-{level}" if level is not None else ""))
     loc = request.locations or default_locations()
+    threads = torch.get_num_threads()
     exported = runtimes.ExportedRunner(model, key, runtime, precision, loc.cache_dir, device,
-                                       torch.get_num_threads())
+                                       threads)
+    post = None
+    if request.relevant_outputs is not None and not native:
+        rel = request.relevant_outputs
+        post = runtimes.ExportedRunner(
+            postprocess.LabelsAndRelevance(model, rel, features=level is not None),
+            key + "-post-" + "".join("1" if r else "0" for r in rel), runtime, precision,
+            loc.cache_dir, device, threads)
+    first = post or exported  # the logits runner then compiles a size only if it is asked for
     for size in request.input_sizes:  # export/compile now: a broken runtime fails before any video
-        exported.runner(size)
-    if exported.effective_precision != precision:
+        first.runner(size)
+    if first.effective_precision != precision:
         log.warning("--precision %s: this CPU has no native %s, so %s runs %s", precision,
-                    precision, runtime, exported.effective_precision)
-        precision = exported.effective_precision
-    return Loaded(exported, runtime, precision, **extra)
+                    precision, runtime, first.effective_precision)
+        precision = first.effective_precision
+    return Loaded(exported, runtime, precision, post=post, **extra)
 
 
 def _native_fits(card: ModelCard, w: int, h: int, output_wh: tuple[int, int]) -> bool:

@@ -203,10 +203,14 @@ class OnnxRuntimeRunner:
 
 def _stacked(per_frame: list[list[np.ndarray]], device: torch.device
              ) -> torch.Tensor | tuple[torch.Tensor, ...]:
-    """One frame's outputs per entry -> each output over all frames as a float32 tensor on
-    ``device``: the tensor alone for a one-output model, else a tuple in the model's order."""
-    outs = tuple(torch.from_numpy(np.concatenate([f[k] for f in per_frame])).float().to(device)
-                 for k in range(len(per_frame[0])))
+    """One frame's outputs per entry -> each output over all frames as a tensor on ``device``:
+    float32 for a floating output, an integer one (a post-processed model's labels) as it
+    came; the tensor alone for a one-output model, else a tuple in the model's order."""
+    def joined(k: int) -> torch.Tensor:
+        t = torch.from_numpy(np.concatenate([f[k] for f in per_frame]))
+        return (t.float() if t.is_floating_point() else t).to(device)
+
+    outs = tuple(joined(k) for k in range(len(per_frame[0])))
     return outs[0] if len(outs) == 1 else outs
 
 

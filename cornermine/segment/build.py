@@ -43,7 +43,7 @@ log = logging.getLogger(__name__)
 
 def build_segmenter(cfg: ScanConfig, *, locations: ModelLocations | None = None,
                     threads: int | None = None, max_batch: int | None = None,
-                    features: bool = True) -> Segmenter:
+                    features: bool = True, post_process: bool = True) -> Segmenter:
     """Turn ``cfg.segmenter`` into a ready segmenter; weights are resolved and loaded here,
     so a missing model fails before any video is decoded.
 
@@ -55,6 +55,9 @@ def build_segmenter(cfg: ScanConfig, *, locations: ModelLocations | None = None,
         ``cfg.batch`` on CUDA).
     features: a pretrained model also hands over its features for the feature-space
         prediction error (``NetSegmenter.feature_level``); users' models never do.
+    post_process: an exported runtime computes the argmax and the relevant-class
+        probability inside its graph where that gives the scan's maps (``NetSegmenter.post``);
+        False keeps every map coming from the logits (for comparing the two).
     """
     spec = cfg.segmenter
     named = SEGMENTERS.get(spec)
@@ -71,7 +74,8 @@ def build_segmenter(cfg: ScanConfig, *, locations: ModelLocations | None = None,
         if spec not in MODELS:
             raise UsageError(f"unknown --segmenter {spec!r}; choose {segmenter_specs()}")
         named = SegmenterKind("", card=spec)  # a card's own name runs as its alias does
-    return import_object(named.build)(cfg, named.card, device, batch, locations, features)
+    return import_object(named.build)(cfg, named.card, device, batch, locations, features,
+                                      post_process)
 
 
 def build_none(cfg: ScanConfig) -> NoSegmenter:
@@ -80,20 +84,29 @@ def build_none(cfg: ScanConfig) -> NoSegmenter:
 
 
 def build_pretrained(cfg: ScanConfig, card_name: str, device: torch.device, batch: int,
-                     locations: ModelLocations | None, features: bool = True) -> NetSegmenter:
-    """A pretrained card's network, built for ``cfg``'s sizes, runtime and precision."""
+                     locations: ModelLocations | None, features: bool = True,
+                     post_process: bool = True) -> NetSegmenter:
+    """A pretrained card's network, built for ``cfg``'s sizes, runtime and precision;
+    ``post_process``: an exported runtime also compiles it with the argmax and the
+    relevant-class probability in its graph, where its output is the analysis size."""
     card = get_card(card_name)
     check_sizes(cfg.seg_size, card.name)
     class_ids = load_class_map(cfg.class_map, len(card.class_map)) if cfg.class_map else card.class_map
     seg = NetSegmenter(None, name=card.name, fingerprint="", class_ids=class_ids,
                        seg_size=cfg.seg_size, scales=cfg.seg_scales, mean=card.mean,
                        std=card.std, device=device, max_batch=batch)
+    # The scan's maps straight from the compiled graph where its output is the analysis size.
+    single = len(cfg.seg_scales) == 1 and cfg.seg_scales[0] == 1.0
+    post = single and tuple(cfg.seg_size) == tuple(cfg.size) and post_process
+    relevant = tuple(c in cfg.relevant_ids for c in class_ids) if post else None
     built = build_model(card, ModelRequest(
         device=device, input_sizes=tuple(seg.input_sizes()), runtime=cfg.runtime,
         precision=cfg.precision, output_wh=tuple(cfg.size), weights=cfg.seg_weights,
-        features=features, locations=locations, usage=usage(cfg)))
+        features=features, locations=locations, usage=usage(cfg), relevant_outputs=relevant))
     seg.run, seg.align_corners = built.run, built.align_corners
     seg.feature_level = built.feature_level
+    if built.post is not None:
+        seg.post, seg.post_relevant = built.post, frozenset(cfg.relevant_ids)
     seg.fingerprint = built.fingerprint
     log.info("segmenter %s from %s on %s (%s, %s)", card.name, built.weights, device,
              built.runtime, built.precision)

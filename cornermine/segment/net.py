@@ -11,6 +11,13 @@ class map turns output indices into trainIds (ESPNetv2's index 19, background, b
 A network that also hands over one level of its features (``feature_level``: its runner
 returns (logits, features) from one call) gives them from the first of the scales, as they
 come out (float32, no resize): :meth:`NetSegmenter.segment_features`.
+
+Where the network's output is the analysis size and one scale runs (the default, 512x256 at
+512x256), an exported runtime computes the argmax and the relevant-class probability inside
+its compiled graph (``post``, :mod:`cornermine.models.postprocess`), so the logits never
+reach Python; the class maps are the same, the probability agrees to float rounding (the
+softmax's order of operations). Any other request (another output size, other relevant
+classes, the scores themselves) runs the logits network, compiled on first use.
 """
 
 from __future__ import annotations
@@ -58,6 +65,10 @@ class NetSegmenter:
         self.max_batch = max(1, int(max_batch))
         self.lut = np.asarray(class_ids, dtype=np.uint8)  # output index -> trainId / 255
         self.num_outputs = len(class_ids)
+        # (n, 3, h, w) -> ((n, h, w) uint8 output index, (n, h, w) float32 probability of
+        # post_relevant[, features]), for one scale at the network's input size; None: none
+        self.post: Callable | None = None
+        self.post_relevant: frozenset[int] = frozenset()
 
     def input_sizes(self) -> list[tuple[int, int]]:
         """Network input (w, h) per scale; scaled sizes are rounded to multiples of 16."""
@@ -127,6 +138,8 @@ class NetSegmenter:
                          ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
         """(as :meth:`segment_soft`, (N, h_f, w_f, C_f) float32 channels-last features of
         ``feature_level`` from the same network calls, or None without a feature level)."""
+        if self._post_fits(out_hw, relevant_ids):
+            return self._post_processed(frames_rgb, out_hw, relevant_ids is not None)
         n = len(frames_rgb)
         out = np.empty((n, *out_hw), dtype=np.uint8)
         prob = None if relevant_ids is None else np.empty((n, *out_hw), dtype=np.float32)
@@ -147,4 +160,38 @@ class NetSegmenter:
             out[i:i + len(idx)] = self.lut[idx]
             if prob is not None:
                 prob[i:i + len(idx)] = soft
+        return out, prob, feats
+
+    def _post_fits(self, out_hw: tuple[int, int], relevant_ids: Sequence[int] | None) -> bool:
+        """Whether :attr:`post` gives what is asked: one scale whose network output is
+        ``out_hw``, and the relevant classes it was compiled for (or none asked)."""
+        w, h = self.seg_size
+        return (self.post is not None and len(self.scales) == 1 and self.scales[0] == 1.0
+                and tuple(out_hw) == (h, w)
+                and (relevant_ids is None or frozenset(relevant_ids) == self.post_relevant))
+
+    @torch.inference_mode()
+    def _post_processed(self, frames_rgb: np.ndarray, out_hw: tuple[int, int], soft: bool
+                        ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """:meth:`segment_features` from the post-processed network (:attr:`post`)."""
+        n = len(frames_rgb)
+        out = np.empty((n, *out_hw), dtype=np.uint8)
+        prob = np.empty((n, *out_hw), dtype=np.float32) if soft else None
+        feats = None
+        for i in range(0, n, self.max_batch):
+            x = preprocess(frames_rgb[i:i + self.max_batch], self.seg_size, self.mean, self.std,
+                           self.device)
+            got = self.post(x)
+            idx = got[0].cpu().numpy()
+            if idx.shape != (len(x), *out_hw):
+                raise ModelError(f"{self.name} post-processed to shape {idx.shape}, expected "
+                                 f"({len(x)}, {out_hw[0]}, {out_hw[1]})")
+            out[i:i + len(idx)] = self.lut[idx]
+            if prob is not None:
+                prob[i:i + len(idx)] = got[1].float().cpu().numpy()
+            if self.feature_level is not None:
+                f = got[2]
+                if feats is None:
+                    feats = np.empty((n, *f.shape[2:], f.shape[1]), dtype=np.float32)
+                feats[i:i + len(f)] = f.permute(0, 2, 3, 1).float().cpu().numpy()
         return out, prob, feats
