@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import glob
+import os
 import sys
 import time
 from pathlib import Path
@@ -130,7 +131,8 @@ def main() -> None:
     ap.add_argument("--real-frames", type=int, default=60)
     ap.add_argument("--clip-every", type=int, default=8, help="every N-th frame of each shipped clip")
     ap.add_argument("--clip-frames", type=int, default=25, help="frames per shipped clip")
-    ap.add_argument("--yolox", default="../shared/models/yolox_nano.onnx")
+    ap.add_argument("--yolox", default=str(Path(os.environ.get("CORNERMINE_MODELS", ".")) / "yolox_nano.onnx"),
+                    help="YOLOX-nano ONNX file (default: in $CORNERMINE_MODELS); absent: no box columns")
     args = ap.parse_args()
     print(machine_line())
     out_hw = (256, 512)
