@@ -33,7 +33,7 @@ import numpy as np
 from cornermine.errors import UsageError
 
 # auto: eps_smooth when the corpus has it, else eps; ego: the ego-motion shock (a separate kind)
-SCORE_COLUMNS = ("auto", "eps", "eps_smooth", "ego")
+SCORE_COLUMNS = ("auto", "eps_ego", "eps", "eps_smooth", "ego")
 WEIGHTINGS = ("eps", "rank", "uniform")
 # Default bound on the spread of sample weights: largest / smallest.
 DEFAULT_MAX_WEIGHT = 10.0
@@ -68,12 +68,13 @@ class Selection:
 
 
 def resolve_score(score: str, columns: Collection[str]) -> str:
-    """The corpus column that ``score`` selects on: ``auto`` is ``eps_smooth`` when
-    ``columns`` (the corpus' column names) hold it (a scan or ``normalize --smooth``
-    made it), else ``eps``; any other name is itself."""
+    """The corpus column that ``score`` selects on: ``auto`` is ``eps_ego`` (eps plus the ego
+    vehicle's sudden stop) when ``columns`` (the corpus' column names) hold it, else
+    ``eps_smooth`` when they hold it (a corpus built before eps_ego), else ``eps``; any other
+    name is itself."""
     if score != "auto":
         return score
-    return "eps_smooth" if "eps_smooth" in columns else "eps"
+    return next(c for c in ("eps_ego", "eps_smooth", "eps") if c in columns or c == "eps")
 
 
 @dataclass(frozen=True)

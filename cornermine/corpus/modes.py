@@ -89,8 +89,10 @@ def check_source(source: str) -> str:
 
 
 def corpus_schema(smooth: float = 0.0) -> pa.Schema:
-    """The corpus columns: the video columns, eps, patch_eps, eps_smooth when smoothing, and
-    ``ego`` (the ego-motion shock in [0, 1), :func:`cornermine.cues.ego.shock_level`)."""
+    """The corpus columns: the video columns, eps, patch_eps, eps_smooth when smoothing,
+    ``ego`` (the ego-motion shock in [0, 1), :func:`cornermine.cues.ego.shock_level`),
+    ``ego_stop`` (:func:`cornermine.cues.ego.stop_level`) and ``eps_ego`` (the default ranking,
+    :func:`cornermine.cues.fuse.ego_score`)."""
     import pyarrow as pa  # here: the modes' names and arithmetic are read without Parquet
 
     from cornermine.store.tables import VIDEO_SCHEMA
@@ -99,7 +101,8 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
         pa.field("patch_eps", pa.list_(pa.float32())))
     if smooth > 0:
         schema = schema.append(pa.field("eps_smooth", pa.float64()))
-    return schema.append(pa.field("ego", pa.float64()))
+    return (schema.append(pa.field("ego", pa.float64())).append(pa.field("ego_stop", pa.float64()))
+            .append(pa.field("eps_ego", pa.float64())))
 
 
 def normalize_name(mode: str | None, clip: float | None = None, group_by: str | None = None) -> str:

@@ -314,7 +314,7 @@ def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]], *,
 def top_frames(out: str | Path, k: int = 5, score: str = "auto") -> list[dict]:
     """The peak frames of the k events that ``cornermine export --top k`` selects with its
     default event settings, best first: the same column (``score`` resolved as export
-    resolves it, :func:`resolve_score`: ``auto`` is ``eps_smooth`` where the corpus has it)
+    resolves it, :func:`resolve_score`: ``auto`` is ``eps_ego`` where the corpus has it)
     and the same greedy temporal NMS (:func:`cornermine.corpus.events.video_events`), so the
     scan's list is the export's. Each row holds path, frame (the peak), time_s, eps,
     eps_prime, the score column, ``score`` (its name) and the event's start/end frames.

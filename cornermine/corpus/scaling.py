@@ -1,4 +1,4 @@
-"""One video table normalised: eps, patch_eps, eps_smooth and ego appended to its
+"""One video table normalised: eps, patch_eps, eps_smooth, ego, ego_stop and eps_ego appended to its
 stored columns, scaled by the statistics a corpus build chose for it (paper eq. 7 and
 the modes of :mod:`cornermine.corpus.registry`).
 """
@@ -11,7 +11,8 @@ import pyarrow as pa
 from cornermine.corpus.extremes import Extremes, float64_values
 from cornermine.corpus.groups import causal_standardize_after
 from cornermine.corpus.modes import PAPER_SOURCE, smooth_eps_prime
-from cornermine.cues.ego import shock_level
+from cornermine.cues.ego import shock_level, stop_level
+from cornermine.cues.fuse import ego_score
 from cornermine.score import (
     causal_robust_standardize,
     minmax_normalize,
@@ -53,7 +54,11 @@ def normalize_table(table: pa.Table, ext: Extremes, smooth: float = 0.0, clip: b
         s = scale(s, ext.smooth_lo, ext.smooth_hi)
         table = table.append_column("eps_smooth", pa.array(s, pa.float64(), from_pandas=True))
     ego = shock_level(float64_values(table["ego_shock"]))
-    return table.append_column("ego", pa.array(ego, pa.float64(), from_pandas=True))
+    table = table.append_column("ego", pa.array(ego, pa.float64(), from_pandas=True))
+    stop = stop_level(float64_values(table["ego_motion"]))
+    table = table.append_column("ego_stop", pa.array(stop, pa.float64(), from_pandas=True))
+    ranked = float64_values(table["eps_smooth" if smooth > 0 else "eps"])
+    return table.append_column("eps_ego", pa.array(ego_score(ranked, stop), pa.float64(), from_pandas=True))
 
 
 def _causal(values: np.ndarray, past: dict[str, np.ndarray] | None, name: str) -> np.ndarray:

@@ -84,3 +84,29 @@ def shock_level(shock: np.ndarray, scale: float = SHOCK_SCALE) -> np.ndarray:
     teams mine hard braking, swerves and impacts on their own).
     """
     return 1.0 - np.exp(-np.asarray(shock, dtype=np.float64) / scale)
+
+
+# A sudden stop: the camera car that brakes hard or stops dead (a crash often ends so), measured
+# against its own recent motion. Chosen on the real-footage benchmark (bench/real_footage.py).
+STOP_HISTORY = 8  # frames of recent motion a stop is measured against
+STOP_FLOOR = 0.5  # px/frame added to the recent motion: a car creeping along cannot "stop" hard
+STOP_WINDOW = 5  # frames of the causal mean of the stop level
+
+
+def stop_level(motion: np.ndarray, history: int = STOP_HISTORY, floor: float = STOP_FLOOR,
+               window: int = STOP_WINDOW) -> np.ndarray:
+    """(N,) ``ego_stop``: how suddenly the camera's motion falls away, in [0, 1).
+
+    motion: (N,) one video's ``ego_motion`` in frame order, px/frame (NaN: unscored). Per frame
+    t, recent = the mean of the finite motion over the ``history`` frames before t (0 where
+    there is none), level = max(0, recent - motion_t) / (recent + floor); the result is the
+    causal mean of the level over the last ``window`` frames. Only looks back; NaN where no
+    frame of the window is scored.
+    """
+    from cornermine.score import causal_moving_average
+
+    m = np.asarray(motion, dtype=np.float64)
+    recent = np.concatenate([[np.nan], causal_moving_average(m, history)[:-1]]) if len(m) else m
+    recent = np.where(np.isfinite(recent), recent, 0.0)
+    level = np.maximum(recent - m, 0.0) / (recent + floor)  # NaN where motion_t is NaN
+    return causal_moving_average(level, window)

@@ -15,22 +15,24 @@ import numpy as np
 from cornermine.score import robust_center_scale, robust_standardize
 
 
-def positive_robust_z(values: np.ndarray) -> np.ndarray:
-    """(N,) max(0, (v - median) / robust sigma) over the finite values of one video; NaN stays NaN."""
+def positive_robust_z(values: np.ndarray, low: float = 0.0, high: float = np.inf) -> np.ndarray:
+    """(N,) (v - median) / robust sigma over the finite values of one video, clipped to
+    [low, high] (default: its positive part); NaN stays NaN."""
     v = np.asarray(values, dtype=np.float64)
     center, scale = robust_center_scale(v)
     if not np.isfinite(center):
         return np.full(len(v), np.nan)
-    return np.maximum(robust_standardize(v, center, scale), 0.0)
+    return np.clip(robust_standardize(v, center, scale), low, high)
 
 
-def fuse(columns: dict[str, np.ndarray], weights: dict[str, float]) -> np.ndarray:
-    """(N,) sum over ``weights`` of weight * :func:`positive_robust_z` (column).
+def fuse(columns: dict[str, np.ndarray], weights: dict[str, float], low: float = 0.0,
+         high: float = np.inf) -> np.ndarray:
+    """(N,) sum over ``weights`` of weight * :func:`positive_robust_z` (column, low, high).
 
     columns: name -> (N,) one video's values; a frame is NaN when any weighted ingredient is
     NaN there (unscored). weights: name -> weight >= 0.
     """
-    parts = [w * positive_robust_z(columns[name]) for name, w in weights.items() if w]
+    parts = [w * positive_robust_z(columns[name], low, high) for name, w in weights.items() if w]
     if not parts:
         raise ValueError("fuse needs at least one column with a weight > 0")
     return np.sum(parts, axis=0)
@@ -62,3 +64,24 @@ def fused_score(columns: dict[str, np.ndarray], weights: dict[str, float] | None
     if not use:
         return np.full(len(next(iter(columns.values()))), np.nan)
     return fuse(columns, use)
+
+
+# ``eps_ego``, the default ranking (``export --score auto``): the corpus' eps (``eps_smooth`` where
+# the corpus smooths) plus the ego vehicle's sudden stop (``ego_stop``), each as its robust z within
+# the video clipped to EGO_Z_RANGE. Chosen on the real-footage benchmark (bench/real_footage.py:
+# 0.636 -> 0.76 frame AUC on real crashes) and checked on the harder bench (docs/benchmarks.md,
+# "Defaults"). The clip keeps a quiet stretch below the median (down to -3) apart from the
+# median, unlike eps_fused's positive part, and one extreme frame from outweighing the other cue.
+EGO_WEIGHTS = {"eps": 1.0, "ego_stop": 1.0}
+EGO_Z_RANGE = (-3.0, 10.0)
+
+
+def ego_score(eps: np.ndarray, stop: np.ndarray) -> np.ndarray:
+    """(N,) ``eps_ego`` of one video in [0, 1]: :func:`fuse` of its eps (N,) and ego_stop (N,)
+    with EGO_WEIGHTS, clipped to EGO_Z_RANGE, mapped linearly from the range the clipped sum can
+    take to [0, 1] (a fixed map: the same sum scores the same in every corpus). NaN where
+    either is NaN."""
+    lo, hi = EGO_Z_RANGE
+    total = sum(EGO_WEIGHTS.values())
+    s = fuse({"eps": eps, "ego_stop": stop}, EGO_WEIGHTS, lo, hi)
+    return (s - lo * total) / ((hi - lo) * total)

@@ -46,6 +46,8 @@ ABLATIONS: tuple[tuple[str, str], ...] = (
     ("ego-motion shock (camera jolt)", "ego_shock"),
     ("feature-space prediction error (encoder features)", "feat_err"),
     ("combined: robust z of pixel + objects/2 + semantic/2", "eps_fused"),
+    ("ego vehicle's sudden stop", "ego_stop"),
+    ("default ranking: robust z of eps + the ego vehicle's sudden stop", "eps_ego"),
 )
 ABLATE_SMOOTH_S = 0.5  # smoothing of the extra ablation row when none is configured
 

@@ -103,7 +103,7 @@ class VideoRelevance:
 
     def _maps(self, segmenter, rgb, grey, pos, predictor_flows, seen: Observed, segmented):
         flows = self.keyframes.chunk_flows(grey, pos, predictor_flows, seen.before)
-        first = seen.start + int(pos[0])
+        first = seen.start + int(pos[0]) if len(pos) else seen.start  # nothing scored: nothing to carry
         carry = self._carry if self._carry is not None and self._carry[0] == first - 1 else None
         if segmented is not None and not segmented.key[0] and carry is None:
             segmented = None  # made ahead to carry a map that is not here: segment in line
@@ -114,7 +114,7 @@ class VideoRelevance:
         labels, soft, computed, features = self.keyframes.relevance(
             segmenter, rgb, pos, self.out_hw, flows, self.cfg.relevant_ids, segmented,
             before=None if carry is None else carry[1:])
-        if labels is not None:
+        if labels is not None and len(pos):
             self._carry = (seen.start + int(pos[-1]), labels[-1].copy(),
                            None if soft is None else soft[-1].copy())
         hard = relevant_mask(labels, self.cfg.relevant_ids, (len(pos), *self.out_hw))

@@ -63,8 +63,11 @@ def test_scan_options_are_checked_when_made(change, message):
 def test_a_config_carries_the_hash_older_outs_stored():
     # Values of the config hash as tables scanned before the hash moved onto the config hold
     # them: a changed value would make every existing OUT "another configuration".
-    assert ScanConfig().config_hash == config_hash(ScanConfig()) == "b4aecf580af84fe5"
-    cfg = ScanConfig(seg_every=3, batch=4, auto_mask=True,
+    old_default = ScanConfig(detector="none")  # the defaults before the detector
+    assert old_default.config_hash == config_hash(old_default) == "b4aecf580af84fe5"
+    # the detector is a new configuration: an OUT of the old defaults keeps it until asked
+    assert ScanConfig().config_hash == "dc9c28b7795a4ccc" != old_default.config_hash
+    cfg = ScanConfig(detector="none", seg_every=3, batch=4, auto_mask=True,
                      model_fingerprints=(("predictor", "p1"), ("segmenter", "s1")))
     # Scans whose keyframes restarted per chunk stored "f2d9890ab69e2ae2" (batch in the hash);
     # keyframes now count from the video's start, so such tables read as another configuration.
