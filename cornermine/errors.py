@@ -64,6 +64,13 @@ class EmptyCorpus(CornermineError):
     exit_code = EXIT_OK
 
 
+class ClusterError(CornermineError):
+    """The Ray cluster has no worker left to run the scan's remaining videos (nodes lost,
+    or no free CPU); the videos already done are kept."""
+
+    exit_code = EXIT_FATAL
+
+
 class LockError(CornermineError):
     """Another process is writing to the same output folder."""
 
