@@ -6,10 +6,11 @@ import json
 import math
 from enum import Enum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
-from cornermine.api import GROUP_BY_HELP, EvalConfig, EvalReport, Selection, evaluate
+from cornermine.api import DEFAULT_GROUP_BY, GROUP_BY_HELP, EvalConfig, Selection
 from cornermine.cli.common import (
     NormalizeMode,
     emit_summary,
@@ -19,6 +20,9 @@ from cornermine.cli.common import (
 )
 from cornermine.cli.options import field_default, out_argument, quiet_option
 from cornermine.cli.selection import selection_options
+
+if TYPE_CHECKING:
+    from cornermine.api import EvalReport
 
 
 class Unit(str, Enum):
@@ -105,7 +109,7 @@ def evaluate_cli(
     clip: float = typer.Option(field_default(_V, "clip"), "--clip", metavar="Q",
                                help="Percentile that the quantile modes map to 1."),
     smooth: float = typer.Option(field_default(_V, "smooth"), metavar="SECONDS",
-                                 help="Score by a causal moving average of eps' over this many seconds."),
+                                 help="Score by a causal moving average of eps' over this many seconds, 0 = off."),
     theta: float | None = typer.Option(field_default(_V, "theta"), metavar="THETA",
                                           help="Report FAR and FRR at this threshold on eps."),
     target_far: float = typer.Option(field_default(_V, "target_far"), metavar="FAR",
@@ -118,7 +122,8 @@ def evaluate_cli(
                                        help="Evaluate only videos the labels name (default: all are)."),
     group_by: str | None = typer.Option(
         field_default(_V, "group_by"), "--group-by", metavar="SPEC",
-        help=f"{GROUP_BY_HELP}; default: the corpus' setting where --normalize groups, else video"),
+        help=f"{GROUP_BY_HELP}; default: the corpus' setting where --normalize groups, else "
+             f"{DEFAULT_GROUP_BY}"),
     eps_source: str | None = typer.Option(
         field_default(_V, "eps_source"), "--eps-source", metavar="COLUMN",
         help="Stored score column the main score normalises (eps_prime is the paper's); "
@@ -139,6 +144,8 @@ def evaluate_cli(
                      only_labelled=only_labelled, eps_source=eps_source, group_by=group_by,
                      spacing=spacing)
     set_quiet(quiet)
+    from cornermine.api import evaluate  # pandas: only once an evaluation runs
+
     report = evaluate(out, labels, cfg, plot_dir=plot, progress=show_progress(quiet))
     if as_json:  # kept as the indented document it always was
         typer.echo(json.dumps(report.to_dict(), indent=2))

@@ -14,7 +14,7 @@ import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -50,10 +50,45 @@ LATER_COLUMNS = ("eps_prime_exposure", "eps_prime_soft", "eps_prime_consistent",
 # Columns computed from a whole video's other columns when its parts are joined
 # (:func:`finalize_video`): the parts hold them as nulls.
 WHOLE_VIDEO_COLUMNS = ("eps_fused",)
-# One frame's most unpredictable tracked objects (cornermine.cues): box as fractions of the
-# analysis width and height, score as obj_max, event as cues.objects.TrackedObject.event.
-OBJECT_TYPE = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
-                         ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
+# One frame's objects (docs/schema.md), box as fractions of the frame's width and height.
+# Version 1: the top flow-tracked objects (cornermine.cues), score as obj_max, event as
+# cues.objects.TrackedObject.event. Version 2 (footer key ``objects_version``) adds the
+# detector's tracks: entries with ``track`` set, ``label`` one of DETECTOR_LABELS and
+# ``confidence`` the detector's (null where the tracker carried the box); flow-cue entries
+# keep the three null. A table without the key reads as version 1 (see :func:`conform`).
+OBJECT_FIELDS = ("x0", "y0", "x1", "y1", "score", "event", "label", "confidence", "track")
+OBJECT_TYPE_V1 = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.float32()),
+                            ("y1", pa.float32()), ("score", pa.float32()), ("event", pa.string())])
+OBJECT_TYPE = pa.struct([*OBJECT_TYPE_V1, ("label", pa.string()), ("confidence", pa.float32()),
+                         ("track", pa.int32())])
+# The footer key (video tables and parts) of the objects struct's version; absent: 1.
+OBJECTS_VERSION_KEY = "objects_version"
+OBJECTS_VERSION = 2
+DETECTOR_LABELS = ("person", "bicycle", "car", "motorcycle", "bus", "truck", "train")
+
+
+class FrameObject(NamedTuple):
+    """One entry of a frame's ``objects``: the box (x0, y0, x1, y1) as fractions of the
+    frame's width and height, ``score`` its unpredictability and ``event`` its state; for a
+    detector track (``track`` set) also its class ``label`` and the detector's
+    ``confidence`` (0-1, None where the tracker carried the box). A version-1 entry, and
+    every flow-cue entry, has the three None."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    score: float
+    event: str
+    label: str | None = None
+    confidence: float | None = None
+    track: int | None = None
+
+    @classmethod
+    def of(cls, entry: dict) -> FrameObject:
+        """From a stored struct as a dict, of either version (absent fields: None)."""
+        return cls(entry["x0"], entry["y0"], entry["x1"], entry["y1"], entry["score"], entry["event"],
+                   entry.get("label"), entry.get("confidence"), entry.get("track"))
 
 VIDEO_SCHEMA = pa.schema(
     [
@@ -204,19 +239,54 @@ _REQUIRED_META = ("video_id", "path", "rel_path", "kind", "fingerprint", "config
 
 
 def known_schema(schema: pa.Schema) -> bool:
-    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS."""
+    """Whether ``schema`` is VIDEO_SCHEMA, possibly without some LATER_COLUMNS, with
+    ``objects`` of either version."""
     lacking = [n for n in LATER_COLUMNS if n not in schema.names]
     expected = VIDEO_SCHEMA
     for name in lacking:
         expected = expected.remove(expected.get_field_index(name))
+    if "objects" in schema.names and schema.field("objects").type == pa.list_(OBJECT_TYPE_V1):
+        i = expected.get_field_index("objects")
+        expected = expected.set(i, expected.field(i).with_type(pa.list_(OBJECT_TYPE_V1)))
     return schema.remove_metadata().equals(expected)
+
+
+def objects_version(meta: dict) -> int:
+    """The version of the ``objects`` column a table's footer metadata records (1: none)."""
+    return int(meta.get(OBJECTS_VERSION_KEY) or 1)
+
+
+def objects_v2(column: pa.ChunkedArray) -> pa.ChunkedArray:
+    """An ``objects`` column of version 1 (OBJECT_TYPE_V1) as version 2: label, confidence and
+    track null in every entry; the lists, their nulls and the other fields unchanged."""
+    chunks = []
+    for arr in column.chunks:
+        arr = pa.concat_arrays([arr])  # a slice copied to offset 0, so offsets and values agree
+        values = arr.values
+        n = len(values)
+        fields = [values.field(f.name) for f in OBJECT_TYPE_V1]
+        fields += [pa.nulls(n, OBJECT_TYPE.field(k).type) for k in ("label", "confidence", "track")]
+        structs = pa.StructArray.from_arrays(fields, fields=list(OBJECT_TYPE),
+                                             mask=values.is_null() if values.null_count else None)
+        chunks.append(pa.ListArray.from_arrays(arr.offsets, structs, type=pa.list_(OBJECT_TYPE),
+                                               mask=arr.is_null() if arr.null_count else None))
+    return pa.chunked_array(chunks, pa.list_(OBJECT_TYPE))
 
 
 def conform(table: pa.Table) -> pa.Table:
     """A video table (or part of one) with VIDEO_SCHEMA's columns, in its order:
-    LATER_COLUMNS that an older version did not write become nulls."""
+    LATER_COLUMNS that an older version did not write become nulls, objects of version 1
+    read as version 2 (:func:`objects_v2`), and so do the detector fields of ``objects`` in a
+    table whose footer records no objects_version 2."""
+    meta = table.schema.metadata or {}
+    version = objects_version(json.loads(meta[META_KEY])) if META_KEY in meta else 1
     cols = [table.column(f.name) if f.name in table.column_names
             else pa.nulls(table.num_rows, f.type) for f in VIDEO_SCHEMA]
+    i = VIDEO_SCHEMA.get_field_index("objects")
+    if cols[i].type == pa.list_(OBJECT_TYPE_V1):
+        cols[i] = objects_v2(cols[i])
+    elif version < OBJECTS_VERSION:  # the version-1 fields kept, the detector's null
+        cols[i] = objects_v2(cols[i].cast(pa.list_(OBJECT_TYPE_V1)))
     return pa.Table.from_arrays(cols, schema=VIDEO_SCHEMA)
 
 
@@ -287,16 +357,30 @@ def video_tables(out: Path) -> list[Path]:
 
 # --- errors -----------------------------------------------------------------
 
+def read_whole(path: Path) -> pa.Table:
+    """One Parquet file, whole. Not ``pq.read_table``: its dataset layer imports pandas, and
+    ``cornermine status`` reads OUT's small tables without pandas."""
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
+def empty_table(schema: pa.Schema) -> pa.Table:
+    """A table of no rows (``Schema.empty_table`` imports pandas)."""
+    return pa.Table.from_batches([], schema=schema)
+
+
 def read_errors(out: Path) -> pa.Table:
     """The errors table; an unreadable one is reported and treated as empty."""
     path = Path(out) / ERRORS_FILE
     if not path.exists():
-        return ERRORS_SCHEMA.empty_table()
+        return empty_table(ERRORS_SCHEMA)
     try:
-        return pq.read_table(path, schema=ERRORS_SCHEMA)
+        table = read_whole(path)
+        # another column set (an older table): let the dataset reader conform it
+        return table if table.schema.equals(ERRORS_SCHEMA) else pq.read_table(path, schema=ERRORS_SCHEMA)
     except (OSError, pa.ArrowInvalid) as exc:
         log.warning("ignoring unreadable %s (%s); failed videos will be retried", path, exc)
-        return ERRORS_SCHEMA.empty_table()
+        return empty_table(ERRORS_SCHEMA)
 
 
 def write_errors(out: Path, rows: list[dict]) -> None:
