@@ -71,7 +71,7 @@ EXPECTED = {  # file -> (stage, words in the reason)
     "no_index.mp4": ("open", "not a readable video"),
     "cut_faststart.mp4": ("decode", "truncated or corrupt"),
     "cut.avi": ("decode", "truncated or corrupt"),
-    "short.mp4": ("decode", "not more than --history 8"),
+    "short.mp4": ("too_short", "too short for --history 8"),  # recorded, but not a failure
     "dangling.mp4": ("discover", "broken symbolic link"),
     "pipe.mp4": ("discover", "not a regular file (a FIFO)"),
 }
@@ -82,7 +82,7 @@ def test_every_broken_file_is_recorded_and_the_rest_is_scanned(broken, tmp_path)
     out = tmp_path / "out"
     r = invoke(["scan", broken, "--out", out, *ARGS])
     assert r.exit_code == 3, r.output
-    assert f"{len(EXPECTED)} video(s) failed" in r.stdout
+    assert f"{len(EXPECTED) - 1} video(s) failed" in r.stdout and "short.mp4 is too short" in r.stdout
     err = pq.read_table(out / "errors.parquet").to_pandas()
     got = {os.path.basename(p): (s, why) for p, s, why in zip(err.path, err.stage, err.reason)}
     assert set(got) == set(EXPECTED)
