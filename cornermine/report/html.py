@@ -26,6 +26,7 @@ from cornermine.report.review import (
     toolbar,
     verdict_controls,
 )
+from cornermine.store.names import display_name
 
 CSS = """
 :root { --ink:#1d2330; --mute:#667085; --line:#e4e7ec; --bg:#f6f7f9; --card:#fff;
@@ -68,7 +69,8 @@ footer { color:var(--mute); font-size:12px; text-align:center; padding:20px; }
 
 
 def esc(value) -> str:
-    return html.escape(str(value), quote=True)
+    """``value`` as HTML text; a file name that is not UTF-8 in its display form."""
+    return html.escape(display_name(str(value)), quote=True)
 
 
 def href(target: Path, page_dir: Path) -> str:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import json
 
+from cornermine.store.names import display_name
+
 # Order of the columns of review.csv (the JS below writes them in this order).
 REVIEW_COLUMNS = ("video_id", "path", "rank", "peak_frame", "start_frame", "end_frame",
                   "start_s", "end_s", "eps_peak", "verdict", "note")
@@ -40,7 +42,7 @@ button.save { background:#3730a3; color:#fff; border:0; border-radius:6px; paddi
 def events_json(rows: list[dict]) -> str:
     """The events as JSON that is safe inside a <script> element."""
     keep = [{c: r.get(c) for c in REVIEW_COLUMNS if c not in ("verdict", "note", "path")}
-            | {"path": r.get("rel_path"), "peak_s": r.get("peak_s")} for r in rows]
+            | {"path": display_name(r.get("rel_path") or ""), "peak_s": r.get("peak_s")} for r in rows]
     text = json.dumps(keep, default=float)
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 

@@ -40,6 +40,7 @@ from cornermine.scanning.lookahead import SegmentAhead
 from cornermine.scanning.prefetch import prefetch
 from cornermine.score import patch_grid, score_frames
 from cornermine.segment.base import Segmenter
+from cornermine.store.names import display_name
 from cornermine.store.tables import (
     FLOAT_SCORE_COLUMNS,
     OBJECT_TYPE,
@@ -199,7 +200,7 @@ def chunk_rows(ref: VideoRef, frames: np.ndarray, times: np.ndarray, scored: np.
     n = len(frames)
     cols: dict[str, pa.Array] = {
         "video_id": pa.array([ref.video_id] * n, pa.string()),
-        "path": pa.array([str(ref.path)] * n, pa.string()),
+        "path": pa.array([display_name(str(ref.path))] * n, pa.string()),
         "frame": pa.array(frames, pa.int64()),
         "time_s": pa.array(times, pa.float64()),
     }

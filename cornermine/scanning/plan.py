@@ -37,7 +37,7 @@ from cornermine.store.index import read_index, stat_key
 from cornermine.store.layout import video_table_path
 from cornermine.store.tables import (
     drop_parts,
-    read_errors,
+    read_error_rows,
     read_meta,
     videos_in_progress,
 )
@@ -112,7 +112,7 @@ class Planner:
         self.retry_failed, self.min_age = retry_failed, min_age
         self.verify, self.rechecks = verify, rechecks or {}
         self.old_index = read_index(out)
-        self.old_errors = {r["path"]: r for r in read_errors(out).to_pylist()}
+        self.old_errors = {r["path"]: r for r in read_error_rows(out)}
         self.identified: dict[str, tuple[VideoRef, dict]] = {}  # path -> (ref, fingerprint)
         self.first: dict[str, VideoRef] = {}  # video_id -> the path that represents it
         self.duplicates: list[tuple[VideoRef, VideoRef]] = []  # (copy, original)

@@ -19,6 +19,7 @@ import pyarrow.parquet as pq
 
 from cornermine.errors import CornermineError
 from cornermine.store.layout import INDEX_FILE
+from cornermine.store.names import display_name, name_bytes, stored_name
 from cornermine.store.tables import write_table_atomic
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,10 @@ INDEX_SCHEMA = pa.schema(
         ("config_hash", pa.string()),
         ("table_size", pa.int64()),   # stats of scores/<video_id>.parquet when verified
         ("table_mtime_ns", pa.int64()),
+        # the exact names where they are not UTF-8 (path and rel_path then hold their
+        # display form, cornermine.store.names), else null
+        ("path_bytes", pa.binary()),
+        ("rel_path_bytes", pa.binary()),
     ]
 )
 
@@ -68,11 +73,16 @@ def read_index(out: Path) -> dict[str, dict]:
     except (OSError, pa.ArrowInvalid, KeyError, pa.ArrowNotImplementedError) as exc:
         log.warning("ignoring unreadable %s (%s); it is rebuilt from the tables", path, exc)
         return {}
+    for r in rows:
+        r["path"] = stored_name(r["path"], r.pop("path_bytes"))
+        r["rel_path"] = stored_name(r["rel_path"], r.pop("rel_path_bytes"))
     return {r["path"]: r for r in rows}
 
 
 def write_index(out: Path, entries: dict[str, dict]) -> None:
-    rows = [entries[k] for k in sorted(entries)]
+    rows = [{**entries[k], "path": display_name(entries[k]["path"]), "path_bytes": name_bytes(entries[k]["path"]),
+             "rel_path": display_name(entries[k]["rel_path"] or ""),
+             "rel_path_bytes": name_bytes(entries[k]["rel_path"] or "")} for k in sorted(entries)]
     write_table_atomic(pa.Table.from_pylist(rows, schema=INDEX_SCHEMA), Path(out) / INDEX_FILE)
 
 
@@ -116,7 +126,7 @@ RECHECK_DIR = ".recheck"  # OUT/.recheck/<hash of path>.json, one per flagged so
 
 
 def _recheck_file(out: Path, path: str) -> Path:
-    return Path(out) / RECHECK_DIR / f"{hashlib.sha256(path.encode()).hexdigest()[:24]}.json"
+    return Path(out) / RECHECK_DIR / f"{hashlib.sha256(os.fsencode(path)).hexdigest()[:24]}.json"
 
 
 def flag_changed(out: Path, path: str, video_id: str, reason: str) -> bool:

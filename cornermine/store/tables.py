@@ -29,6 +29,7 @@ from cornermine.store.layout import (
     scores_dir,
     video_table_path,
 )
+from cornermine.store.names import display_name, name_bytes, stored_name
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +59,7 @@ OBJECT_TYPE = pa.struct([("x0", pa.float32()), ("y0", pa.float32()), ("x1", pa.f
 VIDEO_SCHEMA = pa.schema(
     [
         ("video_id", pa.string()),
-        ("path", pa.string()),
+        ("path", pa.string()),  # display form; the footer holds the exact name (store.names)
         ("frame", pa.int64()),
         ("time_s", pa.float64()),
         *[(c, pa.float64()) for c in FLOAT_SCORE_COLUMNS],
@@ -74,12 +75,13 @@ VIDEO_SCHEMA = pa.schema(
 ERRORS_SCHEMA = pa.schema(
     [
         ("video_id", pa.string()),
-        ("path", pa.string()),
+        ("path", pa.string()),        # display form (cornermine.store.names)
         ("stage", pa.string()),
         ("reason", pa.string()),
         ("fingerprint", pa.string()),
         ("config_hash", pa.string()),
         ("time", pa.timestamp("s", tz="UTC")),
+        ("path_bytes", pa.binary()),  # the exact name where it is not UTF-8, else null
     ]
 )
 
@@ -257,7 +259,7 @@ def rewrite_table(src: Path, dest: Path, **meta_updates: Any) -> Path:
     meta = {**read_meta(src), **meta_updates}
     with reading(src):
         source = pq.ParquetFile(src)
-    constant = {c: meta[c] for c in ("video_id", "path")}
+    constant = {"video_id": meta["video_id"], "path": display_name(meta["path"])}
     # Columns an older version did not write become nulls; the footer says so, so that
     # a corpus built from them warns instead of taking them for "not computed".
     absent = set(meta.get("absent_columns") or ()) | {c for c in LATER_COLUMNS if c not in source.schema_arrow.names}
@@ -293,18 +295,33 @@ def read_errors(out: Path) -> pa.Table:
     if not path.exists():
         return ERRORS_SCHEMA.empty_table()
     try:
-        return pq.read_table(path, schema=ERRORS_SCHEMA)
-    except (OSError, pa.ArrowInvalid) as exc:
+        table = pq.read_table(path)
+        # An errors table of an older version lacks path_bytes: nulls (its names were text).
+        return pa.Table.from_arrays(
+            [table[f.name].cast(f.type) if f.name in table.column_names else pa.nulls(table.num_rows, f.type)
+             for f in ERRORS_SCHEMA], schema=ERRORS_SCHEMA)
+    except (OSError, pa.ArrowInvalid, pa.ArrowNotImplementedError, KeyError) as exc:
         log.warning("ignoring unreadable %s (%s); failed videos will be retried", path, exc)
         return ERRORS_SCHEMA.empty_table()
+
+
+def read_error_rows(out: Path) -> list[dict]:
+    """The rows of the errors table, each ``path`` the exact name (see :mod:`store.names`)."""
+    rows = read_errors(out).to_pylist()
+    for r in rows:
+        r["path"] = stored_name(r["path"], r.pop("path_bytes"))
+    return rows
 
 
 def write_errors(out: Path, rows: list[dict]) -> None:
     """Replace ``errors.parquet`` with ``rows`` (dicts with ERRORS_SCHEMA keys)."""
     now = int(time.time())
+    stored = []
     for r in rows:
         r.setdefault("time", now)
-    table = pa.Table.from_pylist(rows, schema=ERRORS_SCHEMA)
+        stored.append({**r, "path": display_name(r["path"]), "path_bytes": name_bytes(r["path"]),
+                       "reason": None if r.get("reason") is None else display_name(r["reason"])})
+    table = pa.Table.from_pylist(stored, schema=ERRORS_SCHEMA)
     write_table_atomic(table, Path(out) / ERRORS_FILE)
 
 

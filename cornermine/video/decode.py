@@ -10,8 +10,11 @@ averaging).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import shutil
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +23,7 @@ import cv2
 import numpy as np
 
 from cornermine.errors import InputError
+from cornermine.store.names import is_text, one_line
 from cornermine.video.discover import VideoRef, image_files, not_regular_reason
 
 # FFmpeg and OpenCV print decoder complaints straight to stderr (one line per bad
@@ -60,22 +64,57 @@ class Chunk:
     time_s: np.ndarray
 
 
+PROC_FD = Path("/proc/self/fd")
+
+
+@contextlib.contextmanager
+def decoder_name(path: Path) -> Iterator[str]:
+    """A name of ``path`` that any decoder can take, valid while the context is open.
+
+    A name that is UTF-8 text without control characters is passed as it is. Any other
+    (bytes that are not UTF-8, line breaks: names the OS allows) would reach OpenCV or
+    FFmpeg as a string they cannot encode (OpenCV crashes on it), so the file is opened
+    here and the decoder gets ``/proc/self/fd/N``, or, without ``/proc``, an ASCII
+    symbolic link in a private temporary folder.
+    """
+    name = str(path)
+    if is_text(name) and name.isprintable():
+        yield name
+        return
+    if PROC_FD.is_dir():
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            yield str(PROC_FD / str(fd))
+        finally:
+            os.close(fd)
+        return
+    folder = tempfile.mkdtemp(prefix="cornermine-open-")
+    try:
+        link = os.path.join(folder, "source" + "".join(c for c in path.suffix if c.isalnum() or c == "."))
+        os.symlink(os.path.abspath(path), link)
+        yield link
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def _open_capture(path: Path) -> cv2.VideoCapture:
     why = not_regular_reason(path)
     if why:
-        raise InputError(f"{path}: {why}")
+        raise InputError(f"{one_line(str(path))}: {why}")
     if not os.access(path, os.R_OK):
-        raise InputError(f"cannot read {path}: permission denied")
+        raise InputError(f"cannot read {one_line(str(path))}: permission denied")
     if path.stat().st_size == 0:
-        raise InputError(f"{path} is empty (0 bytes)")
+        raise InputError(f"{one_line(str(path))} is empty (0 bytes)")
     try:
         with open(path, "rb") as fh:
             fh.read(1)
     except OSError as exc:
-        raise InputError(f"cannot read {path}: {exc.strerror}") from None
-    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+        raise InputError(f"cannot read {one_line(str(path))}: {exc.strerror}") from None
+    # FFmpeg opens its own descriptor of the file, so the name may go once it is open.
+    with decoder_name(path) as name:
+        cap = cv2.VideoCapture(name, cv2.CAP_FFMPEG)
     if not cap.isOpened():
-        raise InputError(f"{path} is not a readable video (the decoder could not open it)")
+        raise InputError(f"{one_line(str(path))} is not a readable video (the decoder could not open it)")
     return cap
 
 
@@ -91,9 +130,9 @@ def probe(ref: VideoRef, image_fps: float = 10.0) -> VideoInfo:
         count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         ok, frame = cap.read()
         if not ok or frame is None:
-            raise InputError(f"{ref.path} has no decodable frame")
+            raise InputError(f"{one_line(str(ref.path))} has no decodable frame")
         if not (fps and np.isfinite(fps) and 0 < fps <= 1000):
-            raise InputError(f"{ref.path} reports no usable frame rate ({fps})")
+            raise InputError(f"{one_line(str(ref.path))} reports no usable frame rate ({fps})")
         return VideoInfo(float(fps), max(count, 0), frame.shape[1], frame.shape[0])
     finally:
         cap.release()
@@ -101,9 +140,10 @@ def probe(ref: VideoRef, image_fps: float = 10.0) -> VideoInfo:
 
 def read_image(path: Path) -> np.ndarray:
     """(H, W, 3) uint8 BGR, as OpenCV decodes; InputError if it is not an image."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    with decoder_name(path) as name:
+        img = cv2.imread(name, cv2.IMREAD_COLOR)
     if img is None:
-        raise InputError(f"{path} is not a readable image")
+        raise InputError(f"{one_line(str(path))} is not a readable image")
     return img
 
 

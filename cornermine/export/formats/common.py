@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cornermine.store.files import atomic_file
+from cornermine.store.names import display_name
 
 # The one label every view uses for a mined event.
 LABEL = "corner case"
@@ -46,7 +47,7 @@ class ClipEvent:
 def score_fields(r: dict) -> dict:
     """The scores and source coordinates every view carries along with an event."""
     return {
-        "rank": int(r["rank"]), "video_id": r["video_id"], "source_path": r["rel_path"],
+        "rank": int(r["rank"]), "video_id": r["video_id"], "source_path": display_name(r["rel_path"]),
         "start_frame": int(r["start_frame"]), "peak_frame": int(r["peak_frame"]),
         "end_frame": int(r["end_frame"]), "peak_s": float(r["peak_s"]),
         "eps_peak": float(r["eps_peak"]), "eps_mean": float(r["eps_mean"]), "score": r["score"],
