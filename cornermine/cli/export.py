@@ -35,26 +35,28 @@ def format_events(rows: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def shortfall(rows: pd.DataFrame, top: int | None) -> str | None:
+def shortfall(selected: int, top: int | None) -> str | None:
     """A line saying that fewer events exist than ``--top`` asked for, or None."""
-    if top is None or len(rows) >= top:
+    if top is None or selected >= top:
         return None
-    return f"only {len(rows)} event(s) exist, fewer than --top {top}"
+    return f"only {selected} event(s) exist, fewer than --top {top}"
 
 
 def summary_data(s: ExportSummary, top: int | None, dry_run: bool = False) -> dict:
     """The export summary as one JSON-able object."""
-    return {"dest": str(s.dest), "dry_run": dry_run, "events": len(s.rows), "top": top,
+    return {"dest": str(s.dest), "dry_run": dry_run, "events": len(s.rows), "selected": s.selected, "top": top,
             "written": s.written, "reused": s.reused, "removed": s.removed, "codec": s.encoder,
             "manifest": None if dry_run else str(s.dest / "manifest.parquet"),
             "seconds": round(s.seconds, 3), "failures": s.failures, "normalize": s.normalize,
             "views": [str(p) for p in s.views],
-            "rows": json.loads(s.rows.to_json(orient="records")) if len(s.rows) else []}
+            "rows": json.loads(s.displayed_rows().to_json(orient="records")) if len(s.rows) else []}
 
 
 def format_summary(s: ExportSummary, top: int | None = None) -> str:
-    lines = [format_events(s.rows)]
-    short = shortfall(s.rows, top)
+    failed = len(s.failures)
+    lines = [format_events(s.rows) if len(s.rows) or not failed
+             else f"no events exported: {failed} of {s.selected} selected failed (FAILED below)"]
+    short = shortfall(s.selected, top)
     if short:
         lines.append(short)
     lines += [
@@ -114,7 +116,7 @@ def export_cli(
     summary = export(out, dest, cfg, dry_run=dry_run, progress=show_progress(quiet))
     data = summary_data(summary, top, dry_run)
     if dry_run:
-        text = [format_events(summary.rows), shortfall(summary.rows, top),
+        text = [format_events(summary.rows), shortfall(summary.selected, top),
                 f"dry run: {len(summary.rows)} event(s) would be exported to {dest} "
                 f"(scores normalised per {summary.normalize})"]
         emit_summary("export_summary", "\n".join(t for t in text if t), data, quiet=quiet,

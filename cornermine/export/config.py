@@ -19,6 +19,7 @@ from cornermine.corpus.registry import LEGACY_NORMALIZE
 from cornermine.errors import UsageError
 from cornermine.export.formats import check_formats
 from cornermine.export.media import CODECS
+from cornermine.store.names import display_name
 
 FRAME_MODES = (None, "peak", "all")  # --frames: none, the peak frame, every frame of the clip
 
@@ -66,3 +67,10 @@ class ExportSummary:
     seconds: float = 0.0
     normalize: str = LEGACY_NORMALIZE  # the corpus' mode as reports name it
     views: list[Path] = field(default_factory=list)
+    selected: int = 0  # events selected; those exported are ``rows``, the others ``failures``
+
+    def displayed_rows(self) -> pd.DataFrame:
+        """``rows`` with the source names in their display form (:mod:`cornermine.store.names`),
+        as text for people and JSON must be UTF-8."""
+        names = [c for c in ("path", "rel_path") if c in self.rows]
+        return self.rows.assign(**{c: self.rows[c].map(display_name) for c in names})

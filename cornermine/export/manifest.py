@@ -1,9 +1,13 @@
 """The export manifest: ``DEST/manifest.parquet`` and its CSV copy, one row per event.
 
 Paths are relative to DEST with ``/`` separators. In the CSV, ``frame_paths``
-is joined with ``;``. The Parquet footer (key ``b"cornermine"``) holds the
-export settings and ``pending_delete``: files of an earlier export that this one
-no longer lists; they are removed right after the manifest is written, and
+is joined with ``;``. A source name that is not UTF-8 is stored in ``path`` and
+``rel_path`` in its display form, with its exact bytes in ``path_bytes`` and
+``rel_path_bytes`` (null otherwise; :mod:`cornermine.store.names`); the CSV has the
+display forms only. :func:`read_manifest` gives the exact names back. The Parquet
+footer (key ``b"cornermine"``) holds the export settings, ``view_files`` (the files of
+the labelling-tool views, relative to DEST) and ``pending_delete``: files of an
+earlier export that this one no longer lists; they are removed right after the manifest is written, and
 again by the next export should that removal have been interrupted.
 """
 
@@ -12,11 +16,13 @@ from __future__ import annotations
 import logging
 from pathlib import Path, PurePosixPath
 
+import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cornermine.errors import StoreError
 from cornermine.store.files import atomic_file
+from cornermine.store.names import display_name, name_bytes, stored_name
 from cornermine.store.tables import META_KEY, read_meta, with_meta, write_table_atomic
 
 log = logging.getLogger(__name__)
@@ -38,18 +44,23 @@ MANIFEST_SCHEMA = pa.schema([
     ("overlay_path", _str), ("overlay_peak_path", _str),
     ("peak_frame_path", _str), ("frame_paths", pa.list_(_str)),
     ("sample_weight", _f64), ("name", _str), ("key", _str),
+    ("path_bytes", pa.binary()), ("rel_path_bytes", pa.binary()),
 ])
+NAME_COLUMNS = ("path", "rel_path")  # source names, each with its *_bytes column
 
 
 def write_manifest(dest: Path, rows: list[dict], meta: dict, pending: list[str]) -> None:
     """Write both manifest files atomically (Parquet first, then the CSV copy)."""
     dest = Path(dest)
     cols = {f.name: [r.get(f.name) for r in rows] for f in MANIFEST_SCHEMA}
+    for c in NAME_COLUMNS:
+        cols[f"{c}_bytes"] = [None if v is None else name_bytes(v) for v in cols[c]]
+        cols[c] = [None if v is None else display_name(v) for v in cols[c]]
     table = pa.Table.from_pydict(cols, schema=MANIFEST_SCHEMA)
     meta = dict(meta, pending_delete=sorted(set(pending)), n_events=len(rows))
     write_table_atomic(table.replace_schema_metadata(with_meta(table.schema, meta).metadata),
                        dest / MANIFEST)
-    df = table.to_pandas()
+    df = table.drop_columns([f"{c}_bytes" for c in NAME_COLUMNS]).to_pandas()
     df["frame_paths"] = [";".join(p) if p is not None else "" for p in df["frame_paths"]]
     with atomic_file(dest / MANIFEST_CSV) as tmp:
         df.to_csv(tmp, index=False, lineterminator="\n")
@@ -77,8 +88,30 @@ def read_manifest(dest: str | Path, *, missing_ok: bool = False, as_frame: bool 
                              "use an empty --dest folder") from None
         pending = list(meta.get("pending_delete", []))
         check_manifest_paths(path, table.to_pylist(), pending)
-    rows = table.to_pandas() if as_frame else table.to_pylist()
+    rows = _exact_names(table, as_frame)
     return (rows, pending) if with_pending else rows
+
+
+def _exact_names(table: pa.Table, as_frame: bool):
+    """The manifest's rows (a DataFrame with ``as_frame``) with the name columns holding the
+    exact source names and without the ``*_bytes`` columns (an older manifest has none).
+    An Arrow table cannot hold a name that is not UTF-8; Python's objects can."""
+    exact = {}
+    for c in NAME_COLUMNS:
+        raw = f"{c}_bytes"
+        if raw in table.column_names:
+            exact[c] = [stored_name(t, b) for t, b in zip(table[c].to_pylist(), table[raw].to_pylist())]
+            table = table.drop_columns([raw])
+    if as_frame:
+        df = table.to_pandas()
+        for c, names in exact.items():
+            df[c] = pd.Series(names, index=df.index, dtype=object)
+        return df
+    rows = table.to_pylist()
+    for c, names in exact.items():
+        for r, n in zip(rows, names):
+            r[c] = n
+    return rows
 
 
 PATH_COLUMNS = ("clip_path", "overlay_path", "overlay_peak_path", "peak_frame_path")
@@ -132,5 +165,20 @@ def remove_stale(dest: Path, paths: list[Path]) -> int:
     return removed
 
 
+def remove_view_files(dest: Path, paths: list[Path]) -> int:
+    """Delete files of an earlier labelling-tool view (as :func:`remove_stale`), and the
+    folders below DEST that this leaves empty. Returns the count."""
+    removed = remove_stale(dest, paths)
+    root = Path(dest).resolve()
+    for folder in sorted({p.parent for p in paths}, key=lambda f: -len(f.parts)):
+        while folder.resolve() != root and _inside(root, folder) and not folder.is_symlink():
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+            folder = folder.parent
+    return removed
+
+
 __all__ = ["MANIFEST", "MANIFEST_CSV", "MANIFEST_SCHEMA", "META_KEY", "manifest_meta",
-           "read_manifest", "remove_stale", "write_manifest"]
+           "read_manifest", "remove_stale", "remove_view_files", "write_manifest"]

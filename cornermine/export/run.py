@@ -37,10 +37,13 @@ from cornermine.corpus.read import corpus_meta, corpus_selection, find_events
 from cornermine.errors import DiskFullError, StoreError
 from cornermine.export.config import ExportConfig, ExportSummary
 from cornermine.export.formats import write_formats
+from cornermine.export.formats.registry import LABELLING_VIEWS
 from cornermine.export.manifest import (
+    MANIFEST,
     manifest_meta,
     read_manifest,
     remove_stale,
+    remove_view_files,
     write_manifest,
 )
 from cornermine.export.media import resolve_codec
@@ -63,6 +66,7 @@ from cornermine.progress import Progress
 from cornermine.store.files import atomic_file, sweep_dead_temporaries
 from cornermine.store.index import flag_changed
 from cornermine.store.layout import prepare_dest, video_table_path
+from cornermine.store.names import one_line
 from cornermine.store.tables import read_meta
 from cornermine.version import __version__
 from cornermine.video.discover import VideoRef
@@ -99,27 +103,32 @@ def export(out: str | Path, dest: str | Path, cfg: ExportConfig, *, dry_run: boo
     norm = meta.settings.name
     if dry_run:
         return ExportSummary(dest, pd.DataFrame(rows), seconds=time.perf_counter() - t0,
-                             normalize=norm)
+                             normalize=norm, selected=len(rows))
     old_rows, old_pending = read_manifest(dest, missing_ok=True, with_pending=True)
+    old_views = old_view_files(dest)
     prepare_dest(dest, "export")
     trees = [dest / CLIPS_DIR, dest / OVERLAYS_DIR, dest / FRAMES_DIR]
     sweep_dead_temporaries(dest, trees)
     try:
-        return _export(out, dest, cfg, rows, meta, norm, (patches, scores, objects), old_rows, old_pending,
-                       progress, t0)
+        return _export(out, dest, cfg, rows, meta, norm, (patches, scores, objects),
+                       (old_rows, old_pending, old_views), progress, t0)
     except DiskFullError:
         _remove_own_temporaries(dest, trees)  # the partial clip of this process
         raise
 
 
 def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: CorpusMeta, norm: str,
-            frame_scores: tuple[dict, dict, dict], old_rows: list[dict], old_pending: list[str],
+            frame_scores: tuple[dict, dict, dict], previous: tuple[list[dict], list[str], list[str]],
             progress: bool, t0: float) -> ExportSummary:
-    """Render, then write the manifest (see :func:`export`)."""
+    """Render, then write the manifest and the views (see :func:`export`).
+
+    ``previous``: the earlier export's manifest rows, its pending deletions and its
+    view files (relative to DEST)."""
     patches, scores, objects = frame_scores  # per (video_id, frame)
+    old_rows, old_pending, old_views = previous
     encoder = resolve_codec(cfg.codec)
     segmenter, seg_fp = overlay_segmenter(meta) if cfg.overlay else (None, "none")
-    summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder, normalize=norm)
+    summary = ExportSummary(dest, pd.DataFrame(), encoder=encoder, normalize=norm, selected=len(rows))
     old = {r["name"]: r for r in old_rows}
     finished: dict[str, dict] = {}
     todo: dict[str, list[tuple[dict, RenderJob, str]]] = {}
@@ -152,15 +161,21 @@ def _export(out: Path, dest: Path, cfg: ExportConfig, rows: list[dict], meta: Co
     stale = [p for r in old_rows for p in row_files(r, dest) if p not in keep]
     stale += [dest / p for p in old_pending if dest / p not in keep]
     stale += [p for p in journaled_files(dest, journal) if p not in keep]
-    write_manifest(dest, final, {"export": _cfg_dict(cfg), "out": str(out.resolve()),
-                                 "corpus_config_hash": meta.config_hash,
-                                 "normalize": norm,
-                                 "cornermine_version": __version__, "format": EXPORT_FORMAT},
-                   pending=[p.relative_to(dest).as_posix() for p in stale])
+    footer = {"export": _cfg_dict(cfg), "out": str(out.resolve()), "corpus_config_hash": meta.config_hash,
+              "normalize": norm, "cornermine_version": __version__, "format": EXPORT_FORMAT}
+    pending = [p.relative_to(dest).as_posix() for p in stale]
+    # The earlier views stay listed until the new ones are written, so that an export
+    # killed in between leaves them to the next one to rebuild or remove.
+    write_manifest(dest, final, {**footer, VIEW_FILES: old_views}, pending=pending)
     summary.removed = remove_stale(dest, stale)
     (dest / JOURNAL).unlink(missing_ok=True)
-    if cfg.formats:
-        summary.views = write_formats(dest, read_manifest(dest), manifest_meta(dest), cfg.formats)
+    # Every view is of this manifest: those asked for are rebuilt, and every file of an
+    # earlier view that they did not write again (a view not asked for now) goes.
+    summary.views = write_formats(dest, read_manifest(dest), manifest_meta(dest), cfg.formats)
+    new_views = sorted({p.relative_to(dest).as_posix() for p in summary.views})
+    summary.removed += remove_view_files(dest, [dest / p for p in old_views if p not in set(new_views)])
+    if new_views != old_views:
+        write_manifest(dest, final, {**footer, VIEW_FILES: new_views}, pending=pending)
     summary.rows = read_manifest(dest, as_frame=True)
     summary.seconds = time.perf_counter() - t0
     return summary
@@ -177,7 +192,7 @@ def _render_all(out, meta, todo, fps_of, encoder, segmenter, summary, finished, 
             err = reason or job.error
             if err:
                 log.warning("event at frame %d of %s not exported: %s", r["peak_frame"], ref.path, err)
-                summary.failures.append({"video_id": vid, "path": str(ref.path),
+                summary.failures.append({"video_id": vid, "path": one_line(str(ref.path)),
                                          "peak_frame": r["peak_frame"], "reason": err})
                 tracker.done(f"{r['name']} failed")
                 continue
@@ -191,19 +206,46 @@ def source_problem(out: Path, ref: VideoRef, fingerprint) -> str | None:
     MiB (an export decodes only its clips, so it never reads whole files). A source that
     changed since its scan is flagged in OUT (:func:`flag_changed`), so that the next scan
     rescans it even when its stats look unchanged."""
+    shown = one_line(str(ref.path))
     if not ref.path.exists():
-        return f"source {ref.path} no longer exists"
+        return f"source {shown} no longer exists"
     if fingerprint is None:
         log.warning("no score table for %s; cannot check that it is unchanged", ref.path)
         return None
     try:
         now = file_fingerprint(ref.path)
     except OSError as exc:
-        return f"cannot read {ref.path}: {exc.strerror}"
+        return f"cannot read {shown}: {exc.strerror}"
     if not same_content(now, fingerprint):
         flag_changed(out, str(ref.path), ref.video_id, "changed since it was scanned")
-        return f"{ref.path} changed since it was scanned; the next `cornermine scan` rescans it"
+        return f"{shown} changed since it was scanned; the next `cornermine scan` rescans it"
     return None
+
+
+# --- the views: files of the labelling-tool views, listed in the manifest footer
+
+VIEW_FILES = "view_files"  # manifest footer key: the views' files, relative to DEST
+
+
+def old_view_files(dest: Path) -> list[str]:
+    """The view files (relative to DEST) of the export in DEST, if any. A manifest of an
+    older version does not list them: then every file in the folders of the views it
+    asked for (``DEST/<format>/``, cornermine's own)."""
+    if not (dest / MANIFEST).is_file():
+        return []
+    meta = manifest_meta(dest)
+    listed = meta.get(VIEW_FILES)
+    if isinstance(listed, list):
+        return sorted(p for p in listed if isinstance(p, str) and p and not p.startswith("/")
+                      and ".." not in Path(p).parts)
+    asked = (meta.get("export") or {}).get("formats") or []
+    found = []
+    for name in asked:
+        folder = dest / str(name)
+        if name in LABELLING_VIEWS and folder.is_dir() and not folder.is_symlink():
+            found += [f.relative_to(dest).as_posix() for f in folder.rglob("*")
+                      if f.is_file() and not f.is_symlink()]
+    return sorted(found)
 
 
 # --- the journal: what a running export may leave behind ------------------------

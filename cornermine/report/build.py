@@ -36,7 +36,7 @@ from cornermine.corpus.read import (
 from cornermine.corpus.registry import MODES
 from cornermine.errors import UsageError
 from cornermine.export.config import ExportConfig
-from cornermine.export.manifest import read_manifest
+from cornermine.export.manifest import manifest_meta, read_manifest
 from cornermine.export.media import resolve_codec, thumbnail
 from cornermine.export.overlay import overlay_segmenter
 from cornermine.export.plan import check_dest
@@ -149,7 +149,14 @@ def _event_rows(out: Path, dest: Path, meta: CorpusMeta, cfg: ReportConfig,
     """Manifest rows of the events shown, and the folder their paths are relative to."""
     if cfg.export_dir is not None:
         base = Path(cfg.export_dir)
-        return read_manifest(base)[: cfg.selection.top], base
+        rows = read_manifest(base)
+        known = {v.video_id for v in meta.videos}
+        foreign = [r for r in rows if r["video_id"] not in known]
+        if foreign:
+            of = manifest_meta(base).get("out") or "another scan"
+            raise UsageError(f"--export {base} is an export of {of}, not of {out} (video {foreign[0]['video_id']} "
+                             "is not in its corpus); pass an export of this OUT, or leave --export out")
+        return rows[: cfg.selection.top], base
     base = dest  # clips in DEST/clips, the manifest beside index.html: DEST is an export too
     # Clips only: overlay videos would segment every clip frame; the stills below
     # segment one frame per event. Overlay videos are ``export --overlay``'s job.
