@@ -39,8 +39,8 @@ def format_summary(s: ScanSummary) -> str:
         f" -> {s.out / 'corpus.parquet'}",
     ]
     if s.videos_pending:
-        lines.append(f"{s.videos_pending} video(s) modified less than --min-age ago, left for "
-                     "the next run")
+        lines.append(f"{s.videos_pending} video(s) held back by --min-age (modified too recently), "
+                     "left for the next run")
     if s.videos_duplicate:
         lines.append(f"{s.videos_duplicate} path(s) hold a copy of a video found at another path; "
                      "each video is scanned once")
@@ -54,6 +54,8 @@ def format_summary(s: ScanSummary) -> str:
         lines.append(f"  {col:>10}  {'time_s':>8}  {'frame':>6}  path")
         for r in s.top:
             lines.append(f"  {r[col]:10.3f}  {r['time_s']:8.2f}  {int(r['frame']):6d}  {r['path']}")
+    for f in s.too_short:
+        lines.append(f"not scored: {f['path']} is {f['reason']}")
     for f in s.failures:
         lines.append(f"FAILED {f['path']} ({f['stage']}): {f['reason']}")
     if s.failures:
@@ -67,7 +69,8 @@ def summary_data(s: ScanSummary) -> dict:
             "videos_scanned": s.videos_scanned, "videos_skipped": s.videos_skipped,
             "videos_failed": s.videos_failed, "videos_pending": s.videos_pending,
             "videos_pruned": s.videos_pruned, "videos_duplicate": s.videos_duplicate,
-            "videos_moved": s.videos_moved, "frames_scanned": s.frames_scanned,
+            "videos_moved": s.videos_moved, "videos_too_short": s.videos_too_short,
+            "frames_scanned": s.frames_scanned,
             "seconds": round(s.seconds, 3), "fps": round(s.fps, 3), "corpus": s.corpus.to_dict(),
             "top": s.top, "failures": s.failures}
 

@@ -64,7 +64,7 @@ def migrate(out: str | Path, *, wait: float = 0.0) -> MigrationSummary:
     """Rename every table of ``out`` to its content id and rebuild the corpus.
 
     Holds the lock on ``out``. Safe to repeat: an OUT already migrated is left
-    as it is. ``index.parquet`` (a cache keyed by the old ids) is dropped and
+    as it is, index and corpus included. Otherwise ``index.parquet`` (a cache keyed by the old ids) is dropped and
     rebuilt by the next scan.
     """
     from cornermine.store.layout import check_out_folder, check_writable
@@ -95,6 +95,8 @@ def migrate(out: str | Path, *, wait: float = 0.0) -> MigrationSummary:
         for vid in videos_in_progress(out):
             drop_parts(out, vid)
             summary.restarted += 1
-        (out / INDEX_FILE).unlink(missing_ok=True)
-        build_corpus(out, force=True)
+        if summary.renamed or summary.merged or summary.restarted:
+            # the index and the corpus name the old ids; an OUT already current keeps both
+            (out / INDEX_FILE).unlink(missing_ok=True)
+            build_corpus(out, force=True)
     return summary

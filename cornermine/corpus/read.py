@@ -36,7 +36,7 @@ from cornermine.corpus.modes import DEFAULT_SMOOTH, DEFAULT_SOURCE
 from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
 from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, RUNS_FILE, SCORES_DIR
-from cornermine.store.runs import recorded_settings
+from cornermine.store.runs import held_back, recorded_settings
 from cornermine.store.tables import read_errors, read_meta, reading
 
 log = logging.getLogger(__name__)
@@ -85,8 +85,10 @@ def corpus_meta(out: str | Path) -> CorpusMeta:
     meta = _parse(corpus_path(out))
     if not meta.n_scored_frames:
         failed = read_errors(Path(out)).num_rows
+        held = held_back(Path(out))
         why = (f"{failed} failed, listed in {Path(out) / ERRORS_FILE}" if failed else
-               "none failed: the scan found no video")
+               f"none failed: {held} held back by --min-age (modified too recently), which the next "
+               "scan takes" if held else "none failed: the scan found no video")
         raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
                           f"({meta.n_videos} video(s); {why}); nothing to do")
     return meta

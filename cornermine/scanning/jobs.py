@@ -14,7 +14,9 @@ from cornermine.video.discover import VideoRef
 
 # Stages whose failures depend only on the file's bytes and the config: an
 # unchanged file that failed there is not retried (unless --retry-failed).
-INPUT_STAGES = frozenset({"open", "decode"})
+# A video with no more frames than --history: not a failure, an outcome of its own.
+TOO_SHORT_STAGE = "too_short"
+INPUT_STAGES = frozenset({"open", "decode", TOO_SHORT_STAGE})
 
 
 @dataclass(frozen=True)

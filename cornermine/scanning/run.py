@@ -29,7 +29,7 @@ from cornermine.corpus.read import corpus_settings, top_frames
 from cornermine.corpus.table_meta import TableMeta
 from cornermine.errors import DiskFullError, StoreError, UsageError
 from cornermine.scanning.allocator import limit_malloc_arenas
-from cornermine.scanning.jobs import Job, Outcome, Task
+from cornermine.scanning.jobs import TOO_SHORT_STAGE, Job, Outcome, Task
 from cornermine.scanning.plan import Planner, TableFate, below_roots, error_row, plan
 from cornermine.scanning.worker import build_models
 from cornermine.store.index import (
@@ -45,6 +45,7 @@ from cornermine.store.layout import (
     writable_folder,
 )
 from cornermine.store.lock import OutLock
+from cornermine.store.names import one_line
 from cornermine.store.runs import append_run
 from cornermine.store.tables import drop_parts, read_meta, rewrite_table, write_errors
 from cornermine.video.discover import Discovery, discover_archive
@@ -58,6 +59,8 @@ class ScanSummary:
 
     ``videos_failed`` counts every discovered video in the failed state, also
     those that failed before and were not retried because they are unchanged.
+    ``too_short`` lists the videos with no more frames than ``--history`` (nothing to
+    score): an outcome of their own, not failures; they are retried only when they change.
     """
 
     out: Path
@@ -69,9 +72,11 @@ class ScanSummary:
     videos_pending: int = 0
     videos_duplicate: int = 0
     videos_moved: int = 0
+    videos_too_short: int = 0
     frames_scanned: int = 0
     seconds: float = 0.0
     failures: list[dict] = field(default_factory=list)
+    too_short: list[dict] = field(default_factory=list)
     corpus: CorpusMeta = field(default_factory=CorpusMeta)
     top: list[dict] = field(default_factory=list)
     run_id: str = ""
@@ -288,6 +293,10 @@ def _record(out: Path, summary: ScanSummary, planner: Planner, task: Task, o: Ou
     planner.errors[str(ref.path)] = error_row(ref, o.stage, o.reason, task.fingerprint, planner.config_hash)
     # Whatever table the video had describes a config that is gone.
     video_table_path(out, vid).unlink(missing_ok=True)
+    if o.stage == TOO_SHORT_STAGE:
+        log.warning("video not scored: %s is %s", ref.path, o.reason,
+                    extra={"event": "video_too_short", "video_id": vid, "stage": o.stage})
+        return
     log.error("video failed: %s at %s: %s", ref.path, o.stage, o.reason,
               extra={"event": "video_failed", "video_id": vid, "stage": o.stage})
 
@@ -316,7 +325,12 @@ def _save_state(out: Path, planner: Planner, fate: TableFate, found: Discovery, 
     errors = {p: e for p, e in planner.old_errors.items() if p not in seen
               and not (below_roots(p, found.healthy_roots) and not below_roots(p, found.protected))}
     errors.update(planner.errors)
-    summary.failures = sorted((e for p, e in errors.items() if p in seen), key=lambda e: e["path"])
+    listed = sorted((e for p, e in errors.items() if p in seen), key=lambda e: e["path"])
+    # for people: the name on one line (errors.parquet keeps its exact bytes)
+    shown = [{**e, "path": one_line(e["path"])} for e in listed]
+    summary.failures = [e for e in shown if e["stage"] != TOO_SHORT_STAGE]
+    summary.too_short = [e for e in shown if e["stage"] == TOO_SHORT_STAGE]
+    summary.videos_too_short = len(summary.too_short)
     done = (set(planner.first) - {t.ref.video_id for t in planner.tasks}) | planner.succeeded
     index = {p: e for p, e in planner.old_index.items()
              if p not in seen and e["video_id"] not in gone
@@ -338,6 +352,7 @@ def _log_end(out: Path, s: ScanSummary, status: str) -> None:
               "videos_skipped": s.videos_skipped, "videos_failed": s.videos_failed,
               "videos_pending": s.videos_pending, "videos_pruned": s.videos_pruned,
               "videos_duplicate": s.videos_duplicate, "videos_moved": s.videos_moved,
+              "videos_too_short": s.videos_too_short,
               "frames_scanned": s.frames_scanned, "fps": round(s.fps, 3)}
     # A run that stopped on an error says so in that error's one line; this is for the log.
     level = logging.DEBUG if status == "error" else logging.INFO

@@ -15,12 +15,14 @@ from cornermine.corpus.inventory import inventory
 from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.read import recorded_corpus_settings, settings_phrase
 from cornermine.errors import LegacyLayoutError, StoreError
+from cornermine.scanning.jobs import TOO_SHORT_STAGE
 from cornermine.scanning.plan import Planner
 from cornermine.store.index import read_rechecks
 from cornermine.store.layout import CORPUS_FILE, check_out_folder
 from cornermine.store.lock import holder_alive, read_holder
+from cornermine.store.names import display_name
 from cornermine.store.runs import read_runs
-from cornermine.store.tables import read_errors, read_meta, video_tables
+from cornermine.store.tables import read_error_rows, read_meta, video_tables
 from cornermine.video.discover import discover_archive
 from cornermine.video.identity import source_stat
 
@@ -41,7 +43,8 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
     to ``list_limit`` ``failed_videos`` and ``pending_videos``.
     """
     out = check_out_folder(out)
-    errors = [e for e in read_errors(out).to_pylist() if os.path.lexists(e["path"])]
+    listed = [e for e in read_error_rows(out) if os.path.lexists(e["path"])]
+    errors = [e for e in listed if e["stage"] != TOO_SHORT_STAGE]
     runs = read_runs(out)
     start = next((r for r in reversed(runs) if r.get("event") == "start"), None)
     end = next((r for r in reversed(runs) if r.get("event") == "end"
@@ -52,7 +55,7 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
     legacy = _legacy(out)
     if legacy:
         warnings.append(legacy)
-    pending = _pending(out, start, {e["path"] for e in errors}) if start and not legacy else None
+    pending = _pending(out, start, {e["path"] for e in listed}) if start and not legacy else None
     corpus: CorpusMeta | None = None
     if (out / CORPUS_FILE).exists():
         try:
@@ -76,6 +79,7 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
                  and r.get("frames_scanned")), None)
     return {
         "out": str(out), "scanned": len(video_tables(out)), "failed": len(errors),
+        "too_short": len(listed) - len(errors),
         "pending": None if pending is None else len(pending),
         "frames": corpus.n_frames if corpus else 0, "scored_frames": corpus.n_scored_frames if corpus else 0,
         "roots": start.get("roots") if start else None, "last_run": last, "running": running,
@@ -84,7 +88,8 @@ def status(out: str | Path, *, list_limit: int = 20) -> dict:
             "finished": _iso(busy.get("time")), "seconds": busy.get("seconds"),
             "fps": busy.get("fps"), "frames_scanned": busy.get("frames_scanned")},
         "warnings": warnings,
-        "failed_videos": [{k: e[k] for k in ("path", "stage", "reason")} for e in errors][:list_limit],
+        "failed_videos": [{"path": display_name(e["path"]), "stage": e["stage"], "reason": e["reason"]}
+                          for e in errors][:list_limit],
         "pending_videos": (pending or [])[:list_limit],
     }
 

@@ -36,7 +36,7 @@ from cornermine.predict.base import Predictor
 from cornermine.predict.registry import build_predictor
 from cornermine.relevance.ignore import ignore_mask_fingerprint, load_ignore_mask
 from cornermine.scanning.allocator import limit_malloc_arenas
-from cornermine.scanning.jobs import Job, Outcome, Task
+from cornermine.scanning.jobs import TOO_SHORT_STAGE, Job, Outcome, Task
 from cornermine.scanning.pipeline import VideoStart, score_chunks, stage
 from cornermine.score import patch_grid
 from cornermine.segment.base import Segmenter
@@ -202,8 +202,8 @@ def check_complete(ref: VideoRef, info: VideoInfo, cfg: ScanConfig, frames_seen:
     not checked.
     """
     if frames_seen <= cfg.history:
-        raise VideoFailure("decode", f"{ref.path} has {frames_seen} frame(s) after decoding, "
-                                     f"not more than --history {cfg.history}: nothing to score")
+        raise VideoFailure(TOO_SHORT_STAGE, f"too short for --history {cfg.history}: {frames_seen} "
+                                            "frame(s) after decoding, nothing to score")
     declared = info.frame_count
     if ref.kind != "file" or declared <= 0:
         return

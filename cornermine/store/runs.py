@@ -36,8 +36,11 @@ def append_run(out: Path, record: dict) -> None:
                 lines = kept + lines
             with atomic_file(path) as tmp:
                 tmp.write_text("".join(lines))
-        with open(path, "a") as fh:
-            fh.write(line)
+        with open(path, "a+b") as fh:
+            # A power loss can leave a last line without its newline: start on a new
+            # line, so that this record is not glued to the torn one and lost with it.
+            torn = fh.seek(0, os.SEEK_END) > 0 and fh.seek(-1, os.SEEK_END) >= 0 and fh.read(1) != b"\n"
+            fh.write((b"\n" if torn else b"") + line.encode())
     except OSError as exc:
         if is_disk_full(exc):
             raise disk_full_error(path) from None
@@ -55,6 +58,13 @@ def read_runs(out: Path) -> list[dict]:
         except ValueError:
             continue
     return runs
+
+
+def held_back(out: Path) -> int:
+    """How many videos the last finished scan of OUT held back by ``--min-age``."""
+    last = next((r for r in reversed(read_runs(out)) if r.get("event") == "end"), None)
+    pending = last.get("videos_pending") if last else None
+    return pending if isinstance(pending, int) else 0
 
 
 SETTINGS_EVENT = "corpus_settings"
