@@ -40,6 +40,7 @@ import pyarrow as pa
 
 from cornermine.corpus.extremes import (
     Extremes,
+    floor_flat_spreads,
     fold_extremes,
     group_minmax,
     quantile_extremes,
@@ -218,6 +219,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                 log.debug("%s has no %s (its predictor does not compute it); eps is normalised "
                          "from %s for the whole corpus", e.path.name, source, fallback)
             source = fallback
+    if robust and not kind.causal:  # per video: a flat video's sigma is at least the corpus' floor
+        per = floor_flat_spreads(per)
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     order = sorted(range(len(tables)), key=lambda i: metas[i].rel_path)
@@ -229,6 +232,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
 
         by_group, group_cache = group_extremes(tables, per, cache, keys, order, mode, spec, smooth, clip,
                                                source, current.group_cache if current else None)
+        if kind.robust and not kind.causal:
+            by_group = dict(zip(by_group, floor_flat_spreads(list(by_group.values()))))
         own = [by_group[k] for k in keys]
         raw_by_group = group_minmax(per, keys)
         groups = _group_records(by_group, raw_by_group, keys, mode, smooth)

@@ -27,15 +27,17 @@ import pyarrow.parquet as pq
 from cornermine.corpus.groups import (
     GroupBy,
     causal_standardize_after,
-    streaming_center_scale,
+    streaming_spread,
 )
 from cornermine.corpus.modes import DEFAULT_CLIP, PAPER_SOURCE, smooth_eps_prime
 from cornermine.corpus.table_meta import TableRecord
 from cornermine.errors import SourceMissing
 from cornermine.score import (
     causal_robust_standardize,
-    robust_center_scale,
+    floored_sigma,
+    robust_spread,
     robust_standardize,
+    sigma_floor,
     streaming_percentile,
 )
 from cornermine.store.tables import META_KEY, reading
@@ -60,6 +62,10 @@ class Extremes:
     scale: float = np.nan
     smooth_center: float = np.nan
     smooth_scale: float = np.nan
+    # robust: 1.4826 x MAD of eps' (of the smoothed eps'), 0 when MAD is 0; the scale is
+    # then at least the corpus' floor (score.sigma_floor, applied by floor_flat_spreads)
+    mad_scale: float = np.nan
+    smooth_mad_scale: float = np.nan
 
     @classmethod
     def from_list(cls, values: Sequence[float]) -> Extremes:
@@ -122,13 +128,33 @@ def table_extremes(path: Path, smooth: float = 0.0, robust: bool | str = False,
         lo, hi = nan_range(causal_robust_standardize(raw))
         slo, shi = nan_range(causal_robust_standardize(smoothed)) if smoothed is not None else (np.nan, np.nan)
         return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi)
-    c, s = robust_center_scale(raw)
+    c, m, s = robust_spread(raw)
     lo, hi = nan_range(robust_standardize(raw, c, s))
-    sc = ss = slo = shi = np.nan
+    sc = sm = ss = slo = shi = np.nan
     if smoothed is not None:
-        sc, ss = robust_center_scale(smoothed)
+        sc, sm, ss = robust_spread(smoothed)
         slo, shi = nan_range(robust_standardize(smoothed, sc, ss))
-    return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi, c, s, sc, ss)
+    return Extremes(lo, hi, plo, phi, n, t.num_rows, slo, shi, c, s, sc, ss, m, sm)
+
+
+def floor_flat_spreads(per: list[Extremes]) -> list[Extremes]:
+    """Robust Extremes (of videos or groups) with the scale of each whose MAD is 0 raised
+    to the corpus' floor (:func:`score.sigma_floor` of all their MAD sigmas), and its
+    standardised extremes rescaled to match: lo' = lo x scale / floor, as lo = (min - center)
+    / scale. Extremes without a MAD sigma (NaN) are left as they are."""
+    floor = sigma_floor(np.array([e.mad_scale for e in per]))
+    smooth_floor = sigma_floor(np.array([e.smooth_mad_scale for e in per]))
+    out = []
+    for e in per:
+        s = floored_sigma(e.mad_scale, e.scale, floor)
+        ss = floored_sigma(e.smooth_mad_scale, e.smooth_scale, smooth_floor)
+        if s != e.scale:
+            e = dataclasses.replace(e, lo=e.lo * e.scale / s, hi=e.hi * e.scale / s, scale=s)
+        if ss != e.smooth_scale:
+            e = dataclasses.replace(e, smooth_lo=e.smooth_lo * e.smooth_scale / ss,
+                                    smooth_hi=e.smooth_hi * e.smooth_scale / ss, smooth_scale=ss)
+        out.append(e)
+    return out
 
 
 PREDICTOR_COLUMNS = ("eps_prime_splat",)  # stored only by predictors that compute flow
@@ -246,21 +272,25 @@ def one_group(mode: str, paths: list[Path], per: list[Extremes], smooth: float, 
         return quantile_extremes(paths, ext, DEFAULT_CLIP if clip is None else clip, smooth, source)
     if mode == "robust-causal":
         return _causal_extremes(ext, paths, smooth, source)
-    c, s, sc, ss = _center_scale(paths, ext.n_frames, smooth, source)
+    (c, m, s), (sc, sm, ss) = _center_scale(paths, ext.n_frames, smooth, source)
     return dataclasses.replace(ext, lo=(ext.lo - c) / s, hi=(ext.hi - c) / s,
                                smooth_lo=(ext.smooth_lo - sc) / ss, smooth_hi=(ext.smooth_hi - sc) / ss,
-                               center=c, scale=s, smooth_center=sc, smooth_scale=ss)
+                               center=c, scale=s, smooth_center=sc, smooth_scale=ss,
+                               mad_scale=m, smooth_mad_scale=sm)
 
 
-def _center_scale(paths: list[Path], n_frames: int, smooth: float, source: str
-                  ) -> tuple[float, float, float, float]:
-    """(median, sigma) of a group's eps source and of its smoothed series (NaN, NaN
-    without smoothing): exact either way, in memory for a small group, streamed otherwise."""
+Spread = tuple[float, float, float]  # (median, MAD sigma, robust sigma): score.robust_spread
+NO_SPREAD: Spread = (np.nan, np.nan, np.nan)
+
+
+def _center_scale(paths: list[Path], n_frames: int, smooth: float, source: str) -> tuple[Spread, Spread]:
+    """The spread of a group's eps source and of its smoothed series (NaN without
+    smoothing): exact either way, in memory for a small group, streamed otherwise."""
     if n_frames > IN_MEMORY_FRAMES:
-        c, s = streaming_center_scale(column_chunks(paths, source, smooth, source))
-        sc, ss = (streaming_center_scale(column_chunks(paths, "eps_smooth", smooth, source)) if smooth > 0
-                  else (np.nan, np.nan))
-        return c, s, sc, ss
+        spread = streaming_spread(column_chunks(paths, source, smooth, source))
+        smooth_spread = (streaming_spread(column_chunks(paths, "eps_smooth", smooth, source)) if smooth > 0
+                         else NO_SPREAD)
+        return spread, smooth_spread
     raw, smoothed = [], []
     for p in paths:
         t = _read(p, list(dict.fromkeys([source, "time_s"])))
@@ -268,9 +298,8 @@ def _center_scale(paths: list[Path], n_frames: int, smooth: float, source: str
         raw.append(v)
         if smooth > 0:
             smoothed.append(smooth_eps_prime(v, t["time_s"].to_numpy().astype(np.float64), smooth))
-    c, s = robust_center_scale(np.concatenate(raw or [np.empty(0)]))
-    sc, ss = robust_center_scale(np.concatenate(smoothed)) if smooth > 0 else (np.nan, np.nan)
-    return c, s, sc, ss
+    spread = robust_spread(np.concatenate(raw or [np.empty(0)]))
+    return spread, robust_spread(np.concatenate(smoothed)) if smooth > 0 else NO_SPREAD
 
 
 def _causal_extremes(ext: Extremes, paths: list[Path], smooth: float, source: str) -> Extremes:

@@ -96,15 +96,22 @@ def finite_range(v: np.ndarray, clip: float | None = None) -> tuple[float, float
 
 def streaming_center_scale(chunks: Callable[[], Iterable[np.ndarray]], max_exact: int = 1 << 20
                            ) -> tuple[float, float]:
-    """(median, robust sigma) of the finite values of ``chunks``, exactly as
-    :func:`score.robust_center_scale` gives them for the values joined, in flat memory.
+    """(median, robust sigma) of :func:`streaming_spread`."""
+    med, _, scale = streaming_spread(chunks, max_exact)
+    return med, scale
+
+
+def streaming_spread(chunks: Callable[[], Iterable[np.ndarray]], max_exact: int = 1 << 20
+                     ) -> tuple[float, float, float]:
+    """(median, MAD sigma, robust sigma) of the finite values of ``chunks``, exactly as
+    :func:`score.robust_spread` gives them for the values joined, in flat memory.
 
     ``chunks()`` returns a fresh iterable of 1-D float arrays on each call (one pass over
     a group's tables); the order statistics come from :func:`score.kth_values`.
     """
     n = sum(int(np.isfinite(np.asarray(c, dtype=np.float64)).sum()) for c in chunks())
     if n == 0:
-        return math.nan, math.nan
+        return math.nan, math.nan, math.nan
     middle = ((n - 1) // 2, n // 2)  # np.median: the mean of the two middle values
     med = float(np.mean(kth_values(chunks, middle, max_exact=max_exact)))
 
@@ -113,10 +120,9 @@ def streaming_center_scale(chunks: Callable[[], Iterable[np.ndarray]], max_exact
             f = np.asarray(c, dtype=np.float64)
             yield np.abs(f[np.isfinite(f)] - med)
 
-    scale = MAD_TO_SIGMA * float(np.mean(kth_values(deviations, middle, max_exact=max_exact)))
-    if scale <= 0:
-        scale = MEAN_AD_TO_SIGMA * sum(float(d.sum()) for d in deviations()) / n
-    return med, scale if scale > 0 else 1.0
+    mad_sigma = MAD_TO_SIGMA * float(np.mean(kth_values(deviations, middle, max_exact=max_exact)))
+    scale = mad_sigma if mad_sigma > 0 else MEAN_AD_TO_SIGMA * sum(float(d.sum()) for d in deviations()) / n
+    return med, mad_sigma, scale if scale > 0 else 1.0
 
 
 def causal_standardize_after(past: np.ndarray, values: np.ndarray,

@@ -31,10 +31,12 @@ from cornermine.errors import UsageError
 from cornermine.score import (
     causal_moving_average,
     causal_robust_standardize,
+    floored_sigma,
     minmax_normalize,
     quantile_normalize,
-    robust_center_scale,
+    robust_spread,
     robust_standardize,
+    sigma_floor,
 )
 from cornermine.store.tables import (
     VIDEO_SCHEMA,
@@ -140,7 +142,8 @@ def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str, clip: 
     ``corpus``: min-max over all values; ``quantile``: the ``clip``-th percentile maps
     to 1, clipped above. ``video`` / ``video-quantile``: the same within each group.
     ``robust``: each group standardised by its median and robust sigma
-    (:func:`score.robust_center_scale`), then min-max over all; ``robust-causal``: each
+    (:func:`score.robust_spread`; a group whose MAD is 0 by at least the groups' floor,
+    :func:`score.sigma_floor`), then min-max over all; ``robust-causal``: each
     value by the 750 values before it *in its group*, in the order given (a group's
     videos one after the other, each in frame order). NaN stays NaN.
     """
@@ -152,12 +155,16 @@ def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str, clip: 
     if not kind.grouped:
         return scale(v, *finite_range(v, percentile))
     out = np.empty_like(v)
-    for key in pd.unique(groups):
+    keys = pd.unique(groups)
+    spreads = {key: robust_spread(v[groups == key]) for key in keys} if kind.robust and not kind.causal else {}
+    floor = sigma_floor(np.array([m for _, m, _ in spreads.values()]))  # for groups whose MAD is 0
+    for key in keys:
         sel = groups == key
         if kind.causal:
             out[sel] = causal_robust_standardize(v[sel])
         elif kind.robust:
-            out[sel] = robust_standardize(v[sel], *robust_center_scale(v[sel]))
+            center, mad_sigma, sigma = spreads[key]
+            out[sel] = robust_standardize(v[sel], center, floored_sigma(mad_sigma, sigma, floor))
         else:
             out[sel] = scale(v[sel], *finite_range(v[sel], percentile))
     return minmax_normalize(out, *finite_range(out)) if kind.robust else out

@@ -32,23 +32,52 @@ MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution times this is its standard
 MEAN_AD_TO_SIGMA = 1.2533  # the same for the mean absolute deviation, sqrt(pi / 2)
 
 
-def robust_center_scale(values: np.ndarray) -> tuple[float, float]:
-    """(median, robust sigma) of the finite values; NaN, NaN when there are none.
+def robust_spread(values: np.ndarray) -> tuple[float, float, float]:
+    """(median, MAD sigma, robust sigma) of the finite values; NaN x 3 when there are none.
 
-    sigma = 1.4826 * MAD; when more than half the values are equal (MAD 0) it falls
-    back to 1.2533 * mean absolute deviation, and to 1 when all are equal, so that
-    standardising never divides by zero.
+    MAD sigma = 1.4826 * MAD, 0 when more than half the values are equal. The robust
+    sigma is the MAD sigma, or where that is 0, 1.2533 * mean absolute deviation, and 1
+    when all values are equal, so that standardising never divides by zero.
     """
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     if not len(v):
-        return np.nan, np.nan
+        return np.nan, np.nan, np.nan
     med = float(np.median(v))
     dev = np.abs(v - med)
-    scale = MAD_TO_SIGMA * float(np.median(dev))
-    if scale <= 0:
-        scale = MEAN_AD_TO_SIGMA * float(dev.mean())
-    return med, scale if scale > 0 else 1.0
+    mad_sigma = MAD_TO_SIGMA * float(np.median(dev))
+    scale = mad_sigma if mad_sigma > 0 else MEAN_AD_TO_SIGMA * float(dev.mean())
+    return med, mad_sigma, scale if scale > 0 else 1.0
+
+
+def robust_center_scale(values: np.ndarray) -> tuple[float, float]:
+    """(median, robust sigma) of the finite values (:func:`robust_spread`); NaN, NaN
+    when there are none."""
+    med, _, scale = robust_spread(values)
+    return med, scale
+
+
+def sigma_floor(mad_sigmas: np.ndarray) -> float:
+    """The corpus' typical spread: the median of the MAD sigmas (K,) of its videos (or
+    groups) that have one (finite, > 0); NaN when none has.
+
+    A video whose MAD is 0 (more than half its frames alike: a static camera) has no
+    spread of its own to measure change against; its mean-absolute-deviation fallback
+    can turn one codec blip into a large z. Its sigma is at least this floor
+    (:func:`floored_sigma`), so that it cannot rank a blip above a change as large as
+    the typical variation of the other videos.
+    """
+    s = np.asarray(mad_sigmas, dtype=np.float64)
+    s = s[np.isfinite(s) & (s > 0)]
+    return float(np.median(s)) if len(s) else np.nan
+
+
+def floored_sigma(mad_sigma: float, scale: float, floor: float) -> float:
+    """The sigma to standardise with: ``scale`` (:func:`robust_spread`), raised to
+    ``floor`` (:func:`sigma_floor`) where the MAD sigma is 0 and the floor is larger."""
+    if mad_sigma == 0 and np.isfinite(floor) and floor > scale:
+        return float(floor)
+    return scale
 
 
 def robust_standardize(values: np.ndarray, center: float, scale: float) -> np.ndarray:
