@@ -67,6 +67,7 @@ def format_report(r: EvalReport) -> str:
     lines.append(f"  for FAR <= {r.target_far:g}: theta {_f(at['theta'], '.6g')} gives FAR {_f(at['far'])}, "
                  f"FRR {_f(at['frr'])}")
     lines += event_lines(r)
+    lines += r.notes
     if r.ablation:
         lines.append(f"ablation (each min-max normalised per {r.normalize}):")
         w = max(38, *(len(f"{a.name} [{a.column}]") for a in r.ablation))

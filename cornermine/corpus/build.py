@@ -61,7 +61,7 @@ from cornermine.corpus.modes import (
     DEFAULT_SOURCE,
     PAPER_SOURCE,
     SOURCE_FALLBACK,
-    check_mode,
+    check_clip,
     check_source,
     corpus_schema,
 )
@@ -96,19 +96,13 @@ def resolve_settings(tables: list[Path], kept: RebuildSettings, smooth: float | 
     """
     if normalize is None:
         normalize = kept.normalize or DEFAULT_NORMALIZE
-    quantile = MODES[check_mode(normalize)].quantile
-    if quantile:
-        clip = float(clip if clip is not None else kept.clip or DEFAULT_CLIP)
-        if not (0.0 < clip <= 100.0):
-            raise UsageError(f"--clip must be a percentile in (0, 100], got {clip:g}")
-    elif clip is not None:
-        raise UsageError("--clip needs --normalize quantile or video-quantile")
+    clip = check_clip(normalize, clip, kept.clip)
     if smooth is None:
         scanned = float((read_meta(tables[0]).get("config") or {}).get("smooth") or 0.0) if tables else 0.0
         smooth = scanned if scanned > 0 else float(kept.smooth) if kept.smooth is not None else DEFAULT_SMOOTH
     if not (math.isfinite(smooth) and smooth >= 0):
         raise UsageError(f"--smooth must be >= 0 seconds, got {smooth}")
-    return float(smooth), normalize, clip if quantile else None
+    return float(smooth), normalize, clip
 
 
 def resolve_group_by(kept: RebuildSettings, group_by: str | None, mode: str) -> GroupBy:

@@ -39,6 +39,16 @@ WEIGHTINGS = ("eps", "rank", "uniform")
 DEFAULT_MAX_WEIGHT = 10.0
 
 
+def threshold_problem(theta: float) -> str | None:
+    """Why ``--threshold theta`` selects no events as a threshold can, or None: the
+    normalised score lies in [0, 1], so theta must lie strictly between (theta 1 flags
+    nothing, 0 every frame). ``export`` refuses such a theta, and ``evaluate`` reports
+    none that ``export`` would refuse."""
+    if not (0.0 < theta < 1.0):
+        return f"--threshold must lie strictly between 0 and 1, got {theta:g}"
+    return None
+
+
 @dataclass(frozen=True)
 class Selection:
     """How events are chosen. ``min_gap`` is in seconds; ``extent`` is a fraction of the peak."""
@@ -55,8 +65,9 @@ class Selection:
             raise UsageError("give exactly one of --top K or --threshold THETA")
         if self.top is not None and self.top < 1:
             raise UsageError(f"--top must be a positive number of events, got {self.top}")
-        if self.threshold is not None and not (0.0 < self.threshold < 1.0):
-            raise UsageError(f"--threshold must lie strictly between 0 and 1, got {self.threshold}")
+        why = threshold_problem(self.threshold) if self.threshold is not None else None
+        if why:
+            raise UsageError(why)
         if not (self.min_gap >= 0 and math.isfinite(self.min_gap)):
             raise UsageError(f"--min-gap must be >= 0 seconds, got {self.min_gap}")
         if self.per_video_max is not None and self.per_video_max < 1:

@@ -102,6 +102,21 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
     return schema.append(pa.field("ego", pa.float64()))
 
 
+def check_clip(mode: str, clip: float | None, kept: float | None = None) -> float | None:
+    """The ``--clip`` percentile a build (``normalize``) or an evaluation under ``mode``
+    uses: the quantile modes take ``clip``, else ``kept`` (the corpus' last), else
+    :data:`DEFAULT_CLIP`; the other modes take none, and a ``clip`` given for one of
+    them is a UsageError, for every command alike."""
+    if MODES[check_mode(mode)].quantile:
+        q = float(clip if clip is not None else kept or DEFAULT_CLIP)
+        if not (0.0 < q <= 100.0):
+            raise UsageError(f"--clip must be a percentile in (0, 100], got {q:g}")
+        return q
+    if clip is not None:
+        raise UsageError("--clip needs --normalize quantile or video-quantile")
+    return None
+
+
 def normalize_name(mode: str | None, clip: float | None = None, group_by: str | None = None) -> str:
     """The mode as reports name it: ``quantile (99th percentile)``, ``robust, grouped by
     folder`` (a ``group_by`` other than video, in a mode that groups), or just the mode."""

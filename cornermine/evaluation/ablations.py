@@ -14,6 +14,7 @@ import pandas as pd
 from cornermine.corpus.groups import GroupBy, group_keys, parse_group_by
 from cornermine.corpus.meta import CorpusMeta
 from cornermine.corpus.modes import (
+    DEFAULT_CLIP,
     PAPER_SOURCE,
     SOURCE_FALLBACK,
     normalize_by_group,
@@ -82,10 +83,11 @@ def score_rows(df: pd.DataFrame, cfg: EvalConfig, meta: CorpusMeta) -> list[Scor
     normalised per ``cfg.normalize`` within the groups of :func:`eval_group_by`.
     df: from :func:`load_frames`."""
     groups = frame_groups(df, meta, eval_group_by(cfg, meta))
+    clip = cfg.clip if cfg.clip is not None else DEFAULT_CLIP  # read by the quantile modes only
 
     def make(name: str, column: str, smooth: float) -> Scored:
         raw = smooth_by_video(df, column, smooth) if smooth > 0 else df[column].to_numpy(np.float64)
-        return Scored(name, column, smooth, normalize_by_group(raw, groups, cfg.normalize, cfg.clip))
+        return Scored(name, column, smooth, normalize_by_group(raw, groups, cfg.normalize, clip))
 
     names = dict((c, n) for n, c in ABLATIONS)
     source = main_source(df, cfg, meta)

@@ -6,11 +6,11 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from cornermine.corpus.events import Selection
+from cornermine.corpus.events import Selection, threshold_problem
 from cornermine.corpus.groups import check_group_by
 from cornermine.corpus.modes import (
-    DEFAULT_CLIP,
     DEFAULT_SMOOTH,
+    check_clip,
     check_mode,
     check_source,
 )
@@ -31,11 +31,12 @@ class EvalConfig:
     None: the corpus' ``group_by`` where the mode groups, else ``video``).
     ``selection``: the top-k events of the event view; None takes k = the number of
     labelled events, spaced by ``spacing`` (its ``min_gap``, ``per_video_max`` and
-    ``extent``; its ``top`` is replaced)."""
+    ``extent``; its ``top`` is replaced). ``clip``: only with a quantile mode, as for
+    ``normalize`` (:func:`cornermine.corpus.modes.check_clip`)."""
 
     unit: str | None = None
     normalize: str = DEFAULT_NORMALIZE
-    clip: float = DEFAULT_CLIP
+    clip: float | None = None  # the quantile modes' percentile (None there: DEFAULT_CLIP)
     smooth: float = DEFAULT_SMOOTH
     theta: float | None = None
     target_far: float = 0.05
@@ -52,12 +53,13 @@ class EvalConfig:
             object.__setattr__(self, "group_by", str(check_group_by(self.group_by, self.normalize)))
         if self.eps_source is not None:
             check_source(self.eps_source)
-        if not (0.0 < self.clip <= 100.0):
-            raise UsageError(f"--clip must be a percentile in (0, 100], got {self.clip:g}")
+        # the rules of `normalize` and `export`, decided in one place each
+        object.__setattr__(self, "clip", check_clip(self.normalize, self.clip))
         if not (math.isfinite(self.smooth) and self.smooth >= 0):
             raise UsageError(f"--smooth must be >= 0 seconds, got {self.smooth}")
-        if self.theta is not None and not (0.0 <= self.theta <= 1.0):
-            raise UsageError(f"--theta must lie in [0, 1], got {self.theta}")
+        if self.theta is not None and threshold_problem(self.theta):
+            raise UsageError(f"--theta must lie strictly between 0 and 1, as export's --threshold, "
+                             f"got {self.theta:g}")
         if not (0.0 <= self.target_far < 1.0):
             raise UsageError(f"--target-far must lie in [0, 1), got {self.target_far}")
         if self.selection is not None and self.selection.top is None:

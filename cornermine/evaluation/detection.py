@@ -7,6 +7,7 @@ into one :class:`EvalReport`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import asdict, dataclass, field
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cornermine.corpus.events import Selection
+from cornermine.corpus.events import Selection, threshold_problem
 from cornermine.corpus.groups import DEFAULT_GROUP_BY
 from cornermine.corpus.modes import DEFAULT_SOURCE, normalize_name, not_the_papers
 from cornermine.errors import StoreError
@@ -83,10 +84,12 @@ class EvalReport:
     eps_source: str = DEFAULT_SOURCE
     not_the_papers: list[str] = field(default_factory=list)  # main-score settings unlike the paper's
     group_by: str = DEFAULT_GROUP_BY  # what "per video" meant (``--group-by``)
-    event_top: int | None = None  # the k of the top-k events measured (--top, else n_events)
+    event_top: int | None = None  # the k of the top-k events measured and export would cut
+    # (--top, else n_events; fewer where fewer events exist)
     best_frame_hits: int | None = None  # videos whose best frame lies in a labelled event
     best_frame_videos: int | None = None  # videos holding a labelled event
     best_frame_share: float | None = None
+    notes: list[str] = field(default_factory=list)  # what the figures alone do not say
 
     def to_dict(self) -> dict:
         return _json_safe(asdict(self))
@@ -171,6 +174,12 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
     main = rows[0]
     s, t = main.values[keep], y[keep]
     at = theta_at_far(s, t, cfg.target_far)
+    notes = []
+    if math.isfinite(at.theta) and threshold_problem(at.theta):
+        # export --threshold cannot take it: report none rather than one export refuses
+        notes.append(f"no theta that export --threshold takes (0 < theta < 1) gives FAR <= {cfg.target_far:g}; "
+                     f"only theta {at.theta:g} does, which flags {'no' if at.theta >= 1 else 'every'} frame")
+        at = dataclasses.replace(at, theta=math.nan)
     far, frr = far_frr(s, t, cfg.theta) if cfg.theta is not None else (None, None)
     score_name = "eps_smooth" if cfg.smooth > 0 else "eps"
     with Progress(len(rows) - 1, "ablation", "score", bar=progress,
@@ -183,6 +192,9 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
     sel = cfg.event_selection(len(events))
     ev = score_events(df, main.values, keep, events, sel)
     peaks = list(ev.peaks)
+    event_top = None if sel is None or sel.top is None else min(sel.top, len(peaks))  # the K export would cut
+    if top is not None and event_top is not None and event_top < top:
+        notes.append(f"only {event_top} event(s) exist, fewer than --top {top}")
     report = EvalReport(
         out=str(out), labels={"path": str(labels_path), "form": labels.form, "rows": len(labels.table)},
         normalize=normalize_name(cfg.normalize, cfg.clip, group_by), group_by=group_by, score=score_name,
@@ -192,12 +204,12 @@ def evaluate(out: str | Path, labels_path: str | Path, cfg: EvalConfig | None = 
         n_positive=int(t.sum()), n_negative=int((~t).sum()), n_excluded_null=int((in_scope & ~keep).sum()),
         auc=roc_auc(s, t), ap=average_precision(s, t), theta=cfg.theta, far=far, frr=frr,
         target_far=cfg.target_far, at_target_far=asdict(at), top=top,
-        min_gap_s=sel.min_gap if sel is not None else None, event_top=sel.top if sel is not None else None,
+        min_gap_s=sel.min_gap if sel is not None else None, event_top=event_top,
         n_events=len(events), events_recalled=ev.events_recalled, event_recall=ev.recall,
         event_precision=ev.precision, best_frame_hits=ev.best_frame_hits if events else None,
         best_frame_videos=ev.best_frame_videos if events else None,
         best_frame_share=ev.best_frame_share if events else None,
-        ablation=ablation,
+        ablation=ablation, notes=notes,
     )
     if plot_dir is not None:
         from cornermine.evaluation.plots import write_plots

@@ -73,7 +73,8 @@ def read_table(path: str | Path) -> pd.DataFrame:
         if suffix in (".parquet", ".pq"):
             df = pd.read_parquet(path)
         elif suffix in (".csv", ".txt", ".tsv"):
-            df = pd.read_csv(path, sep=None, engine="python", skipinitialspace=True)
+            # utf-8-sig: a spreadsheet's "CSV UTF-8" starts with a byte-order mark
+            df = pd.read_csv(path, sep=None, engine="python", skipinitialspace=True, encoding="utf-8-sig")
         else:
             raise LabelError(f"{path.name}: labels must be a .csv or .parquet file")
     except LabelError:
