@@ -39,8 +39,8 @@ def format_summary(s: ScanSummary) -> str:
         f" -> {s.out / 'corpus.parquet'}",
     ]
     if s.videos_pending:
-        lines.append(f"{s.videos_pending} video(s) held back by --min-age (modified too recently), "
-                     "left for the next run")
+        lines.append(f"{s.videos_pending} video(s) modified less than --min-age ago, left for "
+                     "the next run")
     if s.videos_duplicate:
         lines.append(f"{s.videos_duplicate} path(s) hold a copy of a video found at another path; "
                      "each video is scanned once")

@@ -185,7 +185,7 @@ def test_a_video_held_back_by_min_age_is_named_so(tmp_path):
     root, out = tmp_path / "root", tmp_path / "out"
     make_video(root / "fresh.mp4", frames=20, seed=0)
     r = invoke(["scan", root, "--out", out, *FAST, "--min-age", "3600"])
-    assert r.exit_code == 0 and "held back by --min-age" in r.output, r.output
+    assert r.exit_code == 0 and "1 video(s) modified less than --min-age ago" in r.output, r.output
     for args in (["export", out, "--dest", tmp_path / "ex", "--top", "1"],
                  ["evaluate", out, "--labels", _labels(tmp_path)],
                  ["report", out, "--dest", tmp_path / "rep"]):
