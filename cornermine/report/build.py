@@ -153,9 +153,12 @@ def _event_rows(out: Path, dest: Path, meta: CorpusMeta, cfg: ReportConfig,
         known = {v.video_id for v in meta.videos}
         foreign = [r for r in rows if r["video_id"] not in known]
         if foreign:
-            of = manifest_meta(base).get("out") or "another scan"
-            raise UsageError(f"--export {base} is an export of {of}, not of {out} (video {foreign[0]['video_id']} "
-                             "is not in its corpus); pass an export of this OUT, or leave --export out")
+            of, vid = manifest_meta(base).get("out"), foreign[0]["video_id"]
+            if of == str(Path(out).resolve()):
+                raise UsageError(f"--export {base} lists video {vid}, which the corpus of {out} no longer "
+                                 "holds; export again, or leave --export out")
+            raise UsageError(f"--export {base} is an export of {of or 'another scan'}, not of {out} (video "
+                             f"{vid} is not in its corpus); pass an export of this OUT, or leave --export out")
         return rows[: cfg.selection.top], base
     base = dest  # clips in DEST/clips, the manifest beside index.html: DEST is an export too
     # Clips only: overlay videos would segment every clip frame; the stills below
