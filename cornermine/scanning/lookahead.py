@@ -53,15 +53,16 @@ class SegmentAhead:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def submit(self, index: int, rgb: np.ndarray, pos: np.ndarray, boxed=None) -> None:
-        """Start segmenting the frames at ``pos`` of chunk ``index`` (rgb: (N, H, W, 3) uint8),
+    def submit(self, index: int, rgb: np.ndarray, pos: np.ndarray, start: int = 0, boxed=None) -> None:
+        """Start segmenting the frames at ``pos`` of chunk ``index`` (rgb: (N, H, W, 3) uint8;
+        its first frame is frame ``start`` of the video, where ``--seg-every`` counts from),
         unless it is under way already or there is nothing to segment; and detecting them in
         ``boxed`` (the chunk's letterboxed frames, as ``detect`` takes them) after it."""
         if self._pool is None or not len(pos):
             return
         if self.segments and index not in self._pending:
             self._pending[index] = (pos, self._pool.submit(self.relevance.segment, self.segmenter,
-                                                           rgb, pos))
+                                                           rgb, pos, start))
         if self.detect is not None and boxed is not None and index not in self._detecting:
             self._detecting[index] = (pos, self._pool.submit(self.detect, boxed, pos))
 
