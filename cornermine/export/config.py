@@ -16,6 +16,7 @@ from cornermine.corpus.events import (
 )
 from cornermine.errors import UsageError
 from cornermine.export.formats import check_formats
+from cornermine.store.names import display_name
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -69,3 +70,10 @@ class ExportSummary:
     # the corpus' mode as reports name it (CorpusSettings.name): given by the export, never a guess
     normalize: str = field(kw_only=True)
     views: list[Path] = field(default_factory=list)
+    selected: int = 0  # events selected; those exported are ``rows``, the others ``failures``
+
+    def displayed_rows(self) -> pd.DataFrame:
+        """``rows`` with the source names in their display form (:mod:`cornermine.store.names`),
+        as text for people and JSON must be UTF-8."""
+        names = [c for c in ("path", "rel_path") if c in self.rows]
+        return self.rows.assign(**{c: self.rows[c].map(display_name) for c in names})
