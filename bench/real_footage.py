@@ -298,6 +298,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, required=True, help="folder holding the local clones")
     ap.add_argument("--work", type=Path, default=None, help="keeps the staged root and the scans "
                     "(default: DATA/.cornermine-bench)")
+    ap.add_argument("--out", type=Path, default=None, help="score this OUT, a scan of the staged root "
+                    "made before (e.g. rebuilt by `cornermine normalize`), instead of scanning")
     ap.add_argument("--min-gap", type=float, default=2.0, help="seconds between top-k events")
     ap.add_argument("--markdown", action="store_true")
     args, flags = ap.parse_known_args(argv)
@@ -314,7 +316,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   file=sys.stderr)
     work = (args.work or data / ".cornermine-bench").expanduser().resolve()
     clips = stage(data, work / "root")
-    out = scan(work / "root", work, flags)
+    out = args.out.resolve() if args.out else scan(work / "root", work, flags)
     df = labelled_corpus(out, clips)
     default = resolve_score("auto", df.columns)
     rows = benchmark_rows(df, numeric_columns(df), default, args.min_gap)

@@ -29,7 +29,8 @@ OPTIONS: dict[str, tuple[tuple[str, ...], str, str]] = {
     "per_video_max": (("--per-video-max",), "M", "At most M events per video."),
     "extent": (("--extent",), "EXTENT", "--top: an event spans the frames >= EXTENT x its peak."),
     "score": (("--score",), "COLUMN", f"Corpus column to select on: {' | '.join(SCORE_COLUMNS)} "
-              "(auto: eps_smooth when the corpus has it, else eps)."),
+              "(auto: eps_ego, eps plus the ego vehicle's sudden stop, where the corpus has it, else "
+              "eps_smooth, else eps)."),
 }
 
 
