@@ -43,6 +43,7 @@ import numpy as np
 
 from cornermine.corpus.extremes import (
     Extremes,
+    floor_flat_spreads,
     fold_extremes,
     group_minmax,
     quantile_extremes,
@@ -63,7 +64,7 @@ from cornermine.corpus.modes import (
     DEFAULT_SOURCE,
     PAPER_SOURCE,
     SOURCE_FALLBACK,
-    check_mode,
+    check_clip,
     check_source,
     corpus_schema,
 )
@@ -96,19 +97,13 @@ def resolve_settings(tables: list[Path], kept: RebuildSettings, smooth: float | 
     """
     if normalize is None:
         normalize = kept.normalize or DEFAULT_NORMALIZE
-    quantile = MODES[check_mode(normalize)].quantile
-    if quantile:
-        clip = float(clip if clip is not None else kept.clip or DEFAULT_CLIP)
-        if not (0.0 < clip <= 100.0):
-            raise UsageError(f"--clip must be a percentile in (0, 100], got {clip:g}")
-    elif clip is not None:
-        raise UsageError("--clip needs --normalize quantile or video-quantile")
+    clip = check_clip(normalize, clip, kept.clip)
     if smooth is None:
         scanned = float((read_meta(tables[0]).get("config") or {}).get("smooth") or 0.0) if tables else 0.0
         smooth = scanned if scanned > 0 else float(kept.smooth) if kept.smooth is not None else DEFAULT_SMOOTH
     if not (math.isfinite(smooth) and smooth >= 0):
         raise UsageError(f"--smooth must be >= 0 seconds, got {smooth}")
-    return float(smooth), normalize, clip if quantile else None
+    return float(smooth), normalize, clip
 
 
 def resolve_group_by(kept: RebuildSettings, group_by: str | None, mode: str) -> GroupBy:
@@ -221,6 +216,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
                 log.debug("%s has no %s (its predictor does not compute it); eps is normalised "
                          "from %s for the whole corpus", e.path.name, source, fallback)
             source = fallback
+    if robust and not kind.causal:  # per video: a flat video's sigma is at least the corpus' floor
+        per = floor_flat_spreads(per)
     check_identity(out, metas, tables)
     chash = check_compatible(metas, tables)
     order = sorted(range(len(tables)), key=lambda i: metas[i].rel_path)
@@ -232,6 +229,8 @@ def build_corpus(out: Path, force: bool = False, *, smooth: float | None = None,
 
         by_group, group_cache = group_extremes(tables, per, cache, keys, order, mode, spec, smooth, clip,
                                                source, current.group_cache if current else None)
+        if kind.robust and not kind.causal:
+            by_group = dict(zip(by_group, floor_flat_spreads(list(by_group.values()))))
         own = [by_group[k] for k in keys]
         raw_by_group = group_minmax(per, keys)
         groups = _group_records(by_group, raw_by_group, keys, mode, smooth)

@@ -90,11 +90,12 @@ def iter_video_tables(corpus: Path, columns: list[str], videos: set[str] | None 
         yield from _legacy_videos(corpus, columns, videos)
         return
     clip = clipped(corpus)
-    wanted = part_columns(columns)
+    smoothed = settings(corpus).smooth > 0
+    wanted = part_columns(columns, smoothed)
     for p in order if order is not None else parts(corpus):
         if videos is not None and p.video_id not in videos:
             continue
-        yield p.video_id, view_table(pq.read_table(corpus / p.part, columns=wanted), p, clip, columns)
+        yield p.video_id, view_table(pq.read_table(corpus / p.part, columns=wanted), p, clip, columns, smoothed)
 
 
 def _legacy_videos(path: Path, columns: list[str], videos: set[str] | None

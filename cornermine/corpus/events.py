@@ -33,10 +33,20 @@ import numpy as np
 from cornermine.errors import UsageError
 
 # auto: eps_smooth when the corpus has it, else eps; ego: the ego-motion shock (a separate kind)
-SCORE_COLUMNS = ("auto", "eps", "eps_smooth", "ego")
+SCORE_COLUMNS = ("auto", "eps_ego", "eps", "eps_smooth", "ego")
 WEIGHTINGS = ("eps", "rank", "uniform")
 # Default bound on the spread of sample weights: largest / smallest.
 DEFAULT_MAX_WEIGHT = 10.0
+
+
+def threshold_problem(theta: float) -> str | None:
+    """Why ``--threshold theta`` selects no events as a threshold can, or None: the
+    normalised score lies in [0, 1], so theta must lie strictly between (theta 1 flags
+    nothing, 0 every frame). ``export`` refuses such a theta, and ``evaluate`` reports
+    none that ``export`` would refuse."""
+    if not (0.0 < theta < 1.0):
+        return f"--threshold must lie strictly between 0 and 1, got {theta:g}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -55,8 +65,9 @@ class Selection:
             raise UsageError("give exactly one of --top K or --threshold THETA")
         if self.top is not None and self.top < 1:
             raise UsageError(f"--top must be a positive number of events, got {self.top}")
-        if self.threshold is not None and not (0.0 < self.threshold < 1.0):
-            raise UsageError(f"--threshold must lie strictly between 0 and 1, got {self.threshold}")
+        why = threshold_problem(self.threshold) if self.threshold is not None else None
+        if why:
+            raise UsageError(why)
         if not (self.min_gap >= 0 and math.isfinite(self.min_gap)):
             raise UsageError(f"--min-gap must be >= 0 seconds, got {self.min_gap}")
         if self.per_video_max is not None and self.per_video_max < 1:
@@ -68,12 +79,13 @@ class Selection:
 
 
 def resolve_score(score: str, columns: Collection[str]) -> str:
-    """The corpus column that ``score`` selects on: ``auto`` is ``eps_smooth`` when
-    ``columns`` (the corpus' column names) hold it (a scan or ``normalize --smooth``
-    made it), else ``eps``; any other name is itself."""
+    """The corpus column that ``score`` selects on: ``auto`` is ``eps_ego`` (eps plus the ego
+    vehicle's sudden stop) when ``columns`` (the corpus' column names) hold it, else
+    ``eps_smooth`` when they hold it (a corpus built before eps_ego), else ``eps``; any other
+    name is itself."""
     if score != "auto":
         return score
-    return "eps_smooth" if "eps_smooth" in columns else "eps"
+    return next(c for c in ("eps_ego", "eps_smooth", "eps") if c in columns or c == "eps")
 
 
 @dataclass(frozen=True)

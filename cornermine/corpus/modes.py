@@ -30,10 +30,12 @@ from cornermine.errors import UsageError
 from cornermine.score import (
     causal_moving_average,
     causal_robust_standardize,
+    floored_sigma,
     minmax_normalize,
     quantile_normalize,
-    robust_center_scale,
+    robust_spread,
     robust_standardize,
+    sigma_floor,
 )
 
 if TYPE_CHECKING:
@@ -89,8 +91,10 @@ def check_source(source: str) -> str:
 
 
 def corpus_schema(smooth: float = 0.0) -> pa.Schema:
-    """The corpus columns: the video columns, eps, patch_eps, eps_smooth when smoothing, and
-    ``ego`` (the ego-motion shock in [0, 1), :func:`cornermine.cues.ego.shock_level`)."""
+    """The corpus columns: the video columns, eps, patch_eps, eps_smooth when smoothing,
+    ``ego`` (the ego-motion shock in [0, 1), :func:`cornermine.cues.ego.shock_level`),
+    ``ego_stop`` (:func:`cornermine.cues.ego.stop_level`) and ``eps_ego`` (the default ranking,
+    :func:`cornermine.cues.fuse.ego_score`)."""
     import pyarrow as pa  # here: the modes' names and arithmetic are read without Parquet
 
     from cornermine.store.tables import VIDEO_SCHEMA
@@ -99,7 +103,23 @@ def corpus_schema(smooth: float = 0.0) -> pa.Schema:
         pa.field("patch_eps", pa.list_(pa.float32())))
     if smooth > 0:
         schema = schema.append(pa.field("eps_smooth", pa.float64()))
-    return schema.append(pa.field("ego", pa.float64()))
+    return (schema.append(pa.field("ego", pa.float64())).append(pa.field("ego_stop", pa.float64()))
+            .append(pa.field("eps_ego", pa.float64())))
+
+
+def check_clip(mode: str, clip: float | None, kept: float | None = None) -> float | None:
+    """The ``--clip`` percentile a build (``normalize``) or an evaluation under ``mode``
+    uses: the quantile modes take ``clip``, else ``kept`` (the corpus' last), else
+    :data:`DEFAULT_CLIP`; the other modes take none, and a ``clip`` given for one of
+    them is a UsageError, for every command alike."""
+    if MODES[check_mode(mode)].quantile:
+        q = float(clip if clip is not None else kept or DEFAULT_CLIP)
+        if not (0.0 < q <= 100.0):
+            raise UsageError(f"--clip must be a percentile in (0, 100], got {q:g}")
+        return q
+    if clip is not None:
+        raise UsageError("--clip needs --normalize quantile or video-quantile")
+    return None
 
 
 def normalize_name(mode: str | None, clip: float | None = None, group_by: str | None = None) -> str:
@@ -143,7 +163,8 @@ def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str,
     ``corpus``: min-max over all values; ``quantile``: the ``clip``-th percentile maps
     to 1, clipped above. ``video`` / ``video-quantile``: the same within each group.
     ``robust``: each group standardised by its median and robust sigma
-    (:func:`score.robust_center_scale`), then min-max over all; ``robust-causal``: each
+    (:func:`score.robust_spread`; a group whose MAD is 0 by at least the groups' floor,
+    :func:`score.sigma_floor`), then min-max over all; ``robust-causal``: each
     value by the 750 values before it *in its group*, in the order given (a group's
     videos one after the other, each in frame order). NaN stays NaN.
     """
@@ -157,12 +178,16 @@ def normalize_by_group(values: np.ndarray, groups: np.ndarray, mode: str,
     if not kind.grouped:
         return scale(v, *finite_range(v, percentile))
     out = np.empty_like(v)
-    for key in pd.unique(groups):
+    keys = pd.unique(groups)
+    spreads = {key: robust_spread(v[groups == key]) for key in keys} if kind.robust and not kind.causal else {}
+    floor = sigma_floor(np.array([m for _, m, _ in spreads.values()]))  # for groups whose MAD is 0
+    for key in keys:
         sel = groups == key
         if kind.causal:
             out[sel] = causal_robust_standardize(v[sel])
         elif kind.robust:
-            out[sel] = robust_standardize(v[sel], *robust_center_scale(v[sel]))
+            center, mad_sigma, sigma = spreads[key]
+            out[sel] = robust_standardize(v[sel], center, floored_sigma(mad_sigma, sigma, floor))
         else:
             out[sel] = scale(v[sel], *finite_range(v[sel], percentile))
     return minmax_normalize(out, *finite_range(out)) if kind.robust else out

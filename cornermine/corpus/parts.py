@@ -40,10 +40,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cornermine.corpus.extremes import Extremes, float64_values
+from cornermine.corpus.modes import corpus_schema
 from cornermine.corpus.scaling import normalize_table
+from cornermine.cues.fuse import ego_score
 from cornermine.score import minmax_normalize, quantile_normalize
 from cornermine.store.layout import CORPUS_FILE, CORPUS_SIDE_TABLE
-from cornermine.store.tables import VIDEO_SCHEMA, with_meta, write_batches_atomic, write_table_atomic
+from cornermine.store.tables import with_meta, write_batches_atomic, write_table_atomic
 from cornermine.version import __version__
 
 LEVEL = {"eps": "eps_level", "eps_smooth": "eps_smooth_level"}  # view column -> part column
@@ -55,12 +57,16 @@ OLD_DIR = ".corpus.old"  # the single file (or a broken folder) while the new fo
 _IDENTITY = Extremes(0.0, 1.0, 0.0, 1.0, 0, 0, 0.0, 1.0)
 
 
+VIEWED = ("eps", "patch_eps", "eps_smooth", "eps_ego")  # corpus columns computed when read
+
+
 def part_schema(smooth: float) -> pa.Schema:
-    """A part's columns: the video columns, eps_level, eps_smooth_level when smoothing, ego."""
-    schema = VIDEO_SCHEMA.append(pa.field("eps_level", pa.float64()))
-    if smooth > 0:
-        schema = schema.append(pa.field("eps_smooth_level", pa.float64()))
-    return schema.append(pa.field("ego", pa.float64()))
+    """A part's columns: the corpus' (:func:`cornermine.corpus.modes.corpus_schema`) with
+    eps and eps_smooth as their levels, without patch_eps (patch eps' min-max mapped) and
+    eps_ego (a fixed map of the scaled eps or eps_smooth and ego_stop)."""
+    fields = [f.with_name(LEVEL.get(f.name, f.name)) for f in corpus_schema(smooth)
+              if f.name not in ("patch_eps", "eps_ego")]
+    return pa.schema(fields)
 
 
 @dataclass(frozen=True)
@@ -147,24 +153,30 @@ def level_table(table: pa.Table, smooth: float, source: str, causal: bool, own: 
     identity scaling (arguments as there)."""
     t = normalize_table(table, _IDENTITY, smooth, clip=False, own=own, causal=causal, source=source,
                         past=past)
-    t = t.drop_columns(["patch_eps"])
+    t = t.drop_columns(["patch_eps", "eps_ego"])  # computed when read, from the scaled eps
     return t.rename_columns([LEVEL.get(n, n) for n in t.column_names])
 
 
-def view_table(part: pa.Table, scale: PartScale, clip: bool, columns: list[str]) -> pa.Table:
+def view_table(part: pa.Table, scale: PartScale, clip: bool, columns: list[str], smoothed: bool) -> pa.Table:
     """``columns`` of one part as the corpus has them: eps, patch_eps and eps_smooth
     scaled from the part's levels by ``scale`` (clipped above under the quantile modes,
-    ``clip``), any other column as stored. ``part`` holds the part columns these need
+    ``clip``), eps_ego from the scaled eps_smooth (eps where the corpus is not ``smoothed``)
+    and ego_stop, any other column as stored. ``part`` holds the part columns these need
     (:func:`part_columns`)."""
     fn = quantile_normalize if clip else minmax_normalize
+
+    def scaled(name: str) -> np.ndarray:
+        lo, hi = (scale.eps_lo, scale.eps_hi) if name == "eps" else (scale.smooth_lo, scale.smooth_hi)
+        return fn(float64_values(part[LEVEL[name]]), lo, hi)
+
     out = []
     for name in columns:
-        if name == "eps":
-            out.append(pa.array(fn(float64_values(part["eps_level"]), scale.eps_lo, scale.eps_hi),
-                                pa.float64(), from_pandas=True))
-        elif name == "eps_smooth":
-            out.append(pa.array(fn(float64_values(part["eps_smooth_level"]), scale.smooth_lo,
-                                   scale.smooth_hi), pa.float64(), from_pandas=True))
+        if name in LEVEL:
+            out.append(pa.array(scaled(name), pa.float64(), from_pandas=True))
+        elif name == "eps_ego":
+            ranked = scaled("eps_smooth" if smoothed else "eps")
+            out.append(pa.array(ego_score(ranked, float64_values(part["ego_stop"])), pa.float64(),
+                                from_pandas=True))
         elif name == "patch_eps":
             patches = part[PATCH_SOURCE].combine_chunks()
             flat = np.asarray(patches.flatten().to_numpy(zero_copy_only=False), dtype=np.float64)
@@ -175,9 +187,17 @@ def view_table(part: pa.Table, scale: PartScale, clip: bool, columns: list[str])
     return pa.table(out, names=columns)
 
 
-def part_columns(columns: list[str]) -> list[str]:
+def part_columns(columns: list[str], smoothed: bool) -> list[str]:
     """The part columns that :func:`view_table` reads for ``columns``."""
-    return list(dict.fromkeys(PATCH_SOURCE if c == "patch_eps" else LEVEL.get(c, c) for c in columns))
+    need: list[str] = []
+    for c in columns:
+        if c == "patch_eps":
+            need.append(PATCH_SOURCE)
+        elif c == "eps_ego":
+            need += [LEVEL["eps_smooth" if smoothed else "eps"], "ego_stop"]
+        else:
+            need.append(LEVEL.get(c, c))
+    return list(dict.fromkeys(need))
 
 
 def _nanmax(col: pa.ChunkedArray) -> float:

@@ -47,7 +47,7 @@ from cornermine.corpus.parts import PartScale
 from cornermine.corpus.registry import DEFAULT_NORMALIZE
 from cornermine.errors import EmptyCorpus, StoreError, UsageError
 from cornermine.store.layout import CORPUS_FILE, ERRORS_FILE, RUNS_FILE, SCORES_DIR
-from cornermine.store.runs import recorded_settings
+from cornermine.store.runs import held_back, recorded_settings
 from cornermine.store.tables import FrameObject, read_errors, read_meta, reading
 
 if TYPE_CHECKING:  # pandas comes with the first table read into a frame
@@ -106,8 +106,10 @@ def corpus_meta(out: str | Path) -> CorpusMeta:
     meta = _parse(corpus_path(out))
     if not meta.n_scored_frames:
         failed = read_errors(Path(out)).num_rows
+        held = held_back(Path(out))
         why = (f"{failed} failed, listed in {Path(out) / ERRORS_FILE}" if failed else
-               "none failed: the scan found no video")
+               f"none failed: {held} held back by --min-age (modified too recently), which the next "
+               "scan takes" if held else "none failed: the scan found no video")
         raise EmptyCorpus(f"the corpus in {out} holds no scored frame "
                           f"({meta.n_videos} video(s); {why}); nothing to do")
     return meta
@@ -312,7 +314,7 @@ def frame_objects(out: str | Path, ranges: dict[str, list[tuple[int, int]]], *,
 def top_frames(out: str | Path, k: int = 5, score: str = "auto") -> list[dict]:
     """The peak frames of the k events that ``cornermine export --top k`` selects with its
     default event settings, best first: the same column (``score`` resolved as export
-    resolves it, :func:`resolve_score`: ``auto`` is ``eps_smooth`` where the corpus has it)
+    resolves it, :func:`resolve_score`: ``auto`` is ``eps_ego`` where the corpus has it)
     and the same greedy temporal NMS (:func:`cornermine.corpus.events.video_events`), so the
     scan's list is the export's. Each row holds path, frame (the peak), time_s, eps,
     eps_prime, the score column, ``score`` (its name) and the event's start/end frames.

@@ -19,6 +19,7 @@ from cornermine.corpus.read import (
     stored_meta,
     top_frames,
 )
+from cornermine.cues.fuse import ego_score
 from cornermine.errors import UsageError
 from cornermine.store.tables import with_meta
 
@@ -34,13 +35,13 @@ def _scale(lo, hi, plo=0.0, phi=1.0):
 def test_the_view_by_hand():
     part = pa.table({"eps_level": [NAN, 2.0, 4.0, 10.0],
                      "patch_eps_prime": pa.array([None, [2.0, 6.0], [4.0], [10.0]], pa.list_(pa.float32()))})
-    got = view_table(part, _scale(2.0, 6.0, 2.0, 10.0), False, ["eps", "patch_eps"])
+    got = view_table(part, _scale(2.0, 6.0, 2.0, 10.0), False, ["eps", "patch_eps"], False)
     # (v - 2) / (6 - 2): 0, 0.5, 2; patches (v - 2) / 8
     np.testing.assert_array_equal(got["eps"].to_numpy(zero_copy_only=False), [NAN, 0.0, 0.5, 2.0])
     assert got["patch_eps"].to_pylist() == [None, [0.0, 0.5], [0.25], [1.0]]
-    clipped = view_table(part, _scale(2.0, 6.0), True, ["eps"])  # quantile modes: clipped to [0, 1]
+    clipped = view_table(part, _scale(2.0, 6.0), True, ["eps"], False)  # quantile modes: clipped to [0, 1]
     np.testing.assert_array_equal(clipped["eps"].to_numpy(zero_copy_only=False), [NAN, 0.0, 0.5, 1.0])
-    flat = view_table(part, _scale(3.0, 3.0), False, ["eps"])  # hi == lo: nothing stands out
+    flat = view_table(part, _scale(3.0, 3.0), False, ["eps"], False)  # hi == lo: nothing stands out
     np.testing.assert_array_equal(flat["eps"].to_numpy(zero_copy_only=False), [NAN, 0.0, 0.0, 0.0])
 
 
@@ -116,7 +117,7 @@ def test_a_single_corpus_file_reads_and_migrates_in_place(tmp_path):
     shutil.rmtree(folder)
     pq.write_table(legacy.replace_schema_metadata(with_meta(legacy.schema, meta.to_dict()).metadata), folder)
     pd.testing.assert_frame_equal(read_corpus(tmp_path), parts)
-    assert top_frames(tmp_path, 1)[0]["eps"] == 1.0
+    assert top_frames(tmp_path, 1, score="eps")[0]["eps"] == 1.0
     build_corpus(tmp_path, force=True)  # the next build writes parts
     assert folder.is_dir() and len(_parts(tmp_path)) == 2
     pd.testing.assert_frame_equal(read_corpus(tmp_path), parts)
@@ -138,6 +139,9 @@ def test_columns_and_filters(tmp_path):
     whole = read_corpus(tmp_path)
     assert list(whole.columns) == corpus_columns(tmp_path)
     assert "eps_level" not in whole and "eps_smooth" not in whole
+    # eps_ego is computed when read, per video, from the scaled eps (no smoothing here) and ego_stop
+    for _, g in whole.groupby("video_id"):
+        np.testing.assert_array_equal(g["eps_ego"], ego_score(g["eps"].to_numpy(), g["ego_stop"].to_numpy()))
     hot = read_corpus(tmp_path, columns=["video_id", "frame", "eps"], filters=[("eps", ">=", 0.4)])
     expected = whole.loc[whole["eps"] >= 0.4, ["video_id", "frame", "eps"]].reset_index(drop=True)
     pd.testing.assert_frame_equal(hot, expected)
@@ -171,5 +175,5 @@ def test_top_frames_reads_the_parts_that_can_win(tmp_path):
     side = pq.read_table(folder / "_corpus.parquet").to_pandas()
     loser = side.loc[side["eps_level_max"].idxmin(), "part"]
     (folder / loser).unlink()  # a's part: its bound (6 -> 0.6) cannot beat b's peak (1.0)
-    top = top_frames(tmp_path, 1)
+    top = top_frames(tmp_path, 1, score="eps")
     assert top[0]["eps"] == 1.0 and top[0]["frame"] == 1
