@@ -70,8 +70,9 @@ def fused_score(columns: dict[str, np.ndarray], weights: dict[str, float] | None
 # the corpus smooths) plus the ego vehicle's sudden stop (``ego_stop``), each as its robust z within
 # the video clipped to EGO_Z_RANGE. Chosen on the real-footage benchmark (bench/real_footage.py:
 # 0.636 -> 0.763 frame AUC on real crashes) and checked on the harder bench (0.825 against 0.831
-# for eps_prime_splat smoothed, seeds 0-2: docs/benchmarks.md, "Real crash footage"). The clip keeps a quiet stretch below the median (down to -3) apart from the
-# median, unlike eps_fused's positive part, and one extreme frame from outweighing the other cue.
+# for eps_prime_splat smoothed, seeds 0-2: docs/benchmarks.md, "Real crash footage"). The clip
+# keeps a quiet stretch below the median (down to -3) apart from the median, unlike eps_fused's
+# positive part, and one extreme frame from outweighing the other cue.
 EGO_WEIGHTS = {"eps": 1.0, "ego_stop": 1.0}
 EGO_Z_RANGE = (-3.0, 10.0)
 

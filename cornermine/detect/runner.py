@@ -2,7 +2,7 @@
 
 :func:`build_detector` resolves the weights (the package's copy, ``CORNERMINE_MODELS`` or the
 cache, as the segmenter's: :mod:`cornermine.models.registry`) and compiles the ONNX file
-reshaped to ``--detect-size`` and up to ``--batch`` frames per call
+reshaped to ``--detect-size`` and DETECT_BATCH frames per call
 (:func:`cornermine.models.runtimes.compile_detector`, cached). :class:`YoloxDetector` letterboxes
 frames (:meth:`~YoloxDetector.prepare`, run in the decode thread) and detects a batch of them
 (:meth:`~YoloxDetector.detect`, run in the look-ahead thread beside the segmenter).
@@ -25,6 +25,10 @@ from cornermine.errors import UsageError
 log = logging.getLogger(__name__)
 
 NMS_IOU = 0.45  # per-class NMS, as YOLOX's demo
+# Frames per inference. A static batch of one: measured on 48 frames at 416 (2-core EPYC), a
+# dynamic 1..16 batch ran 21.8 ms a frame against 23.6 but held 520 MB resident against 180 MB
+# for the whole process, which broke the scan's flat 1 GB (docs/benchmarks.md, "Cost of the detector").
+DETECT_BATCH = 1
 
 
 class YoloxDetector:
@@ -84,7 +88,7 @@ def build_detector(cfg: ScanConfig, threads: int | None = None,
     path = resolve_weights(card, models_dir=loc.models_dir, cache_dir=loc.cache_dir,
                            allow_download=loc.allow_download, packaged_dir=loc.packaged_dir)
     key = f"{card.name}-{card.sha256[:16]}"
-    compiled = runtimes.compile_detector(path, key, cfg.detect_size, cfg.batch, loc.cache_dir,
+    compiled = runtimes.compile_detector(path, key, cfg.detect_size, DETECT_BATCH, loc.cache_dir,
                                          threads or os.cpu_count() or 1)
     fingerprint = f"{key}:openvino-{runtimes.runtime_version('openvino')}-fp32"
-    return YoloxDetector(compiled, cfg.detect_size, cfg.batch, fingerprint)
+    return YoloxDetector(compiled, cfg.detect_size, DETECT_BATCH, fingerprint)

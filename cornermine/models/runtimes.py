@@ -287,7 +287,8 @@ def _reshape_detector(onnx_path: Path, size: int, max_batch: int, path: Path) ->
     import openvino as ov
 
     model = ov.Core().read_model(str(onnx_path))
-    model.reshape({model.inputs[0]: ov.PartialShape([ov.Dimension(1, max_batch), 3, size, size])})
+    batch = ov.Dimension(1) if max_batch == 1 else ov.Dimension(1, max_batch)  # 1: a static shape
+    model.reshape({model.inputs[0]: ov.PartialShape([batch, 3, size, size])})
     with atomic_file(path) as tmp_xml, atomic_file(path.with_suffix(".bin")) as tmp_bin:
         ov.save_model(model, str(tmp_xml), compress_to_fp16=False)
         os.replace(tmp_xml.with_suffix(".bin"), tmp_bin)
