@@ -387,5 +387,6 @@ def _missing_message(card: ModelCard, cache: Path, why: str) -> str:
     return (
         f"weights for {card.name} not found and {why}; on a machine with internet, get "
         f"{card.url} and run '{IMPORT_HINT}' (copies it to {cache}), or set CORNERMINE_MODELS "
-        f"to a folder holding {card.filename}, or pass --seg-weights PATH"
+        f"to a folder holding {card.filename}, or "
+        + ("scan with --detector none" if card.name in DETECTOR_MODELS else "pass --seg-weights PATH")
     )

@@ -89,7 +89,7 @@ def normalization_label(meta: CorpusMeta, score: str = "eps") -> str:
     if mode.grouped and st.group_by != DEFAULT_GROUP_BY:
         label = (label.replace("each video", "each group").replace("per video", "per group")
                  + f", grouped by {st.group_by}")
-    unlike = st.not_the_papers(smoothed=score == "eps_smooth")
+    unlike = st.not_the_papers(smoothed=score in ("eps_smooth", "eps_ego"))
     return label + (f" (not the paper's method: {'; '.join(unlike)})" if unlike else "")
 
 
@@ -110,8 +110,11 @@ def ranking_phrase(meta: CorpusMeta, score: str) -> str:
     ``smooth`` (which a scan without ``--smooth`` leaves at the default), not the scan
     setting stored in its config."""
     smooth = meta.settings.smooth
+    averaged = f"causal moving average over {smooth:g} s" if smooth > 0 else "no smoothing"
+    if score == "eps_ego":
+        return f"ranked by eps_ego (eps, {averaged}, plus the ego vehicle's sudden stop)"
     if score == "eps_smooth" and smooth > 0:
-        return f"ranked by {score} (causal moving average over {smooth:g} s)"
+        return f"ranked by {score} ({averaged})"
     return f"ranked by {score} (no smoothing)"
 
 

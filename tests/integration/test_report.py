@@ -87,9 +87,10 @@ def test_report_is_self_contained_and_escaped(report):
 def test_report_header_names_the_smoothing_and_range_it_used(report):
     page = html.unescape(report.read_text())
     meta = stored_meta(report.parent.parent / "out").to_dict()
-    assert meta["config"]["smooth"] == 0.0 and meta["smooth"] == 0.12  # the scan left it to the corpus
+    assert meta["config"]["smooth"] is None and meta["smooth"] == 0.12  # the scan left it to the corpus
     header = page.split('<div class="config">')[1].split("</div>")[0]
-    assert "ranked by eps_smooth (causal moving average over 0.12 s)" in header
+    assert ("ranked by eps_ego (eps, causal moving average over 0.12 s, plus the ego vehicle's "
+            "sudden stop)") in header
     assert "smooth=0.0" not in header and "eps' range" not in header
     assert "eps_prime_splat standardised by its video's median/MAD range [" in header
     assert "causal moving average over 0.12 s" in page.split(header)[1]  # the caption agrees

@@ -56,8 +56,9 @@ def test_scan_shipped_clips_writes_tables_and_corpus(shared_scan):
     meta = json.loads(pq.read_schema(tables[0]).metadata[b"cornermine"])
     assert meta["config"]["segmenter"] == "none"
     assert meta["source"]["fps"] == 25.0 and meta["patch_grid"] == [8, 16]
-    assert meta["config"]["model_fingerprints"] == {"predictor": "flow-dis-medium-v1",
-                                                    "segmenter": "none"}
+    fingerprints = dict(meta["config"]["model_fingerprints"])
+    assert fingerprints.pop("detector").startswith("yolox_nano.coco-")  # the default detector
+    assert fingerprints == {"predictor": "flow-dis-medium-v1", "segmenter": "none"}
     assert meta["cornermine_version"] == __version__
     grid = np.stack(corpus.dropna(subset=["eps"])["patch_eps"].to_numpy())
     assert grid.shape[1] == 8 * 16 and grid.min() == 0.0 and grid.max() == pytest.approx(1.0)
@@ -81,13 +82,14 @@ def test_scan_summary_prints_the_range_it_names_and_the_exports_top_events(share
     assert raw.min() >= 0 and lo < raw.min()  # not the raw column's range
     # the listed peaks are the events `export --top 5` selects, in its order and column
     head = output.splitlines().index(next(ln for ln in output.splitlines() if ln.startswith("top events")))
-    assert output.splitlines()[head].startswith("top events by eps_smooth")
+    assert output.splitlines()[head].startswith("top events by eps_ego")
     listed = [int(ln.split()[2]) for ln in output.splitlines()[head + 2:head + 7]]
     res = runner.invoke(app, ["export", str(out), "--top", "5", "--dest", str(out.parent / "x"),
                               "--dry-run", "--json"])
     assert res.exit_code == 0, res.output
     rows = json.loads(res.stdout)["rows"]
-    assert listed == [r["peak_frame"] for r in rows] and len(listed) == 5
+    # (the two clips hold 4 events under the default ranking; export says so too)
+    assert listed == [r["peak_frame"] for r in rows] and 4 <= len(listed) <= 5
 
 
 @pytest.mark.slow

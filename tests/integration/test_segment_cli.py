@@ -169,7 +169,8 @@ def test_scan_with_a_user_model(tmp_path, env_empty, kind, name):
     _save_user_model(kind, tmp_path / name)
     out = tmp_path / "out"
     r = _invoke(["scan", video, "--out", out, "--segmenter", f"{kind}:{tmp_path / name}",
-                 "--seg-size", "128x64", "--size", "128x64", "--patch", "16", "--quiet"], env_empty)
+                 "--seg-size", "128x64", "--size", "128x64", "--patch", "16", "--detector", "none",
+                 "--quiet"], env_empty)
     assert r.exit_code == 0, r.output
     corpus = read_corpus(out)
     assert len(corpus) == 12 and "rel_frac" in corpus.columns
